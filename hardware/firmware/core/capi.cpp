@@ -8,6 +8,7 @@
 #include "controller.hpp"
 #include "crc.hpp"
 #include "frames.hpp"
+#include "hal.hpp"
 #include "rotation.hpp"
 #include "weights.hpp"
 
