@@ -1,0 +1,192 @@
+"""ctypes binding of the firmware core's C ABI (``core/capi.cpp``) and a one-joint controller.
+
+:func:`load_library` builds the host library with :func:`.build.build_host_library` into a cache
+directory (``$FPIC_FIRMWARE_CACHE``, else ``$XDG_CACHE_HOME/fpic-jax/firmware``, else
+``~/.cache/fpic-jax/firmware``; rebuilt only when the core's sources change) and loads it once
+per process. :class:`FirmwareController` is the C++ controller configured from the rig's
+parameter table (:meth:`hardware.params_table.ParamTable.as_dict`): ``step(count, ...)`` takes
+the encoder count, as the board does, and returns the PWM and what the core measured.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import weakref
+from pathlib import Path
+
+#: Environment variable naming the directory the host library is built into.
+CACHE_ENV = "FPIC_FIRMWARE_CACHE"
+#: The core's blocks and deformations (``controller.hpp``), by the rig table's names.
+BLOCKS = {"pid": 0, "wspd": 1}
+DEFORMATIONS = {"none": 0, "rotation": 1}
+#: fpic_create's codes.
+_CREATE_ERRORS = {-1: "invalid parameters", -2: "the pool of 8 controllers is full"}
+#: Core status bits (``StatusBits``, = fpic_jax.Status).
+NONFINITE, DIVERGED, R_EXCEEDED, SATURATED = 1, 2, 4, 8
+
+_SCALARS = "dt Lambda lam p eps lambda_a R qdd_max eps_rot ramp_steps f_c resolution pwm_limit"
+_OUTPUTS = "pwm qdd_des qdd_def angle q_meas qd_meas qdd_meas e_meas"
+
+
+class Params(ctypes.Structure):
+    """``struct fpic_params``."""
+
+    _fields_ = [
+        ("block", ctypes.c_int),
+        ("deformation", ctypes.c_int),
+        ("H", ctypes.c_int),
+        ("reserved", ctypes.c_int),
+        *[(name, ctypes.c_double) for name in _SCALARS.split()],
+    ]
+
+
+class Output(ctypes.Structure):
+    """``struct fpic_output``: PWM, q̈^Des, q̈^Def, λ_a·φ and the core's measurements, status."""
+
+    _fields_ = [
+        *[(name, ctypes.c_double) for name in _OUTPUTS.split()],
+        ("status", ctypes.c_int),
+        ("reserved", ctypes.c_int),
+    ]
+
+
+class UnsupportedParameter(ValueError):
+    """A rig parameter value the firmware core cannot run: ``name`` and ``reason``."""
+
+    def __init__(self, name: str, reason: str):
+        self.name, self.reason = name, reason
+        super().__init__(f"{name} {reason}")
+
+
+def cache_dir() -> Path:
+    """Where the host library is built (see the module docstring)."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "fpic-jax" / "firmware"
+
+
+_LIBS: dict[str, ctypes.CDLL] = {}
+
+
+def load_library(out_dir=None) -> ctypes.CDLL:
+    """Build (if needed) and load the double-precision host library; cached per path.
+
+    Raises ``RuntimeError`` naming the fix when there is no ``g++`` or the build fails.
+    """
+    from .build import build_host_library, compiler
+
+    if compiler() is None:
+        raise RuntimeError(
+            "the firmware controller needs a host C++ compiler: no g++ (or $CXX) on PATH "
+            "(Debian/Ubuntu: apt-get install g++), or use the JAX controller (--controller jax)"
+        )
+    try:
+        path = str(build_host_library(cache_dir() if out_dir is None else out_dir, "double"))
+    except RuntimeError as exc:
+        raise RuntimeError(f"building the firmware core failed: {exc}") from None
+    lib = _LIBS.get(path)
+    if lib is None:
+        lib = ctypes.CDLL(path)
+        d, i = ctypes.c_double, ctypes.c_int
+        lib.fpic_create.argtypes = [ctypes.POINTER(Params)]
+        lib.fpic_create.restype = i
+        lib.fpic_destroy.argtypes = [i]
+        lib.fpic_destroy.restype = i
+        lib.fpic_reset.argtypes = [i]
+        lib.fpic_reset.restype = i
+        lib.fpic_step.argtypes = [i, d, d, d, d, i, ctypes.POINTER(Output)]
+        lib.fpic_step.restype = i
+        lib.fpic_step_count.argtypes = [i, ctypes.c_int32, d, d, d, i, ctypes.POINTER(Output)]
+        lib.fpic_step_count.restype = i
+        lib.fpic_scalar_size.restype = i
+        if lib.fpic_scalar_size() != 8:
+            raise RuntimeError(f"{path}: expected the double build of the core")
+        _LIBS[path] = lib
+    return lib
+
+
+def _choice(values, key: str, names: tuple[str, ...], supported: dict[str, int]) -> int:
+    index = int(values[key])
+    name = names[index] if 0 <= index < len(names) else f"#{index}"
+    if name not in supported:
+        raise UnsupportedParameter(
+            key,
+            f"{name!r} is not in the firmware core (it has {', '.join(supported)}); "
+            "use the JAX controller for it",
+        )
+    return supported[name]
+
+
+def params_from_values(values: dict[str, float], resolution: float) -> Params:
+    """``fpic_params`` from the rig's applied values; ``resolution``: encoder quantum [rad].
+
+    Raises :class:`UnsupportedParameter` for a block or deformation the core lacks. ``alpha``,
+    ``Lambda2`` and ``fo_alpha`` belong to those and are not passed.
+    """
+    from ..params_table import CONTROLLERS
+    from ..params_table import DEFORMATIONS as RIG_DEFORMATIONS
+
+    block = _choice(values, "controller", CONTROLLERS, BLOCKS)
+    deformation = _choice(values, "deformation", RIG_DEFORMATIONS, DEFORMATIONS)
+    if not (math.isfinite(resolution) and resolution > 0):
+        raise UnsupportedParameter("resolution", f"must be > 0 rad, got {resolution!r}")
+    scalars = {k: float(values[k]) for k in _SCALARS.split() if k != "resolution"}
+    return Params(
+        block=block,
+        deformation=deformation,
+        H=int(values["H"]),
+        resolution=float(resolution),
+        **scalars,
+    )
+
+
+class FirmwareController:
+    """One C++ controller (a slot of the core's static pool of 8); ``close()`` frees it.
+
+    Args:
+        values: the rig's parameter values by name (``ParamTable.as_dict()``).
+        resolution: encoder quantum [rad] (counts × resolution = position).
+        lib: a loaded library (default: :func:`load_library`).
+    """
+
+    def __init__(self, values: dict[str, float], resolution: float, lib=None):
+        self.params = params_from_values(values, resolution)
+        self.lib = load_library() if lib is None else lib
+        self.handle = self.lib.fpic_create(ctypes.byref(self.params))
+        if self.handle < 0:
+            why = _CREATE_ERRORS.get(self.handle, f"code {self.handle}")
+            raise UnsupportedParameter("parameters", f"refused by the firmware core: {why}")
+        self.out = Output()
+        self._first = 1
+        self._free = weakref.finalize(self, self.lib.fpic_destroy, self.handle)
+
+    def reset(self) -> None:
+        """Restart the histories: the next :meth:`step` is step 0."""
+        self.lib.fpic_reset(self.handle)
+        self._first = 1
+
+    def step(self, count: int, q_nom: float, qd_nom: float, qdd_nom: float) -> Output:
+        """One control step from the encoder ``count`` and q^N, q̇^N, q̈^N at t_i [rad, /s, /s²].
+
+        Returns the core's output struct (reused: copy what you keep before the next step).
+        """
+        rc = self.lib.fpic_step_count(
+            self.handle, count, q_nom, qd_nom, qdd_nom, self._first, self.out
+        )
+        if rc != 0:
+            raise RuntimeError(f"fpic_step_count failed on handle {self.handle} (closed?)")
+        self._first = 0
+        return self.out
+
+    def close(self) -> None:
+        """Give the slot back to the core's pool (idempotent)."""
+        self._free()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
