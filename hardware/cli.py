@@ -82,6 +82,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_STORAGE,
         help=f"file emulating the board's EEPROM (default: {DEFAULT_STORAGE})",
     )
+    p.add_argument(
+        "--controller",
+        choices=("jax", "firmware"),
+        default="jax",
+        help="who computes the PWM: jax (the JAX core, default) or firmware (the C++ firmware "
+        "core of hardware/firmware/core, built with g++ into ~/.cache/fpic-jax/firmware or "
+        "$FPIC_FIRMWARE_CACHE: firmware in the loop; PID or WSPD with rotation or no "
+        "deformation)",
+    )
 
     p = sub.add_parser("info", help="firmware, protocol, schema hash and the parameter table")
     _port_options(p)
@@ -158,13 +167,20 @@ def _table_text(schema, values) -> str:
 def cmd_emulate(args) -> int:
     from .emulator import RigEmulator
 
-    emu = RigEmulator(args.storage, load=args.load, realtime=args.realtime)
+    try:
+        emu = RigEmulator(
+            args.storage, load=args.load, realtime=args.realtime, controller=args.controller
+        )
+    except RuntimeError as exc:  # no g++, or the firmware core does not build
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
     path = emu.open()
     signal.signal(signal.SIGTERM, lambda *_: emu._stop.set())  # stop cleanly, close the pty
     mode = "realtime" if args.realtime else "fast (virtual time)"
     print(path, flush=True)
     print(
-        f"rig emulator on {path}: load {args.load}, {mode}, storage {args.storage}. "
+        f"rig emulator on {path}: load {args.load}, {mode}, {args.controller} controller, "
+        f"storage {args.storage}. "
         "Ctrl-C to stop.",
         file=sys.stderr,
         flush=True,

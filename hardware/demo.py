@@ -53,6 +53,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="skip tuning: export the paper's gains (Λ = 25, λ = 95)",
     )
+    a(
+        "--controller",
+        choices=("jax", "firmware"),
+        default="jax",
+        help="controller of the emulated rig: jax (default) or firmware (the C++ firmware "
+        "core, built with g++: the runs exercise the code that would run on the board)",
+    )
     a("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -193,10 +200,17 @@ def run(args: argparse.Namespace) -> int:
     storage = path("rig-storage.bin")
     if os.path.exists(storage):
         os.remove(storage)  # a fresh board: factory (paper's) gains
-    emu = RigEmulator(storage, load=args.load)
+    try:
+        emu = RigEmulator(storage, load=args.load, controller=args.controller)
+    except RuntimeError as exc:  # --controller firmware without g++
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
     try:
         port = emu.start()
-        _say(f"[2/5] emulated rig on {port} (load {args.load}, virtual time)")
+        _say(
+            f"[2/5] emulated rig on {port} (load {args.load}, virtual time, "
+            f"{args.controller} controller)"
+        )
         results = {}
         try:
             with RigClient(port, timeout=2.0) as c:

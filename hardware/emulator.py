@@ -3,7 +3,8 @@
 :class:`RigEmulator` opens a pty in raw mode and serves it from one thread: frames in, replies
 and telemetry out, the core's motor scenario stepped a chunk at a time (:mod:`.rig_model`),
 the watchdog, and the parameter storage file. ``realtime=False`` runs the experiment in virtual
-time, as fast as the host reads the telemetry.
+time, as fast as the host reads the telemetry. ``controller="firmware"`` runs the C++ firmware
+core as the emulated motor's controller (firmware in the loop) instead of the JAX core.
 """
 
 from __future__ import annotations
@@ -20,12 +21,22 @@ import tty
 from . import frames, messages
 from .frames import Frame, FrameType
 from .messages import ErrorCode, Flag
-from .params_table import BUFFER, SCHEMA, ParamError, ParamTable, encode_schema, schema_hash
+from .params_table import (
+    BUFFER,
+    SCHEMA,
+    ParamError,
+    ParamTable,
+    encode_schema,
+    index_of,
+    schema_hash,
+)
 from .storage import SlotStorage, StorageError
 
 #: Output bytes held before fast mode waits for the host (and realtime mode drops telemetry).
 OUT_HIGH_WATER = 64 * 1024
 MAX_DURATION = 3600.0
+#: Who computes the PWM: the JAX core, or the C++ firmware core through its C ABI.
+CONTROLLERS = ("jax", "firmware")
 
 
 class RigEmulator:
@@ -36,9 +47,28 @@ class RigEmulator:
         load: spring load "none", "1" or "2".
         realtime: pace experiments by the wall clock (default: virtual time).
         schema: the parameter table's schema (tests pass a different one).
+        controller: "jax" (the JAX core, default) or "firmware" (the C++ core, built with g++
+            when first used: ``RuntimeError`` naming the fix when it cannot be).
     """
 
-    def __init__(self, storage: str, load: str = "none", realtime: bool = False, schema=SCHEMA):
+    def __init__(
+        self,
+        storage: str,
+        load: str = "none",
+        realtime: bool = False,
+        schema=SCHEMA,
+        controller: str = "jax",
+    ):
+        if controller not in CONTROLLERS:
+            raise ValueError(
+                f"controller must be one of {', '.join(CONTROLLERS)}; got {controller!r}"
+            )
+        self.controller = controller
+        self._firmware = None
+        if controller == "firmware":
+            from .firmware.bindings import load_library
+
+            self._firmware = load_library()  # fail here, at start, not at the first START
         self.load, self.realtime, self.schema = str(load), realtime, tuple(schema)
         self.table = ParamTable(self.schema)
         self.storage = SlotStorage(storage, len(self.schema))
@@ -96,9 +126,12 @@ class RigEmulator:
 
     def close(self, timeout: float = 10.0) -> None:
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
-            self._thread = None
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            thread.join(timeout)
+        if self.experiment is not None and not (thread is not None and thread.is_alive()):
+            self.experiment.close()  # free the firmware controller's slot
+            self.experiment = None
         for fd in (self.master, self.slave):
             if fd >= 0:
                 try:
@@ -284,9 +317,28 @@ class RigEmulator:
             frame.type, messages.STORED.pack(stored.generation, self.table.hash())
         )
 
-    def _on_start(self, frame):
-        from .rig_model import Experiment
+    def _experiment(self, kind: int, duration: float):
+        """The experiment of the applied table, run by this rig's controller."""
+        from .firmware.bindings import UnsupportedParameter
+        from .rig_model import Experiment, FirmwareExperiment
 
+        values, name = self.table.as_dict(), messages.EXPERIMENTS[kind]
+        try:
+            if self._firmware is not None:
+                return FirmwareExperiment(values, name, duration, self.load, self._firmware)
+            return Experiment(values, name, duration, self.load)
+        except UnsupportedParameter as exc:
+            try:
+                index = index_of(self.schema, exc.name)
+            except KeyError:
+                index = messages.NO_PARAM
+            raise ParamError(
+                exc.name, f"cannot run on the firmware controller: {exc.reason}", index
+            ) from None
+        except ValueError as exc:
+            raise ParamError("experiment", f"cannot start: {exc}") from None
+
+    def _on_start(self, frame):
         busy = self._busy(frame)
         if busy:
             return busy
@@ -301,11 +353,12 @@ class RigEmulator:
             raise ParamError("duration", f"must be in (0, {MAX_DURATION:g}] s, got {duration:g}")
         if decimation < 1:
             raise ParamError("decimation", "must be ≥ 1")
+        exp = self._experiment(kind, duration)
         try:
-            exp = Experiment(self.table.as_dict(), messages.EXPERIMENTS[kind], duration, self.load)
-        except ValueError as exc:
-            raise ParamError("experiment", f"cannot start: {exc}") from None
-        self._pending = exp.advance()  # compiles here, before the ACK
+            self._pending = exp.advance()  # compiles here, before the ACK
+        except BaseException:
+            exp.close()
+            raise
         self.experiment, self.decimation, self.last_sample = exp, decimation, None
         self._watchdog = self.table.as_dict()["watchdog_ms"] / 1000.0  # fixed while it runs
         self._next_chunk = time.monotonic()
@@ -332,6 +385,7 @@ class RigEmulator:
         last = last._replace(flags=last.flags | int(reason) | Flag.END)
         self._send(FrameType.TELEMETRY, last.pack())
         self.ended.append(int(reason) | int(Flag.END))
+        self.experiment.close()
         self.experiment = None
         self._pending = []
 
