@@ -14,6 +14,8 @@ from .client import RigError
 from .params_table import CONTROLLERS, DEFORMATIONS, ParamError, check_all
 
 RIG_PLANT = "dc-motor"
+#: Sensing fields a gains record may set on the rig (tuned filters; not the encoder quantum).
+RIG_SENSING = ("f_c", "Lambda_f")
 
 
 def load_record(path: str) -> dict:
@@ -51,6 +53,9 @@ def plan(record: dict, current: dict[str, float], schema) -> tuple[dict[str, flo
     for name, value in record["params"].items():
         if name in by_name:
             target[name] = float(value)
+    for name in RIG_SENSING:  # the encoder's resolution is the rig's own, not the record's
+        if name in record.get("sensing", {}) and name in by_name:
+            target[name] = float(record["sensing"][name])
     problems = []
     for name, p in by_name.items():
         reason = p.check(target[name])

@@ -68,6 +68,10 @@ def test_round_trip(tmp_path):
         (lambda r: r.update(git_commit="abc"), "git_commit"),
         (lambda r: r.update(extra=1), "extra"),
         (lambda r: r["metrics_after"].pop("load none"), "metrics_after"),
+        (lambda r: r.update(sensing={"f_c": 0.0}), "sensing.f_c"),
+        (lambda r: r.update(sensing={"fc": 30.0}), "sensing.fc"),
+        (lambda r: r.update(sensing=[30.0]), "sensing"),
+        (lambda r: r.update(tuned=["Lambda", "f_c"]), "tuned[1]"),  # f_c tuned but not stored
     ],
 )
 def test_bad_field_named(mutate, field):
@@ -75,6 +79,21 @@ def test_bad_field_named(mutate, field):
     mutate(rec)
     with pytest.raises(ValueError, match=field.replace("[", r"\[").replace("]", r"\]")):
         validate_gains(rec)
+
+
+def test_sensing_is_stored_and_exported_to_the_rig(tmp_path):
+    from hardware.gains import plan
+    from hardware.params_table import SCHEMA, ParamTable
+
+    rec = _record(sensing=fj.SensingParams(f_c=42.0, resolution=1e-3), tuned=["Lambda", "f_c"])
+    assert rec["sensing"]["f_c"] == 42.0
+    save_gains(str(tmp_path / "g.json"), rec)
+    assert load_gains(str(tmp_path / "g.json"))["sensing"] == rec["sensing"]
+    current = ParamTable(SCHEMA).as_dict()
+    target, changes = plan(rec, current, SCHEMA)
+    assert target["f_c"] == 42.0 and "f_c" in {c.name for c in changes}
+    if "resolution" in current:  # the encoder quantum is the rig's, never the record's
+        assert target["resolution"] == current["resolution"]
 
 
 def test_load_rejects_invalid_json(tmp_path):

@@ -154,7 +154,7 @@ def problem():
 
 def test_objective_normalised_at_start(problem):
     space, sc, obj = problem
-    loss, ev = obj.jit_evaluate_values(space.initial(sc.control))
+    loss, ev = obj.jit_evaluate_values(space.initial(sc.knobs))
     # each normalised term is 1 at the start, so every scenario's cost is the sum of weights
     np.testing.assert_allclose(np.asarray(ev.costs[0]), 2.4, rtol=1e-12)
     assert sc.labels == ("nominal", "heavy") and np.all(np.asarray(ev.status[0]) & 7 == 0)
@@ -259,7 +259,7 @@ def test_reverse_mode_with_checkpointing_matches_finite_differences():
                              window=(0.02, 0.06))
     space = tuning.param_space(["Lambda", "lam", "p"])
     obj = tuning.make_objective(space, [tuning.Task(sc, {"iae": 1.0})], normalize=False)
-    u, _ = space.initial_u(space.initial(sc.control))
+    u, _ = space.initial_u(space.initial(sc.knobs))
     chunked = tuning.with_checkpoint(obj, 16)  # 60 steps: 3 rematerialised chunks + a tail
     assert chunked.tasks[0].scenarios.loop.checkpoint == 16
     g_rev = np.asarray(jax.jit(tuning.value_and_grad(chunked, "reverse"))(u)[1])

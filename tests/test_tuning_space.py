@@ -33,8 +33,20 @@ def test_kinds_and_several_names():
     space = tuning.param_space(["p", "lambda_a"], {"p": (0.0, 3.0)})
     x = np.array([1.2, 0.4])
     np.testing.assert_allclose(np.asarray(space.to_values(space.to_unconstrained(x))), x)
-    c = space.apply(fj.MOTOR_CONTROL, x)
+    knobs = tuning.Knobs(fj.MOTOR_CONTROL, fj.SensingParams())
+    c = space.apply(knobs, x).control
     assert (c.p, c.lambda_a, c.Lambda) == (1.2, 0.4, fj.MOTOR_CONTROL.Lambda)
+
+
+def test_sensing_fields_are_tuned_in_the_sensing_part():
+    space = tuning.param_space(["Lambda", "f_c"])
+    knobs = tuning.Knobs(fj.MOTOR_CONTROL, fj.SensingParams(f_c=15.0))
+    np.testing.assert_array_equal(space.initial(knobs), [fj.MOTOR_CONTROL.Lambda, 15.0])
+    new = space.apply(knobs, np.array([40.0, 30.0]))
+    assert (new.control.Lambda, new.sensing.f_c) == (40.0, 30.0)
+    assert new.sensing.Lambda_f == knobs.sensing.Lambda_f and new.control.lam == knobs.control.lam
+    lo, hi = tuning.DEFAULT_BOUNDS["f_c"]
+    assert space.lo[1] == lo and space.hi[1] == hi and space.kinds[1] == "logsigmoid"
 
 
 def test_start_on_a_bound_is_moved_inside():

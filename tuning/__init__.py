@@ -30,7 +30,7 @@ from ._gradient import (
 from ._objective import Evaluation, Objective, Task, make_objective
 from ._plots import plot_loss_curves, plot_responses, plot_sweep
 from ._scenarios import ScenarioSet, motor_scenarios, puma_scenarios
-from ._space import DEFAULT_BOUNDS, ParamSpace, param_space, parse_bounds
+from ._space import DEFAULT_BOUNDS, Knobs, ParamSpace, param_space, parse_bounds
 from ._sweep import (
     SWEEPABLE,
     SweepResult,
@@ -55,6 +55,7 @@ from .gains_schema import (
 __all__ = [
     "AGGREGATIONS",
     "DEFAULT_BOUNDS",
+    "Knobs",
     "Evaluation",
     "GAINS_SCHEMA_VERSION",
     "GradientTuner",

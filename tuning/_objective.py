@@ -60,7 +60,7 @@ class Objective:
     tasks: tuple[Task, ...]
     contexts: tuple[TermContext, ...]
     scales: tuple[dict[str, np.ndarray], ...] | None = None
-    base_controls: tuple[Any, ...] = ()
+    base_knobs: tuple[Any, ...] = ()  #: each task's unbatched :class:`Knobs`
     shared: dict = dataclasses.field(default_factory=dict)  #: compiled functions, reused
 
     @property
@@ -86,8 +86,8 @@ class Objective:
         total = 0.0
         ev = ([], [], [], [])
         for i, (task, ctx) in enumerate(zip(self.tasks, self.contexts, strict=True)):
-            control = self.space.apply(self.base_controls[i], values)
-            out = task.scenarios.rollout(control)
+            knobs = self.space.apply(self.base_knobs[i], values)
+            out = task.scenarios.rollout(knobs)
 
             def per_run(tr, ctx=ctx, task=task):
                 terms = {name: TERMS[name](tr, ctx) for name in task.weights}
@@ -164,10 +164,10 @@ def make_objective(space: ParamSpace, tasks, *, normalize: bool = True, values0=
         for name in t.weights:
             if name in ("overshoot", "overshoot_excess", "settle") and not c.segments:
                 raise ValueError(f"term {name!r} needs a set-point scenario set")
-    controls = tuple(t.scenarios.control for t in tasks)
-    obj = Objective(space, tasks, contexts, None, controls)
+    knobs = tuple(t.scenarios.knobs for t in tasks)
+    obj = Objective(space, tasks, contexts, None, knobs)
     if values0 is None:
-        values0 = space.initial(controls[0])
+        values0 = space.initial(knobs[0])
     if not normalize:
         return obj
     _, ev = obj.jit_evaluate_values(jnp.asarray(values0, dtype=jnp.float64))

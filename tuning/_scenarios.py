@@ -17,6 +17,8 @@ import numpy as np
 
 import fpic_jax as fj
 
+from ._space import Knobs
+
 #: Plant fields perturbed by a model-mismatch draw (relative log-normal spread).
 MISMATCH_FIELDS = {
     "dc-motor": ("J", "tau_s", "omega0", "b", "tau_c"),
@@ -55,6 +57,12 @@ class ScenarioSet:
         """The (unbatched) controller parameters of the first element."""
         return jax.tree_util.tree_map(lambda a: np.asarray(a)[0], self.params.control)
 
+    @property
+    def knobs(self) -> Knobs:
+        """The (unbatched) controller and sensing parameters of the first element."""
+        first = lambda a: np.asarray(a)[0]  # noqa: E731
+        return Knobs(*jax.tree_util.tree_map(first, (self.params.control, self.params.sensing)))
+
     def with_loop(self, **changes) -> ScenarioSet:
         return dataclasses.replace(self, loop=self.loop.replace(**changes))
 
@@ -65,12 +73,13 @@ class ScenarioSet:
         )
         return dataclasses.replace(self, params=self.params._replace(control=c))
 
-    def rollout(self, control: fj.ControlParams | None = None) -> fj.Rollout:
-        """vmapped rollout of every element, with ``control`` (unbatched, may be traced)."""
+    def rollout(self, knobs: Knobs | None = None) -> fj.Rollout:
+        """vmapped rollout of every element; ``knobs`` (unbatched, may be traced) replaces every
+        element's controller and sensing parameters (the batch keeps its plants and keys)."""
 
         def one(p, k):
-            if control is not None:
-                p = p._replace(control=control)
+            if knobs is not None:
+                p = p._replace(control=knobs.control, sensing=knobs.sensing)
             return fj.rollout(self.loop, p, k)
 
         return jax.vmap(one, in_axes=(0, None if self.keys is None else 0))(

@@ -1,8 +1,9 @@
 """Which controller parameters are tuned, and their bijections to an unconstrained vector.
 
-A :class:`ParamSpace` names a subset of the real :class:`fpic_jax.ControlParams` fields with an
-interval each. The tuner works on an unconstrained vector ``u`` of shape ``(k,)``; a bijection per
-parameter maps it into its interval, so bounds hold by construction (no clipping):
+A :class:`ParamSpace` names a subset of the real :class:`fpic_jax.ControlParams` fields and of the
+tunable :class:`fpic_jax.SensingParams` fields (the IIR cut-off ``f_c``, the Eq. 35 pole
+``Lambda_f``) with an interval each; :class:`Knobs` carries both parts. The tuner works on an
+unconstrained vector ``u`` of shape ``(k,)``; a bijection per parameter maps it into its interval, so bounds hold by construction (no clipping):
 
 * ``"log"``: ``x = lo + exp(u)`` on ``(lo, inf)`` (``lo = 0``: plain ``exp``, positivity);
 * ``"sigmoid"``: ``x = lo + (hi - lo)·σ(u)`` on ``(lo, hi)``;
@@ -16,12 +17,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fpic_jax import ControlParams
+from fpic_jax import ControlParams, SensingParams
 
 #: Integer-valued fields: swept (masked), never tuned by gradients (SPEC §1).
 INTEGER_FIELDS = ("H",)
@@ -39,7 +41,11 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     "ramp_steps": (0.0, 5000.0),
     "Lambda2": (0.5, 500.0),
     "fo_alpha": (0.0, 1.0),
+    "f_c": (1.0, 100.0),
+    "Lambda_f": (1.0, 5000.0),
 }
+#: Tunable sensing fields (the rest of the table is ControlParams).
+SENSING_TUNABLE = ("f_c", "Lambda_f")
 #: The hard validity limits (from fpic_jax's validation) that tuning bounds must respect.
 VALID = {
     "Lambda": (0.0, math.inf),
@@ -54,8 +60,28 @@ VALID = {
     "ramp_steps": (0.0, math.inf),
     "Lambda2": (0.0, math.inf),
     "fo_alpha": (0.0, 1.0),
+    "f_c": (0.0, math.inf),
+    "Lambda_f": (0.0, math.inf),
 }
 KINDS = ("log", "sigmoid", "logsigmoid", "identity")
+
+
+class Knobs(NamedTuple):
+    """What a tuner may turn: the controller's parameters and the sensing's (unbatched)."""
+
+    control: ControlParams
+    sensing: SensingParams
+
+
+def replace_knobs(knobs: Knobs, updates: Mapping) -> Knobs:
+    """``knobs`` with fields replaced by name (sensing fields in ``sensing``, others in ``control``)."""
+    sens = {n: v for n, v in updates.items() if n in SENSING_TUNABLE}
+    ctrl = {n: v for n, v in updates.items() if n not in SENSING_TUNABLE}
+    return Knobs(knobs.control._replace(**ctrl), knobs.sensing._replace(**sens))
+
+
+def _part(knobs: Knobs, name: str):
+    return knobs.sensing if name in SENSING_TUNABLE else knobs.control
 
 
 def _default_kind(lo: float, hi: float) -> str:
@@ -139,13 +165,13 @@ class ParamSpace:
         v = np.asarray(values, dtype=np.float64)
         return {n: float(v[j]) for j, n in enumerate(self.names)}
 
-    def apply(self, control: ControlParams, values) -> ControlParams:
-        """``control`` with the tuned fields replaced by ``values`` ``(k,)`` (may be traced)."""
-        return control._replace(**{n: values[j] for j, n in enumerate(self.names)})
+    def apply(self, knobs: Knobs, values) -> Knobs:
+        """``knobs`` with the tuned fields replaced by ``values`` ``(k,)`` (may be traced)."""
+        return replace_knobs(knobs, {n: values[j] for j, n in enumerate(self.names)})
 
-    def initial(self, control: ControlParams) -> np.ndarray:
-        """The current values ``(k,)`` of the tuned fields in ``control``."""
-        return np.array([float(np.asarray(getattr(control, n))) for n in self.names])
+    def initial(self, knobs: Knobs) -> np.ndarray:
+        """The current values ``(k,)`` of the tuned fields in ``knobs``."""
+        return np.array([float(np.asarray(getattr(_part(knobs, n), n))) for n in self.names])
 
     def initial_u(self, values, margin: float = 0.01) -> tuple[np.ndarray, tuple[str, ...]]:
         """``u`` for starting values ``(k,)``, moving any on (or beyond) a bound inside.
@@ -184,7 +210,8 @@ def param_space(
     """Select parameters to tune by name; the others stay frozen.
 
     Args:
-        names: non-empty, distinct real ``ControlParams`` fields (``H`` is an integer: sweep it).
+        names: non-empty, distinct real ``ControlParams`` fields or ``f_c``, ``Lambda_f`` (sensing)
+            (``H`` is an integer: sweep it).
         bounds: optional ``{name: (lo, hi)}`` overriding :data:`DEFAULT_BOUNDS` (``lo < hi``,
             inside the field's valid range; ``hi`` may be ``inf``).
         kinds: optional ``{name: kind}`` choosing the bijection (default: ``logsigmoid`` for

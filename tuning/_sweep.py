@@ -24,10 +24,12 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 import fpic_jax as fj
 
 from ._scenarios import ScenarioSet
+from ._space import SENSING_TUNABLE, replace_knobs
 from ._terms import TermOptions, term_context, true_metrics
 
-#: Sweepable parameters: every ControlParams field (H included: masked inside h_max).
-SWEEPABLE = tuple(fj.ControlParams._fields)
+#: Sweepable parameters: every ControlParams field (H included: masked inside h_max) and the
+#: tunable sensing fields (f_c, Lambda_f).
+SWEEPABLE = tuple(fj.ControlParams._fields) + SENSING_TUNABLE
 
 
 class SweepResult(NamedTuple):
@@ -197,11 +199,11 @@ def sweep(
         h_need = int(points[:, names.index("H")].max())
         if h_need > scenarios.loop.h_max:
             scenarios = scenarios.with_loop(h_max=h_need)
-    base = scenarios.control
-    from fpic_jax._validation import CONTROL_RANGES, check_range
+    base = scenarios.knobs
+    from fpic_jax._validation import CONTROL_RANGES, SENSING_RANGES, check_range
 
     for j, n in enumerate(names):
-        check_range(n, points[:, j], *CONTROL_RANGES[n])
+        check_range(n, points[:, j], *{**CONTROL_RANGES, **SENSING_RANGES}[n])
     ctx = term_context(scenarios, options)
     mesh = _mesh(devices)
     n_dev = mesh.devices.size
@@ -209,8 +211,7 @@ def sweep(
     sharding = NamedSharding(mesh, PartitionSpec("points"))
 
     def one(point):
-        control = base._replace(**{n: point[j] for j, n in enumerate(names)})
-        out = scenarios.rollout(control)
+        out = scenarios.rollout(replace_knobs(base, {n: point[j] for j, n in enumerate(names)}))
         metrics = jax.vmap(lambda tr: true_metrics(tr, ctx))(out.trajectory)
         return metrics, out.status, out.status_step
 

@@ -118,7 +118,7 @@ def tune(
         raise ValueError(f"learning_rate must be > 0; got {learning_rate!r}")
     space = objective.space
     if values0 is None:
-        values0 = space.initial(objective.base_controls[0])
+        values0 = space.initial(objective.base_knobs[0])
     u0, moved = space.initial_u(np.asarray(values0, dtype=np.float64))
     max_steps = steps if steps is not None else 10**9
 

@@ -204,8 +204,8 @@ def _responses(sets, before, after, space, path, title):
     for exp, s in sets.items():
         outs = {}
         for lab, vals in (("before", before), ("after", after)):
-            control = space.apply(s.control, np.asarray(vals))
-            outs[lab] = jax.jit(s.rollout)(control).trajectory
+            knobs = space.apply(s.knobs, np.asarray(vals))
+            outs[lab] = jax.jit(s.rollout)(knobs).trajectory
         t = np.arange(s.loop.n_steps) * s.loop.dt
         for b, name in enumerate(s.labels):
             if exp == "trajectory":
@@ -266,7 +266,7 @@ def run_tune(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
 
-    before = space.initial(objective.base_controls[0])
+    before = space.initial(objective.base_knobs[0])
     after = np.array([result.values[n] for n in space.names])
     ev_fn = objective.jit_evaluate_values
     loss0, ev0 = ev_fn(before)
@@ -277,7 +277,7 @@ def run_tune(args: argparse.Namespace) -> int:
         print(f"{PROG}: warning: the tuned parameters fail on some scenario", file=sys.stderr)
 
     first = next(iter(sets.values()))
-    control = space.apply(first.control, after)
+    knobs = space.apply(first.knobs, after)
     scen = {
         "experiments": list(sets),
         "T": {e: s.loop.n_steps * s.loop.dt for e, s in sets.items()},
@@ -299,7 +299,8 @@ def run_tune(args: argparse.Namespace) -> int:
     record = make_gains_record(
         controller=args.controller, deformation=args.deformation, plant=args.plant,
         loads=list(_csv(args.loads, "--loads")) if args.plant == "dc-motor" else [],
-        dt=first.loop.dt, params=control, tuned=list(space.names), scenario=scen,
+        dt=first.loop.dt, params=knobs.control, sensing=knobs.sensing, tuned=list(space.names),
+        scenario=scen,
         objective=objective.describe(), metrics_before=to_json(mb), metrics_after=to_json(ma),
         method=args.method, notes=notes,
     )

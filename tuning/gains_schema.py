@@ -22,7 +22,11 @@ field                   meaning
                         ``H`` integer ≥ 1, ``lambda_a`` ∈ (0, 1], ``R`` > 0, ``qdd_max`` > 0,
                         ``eps_rot`` > 0, ``alpha`` > 0, ``ramp_steps`` ≥ 0, ``Lambda2`` > 0,
                         ``fo_alpha`` ∈ [0, 1]. No other keys.
-``tuned``               names of the ``params`` that were tuned (the others were frozen)
+``sensing``             optional object of :class:`fpic_jax.SensingParams` fields the gains were
+                        tuned with: ``sigma`` [rad] ≥ 0, ``Lambda_f`` [1/s] > 0, ``f_c`` [Hz] > 0,
+                        ``resolution`` [rad] > 0 (any subset). The rig export applies ``f_c``.
+``tuned``               names of the ``params`` (or ``sensing`` fields) that were tuned (the
+                        others were frozen)
 ``scenario``            object: ``experiments`` (list of ``"trajectory"`` / ``"setpoints"``),
                         ``T`` (object experiment -> horizon [s] > 0), ``window`` ([t0, t1] [s]
                         of the tracking metrics, either may be null), optional extras
@@ -73,6 +77,13 @@ PARAM_RANGES: dict[str, tuple[float, bool, float, bool]] = {
     "Lambda2": (0.0, False, math.inf, False),
     "fo_alpha": (0.0, True, 1.0, True),
 }
+#: SensingParams fields of the optional ``sensing`` object, with their valid intervals.
+SENSING_RANGES: dict[str, tuple[float, bool, float, bool]] = {
+    "sigma": (0.0, True, math.inf, False),
+    "Lambda_f": (0.0, False, math.inf, False),
+    "f_c": (0.0, False, math.inf, False),
+    "resolution": (0.0, False, math.inf, False),
+}
 CONTROLLERS = ("pid", "ws", "wspd", "foctc")
 DEFORMATIONS = ("rotation", "linear", "none")
 EXPERIMENTS = ("trajectory", "setpoints")
@@ -96,7 +107,7 @@ REQUIRED = (
     "git_commit",
     "timestamp",
 )
-OPTIONAL = ("notes",)
+OPTIONAL = ("sensing", "notes")
 _TIMESTAMP = re.compile(r"^\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}(\.\d+)?(Z|[+-]\d{2}:\d{2})$")
 _COMMIT = re.compile(r"^[0-9a-f]{40}$")
 
@@ -131,6 +142,16 @@ def _check_str_list(field, x, choices=None, allow_empty=True):
 def _check_positive(field, x):
     if not _is_number(x) or not math.isfinite(x) or x <= 0:
         _fail(field, f"must be a finite number > 0; got {x!r}")
+
+
+def _check_ranges(field, values, ranges):
+    for name, (lo, lo_inc, hi, hi_inc) in ranges.items():
+        v = values[name]
+        ok = _is_number(v) and math.isfinite(v)
+        ok = ok and (v >= lo if lo_inc else v > lo) and (v <= hi if hi_inc else v < hi)
+        if not ok:
+            rng = _interval(lo, lo_inc, hi, hi_inc)
+            _fail(f"{field}.{name}", f"must be a finite number in {rng}; got {v!r}")
 
 
 def _check_metrics(field, m):
@@ -175,18 +196,20 @@ def validate_gains(record: Mapping[str, Any]) -> None:
     if unknown:
         valid = ", ".join(PARAM_RANGES)
         _fail(f"params.{unknown[0]}", f"is not a ControlParams field; valid: {valid}")
-    for name, (lo, lo_inc, hi, hi_inc) in PARAM_RANGES.items():
-        v = params[name]
-        ok = _is_number(v) and math.isfinite(v)
-        ok = ok and (v >= lo if lo_inc else v > lo) and (v <= hi if hi_inc else v < hi)
-        if not ok:
-            rng = _interval(lo, lo_inc, hi, hi_inc)
-            _fail(f"params.{name}", f"must be a finite number in {rng}; got {v!r}")
+    _check_ranges("params", params, PARAM_RANGES)
     if params["H"] != int(params["H"]):
         _fail("params.H", f"must be an integer; got {params['H']!r}")
     if params["H"] != H:
         _fail("H", f"({H!r}) must equal params.H ({params['H']!r})")
-    _check_str_list("tuned", record["tuned"], tuple(PARAM_RANGES))
+    sensing = record.get("sensing", {})
+    if not isinstance(sensing, dict):
+        _fail("sensing", "must be an object of SensingParams fields")
+    unknown = sorted(set(sensing) - set(SENSING_RANGES))
+    if unknown:
+        valid = ", ".join(SENSING_RANGES)
+        _fail(f"sensing.{unknown[0]}", f"is not a SensingParams field; valid: {valid}")
+    _check_ranges("sensing", sensing, {k: SENSING_RANGES[k] for k in sensing})
+    _check_str_list("tuned", record["tuned"], tuple(PARAM_RANGES) + tuple(sensing))
 
     scen = record["scenario"]
     if not isinstance(scen, dict):
@@ -303,12 +326,14 @@ def make_gains_record(
     git_commit_sha: str | None | bool = True,
     timestamp: str | None = None,
     notes: str | None = None,
+    sensing: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Build and validate a ``"fpic-gains/1"`` record.
 
     ``params`` is a :class:`fpic_jax.ControlParams` or a mapping of all its fields (numbers,
     0-d arrays). ``H`` is taken from ``params.H`` (rounded; it must be integer-valued).
-    ``git_commit_sha=True`` looks the commit up with git (None if that fails); pass a string or
+    ``sensing`` (a :class:`fpic_jax.SensingParams` or a mapping of some of its fields) is
+    stored when given. ``git_commit_sha=True`` looks the commit up with git (None if that fails); pass a string or
     None to set it. ``package_version``/``timestamp`` default to the installed version and now.
     Raises ``ValueError`` naming the bad field.
     """
@@ -338,6 +363,8 @@ def make_gains_record(
         "git_commit": git_commit() if git_commit_sha is True else (git_commit_sha or None),
         "timestamp": timestamp or utc_timestamp(),
     }
+    if sensing is not None:
+        record["sensing"] = _plain(sensing)
     if notes is not None:
         record["notes"] = notes
     validate_gains(record)
