@@ -3,7 +3,8 @@
 A :class:`ParamSpace` names a subset of the real :class:`fpic_jax.ControlParams` fields and of the
 tunable :class:`fpic_jax.SensingParams` fields (the IIR cut-off ``f_c``, the Eq. 35 pole
 ``Lambda_f``) with an interval each; :class:`Knobs` carries both parts. The tuner works on an
-unconstrained vector ``u`` of shape ``(k,)``; a bijection per parameter maps it into its interval, so bounds hold by construction (no clipping):
+unconstrained vector ``u`` of shape ``(k,)``; a bijection per parameter maps it into its
+interval, so bounds hold by construction (no clipping):
 
 * ``"log"``: ``x = lo + exp(u)`` on ``(lo, inf)`` (``lo = 0``: plain ``exp``, positivity);
 * ``"sigmoid"``: ``x = lo + (hi - lo)·σ(u)`` on ``(lo, hi)``;
@@ -74,7 +75,8 @@ class Knobs(NamedTuple):
 
 
 def replace_knobs(knobs: Knobs, updates: Mapping) -> Knobs:
-    """``knobs`` with fields replaced by name (sensing fields in ``sensing``, others in ``control``)."""
+    """``knobs`` with fields replaced by name (sensing fields in ``sensing``, the rest in
+    ``control``)."""
     sens = {n: v for n, v in updates.items() if n in SENSING_TUNABLE}
     ctrl = {n: v for n, v in updates.items() if n not in SENSING_TUNABLE}
     return Knobs(knobs.control._replace(**ctrl), knobs.sensing._replace(**sens))

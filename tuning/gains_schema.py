@@ -333,8 +333,9 @@ def make_gains_record(
     ``params`` is a :class:`fpic_jax.ControlParams` or a mapping of all its fields (numbers,
     0-d arrays). ``H`` is taken from ``params.H`` (rounded; it must be integer-valued).
     ``sensing`` (a :class:`fpic_jax.SensingParams` or a mapping of some of its fields) is
-    stored when given. ``git_commit_sha=True`` looks the commit up with git (None if that fails); pass a string or
-    None to set it. ``package_version``/``timestamp`` default to the installed version and now.
+    stored when given. ``git_commit_sha=True`` looks the commit up with git (None if that fails);
+    pass a string or None to set it. ``package_version``/``timestamp`` default to the installed
+    version and now.
     Raises ``ValueError`` naming the bad field.
     """
     p = _plain(params)
