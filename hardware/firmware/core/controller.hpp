@@ -7,6 +7,7 @@
 #include <cstdint>
 
 #include "encoder_sensing.hpp"
+#include "fixed_history.hpp"
 #include "kinematic.hpp"
 #include "rotation.hpp"
 #include "weights.hpp"
@@ -38,13 +39,15 @@ struct ControllerOutput {
     int status;
 };
 
-template <typename T>
+// Hist: the WSPD history type — History<T, 2> (float weighted sum, the default) or
+// FixedHistory<T, 2> (integer weighted sum, FixedSumController below).
+template <typename T, typename Hist = History<T, 2>>
 struct Controller {
     ControllerParams<T> prm;
     T c[kMaxHistory];
     EncoderSensing<T> sensing;
     PIDBlock<T> pid;
-    WSPDBlock<T> wspd;
+    WSPDBlock<T, Hist> wspd;
     RotationDeformation<T> rot;
     std::size_t i;
 
@@ -56,6 +59,7 @@ struct Controller {
         if (p.deformation != kDeformNone && p.deformation != kDeformRotation) return false;
         if (!(p.f_c > T(0)) || !(p.f_c * p.dt < T(0.5))) return false;
         if (!forgetting_weights(p.p, p.eps, std::size_t(p.H), c)) return false;
+        wspd.hist.set_weights(c);
         sensing.configure(p.f_c, p.dt, p.resolution);
         reset();
         return true;
@@ -114,11 +118,18 @@ struct Controller {
                             std::isfinite(angle) && std::isfinite(m.qd) &&
                             std::isfinite(m.qdd_prev);
         if (!finite) status |= kNonfinite;
+        // FixedHistory only: |e| or |ė| beyond its range (2048 rad, rad/s) was clipped.
+        if (prm.block == kBlockWSPD && wspd.hist.clipped()) status |= kDiverged;
         if (std::fabs(out.pwm) > prm.pwm_limit) status |= kSaturated;
         out.status = status;
         ++i;
         return out;
     }
 };
+
+// The fast variant for a core without an FPU: the same controller, the WSPD weighted sum in
+// fixed point (fixed_history.hpp); measured on a Cortex-M3: hardware/firmware/timing/.
+template <typename T>
+using FixedSumController = Controller<T, FixedHistory<T, 2>>;
 
 }  // namespace fpic

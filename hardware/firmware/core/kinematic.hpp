@@ -34,10 +34,11 @@ struct PIDBlock {
     }
 };
 
-// q̈Des = q̈N + (λ+Λ)[ė − Λδt ΣC ė] + Λλ[e − Λδt ΣC e].
-template <typename T>
+// q̈Des = q̈N + (λ+Λ)[ė − Λδt ΣC ė] + Λλ[e − Λδt ΣC e]. Hist: the history of (e, ė) and its
+// weighted sum, History (float, the default) or FixedHistory (fixed_history.hpp).
+template <typename T, typename Hist = History<T, 2>>
 struct WSPDBlock {
-    History<T, 2> hist;
+    Hist hist;
     void reset() { hist.reset(); }
     T step(const Gains<T>& g, const T (&c)[kMaxHistory], T e, T ed, T qdd_nom, T dt) {
         const T x[2] = {e, ed};

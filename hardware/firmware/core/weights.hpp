@@ -32,6 +32,10 @@ struct History {
     std::size_t count;  // samples pushed so far
 
     void reset() { count = 0; }
+    // The hooks of a history type (FixedHistory, fixed_history.hpp, converts the weights here
+    // and reports clipped samples); the float history reads c as given and never clips.
+    void set_weights(const T (&)[kMaxHistory]) {}
+    bool clipped() const { return false; }
 
     void push(const T (&x)[W]) {
         if (count == 0)
