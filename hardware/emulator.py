@@ -332,9 +332,7 @@ class RigEmulator:
                 index = index_of(self.schema, exc.name)
             except KeyError:
                 index = messages.NO_PARAM
-            raise ParamError(
-                exc.name, f"cannot run on the firmware controller: {exc.reason}", index
-            ) from None
+            raise ParamError(exc.name, exc.reason, index) from None
         except ValueError as exc:
             raise ParamError("experiment", f"cannot start: {exc}") from None
 

@@ -115,7 +115,7 @@ def _choice(values, key: str, names: tuple[str, ...], supported: dict[str, int])
         raise UnsupportedParameter(
             key,
             f"{name!r} is not in the firmware core (it has {', '.join(supported)}); "
-            "use the JAX controller for it",
+            "run it with the JAX controller (fpic rig emulate --controller jax)",
         )
     return supported[name]
 

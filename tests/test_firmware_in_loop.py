@@ -1,0 +1,256 @@
+"""Firmware in the loop: the emulated rig with the C++ firmware core as its controller.
+
+The firmware experiment (hardware.rig_model.FirmwareExperiment: C++ controller through ctypes,
+plain-float motor plant) must give the JAX experiment's telemetry: the same encoder readings
+(so the same e and q, exactly) and the same PWM to 1e-9 of its largest value, in double. Then
+the real client on the pty: export → run with ``--controller firmware``; unsupported parameters
+refused with an ERROR naming them; bad ``--controller`` values refused by argparse; a clear
+error without g++. The tests that run the core skip when there is no host g++.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import fpic_jax as fj
+from fpic_jax import cli as core_cli
+from hardware.cli import read_csv
+from hardware.client import RigClient, RigRefused
+from hardware.emulator import RigEmulator
+from hardware.firmware import bindings
+from hardware.messages import ErrorCode, Flag
+from hardware.params_table import CONTROLLERS, DEFORMATIONS, SCHEMA, ParamTable
+from hardware.rig_model import (
+    Experiment,
+    FirmwareExperiment,
+    MotorPlant,
+    RigActuator,
+    RigLimits,
+    rig_output_stage,
+)
+from tuning.gains_schema import make_gains_record, save_gains
+
+needs_gxx = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
+TIMEOUT = 2.0
+#: PWM (and q̈^Des, q̈^Def) agreement, relative to the run's largest |value| (measured ~1e-14).
+PWM_RTOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """Build the core into a fresh directory (not the user's cache) for this module."""
+    with pytest.MonkeyPatch.context() as mp:
+        path = tmp_path_factory.mktemp("firmware_cache")
+        mp.setenv(bindings.CACHE_ENV, str(path))
+        yield path
+
+
+def values(**changes) -> dict[str, float]:
+    v = ParamTable(SCHEMA).as_dict()
+    for k, x in changes.items():
+        if k == "controller":
+            x = float(CONTROLLERS.index(x))
+        elif k == "deformation":
+            x = float(DEFORMATIONS.index(x))
+        v[k] = float(x)
+    return v
+
+
+def run_all(exp) -> np.ndarray:
+    rows = []
+    while not exp.done:
+        rows += exp.advance()
+    exp.close()
+    return np.array([s[:-1] for s in rows]), np.array([s.flags for s in rows])
+
+
+def test_plant_mirror_matches_fpic_jax():
+    rng = np.random.default_rng(0)
+    for load, dt in (("1", 0.004), ("2", 0.0015)):
+        P = fj.motor_params(load)
+        substeps = max(1, round(dt / 5e-4))
+        mirror = MotorPlant(P, dt, substeps)
+        step = jax.jit(lambda s, u: fj.integrate(fj.dc_motor, P, s, u, dt, substeps))  # noqa: B023
+        for _ in range(20):
+            q, qd, u = rng.normal(0, 5), rng.normal(0, 5), rng.normal(0, 200)
+            state = fj.PlantState(jnp.array([q]), jnp.array([qd]), jnp.zeros(1))
+            ref = step(state, jnp.array([u]))
+            got = mirror.integrate(q, qd, u)
+            for g, r in zip(got, (ref.q, ref.qd, ref.qdd), strict=True):
+                assert abs(g - float(r[0])) <= 1e-13 * max(1.0, abs(float(r[0]))), (g, r)
+
+
+def test_output_stage_matches_rig_actuator():
+    limits = RigLimits(100.0, 3.0, 12.0)
+    act = RigActuator()
+    for q in (-13.0, 0.0, 13.0):
+        for qd in (-4.0, 0.5, 4.0):
+            for u in (-300.0, -50.0, 0.0, 50.0, 300.0, float("nan"), float("inf")):
+                want = float(act.force(limits, jnp.array(q), jnp.array(qd), jnp.array(u)))
+                assert rig_output_stage(limits, q, qd, u) == want, (q, qd, u)
+
+
+@needs_gxx
+@pytest.mark.parametrize(
+    "changes, experiment, T, load",
+    [
+        ({}, "trajectory", 2.0, "1"),  # the rig's defaults: WSPD + rotation, 4 ms
+        (
+            dict(controller="pid", deformation="none", dt=0.0015, Lambda=15.0),
+            "setpoints",
+            1.0,
+            "2",
+        ),
+        # absurd gains: the PWM and velocity limits act (the rig's output stage)
+        (dict(Lambda=1e6, lam=1e6, R=1e100, pwm_limit=100.0, vel_limit=3.0), "trajectory", 1, "1"),
+    ],
+)
+def test_firmware_experiment_equals_jax(cache, changes, experiment, T, load):
+    v = values(**changes)
+    ref, ref_flags = run_all(Experiment(v, experiment, T, load))
+    got, flags = run_all(FirmwareExperiment(v, experiment, T, load))
+    assert got.shape == ref.shape == (round(T / v["dt"]), 11)
+    names = ("step", "t", "q_nom", "q", "e", "pwm", "qdd_des", "qdd_def", "qd", "qdd", "angle")
+    col = {k: j for j, k in enumerate(names)}
+    for k in ("step", "t", "q_nom", "q", "e"):  # the same encoder counts, step by step
+        np.testing.assert_array_equal(got[:, col[k]], ref[:, col[k]], err_msg=k)
+    for k in ("pwm", "qdd_des", "qdd_def", "qd", "qdd", "angle"):
+        scale = np.max(np.abs(ref[:, col[k]]))
+        err = np.max(np.abs(got[:, col[k]] - ref[:, col[k]]))
+        assert err <= PWM_RTOL * max(scale, 1e-300), (k, err, scale)
+    np.testing.assert_array_equal(flags, ref_flags)
+    if "pwm_limit" in changes:
+        assert np.max(np.abs(got[:, col["pwm"]])) == 100.0
+        assert any(f & Flag.PWM_LIMITED for f in flags)
+
+
+@needs_gxx
+def test_controller_reset_and_pool(cache):
+    v = values()
+    res = float(fj.SensingParams().resolution)
+    counts = [4000, 4001, 4003, 4002]
+
+    def run(ctl):
+        return [ctl.step(c, 4 * np.pi, 0.0, -0.8 * np.pi**2).pwm for c in counts]
+
+    with bindings.FirmwareController(v, res) as ctl:
+        first = run(ctl)
+        ctl.reset()
+        assert run(ctl) == first  # reset restarts the histories
+    for _ in range(12):  # more than the core's pool of 8: each slot is given back
+        bindings.FirmwareController(v, res).close()
+
+
+@needs_gxx
+def test_unsupported_parameters_named(cache):
+    for changes, name, choice in (
+        (dict(controller="ws"), "controller", "ws"),
+        (dict(controller="foctc"), "controller", "foctc"),
+        (dict(deformation="linear"), "deformation", "linear"),
+    ):
+        with pytest.raises(bindings.UnsupportedParameter, match=f"{name} '{choice}' is not in"):
+            FirmwareExperiment(values(**changes), "trajectory", 1.0, "none")
+
+
+def _gains(path, **changes):
+    params = fj.MOTOR_CONTROL._replace(**changes)
+    record = make_gains_record(
+        controller="wspd",
+        deformation="rotation",
+        plant="dc-motor",
+        dt=0.004,
+        params=params,
+        tuned=sorted(changes),
+        scenario={"experiments": ["trajectory"], "T": {"trajectory": 45.0}, "window": [10, 45]},
+        objective={
+            "name": "mu_e",
+            "terms": ["mu_e"],
+            "weights": {"mu_e": 1.0},
+            "aggregation": "mean",
+        },
+        metrics_before={"trajectory": {"mu_e": None}},
+        metrics_after={"trajectory": {"mu_e": None}},
+        method="manual",
+        loads=["none"],
+        git_commit_sha=None,
+    )
+    save_gains(str(path), record)
+    return str(path)
+
+
+@pytest.fixture
+def firmware_rig(cache, tmp_path):
+    emu = RigEmulator(str(tmp_path / "eeprom.bin"), controller="firmware")
+    emu.start()
+    yield emu
+    emu.close()
+    assert emu.error is None, emu.error
+
+
+@needs_gxx
+def test_export_run_round_trip_on_the_pty(firmware_rig, tmp_path, capsys):
+    emu = firmware_rig
+    gains = _gains(tmp_path / "gains.json", Lambda=30.0, lam=80.0, H=200.0)
+    assert core_cli.main(["rig", "export", gains, "--port", emu.path]) == 0
+    assert "read back and verified, saved" in capsys.readouterr().out
+    csv = tmp_path / "run.csv"
+    argv = ["--experiment", "trajectory", "--duration", "1", "--csv", str(csv), "--no-progress"]
+    assert core_cli.main(["rig", "run", "--port", emu.path, *argv]) == 0
+    assert "experiment ended: OK" in capsys.readouterr().out
+    d = read_csv(str(csv))
+    assert len(d["t"]) == 250 and d["step"][-1] == 249
+    # the C++ controller's telemetry is the JAX core's rollout (float32 on the wire)
+    loop, params = fj.motor_scenario(
+        "wspd", "rotation", T=1.0, h_max=350, Lambda=30.0, lam=80.0, H=200.0
+    )
+    ref = fj.simulate(loop, params).trajectory
+    np.testing.assert_allclose(d["e"], np.asarray(ref.e_meas)[:, 0], atol=2e-6)
+    np.testing.assert_allclose(d["pwm"], np.asarray(ref.Q)[:, 0], rtol=1e-5, atol=1e-3)
+    assert emu.ended == [int(Flag.END)]
+
+
+@needs_gxx
+def test_unsupported_parameter_is_an_error_reply(firmware_rig):
+    emu = firmware_rig
+    with RigClient(emu.path, timeout=TIMEOUT) as c:
+        c.set("deformation", float(DEFORMATIONS.index("linear")))
+        c.commit()
+        with pytest.raises(RigRefused, match="deformation 'linear' is not in the firmware") as exc:
+            c.start("trajectory", 1.0, 10)
+        assert exc.value.code == ErrorCode.BAD_PARAM and exc.value.param == "deformation"
+        c.set("deformation", float(DEFORMATIONS.index("none")))  # the rig still serves
+        c.commit()
+        c.start("setpoints", 0.2, 10)
+        samples = list(c.telemetry())
+    assert samples[-1].flags == Flag.END and emu.experiment is None
+
+
+def test_bad_controller_rejected_by_argparse(capsys):
+    assert core_cli.main(["rig", "emulate", "--controller", "verilog"]) == 2
+    err = capsys.readouterr().err
+    assert "invalid choice: 'verilog'" in err and "firmware" in err
+    assert core_cli.main(["demo", "--controller", "cuda"]) == 2
+    with pytest.raises(ValueError, match="controller must be one of jax, firmware"):
+        RigEmulator(os.devnull, controller="verilog")
+    assert core_cli.main(["rig", "emulate", "--help"]) == 0
+    assert "firmware" in capsys.readouterr().out
+
+
+def test_no_compiler_is_a_clear_error(monkeypatch, tmp_path, capsys):
+    from hardware.firmware import build
+
+    monkeypatch.setattr(build, "compiler", lambda: None)
+    with pytest.raises(
+        RuntimeError, match="no g\\+\\+ .*apt-get install g\\+\\+.*--controller jax"
+    ):
+        bindings.load_library(tmp_path)
+    storage = str(tmp_path / "eeprom.bin")
+    argv = ["rig", "emulate", "--controller", "firmware", "--storage", storage]
+    assert core_cli.main(argv) == 1
+    assert "no g++" in capsys.readouterr().err
