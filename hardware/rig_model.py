@@ -5,6 +5,11 @@ each control step is :func:`fpic_jax.step` (jitted, ``CHUNK`` steps per call). T
 part is :class:`RigActuator`, the board's output stage in place of the scenario's identity
 model: it clamps the PWM to ``pwm_limit`` and refuses drive that would push the shaft further
 past ``vel_limit`` or ``pos_limit``, whatever the gains.
+
+:class:`FirmwareExperiment` is the same experiment with the C++ firmware core as the controller
+(firmware in the loop): the plant is :class:`MotorPlant`, a plain-float mirror of the core's
+motor and integrator, and the output stage :func:`rig_output_stage`, RigActuator's mirror; both
+are checked against fpic_jax, and the telemetry against :class:`Experiment`'s, in the tests.
 """
 
 from __future__ import annotations

@@ -13,6 +13,7 @@ from __future__ import annotations
 import ctypes
 import math
 import os
+import threading
 import weakref
 from pathlib import Path
 
@@ -69,6 +70,13 @@ def cache_dir() -> Path:
 
 
 _LIBS: dict[str, ctypes.CDLL] = {}
+#: ctypes releases the GIL: the core's pool (fpic_create/destroy) is guarded here.
+_POOL_LOCK = threading.Lock()
+
+
+def _destroy(lib, handle: int) -> None:
+    with _POOL_LOCK:
+        lib.fpic_destroy(handle)
 
 
 def load_library(out_dir=None) -> ctypes.CDLL:
@@ -155,13 +163,14 @@ class FirmwareController:
     def __init__(self, values: dict[str, float], resolution: float, lib=None):
         self.params = params_from_values(values, resolution)
         self.lib = load_library() if lib is None else lib
-        self.handle = self.lib.fpic_create(ctypes.byref(self.params))
+        with _POOL_LOCK:
+            self.handle = self.lib.fpic_create(ctypes.byref(self.params))
         if self.handle < 0:
             why = _CREATE_ERRORS.get(self.handle, f"code {self.handle}")
             raise UnsupportedParameter("parameters", f"refused by the firmware core: {why}")
         self.out = Output()
         self._first = 1
-        self._free = weakref.finalize(self, self.lib.fpic_destroy, self.handle)
+        self._free = weakref.finalize(self, _destroy, self.lib, self.handle)
 
     def reset(self) -> None:
         """Restart the histories: the next :meth:`step` is step 0."""
