@@ -27,12 +27,13 @@ import fpic_jax as fj
 import tuning
 from tuning._plots import plot_loss_curves
 
-PAPER = {"Lambda": 25.0, "lam": 95.0, "p": 1.0, "lambda_a": 1.0}
-NAMES = ("Lambda", "lam", "p", "lambda_a")
+#: The paper's hand tuning (Table III/IV) and the rig model's default IIR cut-off f_c [Hz].
+PAPER = {"Lambda": 25.0, "lam": 95.0, "p": 1.0, "lambda_a": 1.0, "f_c": 15.0}
+GAINS = ("Lambda", "lam", "p", "lambda_a")
 
 
-def _objective(T_train, with_setpoints, limit, args_w=1.0, normalize=True):
-    space = tuning.param_space(NAMES)
+def _objective(names, T_train, with_setpoints, limit, args_w=1.0, normalize=True):
+    space = tuning.param_space(names)
     opts = tuning.TermOptions(overshoot_limit=limit, overshoot_temp=5e-5)
     tasks = [tuning.Task(tuning.motor_scenarios(T=T_train, window=(10.0, T_train)),
                          {"mu_e": 1.0, "e_max": 1.0}, "smooth_max", options=opts)]
@@ -45,14 +46,15 @@ def _objective(T_train, with_setpoints, limit, args_w=1.0, normalize=True):
 
 def _evaluate(values: dict, limit: float) -> dict:
     """Full 45 s trajectory (window 10-45 s) and set-points, per load, exact metrics."""
-    space = tuning.param_space(NAMES)
+    names = tuple(values)
+    space = tuning.param_space(names)
     opts = tuning.TermOptions(overshoot_limit=limit)
     tr = tuning.motor_scenarios(T=45.0)
     sp = tuning.motor_scenarios(experiment="setpoints")
     obj = tuning.make_objective(space, [tuning.Task(tr, {"mu_e": 1.0}, options=opts),
                                         tuning.Task(sp, {"overshoot": 1.0}, options=opts)],
                                 normalize=False)
-    _, ev = jax.jit(obj.evaluate_values)(np.array([values[n] for n in NAMES]))
+    _, ev = jax.jit(obj.evaluate_values)(np.array([values[n] for n in names]))
     out = {}
     for task, m, st in zip(obj.tasks, ev.metrics, ev.status, strict=True):
         for b, lab in enumerate(task.scenarios.labels):
@@ -64,10 +66,12 @@ def _evaluate(values: dict, limit: float) -> dict:
 
 def headline(args):
     t0 = time.perf_counter()
-    obj = _objective(args.T_train, True, args.limit, args.os_weight)
-    res = tuning.tune(obj, method="adam", steps=args.steps, learning_rate=args.lr,
+    names = tuple(args.params.split(","))
+    paper = {n: PAPER[n] for n in names}
+    obj = _objective(names, args.T_train, True, args.limit, args.os_weight)
+    res = tuning.tune(obj, method=args.method, steps=args.steps, learning_rate=args.lr,
                       progress=not args.no_progress)
-    before = _evaluate(PAPER, args.limit)
+    before = _evaluate(paper, args.limit)
     after = _evaluate(res.values, args.limit)
     rows = {}
     for k in before:
@@ -80,15 +84,15 @@ def headline(args):
     print(f"tuned: {res.values}  loss {res.initial_loss:.4g} -> {res.loss:.4g}; "
           f"{res.n_rejected} rejected; {time.perf_counter() - t0:.0f} s in all")
     print(fj.format_table(rows))
-    report = {"tuned": res.values, "paper": PAPER, "before": before, "after": after,
+    report = {"tuned": res.values, "paper": paper, "before": before, "after": after,
               "loss": [res.initial_loss, res.loss], "history": res.history,
               "settings": vars(args), "wall_s": time.perf_counter() - t0}
     _save(args.out, report)
-    plot_loss_curves(os.path.splitext(args.out)[0] + "_loss.png", {"adam": res.history})
+    plot_loss_curves(os.path.splitext(args.out)[0] + "_loss.png", {args.method: res.history})
 
 
 def compare(args):
-    obj = _objective(args.T_train, False, args.limit)
+    obj = _objective(tuple(args.params.split(",")), args.T_train, False, args.limit)
     runs = {}
     for method in ("adam", "cmaes", "random"):
         r = tuning.tune(obj, method=method, steps=None, time_budget=args.budget,
@@ -122,6 +126,7 @@ def main(argv=None):
     h = sub.add_parser("headline")
     h.add_argument("--steps", type=int, default=60)
     h.add_argument("--out", default="bench/out/headline.json")
+    h.add_argument("--method", default="adam", choices=tuning.METHODS)
     c = sub.add_parser("compare")
     c.add_argument("--budget", type=float, default=90.0, help="wall seconds per method")
     c.add_argument("--popsize", type=int, default=8)
@@ -132,6 +137,8 @@ def main(argv=None):
         q.add_argument("--limit", type=float, default=0.5, help="overshoot limit [%%]")
         q.add_argument("--os-weight", type=float, default=0.01,
                        help="weight of the overshoot penalty (overshoot - limit)^2")
+        q.add_argument("--params", default=",".join(GAINS),
+                       help="tuned names (default: the gains; add f_c for the IIR cut-off)")
         q.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     import fpic_jax.cli  # noqa: F401  (to_json)

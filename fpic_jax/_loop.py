@@ -37,6 +37,11 @@ class ClosedLoop:
         h_max: static history buffer length (≥ every H used).
         max_error: |e| [rad] above which the run is declared diverged.
         checkpoint: steps per rematerialised chunk for reverse mode (0 = plain scan).
+        truncate: gradient truncation window [steps]: every ``truncate`` steps the derivative
+            of the carried state is cut (``stop_gradient``), so a gradient sees each window's
+            own sensitivity and not the chaotic growth over the whole horizon (truncated
+            backpropagation through time; biased, lower variance). Values are unchanged.
+            0 = the exact gradient.
         dtype: "float64" (default) or "float32".
     """
 
@@ -52,6 +57,7 @@ class ClosedLoop:
     h_max: int = 200
     max_error: float = 100.0
     checkpoint: int = 0
+    truncate: int = 0
     dtype: str = "float64"
 
     @property
@@ -246,6 +252,18 @@ def _scan(f, carry, xs, length: int, chunk: int):
     return carry, ys
 
 
+def _cut_gradient(carry, i, window: int):
+    """``carry`` with its derivative cut at steps i = window, 2·window, ... (values unchanged)."""
+    cut = (i % window == 0) & (i > 0)
+
+    def one(a):
+        if not jnp.issubdtype(jnp.result_type(a), jnp.inexact):
+            return a
+        return jnp.where(cut, jax.lax.stop_gradient(a), a)
+
+    return jax.tree_util.tree_map(one, carry)
+
+
 def rollout(loop: ClosedLoop, params: LoopParams, key=None) -> Rollout:
     """Simulate ``loop`` with ``params`` (pure; ``key`` is a PRNG key, used by noisy sensing).
 
@@ -256,6 +274,9 @@ def rollout(loop: ClosedLoop, params: LoopParams, key=None) -> Rollout:
     aux = loop.block.prepare(params.control, loop.dt, loop.h_max)
     xs = step_inputs(loop, params, key)
     carry = initial_state(loop, params)
-    f = lambda c, x: step(loop, params, aux, c, x)
+    if loop.truncate > 0:
+        f = lambda c, x: step(loop, params, aux, _cut_gradient(c, x.i, loop.truncate), x)
+    else:
+        f = lambda c, x: step(loop, params, aux, c, x)
     carry, records = _scan(f, carry, xs, loop.n_steps, loop.checkpoint)
     return Rollout(unpack_records(records, xs, loop.n), carry.status, carry.status_step)

@@ -126,6 +126,7 @@ def validate_loop(loop) -> None:
     _check_int("substeps", loop.substeps, 1)
     _check_int("h_max", loop.h_max, 1)
     _check_int("checkpoint", loop.checkpoint, 0)
+    _check_int("truncate", loop.truncate, 0)
     if loop.dtype not in ("float64", "float32"):
         raise ValueError(f"dtype must be 'float64' or 'float32'; got {loop.dtype!r}")
     if not (loop.max_error > 0):

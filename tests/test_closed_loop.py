@@ -273,3 +273,31 @@ def test_streaming_in_chunks_equals_one_rollout():
     streamed = fj.unpack_records(records, fj.step_inputs(loop, params), loop.n)
     for k in ("e", "Q", "qdd_def", "qd_meas", "qdd_meas"):
         np.testing.assert_allclose(getattr(streamed, k), getattr(full, k), rtol=1e-12, err_msg=k)
+
+
+def test_gradient_truncation_cuts_only_the_carried_derivative():
+    loop, params = fj.puma_scenario("wspd", "rotation", T=0.12)
+    K = 10
+    cut = loop.replace(truncate=K)
+
+    def loss(lp, L, rows):
+        p = fj.with_overrides(params, Lambda=L)
+        return jnp.sum(fj.rollout(lp, p).trajectory.e[rows] ** 2)
+
+    early, late = slice(0, K), slice(2 * K, None)
+    # values are unchanged
+    np.testing.assert_array_equal(
+        fj.rollout(cut, params).trajectory.e, fj.rollout(loop, params).trajectory.e
+    )
+    # rows before the first cut see the exact derivative; forward and reverse mode agree
+    g_exact = jax.grad(loss, argnums=1)(loop, 12.0, early)
+    g_cut = jax.grad(loss, argnums=1)(cut, 12.0, early)
+    np.testing.assert_allclose(g_cut, g_exact, rtol=1e-12)
+    g_late_rev = jax.grad(loss, argnums=1)(cut, 12.0, late)
+    g_late_fwd = jax.jacfwd(loss, argnums=1)(cut, 12.0, late)
+    np.testing.assert_allclose(g_late_fwd, g_late_rev, rtol=1e-9)
+    # later rows lose the sensitivity carried across the cuts
+    g_late_exact = jax.grad(loss, argnums=1)(loop, 12.0, late)
+    assert np.isfinite(g_late_rev) and not np.isclose(g_late_rev, g_late_exact, rtol=1e-3)
+    with pytest.raises(ValueError, match="truncate"):
+        fj.simulate(loop.replace(truncate=-1), params)
