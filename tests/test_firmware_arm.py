@@ -12,7 +12,7 @@ import subprocess
 
 import pytest
 
-from hardware.firmware.build import ARM_CXX, CORE, build_arm_object
+from hardware.firmware.build import ARM_CXX, CORE, build_arm_object, translation_units
 
 EM_ARM = 40
 # Undefined symbols an object may have: soft-float helpers, libm, memcpy/memset.
@@ -24,15 +24,17 @@ FORBIDDEN = re.compile(r"malloc|calloc|realloc|free|_Zn[wa]\w*|_Zd[la]\w*|__cxa_
 
 
 @pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
-def test_the_translation_unit_includes_every_core_header():
-    deps = subprocess.run(
-        ["g++", "-std=c++17", "-MM", str(CORE / "capi.cpp")],
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
+def test_the_translation_units_include_every_core_header():
+    """Every core header is compiled by some translation unit of the builds (the C ABI, the
+    timing image, the fast variant's ABI), so none escapes the warning-free build."""
+    included = set()
+    for unit in translation_units():
+        deps = subprocess.run(
+            ["g++", "-std=c++17", "-MM", str(unit)], capture_output=True, text=True, check=True
+        ).stdout
+        included |= {p.rsplit("/", 1)[-1] for p in deps.split()}
     headers = {p.name for p in CORE.glob("*.hpp")}
-    assert headers and headers <= {p.rsplit("/", 1)[-1] for p in deps.split()}
+    assert headers and not headers - included, sorted(headers - included)
 
 
 @pytest.mark.skipif(shutil.which(ARM_CXX) is None, reason=f"no {ARM_CXX} on PATH")

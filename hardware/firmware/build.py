@@ -6,6 +6,13 @@ the same translation unit (which includes every core header) with ``arm-none-eab
 DUE's Cortex-M3 (``-mcpu=cortex-m3 -mthumb``, no exceptions, no RTTI) into an object file, to
 prove the core builds for the chip. File names carry a hash of the sources, the flags and the
 scalar type, so an unchanged core is not rebuilt.
+
+The timing run (``timing/``): ``build_timing_image(out_dir, opt)`` links a bare-metal Cortex-M3
+image for qemu's ``mps2-an385`` (``timing/main.cpp``: every controller variant over a fixed
+scenario, printing outputs and timer ticks), ``build_timing_host(out_dir)`` the same program for
+the host (its outputs are the reference the image is compared with), and
+``build_variant_library(out_dir, scalar)`` the fast variant's C ABI (``timing/variant_capi.cpp``,
+``FixedSumController``) for the ctypes check against fpic_jax.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import sys
 from pathlib import Path
 
 CORE = Path(__file__).resolve().parent / "core"
+TIMING = Path(__file__).resolve().parent / "timing"
 FLAGS = ("-std=c++17", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC")
 ARM_CXX = "arm-none-eabi-g++"
 ARM_FLAGS = (
@@ -34,6 +42,12 @@ ARM_FLAGS = (
 )
 
 
+def translation_units() -> list[Path]:
+    """The C++ translation units the builds compile: the core's C ABI (and any other ``.cpp``
+    in ``core/``), the timing image's program and the fast variant's C ABI."""
+    return sorted(CORE.glob("*.cpp")) + [TIMING / "main.cpp", TIMING / "variant_capi.cpp"]
+
+
 def compiler() -> str | None:
     """The host C++ compiler (``$CXX`` or ``g++``), or ``None`` when there is none."""
     return shutil.which(os.environ.get("CXX", "g++"))
@@ -44,10 +58,15 @@ def arm_compiler() -> str | None:
     return shutil.which(ARM_CXX)
 
 
-def source_hash(scalar: str = "double", flags: tuple[str, ...] = FLAGS) -> str:
-    """Hash of every core source, the flags and the scalar type (16 hex digits)."""
+def source_hash(
+    scalar: str = "double", flags: tuple[str, ...] = FLAGS, dirs: tuple[Path, ...] = (CORE,)
+) -> str:
+    """Hash of every source in ``dirs`` (the core by default), the flags and the scalar type
+    (16 hex digits)."""
     h = hashlib.sha256()
-    for path in sorted(CORE.glob("*.[ch]pp")):
+    for path in sorted(p for d in dirs for p in d.glob("*.[ch]pp")) + sorted(
+        p for d in dirs for p in d.glob("*.ld")
+    ):
         h.update(path.name.encode())
         h.update(path.read_bytes())
     h.update(" ".join(flags).encode())
@@ -85,12 +104,77 @@ def build_arm_object(out_dir, scalar: str = "float") -> Path:
     return _compile(cxx, ARM_FLAGS, scalar, Path(out_dir) / name)
 
 
-def _compile(cxx: str, flags: tuple[str, ...], scalar: str, target: Path) -> Path:
+#: Link flags of the bare-metal timing image: newlib-nano's libc/libm with the nosys stubs,
+#: libgcc's soft float, our own start-up (timing/startup.cpp) and linker script.
+IMAGE_FLAGS = (
+    "-ffunction-sections",
+    "-fdata-sections",
+    "-nostartfiles",
+    "--specs=nano.specs",
+    "--specs=nosys.specs",
+    "-Wl,--gc-sections",
+    f"-Wl,-T,{TIMING / 'mps2_an385.ld'}",
+)
+IMAGE_OPTS = ("-O2", "-Os")  # -Os: what the Arduino SAM core builds with
+
+
+def build_timing_image(out_dir, opt: str = "-O2") -> Path:
+    """Link the Cortex-M3 timing image (``timing/``: start-up, ``main.cpp``) for qemu's
+    ``mps2-an385`` into ``out_dir`` (cached by source hash); returns the ELF's path.
+
+    ``opt`` is one of ``IMAGE_OPTS``. Raises ``RuntimeError`` when ``arm-none-eabi-g++`` is
+    missing or the build fails (newlib: Debian's ``libnewlib-arm-none-eabi``).
+    """
+    if opt not in IMAGE_OPTS:
+        raise ValueError(f"opt must be one of {IMAGE_OPTS}; got {opt!r}")
+    cxx = arm_compiler()
+    if cxx is None:
+        raise RuntimeError(f"no {ARM_CXX} on PATH (Debian: apt-get install gcc-arm-none-eabi)")
+    flags = tuple(f for f in ARM_FLAGS if f not in ("-c", "-O2")) + (opt, *IMAGE_FLAGS)
+    digest = source_hash("timing", flags, (CORE, TIMING))
+    name = f"fpic_timing_mps2-an385_{opt.lstrip('-')}_{digest}.elf"
+    sources = (TIMING / "startup.cpp", TIMING / "main.cpp")
+    return _compile(cxx, flags, "float", Path(out_dir) / name, sources, ("-lm",))
+
+
+def build_timing_host(out_dir) -> Path:
+    """Compile ``timing/main.cpp`` as a host program (stdio, no ticks) into ``out_dir``; its
+    printed outputs are what the qemu run of the image is compared with."""
+    cxx = compiler()
+    if cxx is None:
+        raise RuntimeError("no host C++ compiler (g++) on PATH")
+    flags = tuple(f for f in FLAGS if f not in ("-shared", "-fPIC"))
+    name = f"fpic_timing_host_{source_hash('timing', flags, (CORE, TIMING))}"
+    sources = (TIMING / "main.cpp", TIMING / "host.cpp")
+    return _compile(cxx, flags, "double", Path(out_dir) / name, sources)
+
+
+def build_variant_library(out_dir, scalar: str = "double") -> Path:
+    """Compile the fast variant's C ABI (``timing/variant_capi.cpp``: ``FixedSumController``,
+    functions ``fpicx_*``) with the host flags into ``out_dir``; returns the library's path."""
+    if scalar not in ("double", "float"):
+        raise ValueError(f"scalar must be 'double' or 'float'; got {scalar!r}")
+    cxx = compiler()
+    if cxx is None:
+        raise RuntimeError("no host C++ compiler (g++) on PATH")
+    suffix = ".dylib" if sys.platform == "darwin" else ".so"
+    name = f"libfpic_fixedsum_{scalar}_{source_hash(scalar, FLAGS, (CORE, TIMING))}{suffix}"
+    return _compile(cxx, FLAGS, scalar, Path(out_dir) / name, (TIMING / "variant_capi.cpp",))
+
+
+def _compile(
+    cxx: str,
+    flags: tuple[str, ...],
+    scalar: str,
+    target: Path,
+    sources: tuple[Path, ...] = (CORE / "capi.cpp",),
+    libs: tuple[str, ...] = (),
+) -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     if target.exists():
         return target
     tmp = target.with_name(target.name + f".{os.getpid()}.tmp")
-    cmd = [cxx, *flags, f"-DFPIC_SCALAR={scalar}", "-o", str(tmp), str(CORE / "capi.cpp")]
+    cmd = [cxx, *flags, f"-DFPIC_SCALAR={scalar}", "-o", str(tmp), *map(str, sources), *libs]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         tmp.unlink(missing_ok=True)

@@ -129,7 +129,8 @@ fpic::FixedSumController<double> g_xd;
 
 int main() {
     timing::timer_start();
-    const int configs[][2] = {{fpic::kBlockWSPD, 350}, {fpic::kBlockWSPD, 40}, {fpic::kBlockPID, 350}};
+    const int configs[][2] = {
+        {fpic::kBlockWSPD, 350}, {fpic::kBlockWSPD, 40}, {fpic::kBlockPID, 350}};
     for (const auto& c : configs) {
         run<fpic::Controller<float>, float>(g_f, "reference", "float", c[0], c[1]);
         run<fpic::Controller<double>, double>(g_d, "reference", "double", c[0], c[1]);
