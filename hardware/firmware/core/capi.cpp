@@ -4,12 +4,19 @@
 #include <cstddef>
 #include <cstdint>
 
+#include "app.hpp"
 #include "cobs.hpp"
 #include "controller.hpp"
 #include "crc.hpp"
+#include "digest.hpp"
 #include "frames.hpp"
 #include "hal.hpp"
+#include "limits.hpp"
+#include "messages.hpp"
+#include "params_table.hpp"
 #include "rotation.hpp"
+#include "storage.hpp"
+#include "text.hpp"
 #include "weights.hpp"
 
 #ifndef FPIC_SCALAR
@@ -267,5 +274,246 @@ int fpic_reader_errors(int h, unsigned counts[4]) {
         counts[k] = g_readers[h].errors(static_cast<fpic::FrameStatus>(k + 1));
     return int(g_readers[h].buffered());
 }
+
+// ---- application layer (params_table.hpp, storage.hpp, app.hpp) ----
+
+static int copy_text(const fpic::Text& t, char* out, size_t cap) {
+    if (out == nullptr || cap == 0) return int(t.n);
+    size_t i = 0;
+    for (; i < t.n && i + 1 < cap; ++i) out[i] = t.s[i];
+    out[i] = 0;
+    return int(t.n);
+}
+
+// f"{v:g}" into out (NUL-terminated); returns its length.
+int fpic_format_g(double v, char* out, size_t cap) {
+    fpic::Text t;
+    t.add_g(v);
+    return copy_text(t, out, cap);
+}
+
+int fpic_param_count(void) { return int(fpic::kParamCount); }
+
+// The schema's wire bytes (HELLO) into out; returns their number (-1: cap too small).
+int fpic_schema(unsigned char* out, size_t cap) {
+    fpic::BufferSink s{out, cap};
+    fpic::encode_schema(s);
+    return s.n <= cap ? int(s.n) : -1;
+}
+
+void fpic_schema_hash(unsigned char out[8]) { fpic::schema_hash(out); }
+
+void fpic_values_hash(const double* values, unsigned char out[8]) {
+    unsigned char h[8];
+    fpic::schema_hash(h);
+    fpic::values_hash(h, values, fpic::kParamCount, out);
+}
+
+// ParamTable.stage on a fresh table: 0 when accepted, else the ERROR code, *index and the
+// message (str(ParamError)) in msg.
+int fpic_param_stage(int index, double value, int* err_index, char* msg, size_t cap) {
+    fpic::ParamTable t;
+    fpic::Error e;
+    if (t.stage(index, value, e)) return 0;
+    if (err_index) *err_index = e.index;
+    copy_text(e.msg, msg, cap);
+    return e.code;
+}
+
+// check_all on kParamCount values: 0, or the code, *index and message.
+int fpic_param_check_all(const double* values, int* err_index, char* msg, size_t cap) {
+    fpic::Error e;
+    if (fpic::check_all(values, e)) return 0;
+    if (err_index) *err_index = e.index;
+    copy_text(e.msg, msg, cap);
+    return e.code;
+}
+
+int fpic_slot_size(void) { return int(fpic::kSlotSize); }
+
+// The firmware on a host "board": serial and flash in RAM, the clock and encoder set by the
+// caller. A static pool (no heap).
+struct HostBoard {
+    static constexpr size_t kRx = 4096, kTx = 16384, kFlash = 1024;
+    std::int32_t count = 0;
+    float pwm = 0.0f;
+    std::uint32_t now_us = 0;
+    unsigned char rx[kRx];
+    size_t rx_head = 0, rx_len = 0;
+    unsigned char tx[kTx];
+    size_t tx_len = 0;
+    size_t tx_room = kTx;  // serial_write takes at most this many bytes per call (tests)
+    unsigned char flash[kFlash];
+    size_t flash_n = 2 * fpic::kSlotSize;
+    long write_limit = -1;  // the next flash write stops after that many bytes and fails
+    bool read_fails = false;
+
+    std::int32_t encoder_count() { return count; }
+    void pwm_write(float duty) { pwm = duty; }
+    std::uint32_t micros() { return now_us; }
+    size_t serial_read(std::uint8_t* buf, size_t cap) {
+        size_t n = rx_len < cap ? rx_len : cap;
+        for (size_t i = 0; i < n; ++i) buf[i] = rx[rx_head + i];
+        rx_head += n;
+        rx_len -= n;
+        if (rx_len == 0) rx_head = 0;
+        return n;
+    }
+    size_t serial_write(const std::uint8_t* buf, size_t n) {
+        size_t k = kTx - tx_len;
+        if (k > tx_room) k = tx_room;
+        if (n < k) k = n;
+        for (size_t i = 0; i < k; ++i) tx[tx_len + i] = buf[i];
+        tx_len += k;
+        return k;
+    }
+    size_t flash_size() { return flash_n; }
+    bool flash_read(size_t off, std::uint8_t* buf, size_t n) {
+        if (read_fails || off + n > flash_n) return false;
+        for (size_t i = 0; i < n; ++i) buf[i] = flash[off + i];
+        return true;
+    }
+    bool flash_write(size_t off, const std::uint8_t* buf, size_t n) {
+        if (off + n > flash_n) return false;
+        size_t k = n;
+        const long limit = write_limit;
+        write_limit = -1;
+        if (limit >= 0 && size_t(limit) < n) k = size_t(limit);
+        for (size_t i = 0; i < k; ++i) flash[off + i] = buf[i];
+        return k == n;
+    }
+};
+
+static constexpr int kApps = 2;
+static HostBoard g_boards[kApps];
+static fpic::App<Scalar, HostBoard> g_apps[kApps] = {fpic::App<Scalar, HostBoard>(g_boards[0]),
+                                                     fpic::App<Scalar, HostBoard>(g_boards[1])};
+static bool g_app_used[kApps];
+
+static bool app_valid(int h) { return h >= 0 && h < kApps && g_app_used[h]; }
+
+// A firmware instance booted on `flash` (n bytes, the two slots; nullptr: blank 0xFF) at time
+// 0: returns a handle ≥ 0 (-1 when n is too large, -2 when the pool is full). The boot HELLO is
+// waiting in its output.
+int fpic_app_create(const unsigned char* flash, size_t n) {
+    if (n > HostBoard::kFlash) return -1;
+    for (int h = 0; h < kApps; ++h) {
+        if (g_app_used[h]) continue;
+        HostBoard& b = g_boards[h];
+        b.count = 0;
+        b.pwm = 0.0f;
+        b.now_us = 0;
+        b.rx_head = b.rx_len = b.tx_len = 0;
+        b.tx_room = HostBoard::kTx;
+        b.write_limit = -1;
+        b.read_fails = false;
+        b.flash_n = flash ? n : 2 * fpic::kSlotSize;
+        for (size_t i = 0; i < HostBoard::kFlash; ++i) b.flash[i] = flash && i < n ? flash[i] : 0xFF;
+        g_app_used[h] = true;
+        g_apps[h].begin();
+        g_apps[h].poll();
+        return h;
+    }
+    return -2;
+}
+
+int fpic_app_destroy(int h) {
+    if (!app_valid(h)) return -1;
+    g_app_used[h] = false;
+    return 0;
+}
+
+// Bytes from the host: received and handled (poll() until all are read). Returns 0, -1 on a
+// bad handle, -2 when they do not fit the receive buffer.
+int fpic_app_feed(int h, const unsigned char* data, size_t n) {
+    if (!app_valid(h)) return -1;
+    HostBoard& b = g_boards[h];
+    size_t done = 0;
+    while (done < n) {
+        size_t k = n - done;
+        if (k > HostBoard::kRx - b.rx_len) k = HostBoard::kRx - b.rx_len;
+        if (k == 0) return -2;
+        for (size_t i = 0; i < k; ++i) b.rx[b.rx_head + b.rx_len + i] = data[done + i];
+        b.rx_len += k;
+        done += k;
+        while (b.rx_len) g_apps[h].poll();
+    }
+    g_apps[h].poll();
+    return 0;
+}
+
+// One poll() with nothing received (the watchdog, the output).
+int fpic_app_poll(int h) {
+    if (!app_valid(h)) return -1;
+    g_apps[h].poll();
+    return 0;
+}
+
+// The bytes the firmware has sent (up to cap; the rest stays for the next call).
+int fpic_app_take(int h, unsigned char* out, size_t cap) {
+    if (!app_valid(h)) return -1;
+    g_apps[h].poll();
+    HostBoard& b = g_boards[h];
+    const size_t k = b.tx_len < cap ? b.tx_len : cap;
+    for (size_t i = 0; i < k; ++i) out[i] = b.tx[i];
+    for (size_t i = k; i < b.tx_len; ++i) b.tx[i - k] = b.tx[i];
+    b.tx_len -= k;
+    return int(k);
+}
+
+int fpic_app_set_time(int h, unsigned long now_us) {
+    if (!app_valid(h)) return -1;
+    g_boards[h].now_us = std::uint32_t(now_us);
+    return 0;
+}
+
+int fpic_app_set_encoder(int h, std::int32_t count) {
+    if (!app_valid(h)) return -1;
+    g_boards[h].count = count;
+    return 0;
+}
+
+// serial_write takes at most `room` bytes per call from now on (a slow link).
+int fpic_app_set_tx_room(int h, size_t room) {
+    if (!app_valid(h)) return -1;
+    g_boards[h].tx_room = room;
+    return 0;
+}
+
+// One control period with the encoder at `count`: *pwm the duty written. Returns 1 while an
+// experiment runs after the tick, 0 when none does, -1 on a bad handle.
+int fpic_app_tick(int h, std::int32_t count, double* pwm) {
+    if (!app_valid(h)) return -1;
+    g_boards[h].count = count;
+    g_apps[h].tick();
+    if (pwm) *pwm = g_boards[h].pwm;
+    return g_apps[h].running() ? 1 : 0;
+}
+
+int fpic_app_running(int h) { return app_valid(h) ? int(g_apps[h].running()) : -1; }
+
+// The flash image (n bytes at most) into out; returns its size.
+int fpic_app_flash(int h, unsigned char* out, size_t cap) {
+    if (!app_valid(h)) return -1;
+    const HostBoard& b = g_boards[h];
+    for (size_t i = 0; i < b.flash_n && i < cap; ++i) out[i] = b.flash[i];
+    return int(b.flash_n);
+}
+
+// The next flash write writes only `limit` bytes, then fails (a power cut mid-write).
+int fpic_app_flash_cut(int h, long limit) {
+    if (!app_valid(h)) return -1;
+    g_boards[h].write_limit = limit;
+    return 0;
+}
+
+// The applied values (kParamCount doubles) and the reader's drop counters.
+int fpic_app_applied(int h, double* out) {
+    if (!app_valid(h)) return -1;
+    for (size_t i = 0; i < fpic::kParamCount; ++i) out[i] = g_apps[h].table()[i];
+    return int(fpic::kParamCount);
+}
+
+unsigned fpic_app_tx_dropped(int h) { return app_valid(h) ? g_apps[h].tx_dropped() : 0; }
 
 }  // extern "C"

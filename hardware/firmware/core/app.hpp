@@ -1,0 +1,474 @@
+// The firmware's application: parameter table + request dispatcher + storage + experiments
+// (Controller<T>, limits, watchdog) behind the board interface of hal.hpp. It answers the
+// requests of hardware/PROTOCOL.md as hardware/emulator.py does, byte for byte: seq echo, the
+// last-reply memory (a repeat of the last (seq, type) gets the same reply bytes and has no second
+// effect; HELLO is always answered afresh and clears it), ERROR codes and messages, BUSY while
+// an experiment runs, TELEMETRY on the rig's own counter, the boot HELLO with seq 0.
+//
+// The board calls begin() once, poll() as often as it can and tick() every dt_us() µs. While no
+// experiment runs, tick() only holds the motor off. No heap; ≈ 8 KB of buffers plus the
+// controller.
+#pragma once
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <cstring>
+
+#include "controller.hpp"
+#include "frames.hpp"
+#include "hal.hpp"
+#include "limits.hpp"
+#include "messages.hpp"
+#include "params_table.hpp"
+#include "storage.hpp"
+#include "text.hpp"
+
+namespace fpic {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr std::int32_t kCountsPerRev = 2096;  // the rig's encoder (4 × 524 lines)
+constexpr double kResolution = 2.0 * kPi / kCountsPerRev;  // [rad/count]
+constexpr std::size_t kTxBuffer = 4096;    // bytes of replies and telemetry awaiting the link
+constexpr std::size_t kReplyCache = 256;   // the last reply, for a retried request
+constexpr std::size_t kTelemetryReserve = 512;  // room kept free for replies and END frames
+
+enum Experiment : std::uint8_t { kTrajectory = 0, kSetpoints = 1, kExperiments = 2 };
+
+// The nominal trajectory at t [s]: position, velocity, acceleration (fpic_jax._reference).
+template <typename T>
+struct Reference {
+    T q, qd, qdd;
+};
+
+template <typename T>
+Reference<T> reference(std::uint8_t kind, double t) {
+    if (kind == kTrajectory) {  // 4π·cos(0.2πt)
+        const T a = T(4.0 * kPi), w = T(0.2 * kPi), wt = T(0.2 * kPi * t);
+        const T c = std::cos(wt), s = std::sin(wt);
+        return {a * c, -a * w * s, -a * w * w * c};
+    }
+    // Set-points 45°, 90°, −90° from t = 0, 5, 10 s.
+    const T level = t >= 10.0 ? T(-kPi / 2) : t >= 5.0 ? T(kPi / 2) : T(kPi / 4);
+    return {level, T(0), T(0)};
+}
+
+template <typename T, typename Board>
+class App {
+public:
+    explicit App(Board& board) : board_(board), storage_(board) {}
+
+    // Boot: everything reset, the stored set loaded when valid for this schema (else the
+    // defaults), the boot HELLO (seq 0) queued.
+    void begin() {
+        table_ = ParamTable();
+        reader_ = FrameReader();
+        tx_head_ = tx_len_ = 0;
+        cache_len_ = 0;
+        tx_seq_ = 0;
+        running_ = false;
+        tx_dropped_ = 0;
+        Stored s;
+        if (storage_.load(s) == kStoreOk &&
+            detail::same_bytes(s.schema_hash, table_.schema_hash_bytes(), kHashSize)) {
+            Error ignored;
+            table_.replace(s.values, ignored);
+        }
+        board_.pwm_write(0.0f);
+        Writer w{payload_, sizeof payload_};
+        hello_payload(w);
+        send_frame(0, kHello, payload_, w.n);
+    }
+
+    // Serial in (every complete frame answered), the watchdog, serial out.
+    void poll() {
+        std::uint8_t buf[64];
+        for (;;) {
+            const std::size_t n = board_.serial_read(buf, sizeof buf);
+            for (std::size_t i = 0; i < n; ++i)
+                if (reader_.feed(buf[i])) handle(reader_.frame());
+            if (n < sizeof buf) break;
+        }
+        if (running_ && watchdog_.expired(board_.micros())) end(kFlagWatchdog);
+        flush();
+    }
+
+    // One control period: a control step of the running experiment (encoder → PWM), or the
+    // motor held off.
+    void tick() {
+        if (!running_) {
+            board_.pwm_write(0.0f);
+            return;
+        }
+        if (watchdog_.expired(board_.micros())) {
+            end(kFlagWatchdog);
+            return;
+        }
+        const std::uint32_t i = step_;
+        const double t = double(i) * dt_;
+        const Reference<T> r = reference<T>(experiment_, t);
+        const std::int32_t count = board_.encoder_count() - count0_ + q0_counts_;
+        const ControllerOutput<T> o = ctrl_.step_count(count, r.q, r.qd, r.qdd, i == 0);
+        const T u = limit_pwm(limits_, o.q_meas, o.qd_meas, o.qdd_def);
+        std::uint16_t core = std::uint16_t(o.status & (kNonfinite | kRExceeded));
+        if (std::fabs(o.e_meas) > T(kMaxError)) core |= kFlagDiverged;
+        if (std::fabs(u) > T(kPwmFullScale)) core |= kFlagSaturated;
+        status_ |= core;  // sticky, as the core's status
+        Sample s;
+        s.step = i;
+        s.t = float(t);
+        s.q_nom = float(r.q);
+        s.q = float(o.q_meas);
+        s.e = float(o.e_meas);
+        s.pwm = float(u);
+        s.qdd_des = float(o.qdd_des);
+        s.qdd_def = float(o.qdd_def);
+        s.qd = float(o.qd_meas);
+        s.qdd = float(o.qdd_meas);
+        s.angle = float(o.angle);
+        s.flags = std::uint16_t(status_ | limit_flags(limits_, o.q_meas, o.qd_meas, o.qdd_def));
+        last_ = s;
+        have_last_ = true;
+        ++step_;
+        const std::uint16_t fault = s.flags & kFaults;
+        if (fault) {
+            end(fault);
+            return;
+        }
+        board_.pwm_write(float(u));
+        if (i + 1 == n_steps_) {
+            end(0);  // the final sample goes out with END
+            return;
+        }
+        if (i % decimation_ == 0 && tx_free() >= kTelemetryReserve)
+            send_telemetry(s);
+    }
+
+    bool running() const { return running_; }
+    // The applied control period [µs] (the board's tick timer).
+    std::uint32_t dt_us() const {
+        return std::uint32_t(table_[kPDt] * 1e6 + 0.5);
+    }
+    const ParamTable& table() const { return table_; }
+    const FrameReader& reader() const { return reader_; }
+    std::uint32_t tx_dropped() const { return tx_dropped_; }
+    std::size_t tx_pending() const { return tx_len_; }
+
+private:
+    // -- requests -------------------------------------------------------------------------------
+
+    void handle(const Frame& f) {
+        watchdog_.feed(board_.micros());  // any valid frame counts as a sign of the host
+        if (f.type == kHeartbeat) return;
+        if (f.type == kHello) {
+            cache_len_ = 0;  // a new session is never answered from the old one's cache
+        } else if (cache_len_ && cache_seq_ == f.seq && cache_type_ == f.type) {
+            queue(cache_, cache_len_);  // a retry: the same answer, no second effect
+            return;
+        }
+        Writer w{payload_, sizeof payload_};
+        Error err;
+        std::uint8_t type = answer(f, w, err);
+        if (type == kErrorFrame) {
+            w = Writer{payload_, sizeof payload_};
+            w.put(err.code);
+            w.put(f.type);
+            w.put(err.index);
+            const std::size_t n = err.msg.n < kMaxMessage ? err.msg.n : kMaxMessage;
+            w.bytes(reinterpret_cast<const std::uint8_t*>(err.msg.s), n);
+        }
+        const std::size_t n = frame_encode(kProtocolVersion, f.seq, type, payload_, w.n, wire_,
+                                           sizeof wire_);
+        queue(wire_, n);
+        if (f.type != kHello && n <= sizeof cache_) {
+            std::memcpy(cache_, wire_, n);
+            cache_len_ = n;
+            cache_seq_ = f.seq;
+            cache_type_ = f.type;
+        } else {
+            cache_len_ = 0;
+        }
+    }
+
+    static std::uint8_t fail(Error& err, std::uint8_t code, const char* msg) {
+        err.code = code;
+        err.index = kNoParam;
+        err.msg.add(msg);
+        return kErrorFrame;
+    }
+
+    // The reply's type, its payload in w (ACK: the request type first), or kErrorFrame and err.
+    std::uint8_t answer(const Frame& f, Writer& w, Error& err) {
+        if (f.version != kProtocolVersion) {
+            err.code = kErrBadVersion;
+            err.msg.add("protocol version ").add_int(f.version);
+            err.msg.add(" not supported (this rig speaks ").add_int(kProtocolVersion).add(')');
+            return kErrorFrame;
+        }
+        const bool busy_type = f.type == kCommit || f.type == kLoad || f.type == kStart;
+        if (busy_type && running_)
+            return fail(err, kErrBusy, "an experiment is running: STOP it first");
+        switch (f.type) {
+            case kHello:
+                table_.discard();
+                hello_payload(w);
+                return kHello;
+            case kSet: {
+                if (f.payload_len != kSetPayload)
+                    return fail(err, kErrBadPayload, "SET payload must be 9 bytes");
+                if (!table_.stage(f.payload[0], get_f64(f.payload + 1), err)) return kErrorFrame;
+                w.put(kSet);
+                w.bytes(f.payload, kSetPayload);
+                return kAck;
+            }
+            case kCommit:
+                if (!table_.commit(err)) return kErrorFrame;
+                w.put(kCommit);
+                put_hash(w);
+                return kAck;
+            case kGet:
+                w.put(kGet);
+                w.put(std::uint8_t(kParamCount));
+                for (std::size_t i = 0; i < kParamCount; ++i) w.f64(table_[i]);
+                return kAck;
+            case kHash:
+                w.put(kHash);
+                put_hash(w);
+                return kAck;
+            case kSave: {
+                std::uint32_t gen = 0;
+                if (storage_.save(table_.schema_hash_bytes(), table_.applied(), &gen) != kStoreOk)
+                    return fail(err, kErrStorage, "cannot write the parameter storage (flash)");
+                w.put(kSave);
+                w.u32(gen);
+                put_hash(w);
+                return kAck;
+            }
+            case kLoad: {
+                Stored s;
+                const StorageStatus st = storage_.load(s);
+                if (st == kStoreIoError)
+                    return fail(err, kErrStorage, "cannot read the parameter storage (flash)");
+                if (st == kStoreEmpty)
+                    return fail(err, kErrStorage, "nothing valid is stored (SAVE first)");
+                if (!detail::same_bytes(s.schema_hash, table_.schema_hash_bytes(), kHashSize))
+                    return fail(err, kErrStorage,
+                                "the stored set was written for another parameter schema");
+                if (!table_.replace(s.values, err)) return kErrorFrame;
+                w.put(kLoad);
+                w.u32(s.generation);
+                put_hash(w);
+                return kAck;
+            }
+            case kStart:
+                if (!start(f, err)) return kErrorFrame;
+                w.put(kStart);
+                return kAck;
+            case kStop:
+                end(kFlagStopped);
+                w.put(kStop);
+                return kAck;
+            case kEstop:
+                end(kFlagEstop);
+                w.put(kEstop);
+                return kAck;
+            default: {
+                err.code = kErrUnknownType;
+                err.msg.add("frame type ");
+                const char* name = frame_type_name(f.type);
+                if (name) {
+                    err.msg.add(name);
+                } else {
+                    static constexpr char hex[] = "0123456789abcdef";
+                    err.msg.add("0x").add(hex[f.type >> 4]).add(hex[f.type & 15]);
+                }
+                err.msg.add(" is not a request");
+                return kErrorFrame;
+            }
+        }
+    }
+
+    void hello_payload(Writer& w) {
+        for (std::uint8_t v : kFirmwareVersion) w.put(v);
+        w.put(kProtocolVersion);
+        w.bytes(table_.schema_hash_bytes(), kHashSize);
+        w.u16(std::uint16_t(kMaxPayload));
+        w.u16(std::uint16_t(kBuffer));
+        encode_schema(w);
+    }
+
+    void put_hash(Writer& w) {
+        std::uint8_t h[kHashSize];
+        table_.hash(h);
+        w.bytes(h, kHashSize);
+    }
+
+    // -- experiments ----------------------------------------------------------------------------
+
+    bool start(const Frame& f, Error& err) {
+        if (f.payload_len != kStartPayload) {
+            fail(err, kErrBadPayload, "START payload must be 7 bytes");
+            return false;
+        }
+        const std::uint8_t kind = f.payload[0];
+        const double duration = double(get_f32(f.payload + 1));
+        const std::uint16_t decimation = std::uint16_t(f.payload[5] | f.payload[6] << 8);
+        err.code = kErrBadParam;
+        err.index = kNoParam;
+        if (kind >= kExperiments) {
+            err.msg.add("experiment must be 0 (trajectory) or 1 (setpoints), got ").add_int(kind);
+            return false;
+        }
+        if (!(is_finite(duration) && duration > 0 && duration <= kMaxDuration)) {
+            err.msg.add("duration must be in (0, ").add_g(kMaxDuration).add("] s, got ");
+            err.msg.add_g(duration);
+            return false;
+        }
+        if (decimation < 1) {
+            err.msg.add("decimation must be \xE2\x89\xA5 1");  // ≥
+            return false;
+        }
+        const double dt = table_[kPDt];
+        const double steps = duration / dt;
+        long long n = static_cast<long long>(steps);  // round half to even, as Python's round
+        const double frac = steps - double(n);
+        if (frac > 0.5 || (frac == 0.5 && (n & 1))) ++n;
+        if (n < 1) {
+            err.msg.add("experiment cannot start: T = ").add_g(duration);
+            err.msg.add(" s is shorter than one control period dt = ").add_g(dt).add(" s");
+            return false;
+        }
+        ControllerParams<T> p{};
+        const int controller = int(table_[kPController]);
+        const int deformation = int(table_[kPDeformation]);
+        if (controller != 0 && controller != 2) {
+            err.msg.add("experiment cannot start: controller ");
+            err.msg.add(kSchema[kPController].names[controller]);
+            err.msg.add(" is not in this firmware (pid, wspd)");
+            return false;
+        }
+        if (deformation == 1) {
+            err.msg.add("experiment cannot start: deformation linear is not in this firmware ");
+            err.msg.add("(rotation, none)");
+            return false;
+        }
+        p.block = controller == 0 ? kBlockPID : kBlockWSPD;
+        p.deformation = deformation == 0 ? kDeformRotation : kDeformNone;
+        p.dt = T(dt);
+        p.Lambda = T(table_[kPLambda]);
+        p.lam = T(table_[kPLam]);
+        p.p = T(table_[kPP]);
+        p.eps = T(table_[kPEps]);
+        p.H = int(table_[kPH]);
+        p.lambda_a = T(table_[kPLambdaA]);
+        p.R = T(table_[kPR]);
+        p.qdd_max = T(table_[kPQddMax]);
+        p.eps_rot = T(table_[kPEpsRot]);
+        p.ramp_steps = T(table_[kPRampSteps]);
+        p.f_c = T(table_[kPFc]);
+        p.resolution = T(kResolution);
+        p.pwm_limit = T(kPwmFullScale);
+        if (!ctrl_.configure(p)) {
+            err.msg.add("experiment cannot start: the controller refused the applied set");
+            return false;
+        }
+        limits_ = {T(table_[kPPwmLimit]), T(table_[kPVelLimit]), T(table_[kPPosLimit])};
+        experiment_ = kind;
+        n_steps_ = std::uint32_t(n);
+        decimation_ = decimation;
+        dt_ = dt;
+        step_ = 0;
+        status_ = 0;
+        have_last_ = false;
+        // The shaft is where the experiment starts (homed): q(0) = q^N(0), in whole counts.
+        count0_ = board_.encoder_count();
+        q0_counts_ = kind == kTrajectory ? 2 * kCountsPerRev : 0;  // 4π
+        watchdog_.timeout_us = std::uint32_t(table_[kPWatchdogMs]) * 1000u;
+        watchdog_.feed(board_.micros());
+        running_ = true;
+        return true;
+    }
+
+    // Motor off; the last sample goes out with END and the reason (step 0 at rest when no
+    // control step ran yet).
+    void end(std::uint16_t reason) {
+        if (!running_) return;
+        running_ = false;
+        board_.pwm_write(0.0f);
+        Sample s = have_last_ ? last_ : Sample{0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
+        s.flags = std::uint16_t(s.flags | reason | kFlagEnd);
+        send_telemetry(s);
+    }
+
+    void send_telemetry(const Sample& s) {
+        std::uint8_t buf[kTelemetrySize];
+        Writer w{buf, sizeof buf};
+        pack_sample(s, w);
+        send_frame(tx_seq_, kTelemetry, buf, w.n);
+        tx_seq_ = std::uint16_t(tx_seq_ + 1);
+    }
+
+    // -- output ---------------------------------------------------------------------------------
+
+    void send_frame(std::uint16_t seq, std::uint8_t type, const std::uint8_t* payload,
+                    std::size_t n) {
+        const std::size_t k =
+            frame_encode(kProtocolVersion, seq, type, payload, n, wire_, sizeof wire_);
+        queue(wire_, k);
+    }
+
+    std::size_t tx_free() const { return kTxBuffer - tx_len_; }
+
+    // Appends whole frames only; a frame that finds no room (after a flush) is dropped and
+    // counted (the host retries a request; telemetry is best effort).
+    void queue(const std::uint8_t* data, std::size_t n) {
+        if (n > tx_free()) flush();
+        if (n > tx_free()) {
+            ++tx_dropped_;
+            return;
+        }
+        for (std::size_t i = 0; i < n; ++i) tx_[(tx_head_ + tx_len_ + i) % kTxBuffer] = data[i];
+        tx_len_ += n;
+    }
+
+    void flush() {
+        while (tx_len_) {
+            const std::size_t run = tx_head_ + tx_len_ <= kTxBuffer ? tx_len_ : kTxBuffer - tx_head_;
+            const std::size_t k = board_.serial_write(tx_ + tx_head_, run);
+            tx_head_ = (tx_head_ + k) % kTxBuffer;
+            tx_len_ -= k;
+            if (k < run) break;
+        }
+    }
+
+    Board& board_;
+    SlotStorage<Board> storage_;
+    ParamTable table_;
+    FrameReader reader_;
+    Controller<T> ctrl_;
+    RigLimits<T> limits_{};
+    Watchdog watchdog_;
+    Sample last_{};
+    bool have_last_ = false;
+    bool running_ = false;
+    std::uint8_t experiment_ = 0;
+    std::uint16_t decimation_ = 1;
+    std::uint16_t status_ = 0;
+    std::uint16_t tx_seq_ = 0;
+    std::uint32_t n_steps_ = 0;
+    std::uint32_t step_ = 0;
+    double dt_ = 0.004;
+    std::int32_t count0_ = 0;
+    std::int32_t q0_counts_ = 0;
+    std::uint32_t tx_dropped_ = 0;
+    std::uint8_t payload_[kMaxPayload] = {};
+    std::uint8_t wire_[kMaxWireFrame] = {};
+    std::uint8_t tx_[kTxBuffer] = {};
+    std::size_t tx_head_ = 0;
+    std::size_t tx_len_ = 0;
+    std::uint8_t cache_[kReplyCache] = {};
+    std::size_t cache_len_ = 0;
+    std::uint16_t cache_seq_ = 0;
+    std::uint8_t cache_type_ = 0;
+};
+
+}  // namespace fpic

@@ -1,0 +1,135 @@
+// Frame types and payloads of hardware/PROTOCOL.md, as hardware/frames.py and messages.py:
+// the type bytes, the telemetry flags, the HELLO header, the 46-byte TELEMETRY sample, and a
+// little-endian payload writer. No heap.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <cstring>
+
+namespace fpic {
+
+enum FrameTypeCode : std::uint8_t {
+    kHello = 0x01,
+    kSet = 0x02,
+    kCommit = 0x03,
+    kGet = 0x04,
+    kSave = 0x05,
+    kLoad = 0x06,
+    kHash = 0x07,
+    kStart = 0x08,
+    kStop = 0x09,
+    kEstop = 0x0A,
+    kTelemetry = 0x10,
+    kHeartbeat = 0x11,
+    kAck = 0x20,
+    kErrorFrame = 0x21,
+};
+
+// frames.type_name for the known types (nullptr otherwise: the caller writes 0x%02x).
+inline const char* frame_type_name(std::uint8_t t) {
+    switch (t) {
+        case kHello: return "HELLO";
+        case kSet: return "SET";
+        case kCommit: return "COMMIT";
+        case kGet: return "GET";
+        case kSave: return "SAVE";
+        case kLoad: return "LOAD";
+        case kHash: return "HASH";
+        case kStart: return "START";
+        case kStop: return "STOP";
+        case kEstop: return "ESTOP";
+        case kTelemetry: return "TELEMETRY";
+        case kHeartbeat: return "HEARTBEAT";
+        case kAck: return "ACK";
+        case kErrorFrame: return "ERROR";
+        default: return nullptr;
+    }
+}
+
+constexpr std::uint8_t kFirmwareVersion[3] = {1, 0, 0};
+constexpr std::size_t kHelloHeader = 16;    // fw major, minor, patch, protocol, hash 8s, u16, u16
+constexpr std::size_t kSetPayload = 9;      // index u8, value f64
+constexpr std::size_t kStartPayload = 7;    // experiment u8, duration f32 [s], decimation u16
+constexpr std::size_t kTelemetrySize = 46;  // step u32, 10 × f32, flags u16
+constexpr std::size_t kMaxMessage = 200;    // ERROR message bytes
+constexpr double kMaxDuration = 3600.0;     // [s]
+
+// Telemetry flags (messages.Flag): the core's (1-8) and the rig's own.
+enum RigFlag : std::uint16_t {
+    kFlagNonfinite = 1,
+    kFlagDiverged = 2,
+    kFlagRExceeded = 4,
+    kFlagSaturated = 8,
+    kFlagPwmLimited = 16,
+    kFlagVelLimited = 32,
+    kFlagPosLimit = 64,
+    kFlagWatchdog = 128,
+    kFlagEstop = 256,
+    kFlagStopped = 512,
+    kFlagEnd = 1024,
+};
+// Flags that end an experiment with the motor off (messages.FAULTS).
+constexpr std::uint16_t kFaults =
+    kFlagNonfinite | kFlagDiverged | kFlagRExceeded | kFlagPosLimit | kFlagWatchdog;
+
+// One telemetry sample (messages.Sample), in the wire's f32.
+struct Sample {
+    std::uint32_t step;
+    float t, q_nom, q, e, pwm, qdd_des, qdd_def, qd, qdd, angle;
+    std::uint16_t flags;
+};
+
+// Little-endian writer into a fixed buffer; ok() is false once anything did not fit.
+struct Writer {
+    std::uint8_t* out;
+    std::size_t cap;
+    std::size_t n = 0;
+    bool overflow = false;
+
+    void put(std::uint8_t b) {
+        if (n < cap) out[n++] = b;
+        else overflow = true;
+    }
+    void u16(std::uint16_t v) {
+        put(std::uint8_t(v));
+        put(std::uint8_t(v >> 8));
+    }
+    void u32(std::uint32_t v) {
+        for (int i = 0; i < 4; ++i) put(std::uint8_t(v >> (8 * i)));
+    }
+    void f32(float v) {
+        std::uint32_t b;
+        std::memcpy(&b, &v, 4);
+        u32(b);
+    }
+    void f64(double v) {
+        std::uint8_t b[8];
+        std::memcpy(b, &v, 8);
+        bytes(b, 8);
+    }
+    void bytes(const std::uint8_t* p, std::size_t k) {
+        for (std::size_t i = 0; i < k; ++i) put(p[i]);
+    }
+    bool ok() const { return !overflow; }
+};
+
+inline void pack_sample(const Sample& s, Writer& w) {
+    w.u32(s.step);
+    const float f[10] = {s.t, s.q_nom, s.q, s.e, s.pwm, s.qdd_des, s.qdd_def, s.qd, s.qdd,
+                         s.angle};
+    for (float x : f) w.f32(x);
+    w.u16(s.flags);
+}
+
+inline double get_f64(const std::uint8_t* p) {
+    double v;
+    std::memcpy(&v, p, 8);
+    return v;
+}
+inline float get_f32(const std::uint8_t* p) {
+    float v;
+    std::memcpy(&v, p, 4);
+    return v;
+}
+
+}  // namespace fpic
