@@ -1,0 +1,96 @@
+"""Cost of one control step on a Cortex-M3: the firmware core's timing image under qemu.
+
+    python bench/bench_firmware_timing.py [--json out.json] [--build-dir DIR]
+
+Builds hardware/firmware/timing for qemu's mps2-an385 (Cortex-M3, no FPU: soft float) with -O2
+and with -Os (the Arduino SAM core's level), runs it under ``-icount shift=0`` and prints, per
+variant (reference: float weighted sum; fixed: FixedSumController) × scalar × block × H, the
+INSTRUCTIONS of one steady step (the 350-slot history full; mean and worst step), converted to
+µs at the DUE's 84 MHz for a range of cycles per instruction, and the ratio to the paper's 4 ms
+cycle and to the 0.5 ms target. qemu counts instructions, not cycles: the CPI range stands for
+the Cortex-M3 pipeline (1 cycle for most ALU ops, 2 for loads, 3+ for taken branches, 3–7 for
+SMLAL) and the SAM3X8E's flash at 84 MHz (4 wait states behind a 128-bit prefetch buffer: near
+1 for straight code, more for the branchy soft-float routines). Needs arm-none-eabi-g++ and
+qemu-system-arm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+
+from hardware.firmware import build, timing
+
+F_CPU = 84e6  # the DUE's SAM3X8E [Hz]
+CPI = (1.0, 1.5, 2.0)  # cycles per instruction: best, middle, pessimistic
+PAPER_S = 4e-3  # the paper's WSPD + rotation cycle on the DUE
+TARGET_S = 0.5e-3  # issue 6's target
+
+
+def measure(build_dir) -> list[dict]:
+    rows = []
+    for opt in build.IMAGE_OPTS:
+        t = timing.parse(timing.run_image(build.build_timing_image(build_dir, opt=opt)))
+        per_tick = t.instructions_per_tick
+        for (variant, scalar, block, H), run in sorted(t.runs.items()):
+            n = run.instructions_per_step(per_tick)
+            us = {f"{c:g}": n * c / F_CPU * 1e6 for c in CPI}
+            rows.append(
+                {
+                    "opt": opt,
+                    "variant": variant,
+                    "scalar": scalar,
+                    "block": block,
+                    "H": H,
+                    "instructions_per_step": n,
+                    "max_instructions": run.max_instructions(per_tick),
+                    "us_at_84MHz": us,
+                    "ratio_to_paper_4ms": {c: v * 1e-6 / PAPER_S for c, v in us.items()},
+                    "ratio_to_target_0.5ms": {c: v * 1e-6 / TARGET_S for c, v in us.items()},
+                    "instructions_per_tick": per_tick,
+                }
+            )
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    cpi = "/".join(f"{c:g}" for c in CPI)
+    head = (
+        f"{'opt':4} {'variant':9} {'scalar':6} {'block':5} {'H':>4} {'instr/step':>10} "
+        f"{'max':>7}  {'µs @84MHz, CPI ' + cpi:>27}  {'/4 ms':>11}  {'/0.5 ms':>14}"
+    )
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        us = list(r["us_at_84MHz"].values())
+        lines.append(
+            f"{r['opt']:4} {r['variant']:9} {r['scalar']:6} {r['block']:5} {r['H']:>4} "
+            f"{r['instructions_per_step']:>10.0f} {r['max_instructions']:>7.0f}  "
+            f"{'/'.join(f'{u:.0f}' for u in us):>27}  "
+            f"{us[0] * 1e-6 / PAPER_S:>4.2f}–{us[-1] * 1e-6 / PAPER_S:<4.2f}  "
+            f"{us[0] * 1e-6 / TARGET_S:>5.2f}–{us[-1] * 1e-6 / TARGET_S:<5.2f}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", default=None, help="write the rows to this JSON file")
+    ap.add_argument("--build-dir", default=None, help="where to build (default: a temp dir)")
+    args = ap.parse_args(argv)
+    if build.arm_compiler() is None or timing.qemu() is None:
+        print("needs arm-none-eabi-g++ and qemu-system-arm on PATH", file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = measure(args.build_dir or tmp)
+    print(table(rows))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"f_cpu_hz": F_CPU, "cpi": CPI, "rows": rows}, f, indent=1)
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
