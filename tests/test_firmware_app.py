@@ -1,0 +1,689 @@
+"""The C++ firmware's application layer (hardware/firmware/core: params_table.hpp, storage.hpp,
+app.hpp, ...) against the Python rig (hardware/params_table.py, storage.py, emulator.py),
+through the host build's C ABI: number formatting and validation messages, the schema bytes
+and hashes, whole request sessions answered byte for byte as the emulator's handler answers
+them, storage images shared both ways and cut at every byte of a save, experiments (telemetry,
+END reasons, limits, watchdog) and fuzzed frames. Skipped when there is no host ``g++``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import random
+import shutil
+import struct
+import tempfile
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from hardware import frames, messages
+from hardware.emulator import RigEmulator
+from hardware.frames import Frame, FrameType
+from hardware.messages import ErrorCode, Flag
+from hardware.params_table import (
+    SCHEMA,
+    ParamError,
+    ParamTable,
+    check_all,
+    encode_schema,
+    index_of,
+    schema_hash,
+    values_hash,
+)
+from hardware.storage import SlotStorage, pack_slot, slot_size, unpack_slot
+
+pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
+
+T = FrameType
+N = len(SCHEMA)
+DEFAULTS = tuple(float(p.default) for p in SCHEMA)
+RESOLUTION = 2 * math.pi / 2096  # the rig's encoder [rad/count]
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory):
+    from hardware.firmware.build import build_host_library
+
+    so = ctypes.CDLL(str(build_host_library(tmp_path_factory.mktemp("firmware_app"))))
+    p, n, i, vp = ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_void_p
+    dp = ctypes.POINTER(ctypes.c_double)
+    so.fpic_format_g.argtypes = [ctypes.c_double, vp, n]
+    so.fpic_schema.argtypes = [vp, n]
+    so.fpic_schema_hash.argtypes = [vp]
+    so.fpic_values_hash.argtypes = [dp, vp]
+    so.fpic_param_stage.argtypes = [i, ctypes.c_double, ctypes.POINTER(i), vp, n]
+    so.fpic_param_check_all.argtypes = [dp, ctypes.POINTER(i), vp, n]
+    so.fpic_app_create.argtypes = [p, n]
+    so.fpic_app_feed.argtypes = [i, p, n]
+    so.fpic_app_take.argtypes = [i, vp, n]
+    so.fpic_app_set_time.argtypes = [i, ctypes.c_ulong]
+    so.fpic_app_set_encoder.argtypes = [i, ctypes.c_int32]
+    so.fpic_app_set_tx_room.argtypes = [i, n]
+    so.fpic_app_tick.argtypes = [i, ctypes.c_int32, dp]
+    so.fpic_app_flash.argtypes = [i, vp, n]
+    so.fpic_app_flash_cut.argtypes = [i, ctypes.c_long]
+    so.fpic_app_applied.argtypes = [i, dp]
+    so.fpic_app_tx_dropped.restype = ctypes.c_uint
+    assert so.fpic_param_count() == N
+    assert so.fpic_slot_size() == slot_size(N)
+    return so
+
+
+def _doubles(values):
+    return (ctypes.c_double * len(values))(*values)
+
+
+class App:
+    """One C++ firmware instance on the host board (RAM serial and flash)."""
+
+    def __init__(self, lib, flash: bytes | None = None):
+        self.lib = lib
+        self.h = lib.fpic_app_create(flash, len(flash) if flash is not None else 0)
+        assert self.h >= 0, self.h
+        self.boot = self.take()  # the boot HELLO
+
+    def close(self):
+        self.lib.fpic_app_destroy(self.h)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def take(self) -> bytes:
+        out = bytearray()
+        buf = ctypes.create_string_buffer(65536)
+        while True:
+            k = self.lib.fpic_app_take(self.h, buf, len(buf))
+            assert k >= 0
+            out += buf.raw[:k]
+            if k < len(buf):
+                return bytes(out)
+
+    def feed(self, data: bytes) -> bytes:
+        assert self.lib.fpic_app_feed(self.h, data, len(data)) == 0
+        return self.take()
+
+    def request(self, seq, type_, payload=b"", version=frames.PROTOCOL_VERSION) -> list[Frame]:
+        return _frames(self.feed(_wire(seq, type_, payload, version)))
+
+    def tick(self, count: int) -> tuple[int, float]:
+        pwm = ctypes.c_double()
+        r = self.lib.fpic_app_tick(self.h, count, ctypes.byref(pwm))
+        assert r >= 0
+        return r, pwm.value
+
+    def time(self, us: int):
+        self.lib.fpic_app_set_time(self.h, us)
+
+    def flash(self) -> bytes:
+        buf = ctypes.create_string_buffer(1024)
+        n = self.lib.fpic_app_flash(self.h, buf, len(buf))
+        return buf.raw[:n]
+
+    def applied(self) -> tuple[float, ...]:
+        out = (ctypes.c_double * N)()
+        assert self.lib.fpic_app_applied(self.h, out) == N
+        return tuple(out)
+
+
+def _wire(seq, type_, payload=b"", version=frames.PROTOCOL_VERSION) -> bytes:
+    """A request as the host sends it (a 0x00 first, then the frame)."""
+    return b"\x00" + frames.encode(Frame(seq, type_, payload, version))
+
+
+def _frames(data: bytes) -> list[Frame]:
+    reader = frames.FrameReader()
+    out = reader.feed(data)
+    assert not reader.errors and not reader._buf, reader.errors  # whole, valid frames only
+    return out
+
+
+def _emulator(path):
+    return RigEmulator(str(path))  # no pty: frames go through its reader and handler
+
+
+def _emu_feed(emu, data: bytes) -> bytes:
+    for f in emu.reader.feed(data):
+        emu.handle(f)
+    out = bytes(emu._out)
+    emu._out.clear()
+    return out
+
+
+# -- formatting, schema, hashes --------------------------------------------------------------
+
+
+def _fmt(lib, v: float) -> str:
+    buf = ctypes.create_string_buffer(64)
+    lib.fpic_format_g(v, buf, len(buf))
+    return buf.value.decode()
+
+
+SPECIAL = [
+    0.0,
+    -0.0,
+    1.0,
+    400.0,
+    1e6,
+    1e-12,
+    0.5,
+    0.0015,
+    1234565.0,
+    999999.5,
+    9999995.0,
+    0.1,
+    1e300,
+    5e-324,
+    2.2250738585072014e-308,
+    1.7976931348623157e308,
+    1e-4,
+    1e-5,
+    123456.0,
+    1234567.0,
+    -3.5,
+    math.inf,
+    -math.inf,
+    math.nan,
+    125.0 / 3,
+]
+
+
+def test_format_g_is_pythons(lib):
+    rng = random.Random(7)
+    values = list(SPECIAL)
+    for _ in range(3000):
+        values.append(struct.unpack("<d", rng.getrandbits(64).to_bytes(8, "little"))[0])
+        values.append(rng.uniform(-1e4, 1e4))
+        values.append(round(rng.uniform(-1000, 1000), rng.randint(0, 8)))
+        values.append(rng.randint(-(10**8), 10**8) / rng.choice([1, 2, 8, 10, 1000, 1e6]))
+    bad = [(v, _fmt(lib, v), format(v, "g")) for v in values if _fmt(lib, v) != format(v, "g")]
+    assert not bad, bad[:5]
+
+
+def test_schema_bytes_and_hashes_are_pythons(lib):
+    buf = ctypes.create_string_buffer(2048)
+    n = lib.fpic_schema(buf, len(buf))
+    assert buf.raw[:n] == encode_schema(SCHEMA) and n == 861
+    h = ctypes.create_string_buffer(8)
+    lib.fpic_schema_hash(h)
+    assert h.raw == schema_hash(SCHEMA)
+    rng = random.Random(3)
+    for _ in range(50):
+        values = [rng.uniform(-1e3, 1e3) for _ in range(N)]
+        lib.fpic_values_hash(_doubles(values), h)
+        assert h.raw == values_hash(SCHEMA, values)
+    lib.fpic_values_hash(_doubles(DEFAULTS), h)
+    assert h.raw == ParamTable().hash()
+
+
+# -- validation: the same messages and indices as ParamError --------------------------------
+
+
+def _candidates(p) -> list[float]:
+    lo, hi = float(p.lo), float(p.hi)
+    c = [
+        math.nan,
+        math.inf,
+        -math.inf,
+        -0.0,
+        0.0,
+        -1.0,
+        1.5,
+        0.999,
+        1e300,
+        -1e300,
+        2.5e-7,
+        float(p.default),
+        float(p.default) + 0.5,
+        float(p.default) * 3,
+    ]
+    for x in (lo, hi):
+        if math.isfinite(x):
+            c += [
+                x,
+                math.nextafter(x, -math.inf),
+                math.nextafter(x, math.inf),
+                x - 1,
+                x + 1,
+                x * 2,
+                x / 2,
+            ]
+    c += [float(x) for x in p.choices if not isinstance(x, str)]
+    c += [len(p.choices), len(p.choices) - 1, len(p.choices) - 0.5]
+    return c
+
+
+def _stage_c(lib, index, value):
+    idx = ctypes.c_int(-1)
+    buf = ctypes.create_string_buffer(256)
+    code = lib.fpic_param_stage(index, value, ctypes.byref(idx), buf, len(buf))
+    return code, idx.value, buf.value.decode()
+
+
+def test_validation_messages_for_every_parameter(lib):
+    rng = random.Random(11)
+    checked = refused = 0
+    for i, p in enumerate(SCHEMA):
+        values = _candidates(p) + [
+            rng.uniform(
+                -2 * abs(p.hi) if math.isfinite(p.hi) else -1e6,
+                2 * abs(p.hi) if math.isfinite(p.hi) else 1e6,
+            )
+            for _ in range(40)
+        ]
+        for v in values:
+            table = ParamTable()
+            try:
+                table.stage(i, v)
+                expect = (0, -1, "")
+            except ParamError as exc:
+                expect = (ErrorCode.BAD_PARAM, exc.index, str(exc))
+                refused += 1
+            got = _stage_c(lib, i, v)
+            assert got if expect[0] else got[0] == 0, (p.name, v)
+            if expect[0]:
+                assert got == expect, (p.name, v)
+            checked += 1
+    assert refused > 10 * N and checked - refused > 3 * N  # both outcomes, every parameter
+    for index in (N, N + 1, 200, 255):
+        with pytest.raises(ParamError) as exc:
+            ParamTable().stage(index, 1.0)
+        assert _stage_c(lib, index, 1.0) == (ErrorCode.BAD_PARAM, 0xFF, str(exc.value))
+
+
+def _check_all_c(lib, values):
+    idx = ctypes.c_int(-1)
+    buf = ctypes.create_string_buffer(256)
+    code = lib.fpic_param_check_all(_doubles(values), ctypes.byref(idx), buf, len(buf))
+    return code, idx.value, buf.value.decode()
+
+
+def test_cross_checks_and_check_all(lib):
+    R, qmax, f_c, dt = (index_of(SCHEMA, k) for k in ("R", "qdd_max", "f_c", "dt"))
+    cases = []
+    for r, q in [(255.0, 255.0), (100.0, 255.0), (255.0000001, 255.0), (1e6, 1e6 + 1)]:
+        v = list(DEFAULTS)
+        v[R], v[qmax] = r, q
+        cases.append(v)
+    for d in (0.001, 0.0015, 0.002, 0.004):
+        for fc in (0.5 / d, 0.5 / d - 1e-9, 0.5 / d + 1, 1e9, 124.99):
+            v = list(DEFAULTS)
+            v[dt], v[f_c] = d, fc
+            cases.append(v)
+    rng = random.Random(5)
+    for _ in range(200):  # several bad values: the first one is reported
+        v = list(DEFAULTS)
+        for k in rng.sample(range(N), 3):
+            v[k] = rng.choice([math.nan, -1.0, 1e9, 0.5, 7.0, 0.0])
+        cases.append(v)
+    cross = 0
+    for v in cases:
+        try:
+            check_all(SCHEMA, v)
+            expect = (0, -1, "")
+        except ParamError as exc:
+            code = ErrorCode.CROSS_CHECK if "/" in exc.name else ErrorCode.BAD_PARAM
+            cross += code == ErrorCode.CROSS_CHECK
+            expect = (code, exc.index, str(exc))
+        got = _check_all_c(lib, v)
+        assert (got == expect) if expect[0] else got[0] == 0, v
+    assert cross >= 10
+
+
+# -- sessions: the same request frames answered byte for byte --------------------------------
+
+
+def _set(index, value):
+    return struct.pack("<Bd", index, value)
+
+
+def _session_script():
+    """(seq, type, payload[, version]) of a scripted host session (no valid START: that would
+    compile the emulator's JAX loop; experiments are checked on the C++ side below)."""
+    i = {p.name: k for k, p in enumerate(SCHEMA)}
+    s = [
+        (1, T.HELLO, b""),
+        (2, T.GET, b""),
+        (3, T.HASH, b""),
+        (4, T.SET, _set(i["Lambda"], 30.0)),
+        (5, T.SET, _set(i["H"], 400.0)),
+        (6, T.SET, _set(i["H"], 12.5)),
+        (7, T.SET, _set(i["controller"], 7.0)),
+        (8, T.SET, _set(i["dt"], 0.003)),
+        (9, T.SET, _set(i["Lambda"], math.nan)),
+        (10, T.SET, _set(i["eps"], -math.inf)),
+        (11, T.SET, _set(99, 1.0)),
+        (12, T.SET, b"\x04\x00"),
+        (13, T.COMMIT, b""),
+        (13, T.COMMIT, b""),  # a retry: the cached reply
+        (13, T.SET, _set(i["lam"], 50.0)),  # same seq, other type: answered afresh
+        (14, T.GET, b""),
+        (15, T.SET, _set(i["R"], 100.0)),
+        (16, T.COMMIT, b""),  # R ≤ qdd_max: CROSS_CHECK
+        (17, T.SET, _set(i["R"], 1e6)),
+        (18, T.SET, _set(i["f_c"], 200.0)),
+        (19, T.COMMIT, b""),  # f_c above Nyquist at dt = 4 ms
+        (20, T.HELLO, b""),  # discards the staged set
+        (21, T.COMMIT, b""),
+        (22, T.LOAD, b""),  # nothing stored yet
+        (23, T.SAVE, b""),
+        (24, T.SET, _set(i["lam"], 70.0)),
+        (25, T.COMMIT, b""),
+        (26, T.SAVE, b""),
+        (27, T.SAVE, b""),
+        (28, T.SET, _set(i["lam"], 80.0)),
+        (29, T.COMMIT, b""),
+        (30, T.LOAD, b""),  # back to lam = 70
+        (31, T.GET, b""),
+        (32, T.HEARTBEAT, b""),  # no reply
+        (33, T.STOP, b""),
+        (34, T.ESTOP, b""),
+        (35, T.TELEMETRY, b"x"),
+        (36, T.ACK, b""),
+        (37, 0x7F, b""),
+        (38, 0xFF, b"abc"),
+        (39, T.GET, b"", 2),  # another protocol version
+        (40, T.START, b"\x00"),
+        (41, T.START, struct.pack("<BfH", 2, 10.0, 1)),
+        (42, T.START, struct.pack("<BfH", 0, 0.0, 1)),
+        (43, T.START, struct.pack("<BfH", 0, math.nan, 1)),
+        (44, T.START, struct.pack("<BfH", 1, 4000.0, 1)),
+        (45, T.START, struct.pack("<BfH", 1, 10.0, 0)),
+        (46, T.HASH, b"", 0),
+        (46, T.HASH, b""),  # same (seq, type): the cached BAD_VERSION reply
+        (47, T.HELLO, b""),
+        (47, T.HELLO, b""),  # HELLO is always answered afresh
+        (48, T.SET, _set(i["watchdog_ms"], 19.0)),
+        (49, T.SET, _set(i["pos_limit"], 1000.0)),
+        (50, T.COMMIT, b""),
+        (0xFFFF, T.HASH, b""),
+        (0, T.GET, b""),
+    ]
+    return s
+
+
+def test_boot_hello_is_the_emulators(lib, tmp_path):
+    emu = _emulator(tmp_path / "e.bin")
+    expected = frames.make(0, T.HELLO, emu._hello)
+    with App(lib) as app:
+        assert app.boot == expected
+    hello = messages.Hello.unpack(frames.decode(expected[:-1]).payload)
+    assert hello.schema_hash == schema_hash(SCHEMA) and hello.buffer == 350
+
+
+def test_scripted_session_byte_for_byte(lib, tmp_path):
+    emu = _emulator(tmp_path / "e.bin")
+    replies = 0
+    with App(lib) as app:
+        for step in _session_script():
+            wire = _wire(*step)
+            want, got = _emu_feed(emu, wire), app.feed(wire)
+            assert got == want, (step, _frames(got), _frames(want))
+            replies += len(_frames(want))
+        assert app.flash() == (tmp_path / "e.bin").read_bytes()  # the same two saved slots
+        assert app.applied() == emu.table.applied
+    assert replies == len(_session_script()) - 1  # all but the HEARTBEAT
+
+
+def test_messages_name_the_parameter_and_range(lib):
+    with App(lib) as app:
+        (r,) = app.request(5, T.SET, _set(3, 400.0))
+    assert r.seq == 5 and r.type == T.ERROR
+    err = messages.ErrorReply.unpack(r.payload)
+    assert (err.code, err.request_type, err.index) == (ErrorCode.BAD_PARAM, T.SET, 3)
+    assert err.message == "H must be in [1, 350] steps, got 400"
+
+
+# -- storage ---------------------------------------------------------------------------------
+
+
+def _valid_set(**changes):
+    v = list(DEFAULTS)
+    for k, x in changes.items():
+        v[index_of(SCHEMA, k)] = x
+    return tuple(v)
+
+
+def test_python_image_boots_in_cpp_and_back(lib, tmp_path):
+    path = tmp_path / "e.bin"
+    store = SlotStorage(path, N)
+    a, b = _valid_set(Lambda=30.0, H=100.0), _valid_set(lam=50.0, dt=0.0015, f_c=20.0)
+    store.save(schema_hash(SCHEMA), a)
+    store.save(schema_hash(SCHEMA), b)
+    with App(lib, path.read_bytes()) as app:
+        assert app.applied() == b  # booted on the newest slot
+        (r,) = app.request(1, T.SET, _set(index_of(SCHEMA, "Lambda"), 40.0))
+        (r,) = app.request(2, T.COMMIT)
+        (r,) = app.request(3, T.SAVE)
+        gen, h = messages.STORED.unpack(r.payload[1:])
+        image = app.flash()
+    assert gen == 2 and h == values_hash(
+        SCHEMA, _valid_set(lam=50.0, dt=0.0015, f_c=20.0, Lambda=40.0)
+    )
+    path.write_bytes(image)
+    got = SlotStorage(path, N).load()
+    assert got.generation == 2 and got.values[index_of(SCHEMA, "Lambda")] == 40.0
+    assert unpack_slot(image[: slot_size(N)]).values == got.values  # slot 0 overwritten (gen 0)
+    # A set for another schema, or a blank image: boot on the defaults, LOAD refused.
+    other = pack_slot(5, b"\x01" * 8, b) + b"\xff" * slot_size(N)
+    for flash in (other, b"\xff" * (2 * slot_size(N)), b"\x00" * (2 * slot_size(N))):
+        with App(lib, flash) as app:
+            assert app.applied() == DEFAULTS
+            (r,) = app.request(1, T.LOAD)
+            err = messages.ErrorReply.unpack(r.payload)
+            assert err.code == ErrorCode.STORAGE
+            assert err.message in (
+                "the stored set was written for another parameter schema",
+                "nothing valid is stored (SAVE first)",
+            )
+
+
+def test_cut_at_every_byte_of_a_save(lib, tmp_path):
+    path = tmp_path / "e.bin"
+    store = SlotStorage(path, N)
+    h = schema_hash(SCHEMA)
+    first, second = _valid_set(Lambda=30.0), _valid_set(Lambda=31.0)
+    store.save(h, first)
+    store.save(h, second)  # the next save overwrites first's slot (0)
+    good = path.read_bytes()
+    third = _valid_set(Lambda=32.0)
+    size = slot_size(N)
+    for k in range(size):
+        with App(lib, good) as app:
+            assert app.applied() == second
+            app.request(1, T.SET, _set(index_of(SCHEMA, "Lambda"), 32.0))
+            app.request(2, T.COMMIT)
+            app.lib.fpic_app_flash_cut(app.h, k)
+            (r,) = app.request(3, T.SAVE)
+            assert r.type == T.ERROR and r.payload[0] == ErrorCode.STORAGE, k
+            cut = app.flash()
+            (r,) = app.request(4, T.LOAD)
+            assert r.type == T.ACK and messages.STORED.unpack(r.payload[1:])[0] == 1, k
+            assert app.applied() == second, k
+        path.write_bytes(good)  # the same cut on the Python side: the same bytes
+        store.write_limit = k
+        with pytest.raises(OSError):
+            store.save(h, third)
+        assert path.read_bytes() == cut, k
+        with App(lib, cut) as app:  # and a reboot on the cut image takes the last good set
+            assert app.applied() == second, k
+    with App(lib, good) as app:
+        app.request(1, T.SET, _set(index_of(SCHEMA, "Lambda"), 32.0))
+        app.request(2, T.COMMIT)
+        (r,) = app.request(3, T.SAVE)
+        assert messages.STORED.unpack(r.payload[1:])[0] == 2
+        path.write_bytes(app.flash())
+    assert SlotStorage(path, N).load().values == third
+
+
+# -- experiments (C++ side) ------------------------------------------------------------------
+
+
+def _telemetry(frames_):
+    return [messages.Sample.unpack(f.payload) for f in frames_ if f.type == T.TELEMETRY]
+
+
+def _track(t):
+    """Encoder count of a shaft exactly on the trajectory 4π·cos(0.2πt), relative to START."""
+    return round(4 * math.pi * math.cos(0.2 * math.pi * t) / RESOLUTION) - 4192
+
+
+def _start(app, seq, kind=0, duration=0.2, decimation=5):
+    return app.request(seq, T.START, struct.pack("<BfH", kind, duration, decimation))
+
+
+def test_experiment_telemetry_and_end(lib):
+    with App(lib) as app:
+        (ack,) = _start(app, 1, duration=0.2, decimation=5)  # 50 steps at dt = 4 ms
+        assert ack.type == T.ACK and ack.payload == bytes([T.START])
+        for cmd in (T.COMMIT, T.LOAD, T.START):
+            (r,) = app.request(2, cmd, struct.pack("<BfH", 0, 1.0, 1) if cmd == T.START else b"")
+            assert r.type == T.ERROR and r.payload[0] == ErrorCode.BUSY
+        out = []
+        for i in range(60):
+            running, pwm = app.tick(_track(i * 0.004))
+            out += _frames(app.take())
+            assert abs(pwm) <= 255
+            if not running:
+                break
+        samples = _telemetry(out)
+        assert [s.step for s in samples] == list(range(0, 50, 5)) + [49]
+        assert [s.flags & Flag.END for s in samples] == [0] * 10 + [Flag.END]
+        assert samples[-1].flags & messages.FAULTS == 0
+        assert [f.seq for f in out] == list(range(11))  # the rig's own counter
+        assert samples[3].t == pytest.approx(0.06) and abs(samples[3].e) < 2 * RESOLUTION
+        assert app.tick(0) == (0, 0.0)  # after the end: motor off
+
+
+@pytest.mark.parametrize("reason", ["stop", "estop", "watchdog"])
+def test_stop_estop_watchdog_repeat_the_last_sample(lib, reason):
+    with App(lib) as app:
+        _start(app, 1, duration=10.0, decimation=1)
+        for i in range(20):
+            app.time(i * 4000)
+            app.tick(_track(i * 0.004))
+            if i % 5 == 0:
+                app.feed(_wire(100 + i, T.HEARTBEAT))
+        sent = _telemetry(_frames(app.take()))
+        assert sent[-1].step == 19 and all(s.flags & Flag.END == 0 for s in sent)
+        if reason == "watchdog":
+            app.time(19 * 4000 + 500_001)  # watchdog_ms = 500 since the last frame (step 15)
+            app.tick(_track(0.08))
+            out = _frames(app.take())
+            flag = Flag.WATCHDOG
+        else:
+            out = app.request(9, T.STOP if reason == "stop" else T.ESTOP)
+            assert out[-1].type == T.ACK and out[-1].seq == 9
+            flag = Flag.STOPPED if reason == "stop" else Flag.ESTOP
+        (end,) = _telemetry(out)
+        assert end.step == 19 and end.flags & (Flag.END | flag) == Flag.END | flag
+        assert end._replace(flags=0) == sent[-1]._replace(flags=0)
+        assert app.tick(0) == (0, 0.0)
+
+
+def test_limits_cut_the_drive(lib):
+    i = {p.name: k for k, p in enumerate(SCHEMA)}
+    with App(lib) as app:
+        app.request(1, T.SET, _set(i["pwm_limit"], 50.0))
+        app.request(2, T.SET, _set(i["pos_limit"], 13.0))
+        app.request(3, T.COMMIT)
+        _start(app, 4, duration=5.0, decimation=1)
+        # the shaft 0.5 rad behind the trajectory: a large push, limited to 50
+        _, pwm = app.tick(_track(0.0) - round(0.5 / RESOLUTION))
+        (s,) = _telemetry(_frames(app.take()))
+        assert pwm == pytest.approx(50.0) and s.pwm == pytest.approx(50.0)
+        assert s.flags & Flag.PWM_LIMITED and abs(s.qdd_def) > 50
+        # the shaft beyond pos_limit (13 rad > 4π): END | POS_LIMIT, motor off
+        running, pwm = app.tick(_track(0.004) + round(1.0 / RESOLUTION))
+        (s,) = _telemetry(_frames(app.take()))
+        assert (running, pwm) == (0, 0.0)
+        assert s.flags & (Flag.END | Flag.POS_LIMIT) == Flag.END | Flag.POS_LIMIT and s.step == 1
+
+
+def test_stop_before_the_first_step_reports_step_zero_at_rest(lib):
+    with App(lib) as app:
+        _start(app, 1)
+        out = app.request(2, T.STOP)
+        (end,) = _telemetry(out)
+        assert end == messages.Sample(0, *([0.0] * 10), int(Flag.END | Flag.STOPPED))
+
+
+def test_unsupported_controller_is_refused_at_start(lib):
+    with App(lib) as app:
+        app.request(1, T.SET, _set(0, 1.0))  # ws
+        app.request(2, T.COMMIT)
+        (r,) = _start(app, 3)
+        err = messages.ErrorReply.unpack(r.payload)
+        assert err.code == ErrorCode.BAD_PARAM and "controller ws" in err.message
+
+
+# -- fuzz: random and mutated frames --------------------------------------------------------
+
+REQUESTS = [
+    T.HELLO,
+    T.SET,
+    T.COMMIT,
+    T.GET,
+    T.SAVE,
+    T.LOAD,
+    T.HASH,
+    T.STOP,
+    T.ESTOP,
+    T.HEARTBEAT,
+    T.TELEMETRY,
+    T.ACK,
+    0x00,
+    0x42,
+]
+
+_frame = st.tuples(
+    st.integers(0, 6),  # seq (small: repeats hit the reply cache)
+    st.sampled_from(REQUESTS),
+    st.one_of(
+        st.binary(max_size=12),
+        st.builds(_set, st.integers(0, 25), st.floats(allow_nan=True, allow_infinity=True)),
+        st.builds(
+            _set,
+            st.integers(0, N - 1),
+            st.sampled_from([0.0, 1.0, 2.0, 350.0, 0.004, 1e6, 255.0, 500.0]),
+        ),
+    ),
+    st.sampled_from([1, 1, 1, 1, 0, 2]),  # version
+    st.binary(max_size=3),  # garbage before it
+)
+
+
+@given(st.lists(_frame, max_size=25))
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_fuzzed_sessions_answered_as_the_emulator(lib, script):
+    with tempfile.TemporaryDirectory() as d:
+        emu = _emulator(f"{d}/e.bin")
+        with App(lib) as app:
+            for seq, type_, payload, version, garbage in script:
+                wire = garbage + _wire(seq, type_, payload, version)
+                want, got = _emu_feed(emu, wire), app.feed(wire)
+                assert got == want
+            assert app.applied() == emu.table.applied
+
+
+@given(st.binary(max_size=2000), st.lists(st.binary(min_size=1, max_size=80), max_size=10))
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_random_bytes_never_crash_and_replies_are_valid(lib, noise, chunks):
+    with App(lib) as app:
+        data = noise + b"".join(b"\x00" + frames.encode(Frame(7, T.START, c)) for c in chunks)
+        reader = frames.FrameReader()
+        replies = list(reader.feed(app.feed(data)))
+        for k in range(30):
+            app.tick(k)
+            replies += list(reader.feed(app.take()))
+        assert not any(reader.errors.values())
+        assert all(f.type in (T.ACK, T.ERROR, T.HELLO, T.TELEMETRY) for f in replies)
+        assert all(f.version == frames.PROTOCOL_VERSION for f in replies)
+        app.request(1, T.STOP)
+        (r,) = app.request(2, T.HASH)
+        assert r.payload == bytes([T.HASH]) + values_hash(SCHEMA, app.applied())
