@@ -605,6 +605,27 @@ def test_limits_cut_the_drive(lib):
         assert s.flags & (Flag.END | Flag.POS_LIMIT) == Flag.END | Flag.POS_LIMIT and s.step == 1
 
 
+def test_slow_link_keeps_replies_whole_and_the_end_frame(lib):
+    with App(lib) as app:
+        lib.fpic_app_set_tx_room(app.h, 7)  # the link takes 7 bytes per write
+        first = app.feed(_wire(1, T.HELLO))
+        assert 0 < len(first) < 30  # three polls of 7 bytes
+        (r,) = _frames(first + b"".join(app.take() for _ in range(200)))
+        assert r.type == T.HELLO and r.payload == messages.Hello.unpack(r.payload).pack()
+        lib.fpic_app_set_tx_room(app.h, 0)  # blocked: telemetry fills the buffer, then drops
+        _start(app, 2, duration=5.0, decimation=1)
+        for i in range(500):
+            app.tick(_track(i * 0.004))
+        app.request(3, T.STOP)
+        lib.fpic_app_set_tx_room(app.h, 1 << 20)
+        out = _frames(app.take())
+        samples = _telemetry(out)
+        assert lib.fpic_app_tx_dropped(app.h) > 0 and 50 < len(samples) < 500
+        assert samples[-1].flags & Flag.STOPPED and samples[-1].step == 499
+        assert [s.step for s in samples[:-1]] == list(range(len(samples) - 1))
+        assert out[-1].type == T.ACK and out[-1].seq == 3
+
+
 def test_stop_before_the_first_step_reports_step_zero_at_rest(lib):
     with App(lib) as app:
         _start(app, 1)
@@ -687,3 +708,53 @@ def test_random_bytes_never_crash_and_replies_are_valid(lib, noise, chunks):
         app.request(1, T.STOP)
         (r,) = app.request(2, T.HASH)
         assert r.payload == bytes([T.HASH]) + values_hash(SCHEMA, app.applied())
+
+
+# -- the C++ experiment replayed on the emulator's encoder readings -------------------------
+
+
+@pytest.mark.parametrize(
+    "changes,experiment",
+    [
+        ({"pwm_limit": 120.0, "vel_limit": 3.0}, "trajectory"),
+        ({"controller": 0.0, "deformation": 2.0, "dt": 0.0015, "Lambda": 30.0}, "setpoints"),
+    ],
+)
+def test_experiment_replays_the_emulators_rig(lib, changes, experiment):
+    """The emulator's rig (fpic_jax loop, Load 1) runs 0.6 s; the C++ firmware, fed each
+    step's encoder count, sends the same telemetry (f32 fields to 1e-6 of each signal's
+    largest value; step, flags identical)."""
+    from hardware.rig_model import Experiment
+
+    values = _valid_set(**changes)
+    exp = Experiment(dict(zip([p.name for p in SCHEMA], values, strict=True)), experiment, 0.6, "1")
+    want = []
+    while not exp.done:
+        want += exp.advance()
+    kind = messages.EXPERIMENTS.index(experiment)
+    q0 = 4192 if experiment == "trajectory" else 0
+    with App(lib) as app:
+        for k, x in enumerate(values):
+            app.request(k, T.SET, _set(k, x))
+        assert app.request(N, T.COMMIT)[0].type == T.ACK
+        _start(app, N + 1, kind=kind, duration=0.6, decimation=1)
+        got = []
+        for s in want:
+            running, _ = app.tick(round(s.q / RESOLUTION) - q0)
+            got += _telemetry(_frames(app.take()))
+        assert running == 0
+    assert len(got) == len(want) == exp.n_steps
+    assert [s.step for s in got] == [s.step for s in want]
+    end = [s.flags for s in want]
+    end[-1] |= Flag.END
+    assert [s.flags for s in got] == end
+    assert any(s.flags & Flag.PWM_LIMITED for s in want)  # the limits act in both runs
+    if experiment == "trajectory":
+        assert any(s.flags & Flag.VEL_LIMITED for s in want)
+    for field in messages.Sample._fields[1:-1]:
+        a = [getattr(s, field) for s in got]
+        b = [getattr(s, field) for s in want]
+        scale = max(1e-9, max(abs(x) for x in b))
+        assert max(abs(x - y) for x, y in zip(a, b, strict=True)) <= 1e-6 * scale, (
+            field
+        )  # measured 6e-8

@@ -139,8 +139,10 @@ public:
             end(0);  // the final sample goes out with END
             return;
         }
-        if (i % decimation_ == 0 && tx_free() >= kTelemetryReserve)
-            send_telemetry(s);
+        if (i % decimation_ == 0) {
+            if (tx_free() >= kTelemetryReserve) send_telemetry(s);
+            else ++tx_dropped_;  // the link is behind: telemetry is best effort
+        }
     }
 
     bool running() const { return running_; }
@@ -150,6 +152,7 @@ public:
     }
     const ParamTable& table() const { return table_; }
     const FrameReader& reader() const { return reader_; }
+    // Frames not sent for lack of room (telemetry skipped, or a reply that found no room).
     std::uint32_t tx_dropped() const { return tx_dropped_; }
     std::size_t tx_pending() const { return tx_len_; }
 
