@@ -12,6 +12,8 @@ qemu-system-arm for the image).
 from __future__ import annotations
 
 import ctypes
+import re
+import shutil
 import subprocess
 import types
 
@@ -152,3 +154,32 @@ def test_timing_parse_refuses_other_text():
 def test_image_build_refuses_an_unknown_opt(tmp_path):
     with pytest.raises(ValueError, match="opt must be one of"):
         build.build_timing_image(tmp_path, opt="-O3")
+
+
+@pytest.mark.skipif(build.arm_compiler() is None, reason=f"no {build.ARM_CXX} on PATH")
+@pytest.mark.parametrize("defines", [(), ("FPIC_ENCODER_ISR",)], ids=["qdec", "pin-isr"])
+def test_due_sketch_compiles_against_the_stubs(tmp_path, defines):
+    """The DUE sketch (staged with the core headers in src/fpic) compiles for the Cortex-M3
+    with the SAM core's flags (C++17) against due/stubs/Arduino.h, needs no heap or C++ runtime
+    and reaches the board through the Arduino/libsam calls the stubs declare."""
+    objects = build.check_due_sketch(tmp_path, defines)
+    assert [o.name for o in objects] == ["due.ino.o", "due_board.cpp.o"]
+    assert sorted(p.name for p in (tmp_path / "due" / "src" / "fpic").iterdir()) == sorted(
+        p.name for p in build.CORE.glob("*.hpp")
+    )
+    nm = shutil.which("arm-none-eabi-nm")
+    if nm is None:
+        return
+    undefined = set()
+    for obj in objects:
+        undefined |= set(
+            subprocess.run(
+                [nm, "-u", "--format=just-symbols", str(obj)], capture_output=True, text=True
+            ).stdout.split()
+        )
+    forbidden = re.compile(r"malloc|free|_Zn[wa]\w*|_Zd[la]\w*|__cxa_\w+")
+    assert not [s for s in undefined if forbidden.fullmatch(s)]
+    expected = ["analogWrite", "efc_perform_command", "micros", "SerialUSB"]
+    expected += ["attachInterrupt"] if defines else ["PIO_Configure", "pmc_enable_periph_clk"]
+    missing = [name for name in expected if not any(name in s for s in undefined)]
+    assert not missing, (missing, sorted(undefined))

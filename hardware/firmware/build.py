@@ -13,6 +13,11 @@ scenario, printing outputs and timer ticks), ``build_timing_host(out_dir)`` the 
 the host (its outputs are the reference the image is compared with), and
 ``build_variant_library(out_dir, scalar)`` the fast variant's C ABI (``timing/variant_capi.cpp``,
 ``FixedSumController``) for the ctypes check against fpic_jax.
+
+The DUE sketch (``due/``): ``stage_due_sketch(dest)`` writes the sketch folder the Arduino tools
+build (``dest/due``: ``due.ino``, the board binding, and the core's headers in ``src/fpic/``);
+``check_due_sketch(out_dir)`` stages it and compiles it with ``arm-none-eabi-g++`` against the
+stub ``Arduino.h`` of ``due/stubs`` (a compile check only: the SAM core is not installed here).
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from pathlib import Path
 
 CORE = Path(__file__).resolve().parent / "core"
 TIMING = Path(__file__).resolve().parent / "timing"
+DUE = Path(__file__).resolve().parent / "due"
 FLAGS = ("-std=c++17", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC")
 ARM_CXX = "arm-none-eabi-g++"
 ARM_FLAGS = (
@@ -160,6 +166,68 @@ def build_variant_library(out_dir, scalar: str = "double") -> Path:
     suffix = ".dylib" if sys.platform == "darwin" else ".so"
     name = f"libfpic_fixedsum_{scalar}_{source_hash(scalar, FLAGS, (CORE, TIMING))}{suffix}"
     return _compile(cxx, FLAGS, scalar, Path(out_dir) / name, (TIMING / "variant_capi.cpp",))
+
+
+#: What the Arduino SAM core passes to g++ (platform.txt), with C++17 instead of its gnu++11
+#: (the core needs C++17: README's build instructions override the flag the same way).
+DUE_FLAGS = (
+    "-std=gnu++17",
+    "-mcpu=cortex-m3",
+    "-mthumb",
+    "-Os",
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+    "-ffunction-sections",
+    "-fdata-sections",
+    "-nostdlib",
+    "-fno-threadsafe-statics",
+    "-fno-rtti",
+    "-fno-exceptions",
+    "-DF_CPU=84000000L",
+    "-DARDUINO_SAM_DUE",
+    "-DARDUINO_ARCH_SAM",
+    "-D__SAM3X8E__",
+    "-c",
+)
+
+
+def stage_due_sketch(dest) -> Path:
+    """Write the DUE sketch folder ``dest/due`` (``due.ino``, ``due_board.{hpp,cpp}``, and every
+    ``core/*.hpp`` in ``src/fpic/``: the Arduino builder compiles a sketch's ``src/`` and copies
+    the sketch elsewhere, so the core cannot be reached by a relative path); returns it. Only
+    headers are copied (the host ABIs in ``core/*.cpp`` stay out of the board build)."""
+    sketch = Path(dest) / "due"
+    (sketch / "src" / "fpic").mkdir(parents=True, exist_ok=True)
+    for path in sorted(DUE.glob("*.ino")) + sorted(DUE.glob("*.[ch]pp")):
+        shutil.copy2(path, sketch / path.name)
+    for path in sorted(CORE.glob("*.hpp")):
+        shutil.copy2(path, sketch / "src" / "fpic" / path.name)
+    return sketch
+
+
+def check_due_sketch(out_dir, defines: tuple[str, ...] = ()) -> list[Path]:
+    """Stage the sketch into ``out_dir`` and compile each of its translation units (``due.ino``
+    as C++, with ``Arduino.h`` included first as the Arduino builder does, and
+    ``due_board.cpp``) with ``arm-none-eabi-g++`` and ``DUE_FLAGS`` against ``due/stubs``;
+    returns the objects. ``defines``: extra macros, e.g. ``("FPIC_ENCODER_ISR",)`` for the
+    pin-interrupt decoder. Raises ``RuntimeError`` when the compiler is missing or a unit
+    fails."""
+    cxx = arm_compiler()
+    if cxx is None:
+        raise RuntimeError(f"no {ARM_CXX} on PATH (Debian: apt-get install gcc-arm-none-eabi)")
+    sketch = stage_due_sketch(out_dir)
+    objects = []
+    for unit, extra in (("due.ino", ("-x", "c++", "-include", "Arduino.h")), ("due_board.cpp", ())):
+        obj = sketch / f"{unit}.o"
+        macros = [f"-D{d}" for d in defines]
+        cmd = [cxx, *DUE_FLAGS, *macros, f"-I{DUE / 'stubs'}", *extra, str(sketch / unit)]
+        cmd += ["-o", str(obj)]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout}{proc.stderr}")
+        objects.append(obj)
+    return objects
 
 
 def _compile(

@@ -1,0 +1,194 @@
+// due::Board: the DUE's peripherals behind the firmware's board interface (hal.hpp).
+//
+// Encoder: TC0's hardware quadrature decoder (QDEC) on TIOA0/TIOB0 = pins 2/13 counts every
+// edge of both phases (4 counts per line) in TC0 channel 0's counter with no CPU time and no
+// lost edges at any speed the motor reaches; building with -DFPIC_ENCODER_ISR instead decodes
+// in pin-change interrupts (attachInterrupt on both phases), for boards wired to other pins.
+// PWM: analogWrite (8 bit, 1 kHz) on pins 6/7. Serial: SerialUSB (the native USB port).
+// Flash: one 256-byte page per storage slot at the end of bank 1 (EFC1), erased and written
+// whole through the ROM's IAP (efc_perform_command, command EWP), so saving one slot never
+// touches the other's page. Tick: TC1 channel 0 (TC3 interrupt) latches the encoder count at
+// each period and counts the periods; the loop serves them.
+#include <Arduino.h>
+#include <string.h>
+
+#include "due_board.hpp"
+#include "src/fpic/hal.hpp"
+#include "src/fpic/storage.hpp"
+
+namespace due {
+
+namespace {
+constexpr uint32_t kPageSize = IFLASH1_PAGE_SIZE;  // 256 B
+constexpr uint32_t kPagesInBank = IFLASH1_SIZE / IFLASH1_PAGE_SIZE;
+constexpr uint32_t kSlots = 2;
+constexpr uint32_t kFirstPage = kPagesInBank - kSlots;  // the last two pages of bank 1
+static_assert(fpic::kSlotSize <= kPageSize, "a storage slot must fit in one flash page");
+
+inline uint32_t page_address(uint32_t page) { return IFLASH1_ADDR + page * kPageSize; }
+
+Board* g_board = nullptr;
+}  // namespace
+
+void Board::begin() {
+    g_board = this;
+    pinMode(kREn, OUTPUT);
+    pinMode(kLEn, OUTPUT);
+    set_bridge(false);
+    analogWriteResolution(8);
+    analogWrite(kRpwm, 0);
+    analogWrite(kLpwm, 0);
+#if defined(FPIC_ENCODER_ISR)
+    pinMode(kEncoderA, INPUT);
+    pinMode(kEncoderB, INPUT);
+    isr_state_ = uint8_t(digitalRead(kEncoderA) << 1 | digitalRead(kEncoderB));
+    attachInterrupt(digitalPinToInterrupt(kEncoderA), [] { g_board->on_encoder_edge(); }, CHANGE);
+    attachInterrupt(digitalPinToInterrupt(kEncoderB), [] { g_board->on_encoder_edge(); }, CHANGE);
+#else
+    // TIOA0 = PB25, TIOB0 = PB27 to peripheral B; TC0 channel 0 clocked by the decoder (XC0),
+    // position mode, both edges of both phases, glitch filter of 8 × MCK periods.
+    PIO_Configure(PIOB, PIO_PERIPH_B, PIO_PB25B_TIOA0 | PIO_PB27B_TIOB0, PIO_DEFAULT);
+    pmc_enable_periph_clk(ID_TC0);
+    TC0->TC_CHANNEL[0].TC_CMR = TC_CMR_TCCLKS_XC0;
+    TC0->TC_BMR = TC_BMR_QDEN | TC_BMR_POSEN | TC_BMR_EDGPHA | TC_BMR_FILTER | TC_BMR_MAXFILT(7);
+    TC0->TC_CHANNEL[0].TC_CCR = TC_CCR_CLKEN | TC_CCR_SWTRG;
+#endif
+    SerialUSB.begin(0);  // the baud rate means nothing on the native port
+    // Clear the lock bits of the two storage pages (a no-op when unlocked, the default).
+    for (uint32_t k = 0; k < kSlots; ++k) efc_perform_command(EFC1, EFC_FCMD_CLB, kFirstPage + k);
+    set_bridge(true);
+}
+
+int32_t Board::read_counter() {
+#if defined(FPIC_ENCODER_ISR)
+    return isr_count_;
+#else
+    return int32_t(TC0->TC_CHANNEL[0].TC_CV);
+#endif
+}
+
+int32_t Board::encoder_count() { return kEncoderSign * (in_tick_ ? latched_ : read_counter()); }
+
+void Board::set_bridge(bool enabled) {
+    digitalWrite(kREn, enabled ? HIGH : LOW);
+    digitalWrite(kLEn, enabled ? HIGH : LOW);
+}
+
+void Board::pwm_write(float duty) {
+    const fpic::BridgeDuty d = fpic::bts7960_split(stalled_ ? 0.0f : duty, kPwmFullScale);
+    analogWrite(kRpwm, d.rpwm);
+    analogWrite(kLpwm, d.lpwm);
+}
+
+uint32_t Board::micros() { return ::micros(); }
+
+size_t Board::serial_read(uint8_t* buf, size_t cap) {
+    size_t n = 0;
+    while (n < cap && SerialUSB.available() > 0) buf[n++] = uint8_t(SerialUSB.read());
+    return n;
+}
+
+size_t Board::serial_write(const uint8_t* buf, size_t n) {
+    // Nothing goes out until a host opens the port (DTR); at most one USB packet per call.
+    if (!SerialUSB.dtr()) return 0;
+    const int room = SerialUSB.availableForWrite();
+    if (room <= 0) return 0;
+    return SerialUSB.write(buf, n < size_t(room) ? n : size_t(room));
+}
+
+size_t Board::flash_size() { return kSlots * fpic::kSlotSize; }
+
+// Logical offset o (slot o / kSlotSize, byte o % kSlotSize) → its page's address.
+static uint32_t flash_address(size_t offset) {
+    return page_address(kFirstPage + uint32_t(offset / fpic::kSlotSize)) +
+           uint32_t(offset % fpic::kSlotSize);
+}
+
+bool Board::flash_read(size_t offset, uint8_t* buf, size_t n) {
+    if (offset + n > flash_size()) return false;
+    for (size_t i = 0; i < n; ++i)
+        buf[i] = *reinterpret_cast<const volatile uint8_t*>(flash_address(offset + i));
+    return true;
+}
+
+bool Board::flash_write(size_t offset, const uint8_t* buf, size_t n) {
+    if (offset + n > flash_size()) return false;
+    while (n > 0) {  // one page (slot) at a time
+        const uint32_t page = kFirstPage + uint32_t(offset / fpic::kSlotSize);
+        const size_t within = offset % fpic::kSlotSize;
+        const size_t run = n < fpic::kSlotSize - within ? n : fpic::kSlotSize - within;
+        uint32_t image[kPageSize / 4];
+        memcpy(image, reinterpret_cast<const void*>(page_address(page)), kPageSize);
+        memcpy(reinterpret_cast<uint8_t*>(image) + within, buf, run);
+        // The page's latch buffer takes 32-bit writes to any address in the page.
+        volatile uint32_t* latch = reinterpret_cast<volatile uint32_t*>(page_address(page));
+        for (uint32_t w = 0; w < kPageSize / 4; ++w) latch[w] = image[w];
+        if (efc_perform_command(EFC1, EFC_FCMD_EWP, page) != 0) return false;
+        if (memcmp(reinterpret_cast<const void*>(page_address(page) + within), buf, run) != 0)
+            return false;
+        offset += run;
+        buf += run;
+        n -= run;
+    }
+    return true;
+}
+
+void Board::start_ticks(uint32_t period_us) {
+    period_us_ = period_us;
+    pmc_enable_periph_clk(ID_TC3);  // TC1 channel 0
+    TC1->TC_CHANNEL[0].TC_CCR = TC_CCR_CLKDIS;
+    TC1->TC_CHANNEL[0].TC_CMR =
+        TC_CMR_TCCLKS_TIMER_CLOCK1 | TC_CMR_WAVE | TC_CMR_WAVSEL_UP_RC;  // MCK/2, up to RC
+    TC1->TC_CHANNEL[0].TC_RC = (VARIANT_MCK / 2 / 1000000) * period_us;
+    TC1->TC_CHANNEL[0].TC_IER = TC_IER_CPCS;
+    TC1->TC_CHANNEL[0].TC_IDR = ~TC_IER_CPCS;
+    NVIC_SetPriority(TC3_IRQn, 0);  // above USB: the sampling instant stays exact
+    NVIC_EnableIRQ(TC3_IRQn);
+    pending_ = 0;
+    TC1->TC_CHANNEL[0].TC_CCR = TC_CCR_CLKEN | TC_CCR_SWTRG;
+}
+
+void Board::on_timer_interrupt() {
+    (void)TC1->TC_CHANNEL[0].TC_SR;  // reading the status clears the compare flag
+    latched_ = read_counter();
+    const uint32_t late = pending_ + 1;
+    pending_ = late;
+    if (late > kMaxLateTicks && !stalled_) {
+        stalled_ = true;
+        set_bridge(false);  // the loop is stuck: let the motor coast
+    }
+}
+
+bool Board::begin_tick() {
+    noInterrupts();
+    const uint32_t due_now = pending_;
+    pending_ = 0;
+    in_tick_ = due_now > 0;
+    interrupts();
+    if (due_now > 1) overruns_ += due_now - 1;  // periods lost: served once, counted
+    return in_tick_;
+}
+
+void Board::clear_stall() {
+    if (!stalled_) return;
+    stalled_ = false;
+    set_bridge(true);
+}
+
+void Board::on_encoder_edge() {
+#if defined(FPIC_ENCODER_ISR)
+    // Gray-code step table: index (previous AB << 2 | current AB) → −1, 0, +1 (0 also for the
+    // impossible double step).
+    static const int8_t kStep[16] = {0, 1, -1, 0, -1, 0, 0, 1, 1, 0, 0, -1, 0, -1, 1, 0};
+    const uint8_t now = uint8_t(digitalRead(kEncoderA) << 1 | digitalRead(kEncoderB));
+    isr_count_ = isr_count_ + kStep[(isr_state_ << 2) | now];
+    isr_state_ = now;
+#endif
+}
+
+}  // namespace due
+
+// TC1 channel 0's interrupt vector (the SAM core names it TC3).
+extern "C" void TC3_Handler() {
+    if (due::g_board) due::g_board->on_timer_interrupt();
+}
