@@ -70,6 +70,7 @@ from ._reference import (
     SetpointParams,
     Setpoints,
     SinusoidParams,
+    sample,
 )
 from ._scenarios import (
     CONTROLLERS,
@@ -139,6 +140,7 @@ __all__ = [
     "SensingParams",
     "SetpointParams",
     "Setpoints",
+    "sample",
     "SimulationError",
     "SinusoidParams",
     "Status",

@@ -15,7 +15,7 @@ import pytest
 
 import fpic_jax as fj
 import tuning
-from tuning._terms import TermContext, TermOptions
+from tuning._terms import TermContext, TermOptions, run_view
 
 # ---------------------------------------------------------------------------------------------
 # synthetic signals
@@ -269,3 +269,21 @@ def test_reverse_mode_with_checkpointing_matches_finite_differences():
     np.testing.assert_allclose(g_rev, fd["fd"], rtol=1e-6, atol=1e-9 * np.abs(fd["fd"]).max())
     assert tuning.resolve_mode("auto", 4) == "forward"
     assert tuning.resolve_mode("auto", 7) == "reverse"
+
+
+def test_effort_excess_is_zero_for_the_ideal_force_and_reported_on_the_arm():
+    sc = tuning.puma_scenarios(T=0.3)
+    ctx = tuning.term_context(sc)
+    assert ctx.ideal.shape == (sc.size, sc.loop.n_steps, 3)
+    out = sc.rollout()
+    tr = jax.tree_util.tree_map(lambda a: a[0], out.trajectory)
+    one = run_view(ctx, ctx.ideal[0])
+    # the ideal force itself has no excess; the closed loop's Q has some, below its RMS
+    ideal = tr._replace(Q=jnp.asarray(ctx.ideal[0]))
+    assert float(tuning.TERMS["effort_excess"](ideal, one)) < 1e-9
+    m = tuning.true_metrics(tr, one)
+    assert 0.0 < float(m["rms_Q_excess"]) < float(m["rms_Q"])
+    # Q* is the inverse dynamics of the exact plant along the nominal trajectory
+    q, qd, qdd = fj.sample(sc.loop.reference, fj.PUMA_TRAJECTORY, jnp.asarray(ctx.t[:3]))
+    want = jax.vmap(lambda a, b, c: sc.loop.plant.inverse(fj.PUMA_EXACT, a, b, c))(q, qd, qdd)
+    np.testing.assert_allclose(ctx.ideal[0, :3], want, rtol=1e-12)

@@ -20,7 +20,15 @@ import numpy as np
 from ._aggregate import aggregate, check_aggregation
 from ._scenarios import ScenarioSet
 from ._space import ParamSpace
-from ._terms import PENALTIES, TERMS, TermContext, TermOptions, term_context, true_metrics
+from ._terms import (
+    PENALTIES,
+    TERMS,
+    TermContext,
+    TermOptions,
+    run_view,
+    term_context,
+    true_metrics,
+)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -89,11 +97,12 @@ class Objective:
             knobs = self.space.apply(self.base_knobs[i], values)
             out = task.scenarios.rollout(knobs)
 
-            def per_run(tr, ctx=ctx, task=task):
-                terms = {name: TERMS[name](tr, ctx) for name in task.weights}
-                return terms, true_metrics(tr, ctx)
+            def per_run(tr, ideal, ctx=ctx, task=task):
+                c = run_view(ctx, ideal)
+                terms = {name: TERMS[name](tr, c) for name in task.weights}
+                return terms, true_metrics(tr, c)
 
-            terms, metrics = jax.vmap(per_run)(out.trajectory)
+            terms, metrics = jax.vmap(per_run)(out.trajectory, ctx.ideal)
             cost = 0.0
             for name, w in task.weights.items():
                 v = terms[name]

@@ -25,7 +25,7 @@ import fpic_jax as fj
 
 from ._scenarios import ScenarioSet
 from ._space import SENSING_TUNABLE, replace_knobs
-from ._terms import TermOptions, term_context, true_metrics
+from ._terms import TermOptions, run_view, term_context, true_metrics
 
 #: Sweepable parameters: every ControlParams field (H included: masked inside h_max) and the
 #: tunable sensing fields (f_c, Lambda_f).
@@ -212,7 +212,9 @@ def sweep(
 
     def one(point):
         out = scenarios.rollout(replace_knobs(base, {n: point[j] for j, n in enumerate(names)}))
-        metrics = jax.vmap(lambda tr: true_metrics(tr, ctx))(out.trajectory)
+        metrics = jax.vmap(lambda tr, q: true_metrics(tr, run_view(ctx, q)))(
+            out.trajectory, ctx.ideal
+        )
         return metrics, out.status, out.status_step
 
     run = jax.jit(jax.vmap(one), in_shardings=sharding, out_shardings=sharding)

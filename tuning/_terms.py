@@ -49,6 +49,25 @@ class TermContext:
     mask: np.ndarray  #: (N,) bool, inside the window
     segments: tuple[tuple[int, int, float, float], ...]  #: (start, end, level, step) [rad]
     options: TermOptions
+    #: Q* = the exact plant's inverse dynamics along the nominal trajectory, the force of
+    #: perfect tracking [Q units]: (B, N, n) for the set; (N, n) inside one run's evaluation
+    #: (:func:`run_view`).
+    ideal: np.ndarray | None = None
+
+
+def run_view(ctx: TermContext, ideal) -> TermContext:
+    """The context of one run of the set (its own Q*; may be traced, inside ``vmap``)."""
+    return dataclasses.replace(ctx, ideal=ideal)
+
+
+def _ideal_force(scenarios, t):
+    """(B, N, n) Q* of every scenario (plants differ by load and mismatch draw)."""
+    loop = scenarios.loop
+    ref0 = jax.tree_util.tree_map(lambda a: np.asarray(a)[0], scenarios.params.reference)
+    q, qd, qdd = fj.sample(loop.reference, ref0, jnp.asarray(t))
+    inv = jax.vmap(loop.plant.inverse, in_axes=(None, 0, 0, 0))
+    return np.asarray(jax.jit(jax.vmap(inv, in_axes=(0, None, None, None)))(
+        scenarios.params.plant, q, qd, qdd))
 
 
 def term_context(scenarios, options: TermOptions | None = None) -> TermContext:
@@ -76,7 +95,7 @@ def term_context(scenarios, options: TermOptions | None = None) -> TermContext:
             for s, e, p in zip(starts, ends, prev, strict=True)
             if q_nom[s] != p
         )
-    return TermContext(loop.dt, t, mask, segments, options)
+    return TermContext(loop.dt, t, mask, segments, options, _ideal_force(scenarios, t))
 
 
 def _m(ctx, e):
@@ -121,6 +140,14 @@ def effort(tr, ctx):
     """RMS of Q over the window (all joints) [Q units]."""
     q = jnp.where(_m(ctx, tr.Q), tr.Q, 0.0)
     return jnp.sqrt(jnp.sum(q * q) / (ctx.mask.sum() * tr.Q.shape[-1]) + 1e-300)
+
+
+def effort_excess(tr, ctx):
+    """RMS of Q − Q* over the window [Q units]: the effort beyond the force of perfect tracking
+    (Q* from the exact plant along the nominal trajectory). RMS Q itself is set by the
+    trajectory and gravity; this is the part the gains decide."""
+    d = jnp.where(_m(ctx, tr.Q), tr.Q - ctx.ideal, 0.0)
+    return jnp.sqrt(jnp.sum(d * d) / (ctx.mask.sum() * tr.Q.shape[-1]) + 1e-300)
 
 
 def chattering(tr, ctx):
@@ -185,6 +212,7 @@ TERMS: dict[str, Callable] = {
     "mu_e": mu_e,
     "e_max": e_max,
     "effort": effort,
+    "effort_excess": effort_excess,
     "chattering": chattering,
     "saturation": saturation,
     "overshoot": overshoot,
@@ -209,6 +237,8 @@ def true_metrics(tr, ctx) -> dict[str, jax.Array]:
         "rms_Q": effort(tr, ctx),
         "chattering": chattering(tr, ctx),
     }
+    if ctx.ideal is not None and np.ndim(ctx.ideal) == 2:
+        out["rms_Q_excess"] = effort_excess(tr, ctx)
     if ctx.segments:
         q = tr.q[:, 0]
         os_, ts, ess = [], [], []
