@@ -43,11 +43,9 @@ DEFAULTS = tuple(float(p.default) for p in SCHEMA)
 RESOLUTION = 2 * math.pi / 2096  # the rig's encoder [rad/count]
 
 
-@pytest.fixture(scope="module")
-def lib(tmp_path_factory):
-    from hardware.firmware.build import build_host_library
-
-    so = ctypes.CDLL(str(build_host_library(tmp_path_factory.mktemp("firmware_app"))))
+def _load(path):
+    """The host library at ``path`` with the argument types of the application ABI."""
+    so = ctypes.CDLL(str(path))
     p, n, i, vp = ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_void_p
     dp = ctypes.POINTER(ctypes.c_double)
     so.fpic_format_g.argtypes = [ctypes.c_double, vp, n]
@@ -70,6 +68,21 @@ def lib(tmp_path_factory):
     assert so.fpic_param_count() == N
     assert so.fpic_slot_size() == slot_size(N)
     return so
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory):
+    from hardware.firmware.build import build_host_library
+
+    return _load(build_host_library(tmp_path_factory.mktemp("firmware_app")))
+
+
+@pytest.fixture(scope="module")
+def lib_float(tmp_path_factory):
+    """The build in the DUE's scalar type (-DFPIC_SCALAR=float)."""
+    from hardware.firmware.build import build_host_library
+
+    return _load(build_host_library(tmp_path_factory.mktemp("firmware_app_f"), scalar="float"))
 
 
 def _doubles(values):
@@ -720,10 +733,13 @@ def test_random_bytes_never_crash_and_replies_are_valid(lib, noise, chunks):
         ({"controller": 0.0, "deformation": 2.0, "dt": 0.0015, "Lambda": 30.0}, "setpoints"),
     ],
 )
-def test_experiment_replays_the_emulators_rig(lib, changes, experiment):
+@pytest.mark.parametrize("scalar,tol", [("double", 1e-6), ("float", 3e-4)])
+def test_experiment_replays_the_emulators_rig(request, changes, experiment, scalar, tol):
     """The emulator's rig (fpic_jax loop, Load 1) runs 0.6 s; the C++ firmware, fed each
-    step's encoder count, sends the same telemetry (f32 fields to 1e-6 of each signal's
-    largest value; step, flags identical)."""
+    step's encoder count, sends the same telemetry: step and flags identical, the f32 fields
+    to tol of each signal's largest value (measured: double ≤ 6e-8, i.e. the f32 rounding;
+    float ≤ 1e-4, on the PWM)."""
+    lib = request.getfixturevalue("lib" if scalar == "double" else "lib_float")
     from hardware.rig_model import Experiment
 
     values = _valid_set(**changes)
@@ -755,6 +771,5 @@ def test_experiment_replays_the_emulators_rig(lib, changes, experiment):
         a = [getattr(s, field) for s in got]
         b = [getattr(s, field) for s in want]
         scale = max(1e-9, max(abs(x) for x in b))
-        assert max(abs(x - y) for x, y in zip(a, b, strict=True)) <= 1e-6 * scale, (
-            field
-        )  # measured 6e-8
+        err = max(abs(x - y) for x, y in zip(a, b, strict=True))
+        assert err <= tol * scale, (field, err / scale)
