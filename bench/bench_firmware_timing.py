@@ -4,7 +4,8 @@
 
 Builds hardware/firmware/timing for qemu's mps2-an385 (Cortex-M3, no FPU: soft float) with -O2
 and with -Os (the Arduino SAM core's level), runs it under ``-icount shift=0`` and prints, per
-variant (reference: float weighted sum; fixed: FixedSumController) × scalar × block × H, the
+variant (reference: float weighted sum; fixed: FixedSumController; App.tick: the whole
+application tick of core/app.hpp on a fake board) × scalar × block × H, the
 INSTRUCTIONS of one steady step (the 350-slot history full; mean and worst step), converted to
 µs at the DUE's 84 MHz for a range of cycles per instruction, and the ratio to the paper's 4 ms
 cycle and to the 0.5 ms target. qemu counts instructions, not cycles: the CPI range stands for
@@ -29,29 +30,39 @@ PAPER_S = 4e-3  # the paper's WSPD + rotation cycle on the DUE
 TARGET_S = 0.5e-3  # issue 6's target
 
 
+def row(opt, variant, scalar, block, H, n, worst, per_tick) -> dict:
+    us = {f"{c:g}": n * c / F_CPU * 1e6 for c in CPI}
+    return {
+        "opt": opt,
+        "variant": variant,
+        "scalar": scalar,
+        "block": block,
+        "H": H,
+        "instructions_per_step": n,
+        "max_instructions": worst,
+        "us_at_84MHz": us,
+        "ratio_to_paper_4ms": {c: v * 1e-6 / PAPER_S for c, v in us.items()},
+        "ratio_to_target_0.5ms": {c: v * 1e-6 / TARGET_S for c, v in us.items()},
+        "instructions_per_tick": per_tick,
+    }
+
+
 def measure(build_dir) -> list[dict]:
+    """Rows for the controller variants, then for App::tick (core/app.hpp, as the DUE sketch
+    runs it: the default float controller, WSPD, H = 350, telemetry at every tick)."""
     rows = []
     for opt in build.IMAGE_OPTS:
         t = timing.parse(timing.run_image(build.build_timing_image(build_dir, opt=opt)))
         per_tick = t.instructions_per_tick
         for (variant, scalar, block, H), run in sorted(t.runs.items()):
-            n = run.instructions_per_step(per_tick)
-            us = {f"{c:g}": n * c / F_CPU * 1e6 for c in CPI}
-            rows.append(
-                {
-                    "opt": opt,
-                    "variant": variant,
-                    "scalar": scalar,
-                    "block": block,
-                    "H": H,
-                    "instructions_per_step": n,
-                    "max_instructions": run.max_instructions(per_tick),
-                    "us_at_84MHz": us,
-                    "ratio_to_paper_4ms": {c: v * 1e-6 / PAPER_S for c, v in us.items()},
-                    "ratio_to_target_0.5ms": {c: v * 1e-6 / TARGET_S for c, v in us.items()},
-                    "instructions_per_tick": per_tick,
-                }
-            )
+            n, worst = run.instructions_per_step(per_tick), run.max_instructions(per_tick)
+            rows.append(row(opt, variant, scalar, block, H, n, worst, per_tick))
+        elf = build.build_timing_image(build_dir, opt=opt, program="app")
+        a = timing.parse(timing.run_image(elf))
+        per_tick = a.instructions_per_tick
+        n = a.app.tick_instructions(per_tick)
+        worst = float(a.app.tick_ticks.max()) * per_tick
+        rows.append(row(opt, "App.tick", "float", "wspd", 350, n, worst, per_tick))
     return rows
 
 

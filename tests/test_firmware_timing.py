@@ -80,6 +80,34 @@ def test_image_under_qemu_matches_host(tmp_path_factory, host_runs, opt):
             assert np.all(rel(run.outputs, ref.outputs) <= 1e-4), (scalar, block, H)
 
 
+#: The application's duty, ARM against host: float libm (cosf/sinf of the trajectory) differs by
+#: an ulp of q_nom ≈ 4π, which the gains Λλ ≈ 2400 make ≈ 5e-6 of the largest duty (measured).
+APP_RTOL = 1e-4
+
+
+@needs_image
+def test_app_tick_under_qemu_matches_host(tmp_path):
+    """App<float> (core/app.hpp) on a fake board: START (trajectory, 2 s, telemetry every tick)
+    runs the experiment through all 400 ticks on the Cortex-M3 as on the host, with the same
+    duties (to float libm's ulps) and the same bytes sent, and every tick is timed."""
+    arm = timing.parse(timing.run_image(build.build_timing_image(tmp_path, program="app")))
+    out = subprocess.run(
+        [str(build.build_timing_host(tmp_path, program="app"))],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    host = timing.parse(out)
+    assert arm.app is not None and host.app is not None and not arm.runs
+    assert arm.app.running and host.app.running
+    assert arm.app.bytes_sent == host.app.bytes_sent > 400 * 20  # telemetry at every tick
+    assert len(arm.app.duty) == 400 and np.all(arm.app.duty[1:] != 0)
+    d = np.max(np.abs(arm.app.duty - host.app.duty)) / np.max(np.abs(host.app.duty))
+    assert d <= APP_RTOL, d
+    assert np.all(arm.app.tick_ticks > 0) and arm.app.tick_instructions(40.0) > 1000
+    assert not host.app.tick_ticks.any()
+
+
 def load_fixed(tmp_path_factory, scalar):
     so = ctypes.CDLL(str(build.build_variant_library(tmp_path_factory.mktemp("fx"), scalar)))
     d, i = ctypes.c_double, ctypes.c_int

@@ -7,12 +7,13 @@ DUE's Cortex-M3 (``-mcpu=cortex-m3 -mthumb``, no exceptions, no RTTI) into an ob
 prove the core builds for the chip. File names carry a hash of the sources, the flags and the
 scalar type, so an unchanged core is not rebuilt.
 
-The timing run (``timing/``): ``build_timing_image(out_dir, opt)`` links a bare-metal Cortex-M3
-image for qemu's ``mps2-an385`` (``timing/main.cpp``: every controller variant over a fixed
-scenario, printing outputs and timer ticks), ``build_timing_host(out_dir)`` the same program for
-the host (its outputs are the reference the image is compared with), and
-``build_variant_library(out_dir, scalar)`` the fast variant's C ABI (``timing/variant_capi.cpp``,
-``FixedSumController``) for the ctypes check against fpic_jax.
+The timing runs (``timing/``): ``build_timing_image(out_dir, opt, program)`` links a bare-metal
+Cortex-M3 image for qemu's ``mps2-an385`` (``main.cpp``: every controller variant over a fixed
+scenario; ``app_main.cpp``: the application tick of ``core/app.hpp``; both print outputs and
+timer ticks), ``build_timing_host(out_dir, program)`` the same program for the host (its
+outputs are the reference the image is compared with), and ``build_variant_library(out_dir,
+scalar)`` the fast variant's C ABI (``timing/variant_capi.cpp``, ``FixedSumController``) for the
+ctypes check against fpic_jax.
 
 The DUE sketch (``due/``): ``stage_due_sketch(dest)`` writes the sketch folder the Arduino tools
 build (``dest/due``: ``due.ino``, the board binding, and the core's headers in ``src/fpic/``);
@@ -51,7 +52,8 @@ ARM_FLAGS = (
 def translation_units() -> list[Path]:
     """The C++ translation units the builds compile: the core's C ABI (and any other ``.cpp``
     in ``core/``), the timing image's program and the fast variant's C ABI."""
-    return sorted(CORE.glob("*.cpp")) + [TIMING / "main.cpp", TIMING / "variant_capi.cpp"]
+    timing = [TIMING / name for name in (*PROGRAMS.values(), "variant_capi.cpp")]
+    return sorted(CORE.glob("*.cpp")) + timing
 
 
 def compiler() -> str | None:
@@ -122,36 +124,49 @@ IMAGE_FLAGS = (
     f"-Wl,-T,{TIMING / 'mps2_an385.ld'}",
 )
 IMAGE_OPTS = ("-O2", "-Os")  # -Os: what the Arduino SAM core builds with
+#: The timing programs: the controller variants (main.cpp), the whole application tick of
+#: core/app.hpp on a fake board (app_main.cpp).
+PROGRAMS = {"controllers": "main.cpp", "app": "app_main.cpp"}
 
 
-def build_timing_image(out_dir, opt: str = "-O2") -> Path:
-    """Link the Cortex-M3 timing image (``timing/``: start-up, ``main.cpp``) for qemu's
-    ``mps2-an385`` into ``out_dir`` (cached by source hash); returns the ELF's path.
+def _program(program: str) -> Path:
+    if program not in PROGRAMS:
+        raise ValueError(f"program must be one of {tuple(PROGRAMS)}; got {program!r}")
+    return TIMING / PROGRAMS[program]
+
+
+def build_timing_image(out_dir, opt: str = "-O2", program: str = "controllers") -> Path:
+    """Link a Cortex-M3 timing image (``timing/``: start-up and the ``program``, a key of
+    ``PROGRAMS``) for qemu's ``mps2-an385`` into ``out_dir`` (cached by source hash); returns
+    the ELF's path.
 
     ``opt`` is one of ``IMAGE_OPTS``. Raises ``RuntimeError`` when ``arm-none-eabi-g++`` is
     missing or the build fails (newlib: Debian's ``libnewlib-arm-none-eabi``).
     """
     if opt not in IMAGE_OPTS:
         raise ValueError(f"opt must be one of {IMAGE_OPTS}; got {opt!r}")
+    main = _program(program)
     cxx = arm_compiler()
     if cxx is None:
         raise RuntimeError(f"no {ARM_CXX} on PATH (Debian: apt-get install gcc-arm-none-eabi)")
     flags = tuple(f for f in ARM_FLAGS if f not in ("-c", "-O2")) + (opt, *IMAGE_FLAGS)
     digest = source_hash("timing", flags, (CORE, TIMING))
-    name = f"fpic_timing_mps2-an385_{opt.lstrip('-')}_{digest}.elf"
-    sources = (TIMING / "startup.cpp", TIMING / "main.cpp")
+    name = f"fpic_timing_{program}_mps2-an385_{opt.lstrip('-')}_{digest}.elf"
+    sources = (TIMING / "startup.cpp", main)
     return _compile(cxx, flags, "float", Path(out_dir) / name, sources, ("-lm",))
 
 
-def build_timing_host(out_dir) -> Path:
-    """Compile ``timing/main.cpp`` as a host program (stdio, no ticks) into ``out_dir``; its
-    printed outputs are what the qemu run of the image is compared with."""
+def build_timing_host(out_dir, program: str = "controllers") -> Path:
+    """Compile a timing program (a key of ``PROGRAMS``) as a host program (stdio, no ticks)
+    into ``out_dir``; its printed outputs are what the qemu run of the image is compared
+    with."""
+    main = _program(program)
     cxx = compiler()
     if cxx is None:
         raise RuntimeError("no host C++ compiler (g++) on PATH")
     flags = tuple(f for f in FLAGS if f not in ("-shared", "-fPIC"))
-    name = f"fpic_timing_host_{source_hash('timing', flags, (CORE, TIMING))}"
-    sources = (TIMING / "main.cpp", TIMING / "host.cpp")
+    name = f"fpic_timing_{program}_host_{source_hash('timing', flags, (CORE, TIMING))}"
+    sources = (main, TIMING / "host.cpp")
     return _compile(cxx, flags, "double", Path(out_dir) / name, sources)
 
 

@@ -86,10 +86,29 @@ class Run:
 
 
 @dataclass
+class AppRun:
+    """The application tick (``app_main.cpp``): the duty written to the bridge and the timer
+    ticks of ``tick()`` and ``poll()`` per control period; whether START started the
+    experiment, and the bytes the app sent."""
+
+    scalar: str
+    duty: np.ndarray
+    tick_ticks: np.ndarray
+    poll_ticks: np.ndarray
+    running: bool
+    bytes_sent: int
+
+    def tick_instructions(self, per_tick: float, steady_from: int = 350) -> float:
+        """Mean instructions of ``tick()`` from step ``steady_from`` on (the history full)."""
+        return float(self.tick_ticks[steady_from:].mean()) * per_tick
+
+
+@dataclass
 class Timing:
     runs: dict[tuple[str, str, str, int], Run]
     calib_ticks: int
     calib_instructions: int
+    app: AppRun | None = None
 
     @property
     def instructions_per_tick(self) -> float:
@@ -108,6 +127,8 @@ def parse(text: str) -> Timing:
     calib = (0, 0)
     cur = None
     rows: list = []
+    app = None
+    app_rows: list = []
     for n, line in enumerate(text.splitlines(), 1):
         f = line.split()
         if not f:
@@ -122,10 +143,19 @@ def parse(text: str) -> Timing:
             run = Run(*cur, a[:, :3], status, ticks, int(f[2]), int(f[3]))
             runs[run.key] = run
             cur = None
+        elif f[0] == "app" and len(f) == 2:
+            app = f[1]
+        elif f[0] == "a" and len(f) == 5 and app is not None:
+            app_rows.append((_double(f[2]), int(f[3]), int(f[4])))
+        elif f[0] == "A" and len(f) == 4 and isinstance(app, str):
+            a = np.array(app_rows).reshape(-1, 3)
+            app = AppRun(
+                app, a[:, 0], a[:, 1].astype(int), a[:, 2].astype(int), f[1] == "1", int(f[2])
+            )
         elif f[0] == "calib" and len(f) == 3:
             calib = (int(f[1]), int(f[2]))
         elif f[0] != "end":
             raise ValueError(f"line {n} not in the timing format: {line!r}")
-    if not runs:
+    if not runs and not isinstance(app, AppRun):
         raise ValueError("no runs in the timing output")
-    return Timing(runs, *calib)
+    return Timing(runs, *calib, app=app if isinstance(app, AppRun) else None)

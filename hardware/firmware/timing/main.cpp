@@ -12,34 +12,13 @@
 
 #include "../core/controller.hpp"
 #include "platform.hpp"
+#include "print.hpp"
 #include "scenario.hpp"
 
 namespace {
 
 constexpr int kSteps = 400;
 constexpr int kSteady = 350;
-
-char* put(char* p, const char* s) {
-    while (*s) *p++ = *s++;
-    return p;
-}
-char* put_u(char* p, std::uint32_t v) {
-    char tmp[10];
-    int n = 0;
-    do tmp[n++] = char('0' + v % 10); while (v /= 10);
-    while (n) *p++ = tmp[--n];
-    return p;
-}
-char* put_i(char* p, std::int32_t v) {
-    if (v < 0) *p++ = '-';
-    return put_u(p, v < 0 ? 0u - std::uint32_t(v) : std::uint32_t(v));
-}
-char* put_hex(char* p, double x) {
-    std::uint64_t b;
-    __builtin_memcpy(&b, &x, sizeof b);
-    for (int k = 60; k >= 0; k -= 4) *p++ = "0123456789abcdef"[(b >> k) & 0xF];
-    return p;
-}
 
 template <typename T>
 fpic::ControllerParams<T> params(int block, int H) {
@@ -65,12 +44,10 @@ fpic::ControllerParams<T> params(int block, int H) {
 
 template <typename Ctl, typename T>
 void run(Ctl& ctl, const char* variant, const char* scalar, int block, int H) {
-    char line[160];
-    char* p = put(line, "run ");
-    p = put(put(put(put(p, variant), " "), scalar), block == fpic::kBlockWSPD ? " wspd " : " pid ");
-    p = put(put_hex(put(put_i(p, H), " "), block == fpic::kBlockWSPD ? 0.004 : 0.0015), "\n");
-    *p = 0;
-    timing::write(line);
+    const bool wspd = block == fpic::kBlockWSPD;
+    timing::Line line;
+    line.s("run ").s(variant).s(" ").s(scalar).s(wspd ? " wspd " : " pid ").i(H).s(" ");
+    line.hex(wspd ? 0.004 : 0.0015).s("\n").flush();
     if (!ctl.configure(params<T>(block, H))) {
         timing::write("configure failed\n");
         timing::exit(2);
@@ -86,40 +63,16 @@ void run(Ctl& ctl, const char* variant, const char* scalar, int block, int H) {
         total += ticks;
         if (i >= kSteady) steady += ticks;
         if (ticks > worst) worst = ticks;
-        p = put_i(put(line, "o "), i);
-        const T values[3] = {o.pwm, o.qdd_des, o.angle};
-        for (const T v : values) p = put_hex(put(p, " "), double(v));
-        p = put(put_u(put(put_i(put(p, " "), o.status), " "), ticks), "\n");
-        *p = 0;
-        timing::write(line);
+        line.s("o ").i(i).s(" ").hex(double(o.pwm)).s(" ").hex(double(o.qdd_des)).s(" ");
+        line.hex(double(o.angle)).s(" ").i(o.status).s(" ").u(ticks).s("\n").flush();
     }
-    p = put_u(put(line, "t "), total);
-    p = put_u(put(p, " "), steady);
-    p = put_u(put(p, " "), std::uint32_t(kSteps - kSteady));
-    p = put(put_u(put(p, " "), worst), "\n");
-    *p = 0;
-    timing::write(line);
+    line.s("t ").u(total).s(" ").u(steady).s(" ").u(std::uint32_t(kSteps - kSteady)).s(" ");
+    line.u(worst).s("\n").flush();
 }
 
-// A loop of 2n + 2 instructions (mov, then subs/bne n times, the last bne not taken; plus the
-// timer read's own instructions, which the difference of two reads cancels only in part).
-std::uint32_t calibrate(std::uint32_t n) {
-#if defined(__arm__)
-    const std::uint32_t t0 = timing::timer_now();
-    asm volatile(
-        "mov r0, %0\n"
-        "1: subs r0, r0, #1\n"
-        "bne 1b\n"
-        :
-        : "r"(n)
-        : "r0", "cc");
-    return timing::timer_now() - t0;
-#else
-    (void)n;
-    return 0;
-#endif
-}
+}  // namespace
 
+namespace {
 fpic::Controller<float> g_f;
 fpic::Controller<double> g_d;
 fpic::FixedSumController<float> g_xf;
@@ -138,11 +91,8 @@ int main() {
         run<fpic::FixedSumController<double>, double>(g_xd, "fixed", "double", c[0], c[1]);
     }
     const std::uint32_t n = 1000000;
-    char line[64];
-    char* p = put_u(put(line, "calib "), calibrate(n));
-    p = put(put_u(put(p, " "), 2 * n + 2), "\n");
-    *p = 0;
-    timing::write(line);
+    timing::Line line;
+    line.s("calib ").u(timing::calibrate(n)).s(" ").u(2 * n + 2).s("\n").flush();
     timing::write("end\n");
     return 0;
 }
