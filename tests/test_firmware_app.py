@@ -55,6 +55,7 @@ def _load(path):
     so.fpic_param_stage.argtypes = [i, ctypes.c_double, ctypes.POINTER(i), vp, n]
     so.fpic_param_check_all.argtypes = [dp, ctypes.POINTER(i), vp, n]
     so.fpic_app_create.argtypes = [p, n]
+    so.fpic_app_create_strided.argtypes = [p, n, n]
     so.fpic_app_feed.argtypes = [i, p, n]
     so.fpic_app_take.argtypes = [i, vp, n]
     so.fpic_app_set_time.argtypes = [i, ctypes.c_ulong]
@@ -92,9 +93,10 @@ def _doubles(values):
 class App:
     """One C++ firmware instance on the host board (RAM serial and flash)."""
 
-    def __init__(self, lib, flash: bytes | None = None):
+    def __init__(self, lib, flash: bytes | None = None, stride: int = 0):
         self.lib = lib
-        self.h = lib.fpic_app_create(flash, len(flash) if flash is not None else 0)
+        n = len(flash) if flash is not None else 0
+        self.h = lib.fpic_app_create_strided(flash, n, stride)
         assert self.h >= 0, self.h
         self.boot = self.take()  # the boot HELLO
 
@@ -532,6 +534,27 @@ def test_cut_at_every_byte_of_a_save(lib, tmp_path):
         assert messages.STORED.unpack(r.payload[1:])[0] == 2
         path.write_bytes(app.flash())
     assert SlotStorage(path, N).load().values == third
+
+
+def test_page_aligned_slots(lib):
+    """A board with 256-byte flash pages puts slot 1 at 256: a save never touches the other
+    slot's page; the slots themselves are the emulator's."""
+    size = slot_size(N)
+    with App(lib, b"\xff" * 512, stride=256) as app:
+        for seq, lam in ((1, 50.0), (4, 60.0), (7, 70.0)):
+            app.request(seq, T.SET, _set(index_of(SCHEMA, "lam"), lam))
+            app.request(seq + 1, T.COMMIT)
+            app.request(seq + 2, T.SAVE)
+        image = app.flash()
+    assert image[size:256] == b"\xff" * (256 - size) and image[256 + size :] == b"\xff" * 64
+    s0, s1 = unpack_slot(image[:size]), unpack_slot(image[256 : 256 + size])
+    assert (s0.generation, s1.generation) == (2, 1)
+    assert s0.values == _valid_set(lam=70.0) and s1.values == _valid_set(lam=60.0)
+    with App(lib, image, stride=256) as app:
+        assert app.applied() == _valid_set(lam=70.0)
+    with App(lib, b"\xff" * 200, stride=256) as app:  # too small for the stride: STORAGE
+        (r,) = app.request(1, T.SAVE)
+        assert r.type == T.ERROR and r.payload[0] == ErrorCode.STORAGE
 
 
 # -- experiments (C++ side) ------------------------------------------------------------------

@@ -347,6 +347,7 @@ struct HostBoard {
     size_t flash_n = 2 * fpic::kSlotSize;
     long write_limit = -1;  // the next flash write stops after that many bytes and fails
     bool read_fails = false;
+    size_t stride = fpic::kSlotSize;  // offset of slot 1 (hal.hpp's optional member)
 
     std::int32_t encoder_count() { return count; }
     void pwm_write(float duty) { pwm = duty; }
@@ -368,6 +369,7 @@ struct HostBoard {
         return k;
     }
     size_t flash_size() { return flash_n; }
+    size_t flash_slot_stride() { return stride; }
     bool flash_read(size_t off, std::uint8_t* buf, size_t n) {
         if (read_fails || off + n > flash_n) return false;
         for (size_t i = 0; i < n; ++i) buf[i] = flash[off + i];
@@ -392,11 +394,12 @@ static bool g_app_used[kApps];
 
 static bool app_valid(int h) { return h >= 0 && h < kApps && g_app_used[h]; }
 
-// A firmware instance booted on `flash` (n bytes, the two slots; nullptr: blank 0xFF) at time
-// 0: returns a handle ≥ 0 (-1 when n is too large, -2 when the pool is full). The boot HELLO is
-// waiting in its output.
-int fpic_app_create(const unsigned char* flash, size_t n) {
-    if (n > HostBoard::kFlash) return -1;
+// A firmware instance booted on `flash` (n bytes, the two slots; nullptr: 2 × 192 blank 0xFF
+// bytes) at time 0, slot 1 at `stride` (0: right after slot 0, the emulator's file layout):
+// returns a handle ≥ 0 (-1 when n or the stride is too large, -2 when the pool is full). The
+// boot HELLO is waiting in its output.
+int fpic_app_create_strided(const unsigned char* flash, size_t n, size_t stride) {
+    if (n > HostBoard::kFlash || stride + fpic::kSlotSize > HostBoard::kFlash) return -1;
     for (int h = 0; h < kApps; ++h) {
         if (g_app_used[h]) continue;
         HostBoard& b = g_boards[h];
@@ -407,6 +410,7 @@ int fpic_app_create(const unsigned char* flash, size_t n) {
         b.tx_room = HostBoard::kTx;
         b.write_limit = -1;
         b.read_fails = false;
+        b.stride = stride ? stride : fpic::kSlotSize;
         b.flash_n = flash ? n : 2 * fpic::kSlotSize;
         for (size_t i = 0; i < HostBoard::kFlash; ++i) b.flash[i] = flash && i < n ? flash[i] : 0xFF;
         g_app_used[h] = true;
@@ -415,6 +419,10 @@ int fpic_app_create(const unsigned char* flash, size_t n) {
         return h;
     }
     return -2;
+}
+
+int fpic_app_create(const unsigned char* flash, size_t n) {
+    return fpic_app_create_strided(flash, n, 0);
 }
 
 int fpic_app_destroy(int h) {

@@ -26,6 +26,11 @@
 //       A byte range of that storage; false on failure (the app answers ERROR STORAGE). Erased
 //       or never-written bytes may read as anything (0xFF on flash): each slot carries a CRC.
 //       A write cut by a power loss may leave any prefix of the range written.
+//   std::size_t flash_slot_stride();   (optional)
+//       Offset of the second slot (≥ 192 B). A flash that erases and programs whole pages
+//       should return a multiple of its page (the SAM3X8E: 256), so that saving one slot never
+//       rewrites the page holding the other; flash_size() must then be ≥ stride + 192.
+//       Without it the slots are contiguous, as in the emulator's file (image compatible).
 //
 // The board calls App::poll() as often as it can (serial in, replies and telemetry out, the
 // watchdog) and App::tick() once per control period, App::dt_us() µs apart (from a timer or by

@@ -3,7 +3,9 @@
 //     magic "FPRS" | format u16 = 1 | generation u32 | schema hash 8s | count u16 |
 //     count × f64 | CRC-32 (zlib) over the preceding bytes          (little-endian)
 // at offsets 0 and slot_size(kParamCount) (192 B each for firmware 1.0), the layout of the
-// emulator's file, so an image saved by either side loads on the other. save() overwrites the
+// emulator's file, so an image saved by either side loads on the other. A board whose flash
+// erases and programs whole pages declares flash_slot_stride() (hal.hpp; e.g. 256 on the DUE)
+// so that writing one slot never rewrites the other's page; slot 1 then starts at the stride. save() overwrites the
 // slot that does not hold the newest valid set, with generation + 1: a cut at any byte leaves
 // the other slot, the last good set, readable. load() takes the valid slot with the highest
 // generation (slot 0 on a tie).
@@ -71,6 +73,19 @@ inline void pack_slot(std::uint32_t generation, const std::uint8_t* shash, const
     detail::put_u32(out + kSlotSize - 4, crc32(out, kSlotSize - 4));
 }
 
+namespace detail {
+// Board::flash_slot_stride() when the board has it (optional), else kSlotSize.
+template <typename B>
+auto slot_stride(B& b, int) -> decltype(std::size_t(b.flash_slot_stride())) {
+    const std::size_t s = std::size_t(b.flash_slot_stride());
+    return s < kSlotSize ? kSlotSize : s;
+}
+template <typename B>
+std::size_t slot_stride(B&, long) {
+    return kSlotSize;
+}
+}  // namespace detail
+
 enum StorageStatus : std::uint8_t { kStoreOk = 0, kStoreEmpty = 1, kStoreIoError = 2 };
 
 template <typename Board>
@@ -103,21 +118,23 @@ public:
         const std::uint32_t gen = std::uint32_t((g0 > g1 ? g0 : g1) + 1);
         std::uint8_t image[kSlotSize];
         pack_slot(gen, shash, values, image);
-        if (!board_.flash_write(slot * kSlotSize, image, kSlotSize)) return kStoreIoError;
+        if (!board_.flash_write(slot * stride(), image, kSlotSize)) return kStoreIoError;
         *generation = gen;
         return kStoreOk;
     }
 
 private:
     bool read(Stored* s, bool* ok) {
-        if (board_.flash_size() < 2 * kSlotSize) return false;
+        if (board_.flash_size() < stride() + kSlotSize) return false;
         std::uint8_t buf[kSlotSize];
         for (std::size_t k = 0; k < 2; ++k) {
-            if (!board_.flash_read(k * kSlotSize, buf, kSlotSize)) return false;
+            if (!board_.flash_read(k * stride(), buf, kSlotSize)) return false;
             ok[k] = unpack_slot(buf, s[k]);
         }
         return true;
     }
+
+    std::size_t stride() { return detail::slot_stride(board_, 0); }
 
     Board& board_;
 };
