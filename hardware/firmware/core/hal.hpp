@@ -33,8 +33,21 @@
 //       Without it the slots are contiguous, as in the emulator's file (image compatible).
 //
 // The board calls App::poll() as often as it can (serial in, replies and telemetry out, the
-// watchdog) and App::tick() once per control period, App::dt_us() µs apart (from a timer or by
-// polling micros()). See app.hpp.
+// watchdog) and App::tick() once per control period, App::dt_us() µs apart. poll() and tick()
+// share the app's state: call them from the same context (both from loop(), as below), or
+// mask the timer interrupt that calls tick() while poll() runs. A sketch:
+//
+//   struct DueBoard { /* the members above */ };
+//   DueBoard board;
+//   fpic::App<float, DueBoard> app(board);   // ≈ 13 KB of RAM (static, not on the stack)
+//   void setup() { /* pins, encoder interrupts, SerialUSB.begin */ app.begin(); }
+//   void loop() {
+//       static std::uint32_t next = micros();
+//       app.poll();
+//       if (std::int32_t(micros() - next) >= 0) { next += app.dt_us(); app.tick(); }
+//   }
+//
+// See app.hpp.
 #pragma once
 #include <cstddef>
 #include <cstdint>
