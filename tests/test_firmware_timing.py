@@ -151,6 +151,23 @@ def test_fixed_variant_matches_jax_float(tmp_path_factory):
     assert max(closed.values()) <= FIXED_F32_LOOP_RTOL, closed
 
 
+#: Over 2 s of closed loop (500 steps) any float difference may eventually move the plant a
+#: count, so the long run is compared on its metrics: max |e| and RMS e (measured 7e-5, 1.3e-4).
+FIXED_F32_METRIC_RTOL = 1e-3
+
+
+@needs_gxx
+def test_fixed_variant_float_over_2s_keeps_the_metrics(tmp_path_factory):
+    lib = load_fixed(tmp_path_factory, "float")
+    ref, rec = run_rig(lib, "wspd", T=2.0, count=True)
+    e_ref, e = np.asarray(ref.e)[:, 0], rec["e"]
+    for name, f in (
+        ("max|e|", lambda x: np.max(np.abs(x))),
+        ("rms e", lambda x: np.sqrt(np.mean(x**2))),
+    ):
+        assert abs(f(e) - f(e_ref)) <= FIXED_F32_METRIC_RTOL * f(e_ref), (name, f(e), f(e_ref))
+
+
 @needs_gxx
 def test_fixed_variant_flags_an_error_beyond_its_range(tmp_path_factory):
     """|e| beyond 2048 rad cannot be held in Q11.20: the sample is clipped and DIVERGED set."""
