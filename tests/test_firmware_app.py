@@ -14,6 +14,7 @@ import random
 import shutil
 import struct
 import tempfile
+import time
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -796,3 +797,95 @@ def test_experiment_replays_the_emulators_rig(request, changes, experiment, scal
         scale = max(1e-9, max(abs(x) for x in b))
         err = max(abs(x - y) for x, y in zip(a, b, strict=True))
         assert err <= tol * scale, (field, err / scale)
+
+
+# -- the real host client over a pty ----------------------------------------------------------
+
+
+class PtyBridge:
+    """The C++ firmware behind a pseudo-terminal, served from a thread: bytes in and out, the
+    clock (µs of the wall clock), and while an experiment runs `chunk` control steps per turn
+    with the shaft on the nominal trajectory."""
+
+    def __init__(self, lib, chunk=25):
+        import os
+        import threading
+        import tty
+
+        self.os, self.app, self.chunk = os, App(lib), chunk
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        os.set_blocking(self.master, False)
+        self.path = os.ttyname(self.slave)
+        self.t0 = time.monotonic()
+        self.steps = 0
+        self.shaft = _track  # encoder count at t [s] of the experiment
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.serve, daemon=True)
+
+    def serve(self):
+        import select
+
+        os, app = self.os, self.app
+        pending = bytearray(app.boot)
+        while not self.stop.is_set():
+            app.time(int((time.monotonic() - self.t0) * 1e6))
+            wl = [self.master] if pending else []
+            r, w, _ = select.select([self.master], wl, [], 0.002)
+            if r:
+                try:
+                    pending += app.feed(os.read(self.master, 4096))
+                except OSError:
+                    pass
+            if self.app.lib.fpic_app_running(app.h) == 1:
+                for _ in range(self.chunk):
+                    running, _ = app.tick(self.shaft(self.steps * 0.004))
+                    self.steps += 1
+                    if not running:
+                        self.steps = 0
+                        break
+            pending += app.take()
+            if pending and (w or not wl):
+                try:
+                    del pending[: os.write(self.master, bytes(pending[:4096]))]
+                except OSError:
+                    pass
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join(5)
+        self.app.close()
+        for fd in (self.master, self.slave):
+            self.os.close(fd)
+
+
+def test_host_client_drives_the_cpp_firmware_over_a_pty(lib):
+    from hardware.client import RigClient, RigRefused
+
+    with PtyBridge(lib) as bridge, RigClient(bridge.path, timeout=2.0) as rig:
+        assert rig.hello.schema_hash == schema_hash(SCHEMA) and rig.schema == SCHEMA
+        rig.set("Lambda", 30.0)
+        rig.set("lam", 60.0)
+        assert rig.commit() == values_hash(SCHEMA, _valid_set(Lambda=30.0, lam=60.0))
+        assert rig.get() == dict(
+            zip([p.name for p in SCHEMA], _valid_set(Lambda=30.0, lam=60.0), strict=True)
+        )
+        with pytest.raises(RigRefused) as exc:
+            rig.set("H", 400)
+        assert exc.value.param == "H" and exc.value.reason == "H must be in [1, 350] steps, got 400"
+        assert (rig.save(), rig.save(), rig.load()) == (0, 1, 1)
+        rig.start("trajectory", 0.4, decimation=10)  # 100 steps
+        samples = list(rig.telemetry())
+        assert [s.step for s in samples] == list(range(0, 100, 10)) + [99]
+        assert samples[-1].flags & messages.FAULTS == 0 and samples[-1].flags & Flag.END
+        assert max(abs(s.e) for s in samples) < 2 * RESOLUTION
+        bridge.shaft = lambda t: 0  # held at 0: 45° off the first set-point, no fault
+        rig.start("setpoints", 100.0, decimation=50)
+        first = next(rig.telemetry())
+        rig.estop()
+        end = [s for s in rig.telemetry()][-1]
+        assert end.flags & Flag.ESTOP and end.step >= first.step
