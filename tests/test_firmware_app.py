@@ -729,7 +729,18 @@ def test_fuzzed_sessions_answered_as_the_emulator(lib, script):
             assert app.applied() == emu.table.applied
 
 
-@given(st.binary(max_size=2000), st.lists(st.binary(min_size=1, max_size=80), max_size=10))
+_start_payload = st.one_of(
+    st.binary(min_size=1, max_size=80),
+    st.builds(
+        lambda k, d, n: struct.pack("<BfH", k, d, n),
+        st.integers(0, 2),
+        st.floats(width=32, allow_nan=True, allow_infinity=True),
+        st.integers(0, 3),
+    ),
+)
+
+
+@given(st.binary(max_size=2000), st.lists(_start_payload, max_size=10))
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_random_bytes_never_crash_and_replies_are_valid(lib, noise, chunks):
     with App(lib) as app:
