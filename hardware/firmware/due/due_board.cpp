@@ -5,9 +5,9 @@
 // lost edges at any speed the motor reaches; building with -DFPIC_ENCODER_ISR instead decodes
 // in pin-change interrupts (attachInterrupt on both phases), for boards wired to other pins.
 // PWM: analogWrite (8 bit, 1 kHz) on pins 6/7. Serial: SerialUSB (the native USB port).
-// Flash: one 256-byte page per storage slot at the end of bank 1 (EFC1), erased and written
-// whole through the ROM's IAP (efc_perform_command, command EWP), so saving one slot never
-// touches the other's page. Tick: TC1 channel 0 (TC3 interrupt) latches the encoder count at
+// Flash: the last two 256-byte pages of bank 1 (EFC1), one per storage slot
+// (flash_slot_stride() = 256), each erased and written whole through the ROM's IAP
+// (efc_perform_command, command EWP), so saving one slot never touches the other's page. Tick: TC1 channel 0 (TC3 interrupt) latches the encoder count at
 // each period and counts the periods; the loop serves them.
 #include <Arduino.h>
 #include <string.h>
@@ -96,27 +96,22 @@ size_t Board::serial_write(const uint8_t* buf, size_t n) {
     return SerialUSB.write(buf, n < size_t(room) ? n : size_t(room));
 }
 
-size_t Board::flash_size() { return kSlots * fpic::kSlotSize; }
+size_t Board::flash_size() { return kSlots * kPageSize; }
 
-// Logical offset o (slot o / kSlotSize, byte o % kSlotSize) → its page's address.
-static uint32_t flash_address(size_t offset) {
-    return page_address(kFirstPage + uint32_t(offset / fpic::kSlotSize)) +
-           uint32_t(offset % fpic::kSlotSize);
-}
+size_t Board::flash_slot_stride() { return kPageSize; }  // slot k in page kFirstPage + k
 
 bool Board::flash_read(size_t offset, uint8_t* buf, size_t n) {
-    if (offset + n > flash_size()) return false;
-    for (size_t i = 0; i < n; ++i)
-        buf[i] = *reinterpret_cast<const volatile uint8_t*>(flash_address(offset + i));
+    if (offset > flash_size() || n > flash_size() - offset) return false;
+    memcpy(buf, reinterpret_cast<const void*>(page_address(kFirstPage) + offset), n);
     return true;
 }
 
 bool Board::flash_write(size_t offset, const uint8_t* buf, size_t n) {
-    if (offset + n > flash_size()) return false;
-    while (n > 0) {  // one page (slot) at a time
-        const uint32_t page = kFirstPage + uint32_t(offset / fpic::kSlotSize);
-        const size_t within = offset % fpic::kSlotSize;
-        const size_t run = n < fpic::kSlotSize - within ? n : fpic::kSlotSize - within;
+    if (offset > flash_size() || n > flash_size() - offset) return false;
+    while (n > 0) {  // page by page: the rest of each page is kept
+        const uint32_t page = kFirstPage + uint32_t(offset / kPageSize);
+        const size_t within = offset % kPageSize;
+        const size_t run = n < kPageSize - within ? n : kPageSize - within;
         uint32_t image[kPageSize / 4];
         memcpy(image, reinterpret_cast<const void*>(page_address(page)), kPageSize);
         memcpy(reinterpret_cast<uint8_t*>(image) + within, buf, run);
