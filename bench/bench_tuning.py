@@ -75,7 +75,7 @@ def headline(args):
     after = _evaluate(res.values, args.limit)
     rows = {}
     for k in before:
-        for m in ("mu_e", "e_max", "overshoot_pct", "t_s"):
+        for m in ("mu_e", "e_max", "overshoot_pct", "overshoot_meas_pct", "t_s"):
             if m in before[k]:
                 rows.setdefault(k, {})[f"{m} paper"] = before[k][m]
                 rows[k][f"{m} tuned"] = after[k][m]

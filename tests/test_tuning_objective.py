@@ -57,6 +57,19 @@ def test_soft_overshoot_bounds_true_overshoot():
         assert (excess == 0.0) if a == 0.0 else (a < 0.01 or excess > 1.0)
 
 
+def test_measured_overshoot_reads_the_quantised_position():
+    ctx = _ctx(segments=((0, 400, 1.0, 1.0),))
+    res = 0.01
+    for a, true_pct, counts in ((0.012, 0.60, 1), (0.004, 0.0, 0), (0.032, 2.6, 3)):
+        q = _step_response(a)
+        q_meas = jnp.round(q / res) * res
+        tr = _traj(q=q)._replace(q_nom=jnp.ones_like(q), e_meas=1.0 - q_meas)
+        m = tuning.true_metrics(tr, ctx)
+        if true_pct:
+            assert float(m["overshoot_pct"]) == pytest.approx(true_pct, abs=0.05)
+        assert float(m["overshoot_meas_pct"]) == pytest.approx(100 * res * counts, abs=1e-9)
+
+
 def test_settle_proxy_tracks_time_outside_band():
     ctx = _ctx(segments=((0, 400, 1.0, 1.0),), band=0.05, band_width=1e-3)
     tr = _traj(q=_step_response(0.0))

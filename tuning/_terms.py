@@ -225,7 +225,9 @@ PENALTIES = ("saturation", "overshoot_excess")
 
 def true_metrics(tr, ctx) -> dict[str, jax.Array]:
     """Exact (non-smooth) metrics of one run: Table IV over the window, effort, and for set-point
-    runs Table III's worst overshoot [%], settling time [s] (inf if never) and |e_ss| [rad]."""
+    runs Table III's worst overshoot [%] of the true position (``overshoot_pct``) and of the
+    measured one (``overshoot_meas_pct``: the encoder's reading on the rig, as the paper
+    measured it; a multiple of one count), settling time [s] (inf if never) and |e_ss| [rad]."""
     a = _masked_abs(ctx, tr.e)
     n = ctx.mask.sum() * tr.e.shape[-1]
     mu = jnp.sum(a) / n
@@ -241,10 +243,13 @@ def true_metrics(tr, ctx) -> dict[str, jax.Array]:
         out["rms_Q_excess"] = effort_excess(tr, ctx)
     if ctx.segments:
         q = tr.q[:, 0]
-        os_, ts, ess = [], [], []
+        q_meas = (tr.q_nom - tr.e_meas)[:, 0]  # what the controller saw (the encoder on the rig)
+        os_, osm, ts, ess = [], [], [], []
         for s, e, level, delta in ctx.segments:
             dev = q[s:e] - level
             os_.append(100.0 * jnp.maximum(jnp.max(dev * np.sign(delta)), 0.0) / abs(delta))
+            dev_m = (q_meas[s:e] - level) * np.sign(delta)
+            osm.append(100.0 * jnp.maximum(jnp.max(dev_m), 0.0) / abs(delta))
             idx = jnp.arange(e - s)
             outside = ~(jnp.abs(dev) <= ctx.options.band)
             j = jnp.max(jnp.where(outside, idx, -1)) + 1
@@ -252,6 +257,7 @@ def true_metrics(tr, ctx) -> dict[str, jax.Array]:
             m = max(1, int(np.ceil(0.1 * (e - s))))
             ess.append(jnp.abs(jnp.mean(dev[-m:])))
         out["overshoot_pct"] = jnp.max(jnp.stack(os_))
+        out["overshoot_meas_pct"] = jnp.max(jnp.stack(osm))
         out["t_s"] = jnp.max(jnp.stack(ts))
         out["e_ss"] = jnp.max(jnp.stack(ess))
     return out

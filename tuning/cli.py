@@ -307,7 +307,7 @@ def run_tune(args: argparse.Namespace) -> int:
     save_gains(args.out, record)
     rows = {}
     for k in mb:
-        for m in ("mu_e", "e_max", "overshoot_pct"):
+        for m in ("mu_e", "e_max", "overshoot_pct", "overshoot_meas_pct"):
             if m in mb[k]:
                 rows.setdefault(k, {})[f"{m} before"] = mb[k][m]
                 rows[k][f"{m} after"] = ma[k][m]
