@@ -9,6 +9,7 @@ END reasons, limits, watchdog) and fuzzed frames. Skipped when there is no host 
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
 import random
 import shutil
@@ -761,47 +762,69 @@ def test_random_bytes_never_crash_and_replies_are_valid(lib, noise, chunks):
 # -- the C++ experiment replayed on the emulator's encoder readings -------------------------
 
 
-@pytest.mark.parametrize(
-    "changes,experiment",
-    [
-        ({"pwm_limit": 120.0, "vel_limit": 3.0}, "trajectory"),
-        ({"controller": 0.0, "deformation": 2.0, "dt": 0.0015, "Lambda": 30.0}, "setpoints"),
-    ],
-)
-@pytest.mark.parametrize("scalar,tol", [("double", 1e-6), ("float", 3e-4)])
-def test_experiment_replays_the_emulators_rig(request, changes, experiment, scalar, tol):
-    """The emulator's rig (fpic_jax loop, Load 1) runs 0.6 s; the C++ firmware, fed each
-    step's encoder count, sends the same telemetry: step and flags identical, the f32 fields
-    to tol of each signal's largest value (measured: double ≤ 6e-8, i.e. the f32 rounding;
-    float ≤ 1e-4, on the PWM)."""
-    lib = request.getfixturevalue("lib" if scalar == "double" else "lib_float")
+REPLAYS = {  # whole runs of the paper's experiments on the emulator's rig (Load 1)
+    # name: (table changes, experiment, duration [s], flags that must occur in the run)
+    "wspd-trajectory-limited": (
+        {"pwm_limit": 120.0, "vel_limit": 3.0},
+        "trajectory",
+        45.0,
+        Flag.PWM_LIMITED | Flag.VEL_LIMITED,
+    ),
+    "pid-trajectory": ({"controller": 0.0, "dt": 0.0015, "Lambda": 30.0}, "trajectory", 45.0, 0),
+    "pid-none-setpoints": (
+        {"controller": 0.0, "deformation": 2.0, "dt": 0.0015, "Lambda": 30.0},
+        "setpoints",
+        15.0,
+        Flag.PWM_LIMITED,
+    ),
+}
+
+
+@functools.cache
+def _emulator_run(name):
+    """The emulator's samples of one whole experiment (``rig_model.Experiment``)."""
     from hardware.rig_model import Experiment
 
+    changes, experiment, duration, _ = REPLAYS[name]
     values = _valid_set(**changes)
-    exp = Experiment(dict(zip([p.name for p in SCHEMA], values, strict=True)), experiment, 0.6, "1")
+    names = [p.name for p in SCHEMA]
+    exp = Experiment(dict(zip(names, values, strict=True)), experiment, duration, "1")
     want = []
     while not exp.done:
         want += exp.advance()
+    assert len(want) == exp.n_steps
+    return values, want
+
+
+@pytest.mark.parametrize("name", sorted(REPLAYS))
+@pytest.mark.parametrize("scalar,tol", [("double", 1e-6), ("float", 1e-3)])
+def test_experiment_replays_the_emulators_rig(request, name, scalar, tol):
+    """The emulator's rig runs a whole experiment (45 s trajectory, 15 s set-points); the C++
+    firmware, fed each step's encoder count, sends the same telemetry: step and flags identical
+    at every step, the f32 fields within tol of each signal's largest value (measured: double
+    ≤ 6e-8, i.e. the f32 rounding; float ≤ 4.4e-4, PID's PWM over 45 s)."""
+    lib = request.getfixturevalue("lib" if scalar == "double" else "lib_float")
+    values, want = _emulator_run(name)
+    _, experiment, duration, occur = REPLAYS[name]
     kind = messages.EXPERIMENTS.index(experiment)
     q0 = 4192 if experiment == "trajectory" else 0
     with App(lib) as app:
         for k, x in enumerate(values):
             app.request(k, T.SET, _set(k, x))
         assert app.request(N, T.COMMIT)[0].type == T.ACK
-        _start(app, N + 1, kind=kind, duration=0.6, decimation=1)
+        _start(app, N + 1, kind=kind, duration=duration, decimation=1)
         got = []
         for s in want:
             running, _ = app.tick(round(s.q / RESOLUTION) - q0)
             got += _telemetry(_frames(app.take()))
         assert running == 0
-    assert len(got) == len(want) == exp.n_steps
     assert [s.step for s in got] == [s.step for s in want]
     end = [s.flags for s in want]
     end[-1] |= Flag.END
     assert [s.flags for s in got] == end
-    assert any(s.flags & Flag.PWM_LIMITED for s in want)  # the limits act in both runs
-    if experiment == "trajectory":
-        assert any(s.flags & Flag.VEL_LIMITED for s in want)
+    for flag in Flag:
+        if flag & occur:
+            assert any(s.flags & flag for s in want), flag  # the limits do act
     for field in messages.Sample._fields[1:-1]:
         a = [getattr(s, field) for s in got]
         b = [getattr(s, field) for s in want]
