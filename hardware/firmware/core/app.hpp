@@ -31,6 +31,7 @@ constexpr double kResolution = 2.0 * kPi / kCountsPerRev;  // [rad/count]
 constexpr std::size_t kTxBuffer = 4096;    // bytes of replies and telemetry awaiting the link
 constexpr std::size_t kReplyCache = 256;   // the last reply, for a retried request
 constexpr std::size_t kTelemetryReserve = 512;  // room kept free for replies and END frames
+constexpr std::size_t kRxPerPoll = 512;         // bytes read per poll() at most
 
 enum Experiment : std::uint8_t { kTrajectory = 0, kSetpoints = 1, kExperiments = 2 };
 
@@ -79,13 +80,15 @@ public:
         send_frame(0, kHello, payload_, w.n);
     }
 
-    // Serial in (every complete frame answered), the watchdog, serial out.
+    // Serial in (every complete frame answered; at most kRxPerPoll bytes, so that a flood on
+    // a fast link cannot starve the control loop), the watchdog, serial out.
     void poll() {
         std::uint8_t buf[64];
-        for (;;) {
+        for (std::size_t total = 0; total < kRxPerPoll;) {
             const std::size_t n = board_.serial_read(buf, sizeof buf);
             for (std::size_t i = 0; i < n; ++i)
                 if (reader_.feed(buf[i])) handle(reader_.frame());
+            total += n;
             if (n < sizeof buf) break;
         }
         if (running_ && watchdog_.expired(board_.micros())) end(kFlagWatchdog);
