@@ -32,14 +32,14 @@ PAPER = {"Lambda": 25.0, "lam": 95.0, "p": 1.0, "lambda_a": 1.0, "f_c": 15.0}
 GAINS = ("Lambda", "lam", "p", "lambda_a")
 
 
-def _objective(names, T_train, with_setpoints, limit, args_w=1.0, normalize=True):
+def _objective(names, T_train, with_setpoints, limit, args_w=1.0, settle_w=0.2, normalize=True):
     space = tuning.param_space(names)
     opts = tuning.TermOptions(overshoot_limit=limit, overshoot_temp=5e-5)
     tasks = [tuning.Task(tuning.motor_scenarios(T=T_train, window=(10.0, T_train)),
                          {"mu_e": 1.0, "e_max": 1.0}, "smooth_max", options=opts)]
     if with_setpoints:
         tasks.append(tuning.Task(tuning.motor_scenarios(experiment="setpoints"),
-                                 {"overshoot_excess": args_w, "settle": 0.2}, "smooth_max",
+                                 {"overshoot_excess": args_w, "settle": settle_w}, "smooth_max",
                                  options=opts))
     return tuning.make_objective(space, tasks, normalize=normalize)
 
@@ -68,7 +68,7 @@ def headline(args):
     t0 = time.perf_counter()
     names = tuple(args.params.split(","))
     paper = {n: PAPER[n] for n in names}
-    obj = _objective(names, args.T_train, True, args.limit, args.os_weight)
+    obj = _objective(names, args.T_train, True, args.limit, args.os_weight, args.settle_weight)
     res = tuning.tune(obj, method=args.method, steps=args.steps, learning_rate=args.lr,
                       progress=not args.no_progress)
     before = _evaluate(paper, args.limit)
@@ -137,6 +137,8 @@ def main(argv=None):
         q.add_argument("--limit", type=float, default=0.5, help="overshoot limit [%%]")
         q.add_argument("--os-weight", type=float, default=0.01,
                        help="weight of the overshoot penalty (overshoot - limit)^2")
+        q.add_argument("--settle-weight", type=float, default=0.2,
+                       help="weight of the smooth settling time (normalised by the start's)")
         q.add_argument("--params", default=",".join(GAINS),
                        help="tuned names (default: the gains; add f_c for the IIR cut-off)")
         q.add_argument("--no-progress", action="store_true")
