@@ -803,6 +803,9 @@ def test_experiment_replays_the_emulators_rig(request, name, scalar, tol):
     firmware, fed each step's encoder count, sends the same telemetry: step and flags identical
     at every step, the f32 fields within tol of each signal's largest value (measured: double
     ≤ 6e-8, i.e. the f32 rounding; float ≤ 4.4e-4, PID's PWM over 45 s)."""
+    import fpic_jax
+
+    assert fpic_jax.SensingParams().resolution == RESOLUTION  # app.hpp's kResolution
     lib = request.getfixturevalue("lib" if scalar == "double" else "lib_float")
     values, want = _emulator_run(name)
     _, experiment, duration, occur = REPLAYS[name]

@@ -26,7 +26,7 @@
 namespace fpic {
 
 constexpr double kPi = 3.14159265358979323846;
-constexpr std::int32_t kCountsPerRev = 2096;  // the rig's encoder (4 × 524 lines)
+constexpr std::int32_t kCountsPerRev = 2096;  // the rig's encoder (fpic_jax.SensingParams)
 constexpr double kResolution = 2.0 * kPi / kCountsPerRev;  // [rad/count]
 constexpr std::size_t kTxBuffer = 4096;    // bytes of replies and telemetry awaiting the link
 constexpr std::size_t kReplyCache = 256;   // the last reply, for a retried request
