@@ -88,6 +88,12 @@ def lib_float(tmp_path_factory):
     return _load(build_host_library(tmp_path_factory.mktemp("firmware_app_f"), scalar="float"))
 
 
+@pytest.fixture(params=["double", "float"])
+def both(request):
+    """Each build: the protocol side must not depend on the controller's scalar type."""
+    return request.getfixturevalue("lib" if request.param == "double" else "lib_float")
+
+
 def _doubles(values):
     return (ctypes.c_double * len(values))(*values)
 
@@ -433,7 +439,8 @@ def test_boot_hello_is_the_emulators(lib, tmp_path):
     assert hello.schema_hash == schema_hash(SCHEMA) and hello.buffer == 350
 
 
-def test_scripted_session_byte_for_byte(lib, tmp_path):
+def test_scripted_session_byte_for_byte(both, tmp_path):
+    lib = both
     emu = _emulator(tmp_path / "e.bin")
     replies = 0
     with App(lib) as app:
@@ -500,7 +507,8 @@ def test_python_image_boots_in_cpp_and_back(lib, tmp_path):
             )
 
 
-def test_cut_at_every_byte_of_a_save(lib, tmp_path):
+def test_cut_at_every_byte_of_a_save(both, tmp_path):
+    lib = both
     path = tmp_path / "e.bin"
     store = SlotStorage(path, N)
     h = schema_hash(SCHEMA)
@@ -599,7 +607,8 @@ def test_experiment_telemetry_and_end(lib):
 
 
 @pytest.mark.parametrize("reason", ["stop", "estop", "watchdog"])
-def test_stop_estop_watchdog_repeat_the_last_sample(lib, reason):
+def test_stop_estop_watchdog_repeat_the_last_sample(both, reason):
+    lib = both
     with App(lib) as app:
         _start(app, 1, duration=10.0, decimation=1)
         for i in range(20):
@@ -624,7 +633,8 @@ def test_stop_estop_watchdog_repeat_the_last_sample(lib, reason):
         assert app.tick(0) == (0, 0.0)
 
 
-def test_limits_cut_the_drive(lib):
+def test_limits_cut_the_drive(both):
+    lib = both
     i = {p.name: k for k, p in enumerate(SCHEMA)}
     with App(lib) as app:
         app.request(1, T.SET, _set(i["pwm_limit"], 50.0))
