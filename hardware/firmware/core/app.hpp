@@ -7,7 +7,8 @@
 //
 // The board calls begin() once, poll() as often as it can and tick() every dt_us() µs. While no
 // experiment runs, tick() only holds the motor off. No heap; ≈ 8 KB of buffers plus the
-// controller.
+// controller (13.3 KB in all for float); ≈ 2.4 KB of stack at most (an ERROR message: poll →
+// handle → answer → stage → check_param → add_g, by arm-none-eabi-g++ -fstack-usage).
 #pragma once
 #include <cmath>
 #include <cstddef>
@@ -62,7 +63,7 @@ public:
     // defaults), the boot HELLO (seq 0) queued.
     void begin() {
         table_ = ParamTable();
-        reader_ = FrameReader();
+        reader_.reset();  // (not a fresh FrameReader: that would be a 2 KB temporary)
         tx_head_ = tx_len_ = 0;
         cache_len_ = 0;
         tx_seq_ = 0;
