@@ -567,6 +567,20 @@ def test_page_aligned_slots(lib):
         assert r.type == T.ERROR and r.payload[0] == ErrorCode.STORAGE
 
 
+def test_bts7960_split(lib):
+    rpwm, lpwm = ctypes.c_uint(), ctypes.c_uint()
+
+    def split(duty, full=255):
+        lib.fpic_bts7960_split(ctypes.c_double(duty), full, ctypes.byref(rpwm), ctypes.byref(lpwm))
+        return rpwm.value, lpwm.value
+
+    assert split(100.0) == (100, 0) and split(-100.0) == (0, 100) and split(0.0) == (0, 0)
+    assert split(300.0) == (255, 0) and split(-1e9) == (0, 255)  # clamped to full scale
+    assert split(math.nan) == (0, 0) and split(-0.0) == (0, 0)
+    assert split(255.0, 4095) == (4095, 0) and split(-127.5, 4095) == (0, 2048)
+    assert split(0.4) == (0, 0) and split(0.6) == (1, 0)  # rounded to the nearest count
+
+
 # -- experiments (C++ side) ------------------------------------------------------------------
 
 

@@ -331,6 +331,13 @@ int fpic_param_check_all(const double* values, int* err_index, char* msg, size_t
 
 int fpic_slot_size(void) { return int(fpic::kSlotSize); }
 
+// hal.hpp's BTS7960 split of a signed duty: *rpwm, *lpwm in counts of full_scale.
+void fpic_bts7960_split(double duty, unsigned full_scale, unsigned* rpwm, unsigned* lpwm) {
+    const fpic::BridgeDuty d = fpic::bts7960_split(float(duty), std::uint16_t(full_scale));
+    *rpwm = d.rpwm;
+    *lpwm = d.lpwm;
+}
+
 // The firmware on a host "board": serial and flash in RAM, the clock and encoder set by the
 // caller. A static pool (no heap).
 struct HostBoard {
