@@ -48,8 +48,9 @@ def row(opt, variant, scalar, block, H, n, worst, per_tick) -> dict:
 
 
 def measure(build_dir) -> list[dict]:
-    """Rows for the controller variants, then for App::tick (core/app.hpp, as the DUE sketch
-    runs it: the default float controller, WSPD, H = 350, telemetry at every tick)."""
+    """Rows for the controller variants, then for App::tick (core/app.hpp: WSPD, H = 350,
+    telemetry at every tick) with the float weighted sum and with the integer one (the DUE
+    sketch's)."""
     rows = []
     for opt in build.IMAGE_OPTS:
         t = timing.parse(timing.run_image(build.build_timing_image(build_dir, opt=opt)))
@@ -57,12 +58,13 @@ def measure(build_dir) -> list[dict]:
         for (variant, scalar, block, H), run in sorted(t.runs.items()):
             n, worst = run.instructions_per_step(per_tick), run.max_instructions(per_tick)
             rows.append(row(opt, variant, scalar, block, H, n, worst, per_tick))
-        elf = build.build_timing_image(build_dir, opt=opt, program="app")
-        a = timing.parse(timing.run_image(elf))
-        per_tick = a.instructions_per_tick
-        n = a.app.tick_instructions(per_tick)
-        worst = float(a.app.tick_ticks.max()) * per_tick
-        rows.append(row(opt, "App.tick", "float", "wspd", 350, n, worst, per_tick))
+        for program, variant in (("app", "App.tick"), ("app_fixed", "App.fixed")):
+            elf = build.build_timing_image(build_dir, opt=opt, program=program)
+            a = timing.parse(timing.run_image(elf))
+            per_tick = a.instructions_per_tick
+            n = a.app.tick_instructions(per_tick)
+            worst = float(a.app.tick_ticks.max()) * per_tick
+            rows.append(row(opt, variant, "float", "wspd", 350, n, worst, per_tick))
     return rows
 
 

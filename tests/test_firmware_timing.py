@@ -86,13 +86,15 @@ APP_RTOL = 1e-4
 
 
 @needs_image
-def test_app_tick_under_qemu_matches_host(tmp_path):
-    """App<float> (core/app.hpp) on a fake board: START (trajectory, 2 s, telemetry every tick)
-    runs the experiment through all 400 ticks on the Cortex-M3 as on the host, with the same
-    duties (to float libm's ulps) and the same bytes sent, and every tick is timed."""
-    arm = timing.parse(timing.run_image(build.build_timing_image(tmp_path, program="app")))
+@pytest.mark.parametrize("program", ["app", "app_fixed"])
+def test_app_tick_under_qemu_matches_host(tmp_path, program):
+    """App<float> (core/app.hpp) on a fake board, with the float or the integer weighted sum
+    (the DUE sketch's): START (trajectory, 2 s, telemetry every tick) runs the experiment
+    through all 400 ticks on the Cortex-M3 as on the host, with the same duties (to float
+    libm's ulps) and the same bytes sent, and every tick is timed."""
+    arm = timing.parse(timing.run_image(build.build_timing_image(tmp_path, program=program)))
     out = subprocess.run(
-        [str(build.build_timing_host(tmp_path, program="app"))],
+        [str(build.build_timing_host(tmp_path, program=program))],
         capture_output=True,
         text=True,
         check=True,

@@ -126,7 +126,7 @@ IMAGE_FLAGS = (
 IMAGE_OPTS = ("-O2", "-Os")  # -Os: what the Arduino SAM core builds with
 #: The timing programs: the controller variants (main.cpp), the whole application tick of
 #: core/app.hpp on a fake board (app_main.cpp).
-PROGRAMS = {"controllers": "main.cpp", "app": "app_main.cpp"}
+PROGRAMS = {"controllers": "main.cpp", "app": "app_main.cpp", "app_fixed": "app_fixed_main.cpp"}
 
 
 def _program(program: str) -> Path:

@@ -54,7 +54,10 @@ Reference<T> reference(std::uint8_t kind, double t) {
     return {level, T(0), T(0)};
 }
 
-template <typename T, typename Board>
+// Ctl: the controller type, Controller<T> (floating-point weighted sum) by default, or
+// FixedSumController<T> (the integer weighted sum: about 6x fewer instructions at H = 350 on a
+// Cortex-M3 without FPU; what the DUE sketch runs).
+template <typename T, typename Board, typename Ctl = Controller<T>>
 class App {
 public:
     explicit App(Board& board) : board_(board), storage_(board) {}
@@ -113,7 +116,9 @@ public:
         const std::int32_t count = board_.encoder_count() - count0_ + q0_counts_;
         const ControllerOutput<T> o = ctrl_.step_count(count, r.q, r.qd, r.qdd, i == 0);
         const T u = limit_pwm(limits_, o.q_meas, o.qd_meas, o.qdd_def);
-        std::uint16_t core = std::uint16_t(o.status & (kNonfinite | kRExceeded));
+        // the core's own bits: non-finite, R exceeded, and DIVERGED when the fixed-point
+        // history clipped a sample (beyond ±2048 rad or rad/s)
+        std::uint16_t core = std::uint16_t(o.status & (kNonfinite | kDiverged | kRExceeded));
         if (std::fabs(o.e_meas) > T(kMaxError)) core |= kFlagDiverged;
         if (std::fabs(u) > T(kPwmFullScale)) core |= kFlagSaturated;
         status_ |= core;  // sticky, as the core's status
@@ -451,7 +456,7 @@ private:
     SlotStorage<Board> storage_;
     ParamTable table_;
     FrameReader reader_;
-    Controller<T> ctrl_;
+    Ctl ctrl_;
     RigLimits<T> limits_{};
     Watchdog watchdog_;
     Sample last_{};

@@ -12,7 +12,9 @@
 
 namespace {
 due::Board board;
-fpic::App<float, due::Board> app(board);
+// The integer weighted sum (FixedSumController): ~0.2-0.4 ms per tick at H = 350 on the SAM3X
+// instead of ~1-2 ms with the soft-float sum (bench/bench_firmware_timing.py).
+fpic::App<float, due::Board, fpic::FixedSumController<float>> app(board);
 bool was_running = false;
 }  // namespace
 

@@ -53,7 +53,13 @@ struct FakeBoard {
 };
 
 FakeBoard g_board;
+#ifdef FPIC_APP_FIXED
+fpic::App<float, FakeBoard, fpic::FixedSumController<float>> g_app(g_board);
+constexpr const char* kName = "app float-fixed\n";
+#else
 fpic::App<float, FakeBoard> g_app(g_board);
+constexpr const char* kName = "app float\n";
+#endif
 
 // START: experiment 0 (trajectory), duration 2 s (f32), decimation 1 (u16), little-endian.
 void queue_start(FakeBoard& b) {
@@ -71,7 +77,7 @@ int main() {
     timing::timer_start();
     std::memset(g_board.flash, 0xFF, sizeof g_board.flash);
     timing::Line line;
-    line.s("app float\n").flush();
+    line.s(kName).flush();
     g_app.begin();
     g_app.poll();  // the boot HELLO goes out
     queue_start(g_board);
