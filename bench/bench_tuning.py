@@ -27,13 +27,15 @@ import fpic_jax as fj
 import tuning
 from tuning._plots import plot_loss_curves
 
-#: The paper's hand tuning (Table III/IV) and the rig model's default IIR cut-off f_c [Hz].
-PAPER = {"Lambda": 25.0, "lam": 95.0, "p": 1.0, "lambda_a": 1.0, "f_c": 15.0}
+#: The paper's hand tuning (Table III/IV) and the rig model's defaults of f_c [Hz], ε, q̈_max.
+PAPER = {"Lambda": 25.0, "lam": 95.0, "p": 1.0, "lambda_a": 1.0, "f_c": 15.0, "eps": 0.1,
+         "qdd_max": 255.0}
 GAINS = ("Lambda", "lam", "p", "lambda_a")
 
 
-def _objective(names, T_train, with_setpoints, limit, args_w=1.0, settle_w=0.2, normalize=True):
-    space = tuning.param_space(names)
+def _objective(names, T_train, with_setpoints, limit, args_w=1.0, settle_w=0.2, normalize=True,
+               bounds=None):
+    space = tuning.param_space(names, bounds)
     opts = tuning.TermOptions(overshoot_limit=limit, overshoot_temp=5e-5)
     tasks = [tuning.Task(tuning.motor_scenarios(T=T_train, window=(10.0, T_train)),
                          {"mu_e": 1.0, "e_max": 1.0}, "smooth_max", options=opts)]
@@ -44,13 +46,14 @@ def _objective(names, T_train, with_setpoints, limit, args_w=1.0, settle_w=0.2, 
     return tuning.make_objective(space, tasks, normalize=normalize)
 
 
-def _evaluate(values: dict, limit: float) -> dict:
-    """Full 45 s trajectory (window 10-45 s) and set-points, per load, exact metrics."""
+def _evaluate(values: dict, limit: float, draws: int = 0) -> dict:
+    """Full 45 s trajectory (window 10-45 s) and set-points, per load (and per model-mismatch
+    draw, ``draws`` per load, seed 1: plants the tuner never saw), exact metrics."""
     names = tuple(values)
     space = tuning.param_space(names)
     opts = tuning.TermOptions(overshoot_limit=limit)
-    tr = tuning.motor_scenarios(T=45.0)
-    sp = tuning.motor_scenarios(experiment="setpoints")
+    tr = tuning.motor_scenarios(T=45.0, mismatch_draws=draws, seed=1)
+    sp = tuning.motor_scenarios(experiment="setpoints", mismatch_draws=draws, seed=1)
     obj = tuning.make_objective(space, [tuning.Task(tr, {"mu_e": 1.0}, options=opts),
                                         tuning.Task(sp, {"overshoot": 1.0}, options=opts)],
                                 normalize=False)
@@ -64,15 +67,49 @@ def _evaluate(values: dict, limit: float) -> dict:
     return out
 
 
+def _for_rig(values: dict) -> tuple[dict, str]:
+    """The tuned values the rig accepts: q̈_max capped at 0.9·R (its check R > q̈_max). A q̈_max
+    that large leaves the tanh limit inactive at PWM scale, so the cap changes the response by
+    at most rounding (the evaluation runs on the capped values)."""
+    R = float(fj.MOTOR_CONTROL.R)
+    if values.get("qdd_max", 0.0) >= R:
+        return dict(values, qdd_max=0.9 * R), f"qdd_max {values['qdd_max']:.4g} -> {0.9 * R:g}"
+    return dict(values), ""
+
+
+def _save_gains(path, args, obj, names, values, before, after):
+    """The tuned set as an ``fpic-gains/1`` record (what ``fpic rig export`` reads)."""
+    from tuning._space import replace_knobs
+
+    base = obj.tasks[0].scenarios.knobs
+    knobs = replace_knobs(base, values)
+    numeric = lambda m: {k: {n: v for n, v in d.items() if not isinstance(v, str)}  # noqa: E731
+                         for k, d in m.items()}
+    record = tuning.make_gains_record(
+        controller="wspd", deformation="rotation", plant="dc-motor", loads=["none", "1", "2"],
+        dt=obj.tasks[0].scenarios.loop.dt, params=knobs.control, sensing=knobs.sensing,
+        tuned=list(names),
+        scenario={"experiments": ["trajectory", "setpoints"],
+                  "T": {"trajectory": 45.0, "setpoints": 15.0}, "window": [10.0, 45.0],
+                  "training_T": args.T_train, "mismatch_draws_evaluated": args.draws},
+        objective=obj.describe(), metrics_before=numeric(before), metrics_after=numeric(after),
+        method=args.method, notes="python bench/bench_tuning.py headline "
+        + " ".join(f"--{k.replace('_', '-')}={v}" for k, v in vars(args).items()
+                   if k not in ("cmd", "out", "gains_out", "no_progress")))
+    tuning.save_gains(path, record)
+
+
 def headline(args):
     t0 = time.perf_counter()
     names = tuple(args.params.split(","))
     paper = {n: PAPER[n] for n in names}
-    obj = _objective(names, args.T_train, True, args.limit, args.os_weight, args.settle_weight)
+    obj = _objective(names, args.T_train, True, args.limit, args.os_weight, args.settle_weight,
+                     bounds=tuning.parse_bounds(args.bounds))
     res = tuning.tune(obj, method=args.method, steps=args.steps, learning_rate=args.lr,
                       progress=not args.no_progress)
-    before = _evaluate(paper, args.limit)
-    after = _evaluate(res.values, args.limit)
+    values, capped = _for_rig(res.values)
+    before = _evaluate(paper, args.limit, args.draws)
+    after = _evaluate(values, args.limit, args.draws)
     rows = {}
     for k in before:
         for m in ("mu_e", "e_max", "overshoot_pct", "overshoot_meas_pct", "t_s"):
@@ -83,16 +120,22 @@ def headline(args):
                     rows[k][f"{m} gain %"] = 100 * (1 - after[k][m] / before[k][m])
     print(f"tuned: {res.values}  loss {res.initial_loss:.4g} -> {res.loss:.4g}; "
           f"{res.n_rejected} rejected; {time.perf_counter() - t0:.0f} s in all")
+    if capped:
+        print(f"evaluated and exported with {capped}")
     print(fj.format_table(rows))
-    report = {"tuned": res.values, "paper": paper, "before": before, "after": after,
-              "loss": [res.initial_loss, res.loss], "history": res.history,
-              "settings": vars(args), "wall_s": time.perf_counter() - t0}
+    report = {"tuned": res.values, "exported": values, "capped": capped, "paper": paper,
+              "before": before, "after": after, "loss": [res.initial_loss, res.loss],
+              "history": res.history, "settings": vars(args), "wall_s": time.perf_counter() - t0}
     _save(args.out, report)
+    if args.gains_out:
+        _save_gains(args.gains_out, args, obj, names, values, before, after)
+        print(f"wrote {args.gains_out}")
     plot_loss_curves(os.path.splitext(args.out)[0] + "_loss.png", {args.method: res.history})
 
 
 def compare(args):
-    obj = _objective(tuple(args.params.split(",")), args.T_train, False, args.limit)
+    obj = _objective(tuple(args.params.split(",")), args.T_train, False, args.limit,
+                     bounds=tuning.parse_bounds(args.bounds))
     runs = {}
     for method in ("adam", "cmaes", "random"):
         r = tuning.tune(obj, method=method, steps=None, time_budget=args.budget,
@@ -127,6 +170,9 @@ def main(argv=None):
     h.add_argument("--steps", type=int, default=60)
     h.add_argument("--out", default="bench/out/headline.json")
     h.add_argument("--method", default="adam", choices=tuning.METHODS)
+    h.add_argument("--draws", type=int, default=0,
+                   help="also evaluate on this many model-mismatch draws per load (unseen)")
+    h.add_argument("--gains-out", default=None, help="write the tuned set as fpic-gains/1")
     c = sub.add_parser("compare")
     c.add_argument("--budget", type=float, default=90.0, help="wall seconds per method")
     c.add_argument("--popsize", type=int, default=8)
@@ -141,6 +187,8 @@ def main(argv=None):
                        help="weight of the smooth settling time (normalised by the start's)")
         q.add_argument("--params", default=",".join(GAINS),
                        help="tuned names (default: the gains; add f_c for the IIR cut-off)")
+        q.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
+                       help="tuning interval of a parameter (repeatable)")
         q.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     import fpic_jax.cli  # noqa: F401  (to_json)
