@@ -34,7 +34,11 @@ from hardware.rig_model import (
     RigLimits,
     rig_output_stage,
 )
-from tuning.gains_schema import make_gains_record, save_gains
+
+try:
+    from _rig_helpers import write_gains as _gains
+except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
+    from tests._rig_helpers import write_gains as _gains
 
 needs_gxx = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
 TIMEOUT = 2.0
@@ -156,32 +160,6 @@ def test_unsupported_parameters_named(cache):
     ):
         with pytest.raises(bindings.UnsupportedParameter, match=f"{name} '{choice}' is not in"):
             FirmwareExperiment(values(**changes), "trajectory", 1.0, "none")
-
-
-def _gains(path, **changes):
-    params = fj.MOTOR_CONTROL._replace(**changes)
-    record = make_gains_record(
-        controller="wspd",
-        deformation="rotation",
-        plant="dc-motor",
-        dt=0.004,
-        params=params,
-        tuned=sorted(changes),
-        scenario={"experiments": ["trajectory"], "T": {"trajectory": 45.0}, "window": [10, 45]},
-        objective={
-            "name": "mu_e",
-            "terms": ["mu_e"],
-            "weights": {"mu_e": 1.0},
-            "aggregation": "mean",
-        },
-        metrics_before={"trajectory": {"mu_e": None}},
-        metrics_after={"trajectory": {"mu_e": None}},
-        method="manual",
-        loads=["none"],
-        git_commit_sha=None,
-    )
-    save_gains(str(path), record)
-    return str(path)
 
 
 @pytest.fixture

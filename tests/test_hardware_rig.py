@@ -17,7 +17,11 @@ from hardware.client import RigClient, RigError, RigRefused, RigTimeout, SchemaM
 from hardware.emulator import RigEmulator
 from hardware.messages import Flag
 from hardware.params_table import SCHEMA
-from tuning.gains_schema import make_gains_record, save_gains
+
+try:
+    from _rig_helpers import write_gains as _gains
+except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
+    from tests._rig_helpers import write_gains as _gains
 
 TIMEOUT = 2.0
 
@@ -42,32 +46,6 @@ def rig(tmp_path):
 
 def _client(emu, **kw):
     return RigClient(emu.path, timeout=TIMEOUT, **kw)
-
-
-def _gains(path, **changes):
-    params = fj.MOTOR_CONTROL._replace(**changes)
-    record = make_gains_record(
-        controller="wspd",
-        deformation="rotation",
-        plant="dc-motor",
-        dt=0.004,
-        params=params,
-        tuned=sorted(changes),
-        scenario={"experiments": ["trajectory"], "T": {"trajectory": 45.0}, "window": [10, 45]},
-        objective={
-            "name": "mu_e",
-            "terms": ["mu_e"],
-            "weights": {"mu_e": 1.0},
-            "aggregation": "mean",
-        },
-        metrics_before={"trajectory": {"mu_e": None}},
-        metrics_after={"trajectory": {"mu_e": None}},
-        method="manual",
-        loads=["none"],
-        git_commit_sha=None,
-    )
-    save_gains(str(path), record)
-    return str(path)
 
 
 def _fpic(*argv):
