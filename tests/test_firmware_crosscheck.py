@@ -17,52 +17,19 @@ import pytest
 
 import fpic_jax
 from fpic_jax import BlockInput, ControlParams, ramp_gains
+from hardware.firmware.bindings import BLOCKS, Output, Params, declare_controller_abi
 
 pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
 
 H_MAX = 350
-BLOCK_IDS = {"pid": 0, "wspd": 1}
-
-
-class Params(ctypes.Structure):
-    _fields_ = [
-        ("block", ctypes.c_int),
-        ("deformation", ctypes.c_int),
-        ("H", ctypes.c_int),
-        ("reserved", ctypes.c_int),
-        *[
-            (name, ctypes.c_double)
-            for name in (
-                "dt Lambda lam p eps lambda_a R qdd_max eps_rot ramp_steps f_c resolution pwm_limit"
-            ).split()
-        ],
-    ]
-
-
-class Output(ctypes.Structure):
-    _fields_ = [
-        *[
-            (name, ctypes.c_double)
-            for name in "pwm qdd_des qdd_def angle q_meas qd_meas qdd_meas e_meas".split()
-        ],
-        ("status", ctypes.c_int),
-        ("reserved", ctypes.c_int),
-    ]
 
 
 def load(tmp_path_factory, scalar):
     from hardware.firmware.build import build_host_library
 
     path = build_host_library(tmp_path_factory.mktemp(f"firmware_{scalar}"), scalar=scalar)
-    so = ctypes.CDLL(str(path))
+    so = declare_controller_abi(ctypes.CDLL(str(path)))
     d, i = ctypes.c_double, ctypes.c_int
-    so.fpic_create.argtypes = [ctypes.POINTER(Params)]
-    so.fpic_create.restype = i
-    so.fpic_destroy.argtypes = [i]
-    so.fpic_step.argtypes = [i, d, d, d, d, i, ctypes.POINTER(Output)]
-    so.fpic_step.restype = i
-    so.fpic_step_count.argtypes = [i, ctypes.c_int32, d, d, d, i, ctypes.POINTER(Output)]
-    so.fpic_step_count.restype = i
     so.fpic_block_step.argtypes = [i, d, d, d, i, ctypes.POINTER(d)]
     so.fpic_block_step.restype = i
     so.fpic_rotate.argtypes = [d, d, d, d, d, d, ctypes.POINTER(d), ctypes.POINTER(d)]
@@ -87,7 +54,7 @@ def lib32(tmp_path_factory):
 def make_params(control: ControlParams, block: str, dt: float, deformation: int = 1, **sens):
     c = control
     return Params(
-        block=BLOCK_IDS[block],
+        block=BLOCKS[block],
         deformation=deformation,
         H=int(c.H),
         dt=dt,

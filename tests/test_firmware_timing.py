@@ -21,11 +21,12 @@ import numpy as np
 import pytest
 
 from hardware.firmware import build, timing
+from hardware.firmware.bindings import Output, Params, declare_controller_abi
 
 try:
-    from test_firmware_crosscheck import Output, Params, rel_diffs, run_rig
+    from test_firmware_crosscheck import rel_diffs, run_rig
 except ImportError:  # run from elsewhere
-    from tests.test_firmware_crosscheck import Output, Params, rel_diffs, run_rig
+    from tests.test_firmware_crosscheck import rel_diffs, run_rig
 
 needs_gxx = pytest.mark.skipif(build.compiler() is None, reason="no host g++")
 needs_image = pytest.mark.skipif(
@@ -112,14 +113,7 @@ def test_app_tick_under_qemu_matches_host(tmp_path, program):
 
 def load_fixed(tmp_path_factory, scalar):
     so = ctypes.CDLL(str(build.build_variant_library(tmp_path_factory.mktemp("fx"), scalar)))
-    d, i = ctypes.c_double, ctypes.c_int
-    so.fpicx_create.argtypes = [ctypes.POINTER(Params)]
-    so.fpicx_create.restype = i
-    so.fpicx_destroy.argtypes = [i]
-    so.fpicx_step.argtypes = [i, d, d, d, d, i, ctypes.POINTER(Output)]
-    so.fpicx_step.restype = i
-    so.fpicx_step_count.argtypes = [i, ctypes.c_int32, d, d, d, i, ctypes.POINTER(Output)]
-    so.fpicx_step_count.restype = i
+    declare_controller_abi(so, "fpicx")
     assert so.fpicx_scalar_size() == {"double": 8, "float": 4}[scalar]
     # the names run_rig (test_firmware_crosscheck) drives
     return types.SimpleNamespace(
@@ -131,26 +125,23 @@ def load_fixed(tmp_path_factory, scalar):
 
 
 @needs_gxx
-def test_fixed_variant_matches_jax_double(tmp_path_factory):
-    lib = load_fixed(tmp_path_factory, "double")
+@pytest.mark.parametrize(
+    "scalar, replay_rtol, closed_rtol",
+    [
+        ("double", FIXED_F64_RTOL, FIXED_F64_RTOL),
+        ("float", FIXED_F32_REPLAY_RTOL, FIXED_F32_LOOP_RTOL),
+    ],
+)
+def test_fixed_variant_matches_jax(tmp_path_factory, scalar, replay_rtol, closed_rtol):
+    lib = load_fixed(tmp_path_factory, scalar)
     replay = rel_diffs(*run_rig(lib, "wspd", count=True, replay=True))
     closed = rel_diffs(*run_rig(lib, "wspd", count=True))
-    print("fixed double replay", {k: f"{v:.1e}" for k, v in replay.items()})
-    print("fixed double closed", {k: f"{v:.1e}" for k, v in closed.items()})
-    assert max(replay.values()) <= FIXED_F64_RTOL, replay
-    assert max(closed.values()) <= FIXED_F64_RTOL, closed
-    assert max(replay.values()) > 1e-12  # it really summed in fixed point
-
-
-@needs_gxx
-def test_fixed_variant_matches_jax_float(tmp_path_factory):
-    lib = load_fixed(tmp_path_factory, "float")
-    replay = rel_diffs(*run_rig(lib, "wspd", count=True, replay=True))
-    closed = rel_diffs(*run_rig(lib, "wspd", count=True))
-    print("fixed float replay", {k: f"{v:.1e}" for k, v in replay.items()})
-    print("fixed float closed", {k: f"{v:.1e}" for k, v in closed.items()})
-    assert max(replay.values()) <= FIXED_F32_REPLAY_RTOL, replay
-    assert max(closed.values()) <= FIXED_F32_LOOP_RTOL, closed
+    print(f"fixed {scalar} replay", {k: f"{v:.1e}" for k, v in replay.items()})
+    print(f"fixed {scalar} closed", {k: f"{v:.1e}" for k, v in closed.items()})
+    assert max(replay.values()) <= replay_rtol, replay
+    assert max(closed.values()) <= closed_rtol, closed
+    if scalar == "double":
+        assert max(replay.values()) > 1e-12  # it really summed in fixed point
 
 
 #: Over 2 s of closed loop (500 steps) any float difference may eventually move the plant a

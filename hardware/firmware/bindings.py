@@ -79,6 +79,24 @@ def _destroy(lib, handle: int) -> None:
         lib.fpic_destroy(handle)
 
 
+def declare_controller_abi(lib: ctypes.CDLL, prefix: str = "fpic") -> ctypes.CDLL:
+    """Declare the controller entries ``{prefix}_create``, ``_destroy``, ``_step`` and
+    ``_step_count`` of ``lib`` (``prefix``: ``fpicx`` for the fast variant's
+    ``timing/variant_capi.cpp``); returns ``lib``."""
+    d, i = ctypes.c_double, ctypes.c_int
+    create, destroy = getattr(lib, f"{prefix}_create"), getattr(lib, f"{prefix}_destroy")
+    step, step_count = getattr(lib, f"{prefix}_step"), getattr(lib, f"{prefix}_step_count")
+    create.argtypes = [ctypes.POINTER(Params)]
+    create.restype = i
+    destroy.argtypes = [i]
+    destroy.restype = i
+    step.argtypes = [i, d, d, d, d, i, ctypes.POINTER(Output)]
+    step.restype = i
+    step_count.argtypes = [i, ctypes.c_int32, d, d, d, i, ctypes.POINTER(Output)]
+    step_count.restype = i
+    return lib
+
+
 def load_library(out_dir=None) -> ctypes.CDLL:
     """Build (if needed) and load the double-precision host library; cached per path.
 
@@ -97,19 +115,10 @@ def load_library(out_dir=None) -> ctypes.CDLL:
         raise RuntimeError(f"building the firmware core failed: {exc}") from None
     lib = _LIBS.get(path)
     if lib is None:
-        lib = ctypes.CDLL(path)
-        d, i = ctypes.c_double, ctypes.c_int
-        lib.fpic_create.argtypes = [ctypes.POINTER(Params)]
-        lib.fpic_create.restype = i
-        lib.fpic_destroy.argtypes = [i]
-        lib.fpic_destroy.restype = i
-        lib.fpic_reset.argtypes = [i]
-        lib.fpic_reset.restype = i
-        lib.fpic_step.argtypes = [i, d, d, d, d, i, ctypes.POINTER(Output)]
-        lib.fpic_step.restype = i
-        lib.fpic_step_count.argtypes = [i, ctypes.c_int32, d, d, d, i, ctypes.POINTER(Output)]
-        lib.fpic_step_count.restype = i
-        lib.fpic_scalar_size.restype = i
+        lib = declare_controller_abi(ctypes.CDLL(path))
+        lib.fpic_reset.argtypes = [ctypes.c_int]
+        lib.fpic_reset.restype = ctypes.c_int
+        lib.fpic_scalar_size.restype = ctypes.c_int
         if lib.fpic_scalar_size() != 8:
             raise RuntimeError(f"{path}: expected the double build of the core")
         _LIBS[path] = lib
