@@ -5,6 +5,7 @@
 #include <cstdint>
 
 #include "app.hpp"
+#include "capi_types.hpp"
 #include "cobs.hpp"
 #include "controller.hpp"
 #include "crc.hpp"
@@ -27,16 +28,6 @@ using Scalar = FPIC_SCALAR;
 
 extern "C" {
 
-struct fpic_params {
-    int block;
-    int deformation;
-    int H;
-    int reserved;
-    double dt, Lambda, lam, p, eps;
-    double lambda_a, R, qdd_max, eps_rot, ramp_steps;
-    double f_c, resolution, pwm_limit;
-};
-
 // A decoded frame, its payload copied out (up to fpic::kMaxDecodedBody - 6 bytes).
 struct fpic_frame {
     int version;
@@ -46,40 +37,14 @@ struct fpic_frame {
     unsigned char payload[fpic::kMaxDecodedBody];
 };
 
-struct fpic_output {
-    double pwm, qdd_des, qdd_def, angle;
-    double q_meas, qd_meas, qdd_meas, e_meas;
-    int status;
-    int reserved;
-};
-
 }  // extern "C"
 
 namespace {
 constexpr int kPool = 8;
 fpic::Controller<Scalar> g_pool[kPool];
 bool g_used[kPool];
-
-fpic::ControllerParams<Scalar> convert(const fpic_params& p) {
-    fpic::ControllerParams<Scalar> q{};
-    q.block = p.block;
-    q.deformation = p.deformation;
-    q.dt = Scalar(p.dt);
-    q.Lambda = Scalar(p.Lambda);
-    q.lam = Scalar(p.lam);
-    q.p = Scalar(p.p);
-    q.eps = Scalar(p.eps);
-    q.H = p.H;
-    q.lambda_a = Scalar(p.lambda_a);
-    q.R = Scalar(p.R);
-    q.qdd_max = Scalar(p.qdd_max);
-    q.eps_rot = Scalar(p.eps_rot);
-    q.ramp_steps = Scalar(p.ramp_steps);
-    q.f_c = Scalar(p.f_c);
-    q.resolution = Scalar(p.resolution);
-    q.pwm_limit = Scalar(p.pwm_limit);
-    return q;
-}
+using fpic::capi::convert;
+using fpic::capi::copy_out;
 }  // namespace
 
 extern "C" {
@@ -90,7 +55,7 @@ int fpic_scalar_size(void) { return int(sizeof(Scalar)); }
 int fpic_create(const fpic_params* p) {
     for (int h = 0; h < kPool; ++h) {
         if (g_used[h]) continue;
-        if (!g_pool[h].configure(convert(*p))) return -1;
+        if (!g_pool[h].configure(convert<Scalar>(*p))) return -1;
         g_used[h] = true;
         return h;
     }
@@ -109,19 +74,6 @@ int fpic_reset(int h) {
     if (!valid(h)) return -1;
     g_pool[h].reset();
     return 0;
-}
-
-static void copy_out(const fpic::ControllerOutput<Scalar>& o, fpic_output* out) {
-    out->pwm = o.pwm;
-    out->qdd_des = o.qdd_des;
-    out->qdd_def = o.qdd_def;
-    out->angle = o.angle;
-    out->q_meas = o.q_meas;
-    out->qd_meas = o.qd_meas;
-    out->qdd_meas = o.qdd_meas;
-    out->e_meas = o.e_meas;
-    out->status = o.status;
-    out->reserved = 0;
 }
 
 int fpic_step(int h, double position, double q_nom, double qd_nom, double qdd_nom, int first,

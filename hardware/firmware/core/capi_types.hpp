@@ -1,0 +1,69 @@
+// The controller structs of the host C ABIs (core/capi.cpp: fpic_*, timing/variant_capi.cpp:
+// fpicx_*) and their conversion to and from the core's types. Scalars cross the ABI as double
+// (hardware/firmware/bindings.py: Params, Output); the core runs in T. No heap.
+#pragma once
+
+#include "controller.hpp"
+
+extern "C" {
+
+struct fpic_params {
+    int block;
+    int deformation;
+    int H;
+    int reserved;
+    double dt, Lambda, lam, p, eps;
+    double lambda_a, R, qdd_max, eps_rot, ramp_steps;
+    double f_c, resolution, pwm_limit;
+};
+
+struct fpic_output {
+    double pwm, qdd_des, qdd_def, angle;
+    double q_meas, qd_meas, qdd_meas, e_meas;
+    int status;
+    int reserved;
+};
+
+}  // extern "C"
+
+namespace fpic {
+namespace capi {
+
+template <typename T>
+ControllerParams<T> convert(const fpic_params& p) {
+    ControllerParams<T> q{};
+    q.block = p.block;
+    q.deformation = p.deformation;
+    q.dt = T(p.dt);
+    q.Lambda = T(p.Lambda);
+    q.lam = T(p.lam);
+    q.p = T(p.p);
+    q.eps = T(p.eps);
+    q.H = p.H;
+    q.lambda_a = T(p.lambda_a);
+    q.R = T(p.R);
+    q.qdd_max = T(p.qdd_max);
+    q.eps_rot = T(p.eps_rot);
+    q.ramp_steps = T(p.ramp_steps);
+    q.f_c = T(p.f_c);
+    q.resolution = T(p.resolution);
+    q.pwm_limit = T(p.pwm_limit);
+    return q;
+}
+
+template <typename T>
+void copy_out(const ControllerOutput<T>& o, fpic_output* out) {
+    out->pwm = double(o.pwm);
+    out->qdd_des = double(o.qdd_des);
+    out->qdd_def = double(o.qdd_def);
+    out->angle = double(o.angle);
+    out->q_meas = double(o.q_meas);
+    out->qd_meas = double(o.qd_meas);
+    out->qdd_meas = double(o.qdd_meas);
+    out->e_meas = double(o.e_meas);
+    out->status = o.status;
+    out->reserved = 0;
+}
+
+}  // namespace capi
+}  // namespace fpic
