@@ -82,17 +82,23 @@ def source_hash(
     return h.hexdigest()[:16]
 
 
-def build_host_library(out_dir, scalar: str = "double") -> Path:
-    """Compile the core's C ABI into ``out_dir`` (cached by source hash); returns its path.
-
-    Raises ``RuntimeError`` when there is no compiler or the build fails (with its output).
-    """
+def _host_library_compiler(scalar: str) -> tuple[str, str]:
+    """The host compiler and the shared library suffix for a ``scalar`` build; raises
+    ``ValueError`` for another scalar, ``RuntimeError`` when there is no compiler."""
     if scalar not in ("double", "float"):
         raise ValueError(f"scalar must be 'double' or 'float'; got {scalar!r}")
     cxx = compiler()
     if cxx is None:
         raise RuntimeError("no host C++ compiler (g++) on PATH")
-    suffix = ".dylib" if sys.platform == "darwin" else ".so"
+    return cxx, ".dylib" if sys.platform == "darwin" else ".so"
+
+
+def build_host_library(out_dir, scalar: str = "double") -> Path:
+    """Compile the core's C ABI into ``out_dir`` (cached by source hash); returns its path.
+
+    Raises ``RuntimeError`` when there is no compiler or the build fails (with its output).
+    """
+    cxx, suffix = _host_library_compiler(scalar)
     name = f"libfpic_core_{scalar}_{source_hash(scalar)}{suffix}"
     return _compile(cxx, FLAGS, scalar, Path(out_dir) / name)
 
@@ -173,12 +179,7 @@ def build_timing_host(out_dir, program: str = "controllers") -> Path:
 def build_variant_library(out_dir, scalar: str = "double") -> Path:
     """Compile the fast variant's C ABI (``timing/variant_capi.cpp``: ``FixedSumController``,
     functions ``fpicx_*``) with the host flags into ``out_dir``; returns the library's path."""
-    if scalar not in ("double", "float"):
-        raise ValueError(f"scalar must be 'double' or 'float'; got {scalar!r}")
-    cxx = compiler()
-    if cxx is None:
-        raise RuntimeError("no host C++ compiler (g++) on PATH")
-    suffix = ".dylib" if sys.platform == "darwin" else ".so"
+    cxx, suffix = _host_library_compiler(scalar)
     name = f"libfpic_fixedsum_{scalar}_{source_hash(scalar, FLAGS, (CORE, TIMING))}{suffix}"
     return _compile(cxx, FLAGS, scalar, Path(out_dir) / name, (TIMING / "variant_capi.cpp",))
 
