@@ -1,0 +1,25 @@
+"""`fpic tune` end to end at CI size: a short rig run, the gains record it writes, and the rig
+export's reading of it."""
+
+from fpic_jax.cli import main
+from hardware.gains import plan
+from hardware.params_table import SCHEMA, ParamTable
+from tuning.gains_schema import load_gains
+
+
+def test_fpic_tune_writes_a_record_the_rig_export_accepts(tmp_path, capsys):
+    out = tmp_path / "gains.json"
+    argv = ["tune", "--plant", "dc-motor", "--experiments", "trajectory", "--loads", "1",
+            "--T", "1.2", "--window", "0.6:1.2", "--params", "Lambda,f_c", "--steps", "3",
+            "--no-progress", "--no-plots", "--out", str(out)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    rec = load_gains(str(out))  # validates against fpic-gains/1
+    assert rec["tuned"] == ["Lambda", "f_c"] and rec["method"] == "adam"
+    assert rec["sensing"]["f_c"] != 15.0 and rec["params"]["Lambda"] != 25.0  # both moved
+    assert "trajectory/load 1" in rec["metrics_after"] and "f_c" in printed
+    loss0, loss1 = (float(x) for x in rec["notes"].split(";")[0].split()[1::2])  # "loss a -> b"
+    assert loss1 <= loss0  # the tuner returns its best point, never a worse one
+    target, changes = plan(rec, ParamTable(SCHEMA).as_dict(), SCHEMA)
+    assert target["f_c"] == rec["sensing"]["f_c"] and target["Lambda"] == rec["params"]["Lambda"]
+    assert {"f_c", "Lambda"} <= {c.name for c in changes}
