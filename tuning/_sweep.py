@@ -17,7 +17,6 @@ from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
@@ -157,6 +156,22 @@ def _mesh(devices) -> Mesh:
     return Mesh(np.array(devices), ("points",))
 
 
+def _global_array(block: np.ndarray, sharding) -> jax.Array:
+    """``block`` as one array sharded over the mesh. Each process supplies only its addressable
+    shards, so under ``jax.distributed`` (several hosts, every process sweeping the same points)
+    no process needs the others' devices."""
+    return jax.make_array_from_callback(block.shape, sharding, lambda idx: block[idx])
+
+
+def _to_host(a: jax.Array) -> np.ndarray:
+    """The whole of a sharded result on this host (gathered across processes on several hosts)."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        return np.asarray(multihost_utils.process_allgather(a, tiled=True))
+    return np.asarray(a)
+
+
 def _check_points(names, points, h_max):
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != len(names) or points.shape[0] == 0:
@@ -231,8 +246,8 @@ def sweep(
         n_real = block.shape[0]
         if n_real < chunk:  # pad with copies of the last point (valid values, dropped below)
             block = np.concatenate([block, np.repeat(block[-1:], chunk - n_real, axis=0)])
-        x = jax.device_put(jnp.asarray(block), sharding)
-        out = jax.tree_util.tree_map(lambda a, n_real=n_real: np.asarray(a)[:n_real], run(x))
+        x = _global_array(block, sharding)
+        out = jax.tree_util.tree_map(lambda a, n_real=n_real: _to_host(a)[:n_real], run(x))
         pieces.append(out)
         if bar is not None:
             bar.update(n_real)
