@@ -1,10 +1,10 @@
 """``fpic demo``: tune WSPD + rotation on the rig model, export to the emulated rig, run.
 
-On a machine with nothing attached: tune Λ and λ on the motor model (short budget, the tuning
-package's gradient tuner), start the emulated rig on a pseudo-terminal in this process, run
-the paper's trajectory experiment on the rig's factory gains (the paper's), export the tuned
-gains over the serial link (validate, stage, commit, read back, save), run it again, and write
-the CSVs, plots, the gains file and a before/after summary.
+On a machine with nothing attached: tune Λ, λ and the IIR cut-off f_c on the motor model (short
+budget, the tuning package's gradient tuner), start the emulated rig on a pseudo-terminal in
+this process, run the paper's trajectory experiment on the rig's factory gains (the paper's),
+export the tuned gains over the serial link (validate, stage, commit, read back, save), run it
+again, and write the CSVs, plots, the gains file and a before/after summary.
 """
 
 from __future__ import annotations
@@ -67,14 +67,21 @@ def _say(msg: str) -> None:
     print(msg, flush=True)
 
 
+#: What the demo tunes: the gains Λ, λ and the rig's IIR cut-off f_c [Hz] (the filter's delay is
+#: what limits the paper's gains on the rig model; docs/tuning.md).
+TUNED = ("Lambda", "lam", "f_c")
+SENSING = ("f_c",)
+
+
 def tune_gains(load: str, steps: int, budget: float, horizon: float, progress: bool):
-    """``(values, note, before, after)``: tuned Λ, λ on the rig model, or None on fallback."""
+    """``(values, note, before, after)``: tuned Λ, λ, f_c on the rig model, or None on
+    fallback."""
     try:
         import tuning
     except ImportError as exc:
         return None, f"tuning package unavailable ({exc})", None, None
     try:
-        space = tuning.param_space(["Lambda", "lam"])
+        space = tuning.param_space(TUNED)
         scen = tuning.motor_scenarios("wspd", "rotation", loads=(load,), T=horizon, h_max=350)
         obj = tuning.make_objective(space, [tuning.Task(scen, {"mu_e": 1.0, "e_max": 1.0})])
         res = tuning.tune(
@@ -88,7 +95,7 @@ def tune_gains(load: str, steps: int, budget: float, horizon: float, progress: b
     except (AttributeError, TypeError, ValueError) as exc:
         return None, f"tuning failed ({type(exc).__name__}: {exc})", None, None
     note = (
-        f"tuned Lambda, lam with adam: {len(res.history['loss'])} steps, objective "
+        f"tuned {', '.join(TUNED)} with adam: {len(res.history['loss'])} steps, objective "
         f"(mu_e + e_max, normalised) {res.initial_loss:.4g} -> {res.loss:.4g}, "
         f"compile {res.compile_time:.0f} s"
     )
@@ -99,14 +106,16 @@ def _gains_record(values: dict, load: str, horizon: float, note: str, before, af
     import fpic_jax as fj
     from tuning.gains_schema import make_gains_record
 
-    params = fj.MOTOR_CONTROL._replace(**values)
+    params = fj.MOTOR_CONTROL._replace(**{k: v for k, v in values.items() if k not in SENSING})
+    sensing = fj.SensingParams()._replace(**{k: v for k, v in values.items() if k in SENSING})
     return make_gains_record(
         controller="wspd",
         deformation="rotation",
         plant="dc-motor",
         dt=0.004,
         params=params,
-        tuned=sorted(values),
+        sensing=sensing,
+        tuned=[k for k in TUNED if k in values],
         loads=[load],
         scenario={
             "experiments": ["trajectory"],
@@ -253,7 +262,10 @@ def run(args: argparse.Namespace) -> int:
         "note": note,
         "load": args.load,
         "duration": args.duration,
-        "gains": {k: record["params"][k] for k in ("Lambda", "lam")},
+        "gains": {
+            **{k: record["params"][k] for k in ("Lambda", "lam")},
+            "f_c": record["sensing"]["f_c"],
+        },
         "metrics": to_json(results),
     }
     with open(path("summary.json"), "w", encoding="utf-8") as f:

@@ -40,13 +40,15 @@ def test_demo_tunes_exports_and_runs(tmp_path, capsys):
     assert rc == 0, text
     for name in FILES:
         assert (out / name).stat().st_size > 0, name
-    assert "tuned Lambda, lam with adam" in text and "read back and verified" in text
+    assert "tuned Lambda, lam, f_c with adam" in text and "read back and verified" in text
     assert "before (paper)" in text and "after (tuned)" in text
     gains = json.loads((out / "gains.json").read_text())
-    assert gains["method"] == "adam" and gains["tuned"] == ["Lambda", "lam"]
+    assert gains["method"] == "adam" and gains["tuned"] == ["Lambda", "lam", "f_c"]
+    assert "f_c" in gains["sensing"]
     assert len(read_csv(str(out / "after.csv"))["t"]) == 500
     summary = json.loads((out / "summary.json").read_text())
     assert summary["gains"]["Lambda"] == gains["params"]["Lambda"]
+    assert summary["gains"]["f_c"] == gains["sensing"]["f_c"]
 
 
 def test_demo_without_tuning_says_so(tmp_path, capsys):
