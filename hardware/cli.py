@@ -84,12 +84,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--controller",
-        choices=("jax", "firmware"),
+        choices=("jax", "firmware", "firmware-due"),
         default="jax",
-        help="who computes the PWM: jax (the JAX core, default) or firmware (the C++ firmware "
-        "core of hardware/firmware/core, built with g++ into ~/.cache/fpic-jax/firmware or "
+        help="who computes the PWM: jax (the JAX core, default), firmware (the C++ firmware "
+        "core of hardware/firmware/core in double) or firmware-due (the DUE sketch's build: "
+        "float, integer weighted sum); built with g++ into ~/.cache/fpic-jax/firmware or "
         "$FPIC_FIRMWARE_CACHE: firmware in the loop; PID or WSPD with rotation or no "
-        "deformation)",
+        "deformation",
     )
 
     p = sub.add_parser("info", help="firmware, protocol, schema hash and the parameter table")

@@ -55,10 +55,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     a(
         "--controller",
-        choices=("jax", "firmware"),
+        choices=("jax", "firmware", "firmware-due"),
         default="jax",
-        help="controller of the emulated rig: jax (default) or firmware (the C++ firmware "
-        "core, built with g++: the runs exercise the code that would run on the board)",
+        help="controller of the emulated rig: jax (default), firmware (the C++ firmware core "
+        "in double) or firmware-due (the DUE sketch's float build with the integer weighted "
+        "sum), built with g++: the runs exercise the code that would run on the board",
     )
     a("--no-progress", action="store_true", help="no progress bars")
 

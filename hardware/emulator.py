@@ -36,7 +36,7 @@ from .storage import SlotStorage, StorageError
 OUT_HIGH_WATER = 64 * 1024
 MAX_DURATION = 3600.0
 #: Who computes the PWM: the JAX core, or the C++ firmware core through its C ABI.
-CONTROLLERS = ("jax", "firmware")
+CONTROLLERS = ("jax", "firmware", "firmware-due")
 
 
 class RigEmulator:
@@ -47,8 +47,10 @@ class RigEmulator:
         load: spring load "none", "1" or "2".
         realtime: pace experiments by the wall clock (default: virtual time).
         schema: the parameter table's schema (tests pass a different one).
-        controller: "jax" (the JAX core, default) or "firmware" (the C++ core, built with g++
-            when first used: ``RuntimeError`` naming the fix when it cannot be).
+        controller: "jax" (the JAX core, default), "firmware" (the C++ core in double) or
+            "firmware-due" (what the DUE sketch runs: float with the integer weighted sum);
+            the C++ builds are made with g++ when first used (``RuntimeError`` naming the fix
+            when they cannot be).
     """
 
     def __init__(
@@ -69,6 +71,10 @@ class RigEmulator:
             from .firmware.bindings import load_library
 
             self._firmware = load_library()  # fail here, at start, not at the first START
+        elif controller == "firmware-due":
+            from .firmware.bindings import load_library
+
+            self._firmware = load_library(variant="due")
         self.load, self.realtime, self.schema = str(load), realtime, tuple(schema)
         self.table = ParamTable(self.schema)
         self.storage = SlotStorage(storage, len(self.schema))

@@ -134,6 +134,35 @@ def test_firmware_experiment_equals_jax(cache, changes, experiment, T, load):
         assert any(f & Flag.PWM_LIMITED for f in flags)
 
 
+#: The DUE build (float, integer weighted sum) against the JAX controller in double: step by step
+#: over 0.5 s, |Δe| relative to max|e| (measured 9e-7 rad of 0.09: 1e-5); over whole runs the
+#: encoder counts drift apart (float rounding moves a count), so max|e| and mean|e| are compared
+#: (measured over 45 s: 0.09948 both, mean 0.04749 vs 0.04779).
+DUE_STEP_RTOL, DUE_METRIC_RTOL = 1e-3, 0.02
+
+
+@needs_gxx
+def test_due_build_in_the_loop_tracks_like_jax(cache):
+    v = values()
+    lib = bindings.load_library(variant="due")
+    ref, _ = run_all(Experiment(v, "trajectory", 3.0, "1"))
+    got, _ = run_all(FirmwareExperiment(v, "trajectory", 3.0, "1", lib))
+    e_ref, e_got, t = ref[:, 4], got[:, 4], ref[:, 1]
+    head = t < 0.5
+    scale = np.max(np.abs(e_ref))
+    assert np.max(np.abs(e_got - e_ref)[head]) <= DUE_STEP_RTOL * scale
+    assert not np.array_equal(e_got, e_ref)  # it is another build: float, fixed-point sum
+    for f in (np.max, np.mean):
+        a, b = f(np.abs(e_got)), f(np.abs(e_ref))
+        assert abs(a - b) <= DUE_METRIC_RTOL * b, (f.__name__, a, b)
+    with bindings.FirmwareController(v, float(fj.SensingParams().resolution), lib) as ctl:
+        first = [ctl.step(c, 4 * np.pi, 0.0, 0.0).pwm for c in (4192, 4193, 4195)]
+        ctl.reset()  # the variant ABI has no reset: a fresh controller
+        assert [ctl.step(c, 4 * np.pi, 0.0, 0.0).pwm for c in (4192, 4193, 4195)] == first
+    with pytest.raises(ValueError, match="variant"):
+        bindings.load_library(variant="uno")
+
+
 @needs_gxx
 def test_controller_reset_and_pool(cache):
     v = values()

@@ -6,6 +6,11 @@ directory (``$FPIC_FIRMWARE_CACHE``, else ``$XDG_CACHE_HOME/fpic-jax/firmware``,
 per process. :class:`FirmwareController` is the C++ controller configured from the rig's
 parameter table (:meth:`hardware.params_table.ParamTable.as_dict`): ``step(count, ...)`` takes
 the encoder count, as the board does, and returns the PWM and what the core measured.
+
+Two builds (:data:`VARIANTS`): ``"double"`` is ``Controller<double>`` (``core/capi.cpp``,
+symbols ``fpic_*``), the reference; ``"due"`` is what the DUE sketch runs,
+``FixedSumController<float>`` (``timing/variant_capi.cpp``, symbols ``fpicx_*``): float, with
+the integer weighted sum.
 """
 
 from __future__ import annotations
@@ -69,14 +74,17 @@ def cache_dir() -> Path:
     return Path(base) / "fpic-jax" / "firmware"
 
 
+#: Library variants: name -> (symbol prefix, scalar type).
+VARIANTS = {"double": ("fpic", "double"), "due": ("fpicx", "float")}
+
 _LIBS: dict[str, ctypes.CDLL] = {}
 #: ctypes releases the GIL: the core's pool (fpic_create/destroy) is guarded here.
 _POOL_LOCK = threading.Lock()
 
 
-def _destroy(lib, handle: int) -> None:
+def _destroy(destroy, handle: int) -> None:
     with _POOL_LOCK:
-        lib.fpic_destroy(handle)
+        destroy(handle)
 
 
 def declare_controller_abi(lib: ctypes.CDLL, prefix: str = "fpic") -> ctypes.CDLL:
@@ -97,30 +105,38 @@ def declare_controller_abi(lib: ctypes.CDLL, prefix: str = "fpic") -> ctypes.CDL
     return lib
 
 
-def load_library(out_dir=None) -> ctypes.CDLL:
-    """Build (if needed) and load the double-precision host library; cached per path.
+def load_library(out_dir=None, variant: str = "double") -> ctypes.CDLL:
+    """Build (if needed) and load the host library of ``variant`` (:data:`VARIANTS`); cached
+    per path.
 
     Raises ``RuntimeError`` naming the fix when there is no ``g++`` or the build fails.
     """
-    from .build import build_host_library, compiler
+    from .build import build_host_library, build_variant_library, compiler
 
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {', '.join(VARIANTS)}; got {variant!r}")
     if compiler() is None:
         raise RuntimeError(
             "the firmware controller needs a host C++ compiler: no g++ (or $CXX) on PATH "
             "(Debian/Ubuntu: apt-get install g++), or use the JAX controller (--controller jax)"
         )
+    prefix, scalar = VARIANTS[variant]
+    build = build_host_library if variant == "double" else build_variant_library
     try:
-        path = str(build_host_library(cache_dir() if out_dir is None else out_dir, "double"))
+        path = str(build(cache_dir() if out_dir is None else out_dir, scalar))
     except RuntimeError as exc:
         raise RuntimeError(f"building the firmware core failed: {exc}") from None
     lib = _LIBS.get(path)
     if lib is None:
-        lib = declare_controller_abi(ctypes.CDLL(path))
-        lib.fpic_reset.argtypes = [ctypes.c_int]
-        lib.fpic_reset.restype = ctypes.c_int
-        lib.fpic_scalar_size.restype = ctypes.c_int
-        if lib.fpic_scalar_size() != 8:
-            raise RuntimeError(f"{path}: expected the double build of the core")
+        lib = declare_controller_abi(ctypes.CDLL(path), prefix)
+        size = getattr(lib, f"{prefix}_scalar_size")
+        size.restype = ctypes.c_int
+        if size() != ctypes.sizeof(ctypes.c_double if scalar == "double" else ctypes.c_float):
+            raise RuntimeError(f"{path}: expected the {scalar} build of the core")
+        if variant == "double":
+            lib.fpic_reset.argtypes = [ctypes.c_int]
+            lib.fpic_reset.restype = ctypes.c_int
+        lib.fpic_prefix = prefix  # which entry points FirmwareController calls
         _LIBS[path] = lib
     return lib
 
@@ -172,30 +188,39 @@ class FirmwareController:
     def __init__(self, values: dict[str, float], resolution: float, lib=None):
         self.params = params_from_values(values, resolution)
         self.lib = load_library() if lib is None else lib
+        self.prefix = prefix = getattr(self.lib, "fpic_prefix", "fpic")
+        self._create = getattr(self.lib, f"{prefix}_create")
+        self._destroy_fn = getattr(self.lib, f"{prefix}_destroy")
+        self._step_count = getattr(self.lib, f"{prefix}_step_count")
+        self.out = Output()
+        self._open()
+
+    def _open(self) -> None:
         with _POOL_LOCK:
-            self.handle = self.lib.fpic_create(ctypes.byref(self.params))
+            self.handle = self._create(ctypes.byref(self.params))
         if self.handle < 0:
             why = _CREATE_ERRORS.get(self.handle, f"code {self.handle}")
             raise UnsupportedParameter("parameters", f"refused by the firmware core: {why}")
-        self.out = Output()
         self._first = 1
-        self._free = weakref.finalize(self, _destroy, self.lib, self.handle)
+        self._free = weakref.finalize(self, _destroy, self._destroy_fn, self.handle)
 
     def reset(self) -> None:
         """Restart the histories: the next :meth:`step` is step 0."""
-        self.lib.fpic_reset(self.handle)
-        self._first = 1
+        if self.prefix == "fpic":
+            self.lib.fpic_reset(self.handle)
+            self._first = 1
+        else:  # the variant ABI has no reset: a fresh controller in the same slot
+            self._free()
+            self._open()
 
     def step(self, count: int, q_nom: float, qd_nom: float, qdd_nom: float) -> Output:
         """One control step from the encoder ``count`` and q^N, q̇^N, q̈^N at t_i [rad, /s, /s²].
 
         Returns the core's output struct (reused: copy what you keep before the next step).
         """
-        rc = self.lib.fpic_step_count(
-            self.handle, count, q_nom, qd_nom, qdd_nom, self._first, self.out
-        )
+        rc = self._step_count(self.handle, count, q_nom, qd_nom, qdd_nom, self._first, self.out)
         if rc != 0:
-            raise RuntimeError(f"fpic_step_count failed on handle {self.handle} (closed?)")
+            raise RuntimeError(f"step_count failed on handle {self.handle} (closed?)")
         self._first = 0
         return self.out
 
