@@ -1,6 +1,8 @@
 """The scanned closed loop: agreement with an independent NumPy implementation of SPEC, analytic
 error dynamics, status reporting, and jit/vmap/grad behaviour."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -280,24 +282,22 @@ def test_gradient_truncation_cuts_only_the_carried_derivative():
     K = 10
     cut = loop.replace(truncate=K)
 
-    def loss(lp, L, rows):
-        p = fj.with_overrides(params, Lambda=L)
-        return jnp.sum(fj.rollout(lp, p).trajectory.e[rows] ** 2)
+    def e_of(lp, L):
+        return fj.rollout(lp, fj.with_overrides(params, Lambda=L)).trajectory.e
 
-    early, late = slice(0, K), slice(2 * K, None)
-    # values are unchanged
-    np.testing.assert_array_equal(
-        fj.rollout(cut, params).trajectory.e, fj.rollout(loop, params).trajectory.e
-    )
-    # rows before the first cut see the exact derivative; forward and reverse mode agree
-    g_exact = jax.grad(loss, argnums=1)(loop, 12.0, early)
-    g_cut = jax.grad(loss, argnums=1)(cut, 12.0, early)
-    np.testing.assert_allclose(g_cut, g_exact, rtol=1e-12)
-    g_late_rev = jax.grad(loss, argnums=1)(cut, 12.0, late)
-    g_late_fwd = jax.jacfwd(loss, argnums=1)(cut, 12.0, late)
-    np.testing.assert_allclose(g_late_fwd, g_late_rev, rtol=1e-9)
-    # later rows lose the sensitivity carried across the cuts
-    g_late_exact = jax.grad(loss, argnums=1)(loop, 12.0, late)
-    assert np.isfinite(g_late_rev) and not np.isclose(g_late_rev, g_late_exact, rtol=1e-3)
+    @functools.partial(jax.jit, static_argnums=0)
+    def tangent(lp, L):  # (e, de/dΛ) by forward mode
+        return jax.jvp(lambda x: e_of(lp, x), (L,), (1.0,))
+
+    e0, t_exact = tangent(loop, 12.0)
+    e1, t_cut = tangent(cut, 12.0)
+    np.testing.assert_array_equal(e1, e0)  # values are unchanged
+    # rows before the first cut see the exact derivative, later rows lose what crossed a cut
+    np.testing.assert_allclose(t_cut[:K], t_exact[:K], rtol=1e-12, atol=0)
+    late = slice(2 * K, None)
+    assert not np.allclose(t_cut[late], t_exact[late], rtol=1e-3)
+    # reverse mode through the same cuts agrees with forward mode
+    g_rev = jax.jit(jax.grad(lambda x: jnp.sum(e_of(cut, x)[late] ** 2)))(12.0)
+    np.testing.assert_allclose(g_rev, 2 * jnp.sum(e1[late] * t_cut[late]), rtol=1e-9)
     with pytest.raises(ValueError, match="truncate"):
         fj.simulate(loop.replace(truncate=-1), params)
