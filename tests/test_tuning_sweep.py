@@ -117,6 +117,11 @@ def test_bad_grids(spec, match):
         (["tune", "--bounds", "lam=100:10"], "lo < hi"),
         (["tune", "--terms", "mu=1"], "unknown term"),
         (["tune", "--loads", "3"], "--loads"),
+        (["sweep", "--grid", "f_c=30,200", "--T", "1"], "Nyquist"),
+        (["tune", "--params", "f_c", "--bounds", "f_c=1:200", "--T", "1"],
+         "tuning interval of f_c (1, 200)"),
+        (["tune", "--plant", "puma3", "--params", "Lambda_f", "--bounds", "Lambda_f=10:5000",
+          "--noise-sigma", "1e-6", "--T", "0.2"], "unstable"),
     ],
 )
 def test_cli_bad_inputs_exit_2_before_running(argv, message, capsys):

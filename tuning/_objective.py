@@ -19,7 +19,7 @@ import numpy as np
 
 from ._aggregate import aggregate, check_aggregation
 from ._scenarios import ScenarioSet
-from ._space import ParamSpace
+from ._space import SENSING_TUNABLE, ParamSpace
 from ._terms import (
     PENALTIES,
     TERMS,
@@ -147,6 +147,26 @@ class Objective:
         }
 
 
+def _check_sensing_bounds(space: ParamSpace, scenarios: ScenarioSet, knobs) -> None:
+    """Tuned sensing fields must be valid over their whole interval at the loop's δt (f_c below
+    Nyquist, Λ_f a stable Eq. 35 filter): a ``ValueError`` before anything runs."""
+    from fpic_jax._validation import validate_sensing
+
+    for name, lo, hi, _ in space._rows():
+        if name not in SENSING_TUNABLE:
+            continue
+        ends = np.array([lo, hi * (1 - 1e-9)])  # the interval is open at hi
+        try:
+            validate_sensing(knobs.sensing._replace(**{name: ends}), scenarios.loop.sensing,
+                             scenarios.loop.dt)
+        except ValueError as exc:
+            raise ValueError(
+                f"tuning interval of {name} ({lo:g}, {hi:g}) on the {scenarios.experiment} "
+                f"scenarios: {exc} (narrow it with bounds={{{name!r}: (lo, hi)}} or "
+                f"--bounds {name}=LO:HI)"
+            ) from None
+
+
 def make_objective(space: ParamSpace, tasks, *, normalize: bool = True, values0=None) -> Objective:
     """Check the tasks, build their contexts and (``normalize``) the per-scenario scales.
 
@@ -174,6 +194,8 @@ def make_objective(space: ParamSpace, tasks, *, normalize: bool = True, values0=
             if name in ("overshoot", "overshoot_excess", "settle") and not c.segments:
                 raise ValueError(f"term {name!r} needs a set-point scenario set")
     knobs = tuple(t.scenarios.knobs for t in tasks)
+    for t, k in zip(tasks, knobs, strict=True):
+        _check_sensing_bounds(space, t.scenarios, k)
     obj = Objective(space, tasks, contexts, None, knobs)
     if values0 is None:
         values0 = space.initial(knobs[0])

@@ -42,8 +42,8 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     "ramp_steps": (0.0, 5000.0),
     "Lambda2": (0.5, 500.0),
     "fo_alpha": (0.0, 1.0),
-    "f_c": (1.0, 100.0),
-    "Lambda_f": (1.0, 5000.0),
+    "f_c": (1.0, 100.0),  # [Hz]; below Nyquist at the rig's 4 ms (checked per task)
+    "Lambda_f": (10.0, 450.0),  # [1/s]; Eq. 35 is unstable above ≈ 500 at 1 ms (checked)
 }
 #: Tunable sensing fields (the rest of the table is ControlParams).
 SENSING_TUNABLE = ("f_c", "Lambda_f")
