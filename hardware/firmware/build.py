@@ -15,6 +15,12 @@ outputs are the reference the image is compared with), and ``build_variant_libra
 scalar)`` the fast variant's C ABI (``timing/variant_capi.cpp``, ``FixedSumController``) for the
 ctypes check against fpic_jax.
 
+The qemu rig (``qemu_rig/``): ``build_qemu_rig_image(out_dir, load)`` links the firmware
+(``App`` with ``FixedSumController<float>``, as the DUE sketch) on a board for qemu's
+``mps2-an385`` (UART0 as the serial link, RAM flash, the motor emulated inside the image) with
+the timing image's start-up and linker script; ``hardware/firmware/qemu_rig.py`` runs it with
+the UART on a pseudo-terminal.
+
 The DUE sketch (``due/``): ``stage_due_sketch(dest)`` writes the sketch folder the Arduino tools
 build (``dest/due``: ``due.ino``, the board binding, and the core's headers in ``src/fpic/``);
 ``check_due_sketch(out_dir)`` stages it and compiles it with ``arm-none-eabi-g++`` against the
@@ -182,6 +188,30 @@ def build_variant_library(out_dir, scalar: str = "double") -> Path:
     cxx, suffix = _host_library_compiler(scalar)
     name = f"libfpic_fixedsum_{scalar}_{source_hash(scalar, FLAGS, (CORE, TIMING))}{suffix}"
     return _compile(cxx, FLAGS, scalar, Path(out_dir) / name, (TIMING / "variant_capi.cpp",))
+
+
+QEMU_RIG = Path(__file__).resolve().parent / "qemu_rig"
+#: The qemu rig's spring loads (fpic_jax.motor_params) and their -DFPIC_RIG_LOAD values.
+QEMU_RIG_LOADS = {"none": 0, "1": 1, "2": 2}
+
+
+def build_qemu_rig_image(out_dir, load: str = "1") -> Path:
+    """Link the qemu rig image (``qemu_rig/main.cpp`` with ``timing/startup.cpp`` and
+    ``timing/mps2_an385.ld``) for spring load ``load`` ("none", "1" or "2") into ``out_dir``
+    (cached by source hash); returns the ELF's path. Raises ``RuntimeError`` when
+    ``arm-none-eabi-g++`` is missing or the build fails."""
+    load = str(load)
+    if load not in QEMU_RIG_LOADS:
+        raise ValueError(f"load must be one of {tuple(QEMU_RIG_LOADS)}; got {load!r}")
+    cxx = arm_compiler()
+    if cxx is None:
+        raise RuntimeError(f"no {ARM_CXX} on PATH (Debian: apt-get install gcc-arm-none-eabi)")
+    flags = tuple(f for f in ARM_FLAGS if f != "-c") + IMAGE_FLAGS
+    flags += (f"-DFPIC_RIG_LOAD={QEMU_RIG_LOADS[load]}",)
+    digest = source_hash("float", flags, (CORE, TIMING, QEMU_RIG))
+    name = f"fpic_qemu_rig_load-{load}_mps2-an385_{digest}.elf"
+    sources = (TIMING / "startup.cpp", QEMU_RIG / "main.cpp")
+    return _compile(cxx, flags, "float", Path(out_dir) / name, sources, ("-lm",))
 
 
 #: What the Arduino SAM core passes to g++ (platform.txt), with C++17 instead of its gnu++11
