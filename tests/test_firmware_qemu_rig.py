@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import re
 import shutil
+import subprocess
 import time
 
 import numpy as np
@@ -101,6 +102,11 @@ def test_build_is_cached_and_loads_checked(tmp_path):
     assert a != b and a.read_bytes()[:4] == b"\x7fELF"
     with pytest.raises(ValueError, match="load must be one of"):
         build.build_qemu_rig_image(tmp_path, "3")
+    nm = shutil.which("arm-none-eabi-nm")
+    if nm is not None:  # no heap, no exceptions
+        symbols = subprocess.run([nm, str(a)], capture_output=True, text=True, check=True).stdout
+        names = {line.split()[-1] for line in symbols.splitlines() if line.strip()}
+        assert not {n for n in names if re.match(r"(malloc|free|_sbrk|__cxa_|_Unwind_)", n)}
     with QemuRig(image=b) as r, RigClient(r.port, timeout=TIMEOUT) as c:  # Load 2 boots too
         c.start("setpoints", 0.4, decimation=10)
         end = list(c.telemetry())[-1]
@@ -218,3 +224,27 @@ def test_fpic_rig_export_and_run_through_the_cli(rig, due_lib, tmp_path, capsys)
     k = int(0.5 / 0.004)
     np.testing.assert_allclose(d["e"][:k], e_ref[:k], rtol=0, atol=RESOLUTION + 1e-5)
     _stats_agree(np.asarray(d["e"]), e_ref)
+
+
+def test_command_line_prints_the_port_and_serves(rig):
+    import os
+    import signal
+    import sys
+
+    cmd = [sys.executable, "-m", "hardware.firmware.qemu_rig", "--image", str(rig.image)]
+    root = str(build.CORE.parents[2])
+    env = dict(
+        os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))
+    )
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=root, env=env)
+    try:
+        line = proc.stdout.readline()
+        port = re.search(r" on (/dev/\S+)", line).group(1)
+        with RigClient(port, timeout=TIMEOUT) as c:
+            assert c.hello.schema_hash == schema_hash(SCHEMA)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

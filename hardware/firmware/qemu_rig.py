@@ -12,15 +12,22 @@ watchdog is on qemu's clock, which follows the wall clock (the host's heartbeats
         with RigClient(rig.port, timeout=2.0) as client:
             ...
 
+From a shell (the port is printed; Ctrl-C stops qemu)::
+
+    python -m hardware.firmware.qemu_rig --load 1
+    fpic rig export gains.json --port /dev/pts/N && fpic rig run --port /dev/pts/N ...
+
 qemu's pty backend notices a host that opens (or reopens) the pty within about a second; until
 then it drops what the firmware sends, so the first request may need a retry (RigClient retries).
 """
 
 from __future__ import annotations
 
+import argparse
 import re
 import shutil
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -113,3 +120,30 @@ class QemuRig:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def main(argv=None) -> int:
+    """Boot the qemu rig, print its port, serve until interrupted (or qemu exits)."""
+    ap = argparse.ArgumentParser(prog="python -m hardware.firmware.qemu_rig", description=__doc__)
+    ap.add_argument("--load", choices=("none", "1", "2"), default="1", help="spring load")
+    ap.add_argument("--image", help="an image to boot instead of building one")
+    args = ap.parse_args(argv)
+    try:
+        rig = QemuRig(load=args.load, image=args.image)
+    except RuntimeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    with rig:
+        print(f"qemu rig (mps2-an385, load {args.load}) on {rig.port}", flush=True)
+        try:
+            while rig.alive:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+    if rig.proc.returncode not in (None, 0, -9):
+        print(rig.output.decode(errors="replace"), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
