@@ -184,6 +184,22 @@ def test_trajectory_matches_the_host_float_build(rig, due_lib):
     assert np.abs([s.e for s in samples]).max() < 0.1
 
 
+def test_the_45_s_trajectory_agrees_on_the_metrics(rig, due_lib):
+    with RigClient(rig.port, timeout=TIMEOUT) as c:
+        values = c.get()
+        t0 = time.monotonic()
+        c.start("trajectory", 45.0, decimation=10)
+        samples = list(c.telemetry())  # ≈ 2.4 s here: heartbeats keep the watchdog fed
+        wall = time.monotonic() - t0
+    assert samples[-1].flags == Flag.END and samples[-1].step == 11249
+    assert [s.step for s in samples] == list(range(0, 11250, 10)) + [11249]
+    ref = _reference(values, "trajectory", 45.0, due_lib)
+    e_ref = np.array([ref[s.step].e for s in samples])
+    # measured (every step): max |e| 0.099485 vs 0.099477 rad, mean |e| 0.047463 vs 0.047491
+    _stats_agree(np.array([s.e for s in samples]), e_ref)
+    assert wall < 45.0  # virtual time: faster than the wall clock
+
+
 def test_stop_with_heartbeats_and_the_watchdog_without(rig):
     with RigClient(rig.port, timeout=TIMEOUT) as c:
         c.start("setpoints", 600.0, decimation=50)
