@@ -84,13 +84,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--controller",
-        choices=("jax", "firmware", "firmware-due"),
+        choices=("jax", "firmware", "firmware-due", "qemu"),
         default="jax",
         help="who computes the PWM: jax (the JAX core, default), firmware (the C++ firmware "
         "core of hardware/firmware/core in double) or firmware-due (the DUE sketch's build: "
-        "float, integer weighted sum); built with g++ into ~/.cache/fpic-jax/firmware or "
-        "$FPIC_FIRMWARE_CACHE: firmware in the loop; PID or WSPD with rotation or no "
-        "deformation",
+        "float, integer weighted sum), built with g++ into ~/.cache/fpic-jax/firmware or "
+        "$FPIC_FIRMWARE_CACHE: firmware in the loop, PID or WSPD with rotation or no "
+        "deformation; qemu: the whole ARM build (dispatcher included) on qemu-system-arm's "
+        "Cortex-M3 with the motor model inside (needs arm-none-eabi-g++ and qemu-system-arm; "
+        "--realtime and --storage do not apply)",
     )
 
     p = sub.add_parser("info", help="firmware, protocol, schema hash and the parameter table")
@@ -165,9 +167,42 @@ def _table_text(schema, values) -> str:
     return format_table(rows, name_header="parameter")
 
 
+def _interrupt(*_):
+    raise KeyboardInterrupt
+
+
+def _emulate_qemu(args) -> int:
+    """The ARM build on qemu's Cortex-M3 (mps2-an385), its UART on a pty: the board's own code,
+    dispatcher included, with the motor model in the image (``hardware/firmware/qemu_rig``)."""
+    from .firmware.qemu_rig import QemuRig
+
+    try:
+        rig = QemuRig(load=args.load)
+    except RuntimeError as exc:  # no qemu-system-arm or arm-none-eabi-g++, or the build fails
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
+    signal.signal(signal.SIGTERM, _interrupt)  # stop cleanly: qemu is killed on the way out
+    with rig:
+        print(rig.port, flush=True)
+        print(
+            f"qemu rig (Cortex-M3 mps2-an385, the DUE build) on {rig.port}: load {args.load}, "
+            "virtual time, storage in the image's RAM. Ctrl-C to stop.",
+            file=sys.stderr,
+            flush=True,
+        )
+        try:
+            while rig.alive:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
 def cmd_emulate(args) -> int:
     from .emulator import RigEmulator
 
+    if args.controller == "qemu":
+        return _emulate_qemu(args)
     try:
         emu = RigEmulator(
             args.storage, load=args.load, realtime=args.realtime, controller=args.controller

@@ -264,3 +264,30 @@ def test_command_line_prints_the_port_and_serves(rig):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_fpic_rig_emulate_qemu_serves_and_stops_on_sigterm(rig):
+    import os
+    import signal
+    import sys
+
+    code = "import sys; from fpic_jax.cli import main; sys.exit(main(sys.argv[1:]))"
+    cmd = [sys.executable, "-c", code, "rig", "emulate", "--controller", "qemu", "--load", "1"]
+    root = str(build.CORE.parents[2])
+    env = dict(  # the image the fixture built: a cache hit, no second build
+        os.environ,
+        FPIC_FIRMWARE_CACHE=str(rig.image.parent),
+        PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])),
+    )
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=root, env=env)
+    try:
+        port = proc.stdout.readline().strip()
+        assert port.startswith("/dev/"), port
+        with RigClient(port, timeout=TIMEOUT) as c:
+            assert c.hello.schema_hash == schema_hash(SCHEMA)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
