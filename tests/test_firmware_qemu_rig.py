@@ -242,37 +242,23 @@ def test_fpic_rig_export_and_run_through_the_cli(rig, due_lib, tmp_path, capsys)
     _stats_agree(np.asarray(d["e"]), e_ref)
 
 
-def test_command_line_prints_the_port_and_serves(rig):
+_FPIC = "import sys; from fpic_jax.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+@pytest.mark.parametrize(
+    "launcher, stop",
+    [
+        (["-m", "hardware.firmware.qemu_rig", "--image", "{image}"], "SIGINT"),
+        (["-c", _FPIC, "rig", "emulate", "--controller", "qemu", "--load", "1"], "SIGTERM"),
+    ],
+    ids=["python -m hardware.firmware.qemu_rig", "fpic rig emulate --controller qemu"],
+)
+def test_launchers_print_the_port_serve_and_stop_on_a_signal(rig, launcher, stop):
     import os
     import signal
     import sys
 
-    cmd = [sys.executable, "-m", "hardware.firmware.qemu_rig", "--image", str(rig.image)]
-    root = str(build.CORE.parents[2])
-    env = dict(
-        os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))
-    )
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=root, env=env)
-    try:
-        line = proc.stdout.readline()
-        port = re.search(r" on (/dev/\S+)", line).group(1)
-        with RigClient(port, timeout=TIMEOUT) as c:
-            assert c.hello.schema_hash == schema_hash(SCHEMA)
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(20) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-
-
-def test_fpic_rig_emulate_qemu_serves_and_stops_on_sigterm(rig):
-    import os
-    import signal
-    import sys
-
-    code = "import sys; from fpic_jax.cli import main; sys.exit(main(sys.argv[1:]))"
-    cmd = [sys.executable, "-c", code, "rig", "emulate", "--controller", "qemu", "--load", "1"]
+    cmd = [sys.executable, *(a.format(image=rig.image) for a in launcher)]
     root = str(build.CORE.parents[2])
     env = dict(  # the image the fixture built: a cache hit, no second build
         os.environ,
@@ -281,11 +267,10 @@ def test_fpic_rig_emulate_qemu_serves_and_stops_on_sigterm(rig):
     )
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=root, env=env)
     try:
-        port = proc.stdout.readline().strip()
-        assert port.startswith("/dev/"), port
+        port = re.search(r"(/dev/\S+)", proc.stdout.readline()).group(1)
         with RigClient(port, timeout=TIMEOUT) as c:
             assert c.hello.schema_hash == schema_hash(SCHEMA)
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(getattr(signal, stop))
         assert proc.wait(20) == 0
     finally:
         if proc.poll() is None:
