@@ -53,11 +53,6 @@ class ScenarioSet:
         return len(self.labels)
 
     @property
-    def control(self) -> fj.ControlParams:
-        """The (unbatched) controller parameters of the first element."""
-        return jax.tree_util.tree_map(lambda a: np.asarray(a)[0], self.params.control)
-
-    @property
     def knobs(self) -> Knobs:
         """The (unbatched) controller and sensing parameters of the first element."""
         first = lambda a: np.asarray(a)[0]  # noqa: E731
