@@ -167,10 +167,6 @@ def _table_text(schema, values) -> str:
     return format_table(rows, name_header="parameter")
 
 
-def _interrupt(*_):
-    raise KeyboardInterrupt
-
-
 def _emulate_qemu(args) -> int:
     """The ARM build on qemu's Cortex-M3 (mps2-an385), its UART on a pty: the board's own code,
     dispatcher included, with the motor model in the image (``hardware/firmware/qemu_rig``)."""
@@ -181,7 +177,10 @@ def _emulate_qemu(args) -> int:
     except RuntimeError as exc:  # no qemu-system-arm or arm-none-eabi-g++, or the build fails
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 1
-    signal.signal(signal.SIGTERM, _interrupt)  # stop cleanly: qemu is killed on the way out
+    # Ctrl-C and SIGTERM stop it cleanly (qemu is killed on the way out), even where SIGINT was
+    # inherited ignored (a background job of a non-interactive shell).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     with rig:
         print(rig.port, flush=True)
         print(

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -133,6 +134,10 @@ def main(argv=None) -> int:
     except RuntimeError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    # Ctrl-C and SIGTERM stop it, even where SIGINT was inherited ignored (a background job of
+    # a non-interactive shell): leaving the ``with`` kills qemu.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     with rig:
         print(f"qemu rig (mps2-an385, load {args.load}) on {rig.port}", flush=True)
         try:
