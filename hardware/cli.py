@@ -211,6 +211,7 @@ def cmd_emulate(args) -> int:
         return 1
     path = emu.open()
     signal.signal(signal.SIGTERM, lambda *_: emu._stop.set())  # stop cleanly, close the pty
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # even if inherited ignored
     mode = "realtime" if args.realtime else "fast (virtual time)"
     print(path, flush=True)
     print(
