@@ -20,7 +20,6 @@ import pytest
 
 import fpic_jax as fj
 from fpic_jax import cli as core_cli
-from hardware.cli import read_csv
 from hardware.client import RigClient, RigRefused
 from hardware.emulator import RigEmulator
 from hardware.firmware import bindings
@@ -36,9 +35,9 @@ from hardware.rig_model import (
 )
 
 try:
-    from _rig_helpers import write_gains as _gains
+    from _rig_helpers import export_and_run
 except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests._rig_helpers import write_gains as _gains
+    from tests._rig_helpers import export_and_run
 
 needs_gxx = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
 TIMEOUT = 2.0
@@ -203,14 +202,7 @@ def firmware_rig(cache, tmp_path):
 @needs_gxx
 def test_export_run_round_trip_on_the_pty(firmware_rig, tmp_path, capsys):
     emu = firmware_rig
-    gains = _gains(tmp_path / "gains.json", Lambda=30.0, lam=80.0, H=200.0)
-    assert core_cli.main(["rig", "export", gains, "--port", emu.path]) == 0
-    assert "read back and verified, saved" in capsys.readouterr().out
-    csv = tmp_path / "run.csv"
-    argv = ["--experiment", "trajectory", "--duration", "1", "--csv", str(csv), "--no-progress"]
-    assert core_cli.main(["rig", "run", "--port", emu.path, *argv]) == 0
-    assert "experiment ended: OK" in capsys.readouterr().out
-    d = read_csv(str(csv))
+    d = export_and_run(emu.path, tmp_path, capsys)
     assert len(d["t"]) == 250 and d["step"][-1] == 249
     # the C++ controller's telemetry is the JAX core's rollout (float32 on the wire)
     loop, params = fj.motor_scenario(

@@ -18,8 +18,6 @@ import numpy as np
 import pytest
 
 import fpic_jax as fj
-from fpic_jax import cli as core_cli
-from hardware.cli import read_csv
 from hardware.client import RigClient, RigRefused
 from hardware.emulator import RigEmulator
 from hardware.firmware import build
@@ -27,9 +25,9 @@ from hardware.messages import Flag
 from hardware.params_table import SCHEMA, schema_hash, values_hash
 
 try:
-    from _rig_helpers import write_gains
+    from _rig_helpers import export_and_run
 except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests._rig_helpers import write_gains
+    from tests._rig_helpers import export_and_run
 
 pytestmark = pytest.mark.skipif(
     shutil.which("qemu-system-arm") is None or shutil.which("arm-none-eabi-g++") is None,
@@ -223,14 +221,7 @@ def test_stop_with_heartbeats_and_the_watchdog_without(rig):
 
 @needs_gxx
 def test_fpic_rig_export_and_run_through_the_cli(rig, due_lib, tmp_path, capsys):
-    gains = write_gains(tmp_path / "gains.json", Lambda=30.0, lam=80.0, H=200.0)
-    assert core_cli.main(["rig", "export", gains, "--port", rig.port]) == 0
-    assert "read back and verified, saved" in capsys.readouterr().out
-    csv = tmp_path / "run.csv"
-    argv = ["--experiment", "trajectory", "--duration", "1", "--csv", str(csv), "--no-progress"]
-    assert core_cli.main(["rig", "run", "--port", rig.port, *argv]) == 0
-    assert "experiment ended: OK" in capsys.readouterr().out
-    d = read_csv(str(csv))
+    d = export_and_run(rig.port, tmp_path, capsys)
     assert len(d["t"]) == 250 and d["step"][-1] == 249
     with RigClient(rig.port, timeout=TIMEOUT) as c:
         values = c.get()
