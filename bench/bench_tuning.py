@@ -79,10 +79,7 @@ def _for_rig(values: dict) -> tuple[dict, str]:
 
 def _save_gains(path, args, obj, names, values, before, after):
     """The tuned set as an ``fpic-gains/1`` record (what ``fpic rig export`` reads)."""
-    from tuning._space import replace_knobs
-
-    base = obj.tasks[0].scenarios.knobs
-    knobs = replace_knobs(base, values)
+    knobs = tuning.replace_knobs(obj.tasks[0].scenarios.knobs, values)
     numeric = lambda m: {k: {n: v for n, v in d.items() if not isinstance(v, str)}  # noqa: E731
                          for k, d in m.items()}
     record = tuning.make_gains_record(

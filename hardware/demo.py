@@ -71,7 +71,6 @@ def _say(msg: str) -> None:
 #: What the demo tunes: the gains Λ, λ and the rig's IIR cut-off f_c [Hz] (the filter's delay is
 #: what limits the paper's gains on the rig model; docs/tuning.md).
 TUNED = ("Lambda", "lam", "f_c")
-SENSING = ("f_c",)
 
 
 def tune_gains(load: str, steps: int, budget: float, horizon: float, progress: bool):
@@ -105,17 +104,17 @@ def tune_gains(load: str, steps: int, budget: float, horizon: float, progress: b
 
 def _gains_record(values: dict, load: str, horizon: float, note: str, before, after):
     import fpic_jax as fj
+    from tuning import Knobs, replace_knobs
     from tuning.gains_schema import make_gains_record
 
-    params = fj.MOTOR_CONTROL._replace(**{k: v for k, v in values.items() if k not in SENSING})
-    sensing = fj.SensingParams()._replace(**{k: v for k, v in values.items() if k in SENSING})
+    knobs = replace_knobs(Knobs(fj.MOTOR_CONTROL, fj.SensingParams()), values)
     return make_gains_record(
         controller="wspd",
         deformation="rotation",
         plant="dc-motor",
         dt=0.004,
-        params=params,
-        sensing=sensing,
+        params=knobs.control,
+        sensing=knobs.sensing,
         tuned=[k for k in TUNED if k in values],
         loads=[load],
         scenario={

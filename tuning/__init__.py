@@ -30,7 +30,7 @@ from ._gradient import (
 from ._objective import Evaluation, Objective, Task, make_objective
 from ._plots import plot_loss_curves, plot_responses, plot_sweep
 from ._scenarios import ScenarioSet, motor_scenarios, puma_scenarios
-from ._space import DEFAULT_BOUNDS, Knobs, ParamSpace, param_space, parse_bounds
+from ._space import DEFAULT_BOUNDS, Knobs, ParamSpace, param_space, parse_bounds, replace_knobs
 from ._sweep import (
     SWEEPABLE,
     SweepResult,
@@ -91,6 +91,7 @@ __all__ = [
     "puma_scenarios",
     "random_points",
     "random_search",
+    "replace_knobs",
     "resolve_mode",
     "sample_uniform",
     "save_csv",
