@@ -83,6 +83,7 @@ from ._scenarios import (
 )
 from ._sensing import SENSING, EncoderSensing, ExactSensing, Measurement, NoisySensing, quantise
 from ._simulate import simulate, simulate_batch, stack_params
+from ._spec import PARAMS, Param, Registry
 from ._status import ERROR_MASK, SimulationError, Status, describe, is_error
 from ._validation import validate
 from ._weights import forgetting_weights, fractional_weights
@@ -125,7 +126,10 @@ __all__ = [
     "MotorParams",
     "NoDeformation",
     "NoisySensing",
+    "PARAMS",
     "PID",
+    "Param",
+    "Registry",
     "PUMA_APPROX",
     "PUMA_CONTROL",
     "PUMA_EXACT",
