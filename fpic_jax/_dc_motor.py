@@ -15,38 +15,16 @@ with Load 1 the worst point needs ≈ 96 % (tested), so the default rig can foll
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
+from ._params import params_tuple
 
-class MotorParams(NamedTuple):
-    """Rig parameters (SI units at the output shaft).
 
-    Attributes:
-        J: reflected rotor + gearbox inertia [kg m²].
-        tau_s: stall torque at full duty [N m] (45 kg·cm).
-        omega0: no-load speed at full duty [rad/s] (83 rpm).
-        b: viscous friction [N m s/rad].
-        tau_c: Coulomb friction [N m]; v_s: its tanh smoothing speed [rad/s].
-        theta_w: coupling inertia θ_w of Eq. 37 [kg m²].
-        D_s: spring constant [N/m] (0 = spring not mounted).
-        l_e, l_t, l_r0: lever, mount distance, spring rest length [m] (Eq. 37, our geometry).
-        u_max: PWM full scale (255 for 8-bit duty).
-    """
-
-    J: Any = 0.02
-    tau_s: Any = 4.41
-    omega0: Any = 8.69
-    b: Any = 0.005
-    tau_c: Any = 0.03
-    v_s: Any = 0.05
-    theta_w: Any = 0.002
-    D_s: Any = 0.0
-    l_e: Any = 0.010
-    l_t: Any = 0.050
-    l_r0: Any = 0.040
-    u_max: Any = 255.0
+#: Rig parameters (SI units at the output shaft); fields and defaults from fpic_jax.PARAMS.
+MotorParams = params_tuple(
+    "MotorParams", "plant", "dc-motor", doc="Rig parameters (SI units at the output shaft)."
+)
 
 
 #: Spring constants of the paper's loads [N/m] (1.611 N/mm and 0.822 N/mm).

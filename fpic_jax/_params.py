@@ -2,60 +2,46 @@
 
 from __future__ import annotations
 
+import collections
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from ._spec import PARAMS
 
-class ControlParams(NamedTuple):
-    """Controller parameters (kinematic block + deformation), all real scalars.
 
-    Attributes:
-        Lambda: Λ, error decay rate [1/s] (PID, WS, WSPD, FO-CTC).
-        lam: λ, derivative decay rate of WSPD [1/s].
-        p: forgetting sharpness of Eq. 34 (≥ 0).
-        eps: ε of Eq. 34 (> 0, default 0.1).
-        H: memory length (integer-valued, 1 ≤ H ≤ h_max; stored as a float, zero gradient).
-        lambda_a: λ_a ∈ (0, 1], rotation-angle interpolation factor.
-        R: radius of the augmented abstract-rotation space [rad/s²] (> all norms).
-        qdd_max: tanh output limit of the rotation block [rad/s² or PWM].
-        eps_rot: ε of Algorithm 1 line 7 (singularity guard, > 0).
-        alpha: step size of the linear fixed-point iteration, Eq. 31 (> 0).
-        ramp_steps: S^max of the gain ramp, Eq. 36 (0 = off).
-        Lambda2: Λ₂ of the FO-CTC derivative term (Eq. 9) [1/s].
-        fo_alpha: fractional order α ∈ [0, 1] of the FO-CTC.
+def _attribute_doc(p) -> str:
+    unit = f" [{p.unit}]" if p.unit not in ("", "1") else ""
+    symbol = f"{p.symbol}, " if p.symbol and p.symbol != p.name else ""
+    valid = "integer-valued float, " if p.kind == "integer" else ""
+    return f"    {p.name}: {symbol}{p.meaning}{unit} ({valid}valid {p.interval_text()})."
+
+
+def params_tuple(class_name: str, group: str, part: str | None = None, doc: str = "",
+                 with_defaults: bool = True):
+    """A NamedTuple class whose fields are the registry's ``group`` parameters (of ``part``).
+
+    Field order, defaults (``with_defaults``: the registry's generic defaults) and the
+    attribute docs all come from :data:`fpic_jax.PARAMS`; JAX treats the class as a pytree.
     """
-
-    Lambda: Any = 12.0
-    lam: Any = 25.0
-    p: Any = 2.0
-    eps: Any = 0.1
-    H: Any = 200.0
-    lambda_a: Any = 0.06
-    R: Any = 1e6
-    qdd_max: Any = 1e5
-    eps_rot: Any = 1e-12
-    alpha: Any = 0.06
-    ramp_steps: Any = 0.0
-    Lambda2: Any = 12.0
-    fo_alpha: Any = 0.8
+    entries = PARAMS.group(group, part)
+    defaults = [p.default for p in entries] if with_defaults else None
+    cls = collections.namedtuple(class_name, [p.name for p in entries], defaults=defaults)
+    lines = [doc, "", "Attributes (from fpic_jax.PARAMS):"] + [_attribute_doc(p) for p in entries]
+    cls.__doc__ = "\n".join(lines)
+    cls.__module__ = "fpic_jax"
+    return cls
 
 
-class SensingParams(NamedTuple):
-    """Sensing parameters.
-
-    Attributes:
-        sigma: std of the Gaussian position noise [rad] (noisy sensing).
-        Lambda_f: pole of the 3rd-order filter of Eq. 35 [1/s].
-        f_c: cut-off of the 2nd-order Butterworth IIR [Hz] (encoder sensing).
-        resolution: encoder quantum [rad] (encoder sensing; 2π/2096 on the rig).
-    """
-
-    sigma: Any = 0.0
-    Lambda_f: Any = 400.0
-    f_c: Any = 15.0
-    resolution: Any = 2.0 * 3.141592653589793 / 2096.0
+#: Controller parameters (kinematic block + deformation), all real scalars, traced.
+ControlParams = params_tuple(
+    "ControlParams",
+    "control",
+    doc="Controller parameters (kinematic block + deformation), all real scalars (traced).",
+)
+#: Sensing parameters (noise, filters, encoder), traced.
+SensingParams = params_tuple("SensingParams", "sensing", doc="Sensing parameters (traced).")
 
 
 class LoopParams(NamedTuple):

@@ -2,28 +2,22 @@
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
-
 import jax.numpy as jnp
 
+from ._params import params_tuple
 from ._plant import LagrangianPlant
+from ._spec import PARAMS
 
 
-class PumaParams(NamedTuple):
-    """Physical parameters of the arm (SI units): Θ₁ [kg m²], L₂, L₃ [m], m₂, m₃ [kg], g [m/s²]."""
-
-    Theta1: Any
-    L2: Any
-    L3: Any
-    m2: Any
-    m3: Any
-    g: Any
-
-
+#: Physical parameters of the arm (SI units); fields from fpic_jax.PARAMS (no defaults).
+PumaParams = params_tuple(
+    "PumaParams", "plant", "puma3", doc="Physical parameters of the arm (SI units).",
+    with_defaults=False,
+)
 #: Table I, "approximate model" (what the controller believes).
-PUMA_APPROX = PumaParams(Theta1=60.0, L2=1.5, L3=2.5, m2=25.0, m3=25.0, g=10.0)
+PUMA_APPROX = PumaParams(**PARAMS.defaults("plant", "puma3-model", part="puma3"))
 #: Table I, "exact model" (the simulated plant).
-PUMA_EXACT = PumaParams(Theta1=50.0, L2=1.0, L3=2.0, m2=10.0, m3=20.0, g=9.81)
+PUMA_EXACT = PumaParams(**PARAMS.defaults("plant", "puma3", part="puma3"))
 
 
 def mass_matrix(P: PumaParams, q):

@@ -16,6 +16,7 @@ from ._kinematic import BLOCKS
 from ._loop import ClosedLoop
 from ._model import Identity, InverseDynamics
 from ._params import ControlParams, LoopParams, SensingParams
+from ._spec import PARAMS
 from ._puma3 import PUMA_APPROX, PUMA_EXACT, puma3
 from ._reference import (
     PUMA_TRAJECTORY,
@@ -30,40 +31,16 @@ from ._sensing import SENSING
 CONTROLLERS = tuple(BLOCKS)
 DEFORMATION_NAMES = tuple(DEFORMATIONS)
 
-#: Table II (PUMA): Λ = 12, λ = 25, H = 200, p = 2, ε = 0.1, λ_a = 0.06.
-PUMA_CONTROL = ControlParams(
-    Lambda=12.0,
-    lam=25.0,
-    p=2.0,
-    eps=0.1,
-    H=200.0,
-    lambda_a=0.06,
-    R=1e6,
-    qdd_max=1e5,
-    alpha=0.06,
-    Lambda2=12.0,
-    fo_alpha=0.8,
-)
+#: Table II (PUMA): Λ = 12, λ = 25, H = 200, p = 2, ε = 0.1, λ_a = 0.06 (fpic_jax.PARAMS).
+PUMA_CONTROL = ControlParams(**PARAMS.defaults("control", "puma3"))
 #: Section 6 (rig): WSPD Λ = 25, λ = 95, p = 1, H = 350, λ_a = 1; q̈^Def is the PWM duty.
-MOTOR_CONTROL = ControlParams(
-    Lambda=25.0,
-    lam=95.0,
-    p=1.0,
-    eps=0.1,
-    H=350.0,
-    lambda_a=1.0,
-    R=1e6,
-    qdd_max=255.0,
-    alpha=1.0,
-    Lambda2=15.0,
-    fo_alpha=0.8,
-)
+MOTOR_CONTROL = ControlParams(**PARAMS.defaults("control", "dc-motor"))
 #: The paper's control periods on the rig: 1.5 ms for PID, 4 ms for the memory blocks.
-MOTOR_DT = {"pid": 1.5e-3, "ws": 4e-3, "wspd": 4e-3, "foctc": 4e-3}
+MOTOR_DT = {c: PARAMS["dt"].default_for("dc-motor", c) for c in CONTROLLERS}
 #: PID on the rig uses Λ = 15 (the paper's best set-point gain).
-MOTOR_PID_LAMBDA = 15.0
+MOTOR_PID_LAMBDA = PARAMS["Lambda"].default_for("dc-motor", "pid")
 
-SENSING_FIELDS = ("sigma", "Lambda_f", "f_c", "resolution")
+SENSING_FIELDS = PARAMS.names("sensing")
 
 
 def _check_choice(name, value, choices):
@@ -72,18 +49,21 @@ def _check_choice(name, value, choices):
 
 
 def with_overrides(params: LoopParams, **overrides) -> LoopParams:
-    """Replace controller/sensing parameters by name; unknown names are a ``ValueError``."""
-    control, sensing = {}, {}
+    """Replace parameters by name: controller, sensing and the plant's physical parameters
+    (fields of ``params.plant``, e.g. ``J=0.03``); unknown names are a ``ValueError``."""
+    parts = {"control": {}, "sensing": {}, "plant": {}}
+    plant_fields = getattr(params.plant, "_fields", ())
     for key, value in overrides.items():
-        if key in ControlParams._fields:
-            control[key] = value
-        elif key in SENSING_FIELDS:
-            sensing[key] = value
+        group = PARAMS[key].group if key in PARAMS else None
+        if group in ("control", "sensing") or (group == "plant" and key in plant_fields):
+            parts[group][key] = value
         else:
-            valid = ", ".join(ControlParams._fields + SENSING_FIELDS)
+            valid = ", ".join(ControlParams._fields + SensingParams._fields + plant_fields)
             raise ValueError(f"unknown parameter {key!r}; valid names: {valid}")
     return params._replace(
-        control=params.control._replace(**control), sensing=params.sensing._replace(**sensing)
+        control=params.control._replace(**parts["control"]),
+        sensing=params.sensing._replace(**parts["sensing"]),
+        plant=params.plant._replace(**parts["plant"]) if parts["plant"] else params.plant,
     )
 
 
@@ -106,8 +86,8 @@ def puma_scenario(
     controller: str = "wspd",
     deformation: str = "rotation",
     *,
-    T: float = 10.0,
-    dt: float = 1e-3,
+    T: float = PARAMS["T"].default_for("puma3"),
+    dt: float = PARAMS["dt"].default_for("puma3"),
     noise_sigma: float = 0.0,
     h_max: int | None = None,
     checkpoint: int = 0,
@@ -155,7 +135,7 @@ def motor_scenario(
     experiment: str = "trajectory",
     T: float | None = None,
     dt: float | None = None,
-    plant_dt: float = 5e-4,
+    plant_dt: float = PARAMS["plant_dt"].default,
     h_max: int | None = None,
     checkpoint: int = 0,
     dtype: str = "float64",
@@ -172,13 +152,11 @@ def motor_scenario(
     _check_choice("deformation", deformation, DEFORMATION_NAMES)
     _check_choice("experiment", experiment, ("trajectory", "setpoints"))
     dt = MOTOR_DT[controller] if dt is None else dt
-    T = (45.0 if experiment == "trajectory" else 15.0) if T is None else T
+    T = PARAMS["T"].default_for("dc-motor", experiment) if T is None else T
     n_steps = _n_steps(T, dt)
     if not (plant_dt > 0):
         raise ValueError(f"plant_dt must be > 0 s; got {plant_dt!r}")
-    control = MOTOR_CONTROL
-    if controller == "pid":
-        control = control._replace(Lambda=MOTOR_PID_LAMBDA)
+    control = ControlParams(**PARAMS.defaults("control", "dc-motor", variant=controller))
     reference, ref_params = (
         (Cosine(), RIG_TRAJECTORY) if experiment == "trajectory" else (Setpoints(), RIG_SETPOINTS)
     )

@@ -21,7 +21,7 @@ Groups:
 
 Scenario keys of :attr:`Param.defaults`: ``"puma3"`` (Section 5), ``"puma3-model"`` (the
 controller's approximate arm model of Table I), ``"dc-motor"`` (Section 6) and
-``"dc-motor/<controller>"`` for a controller-specific rig default. Pure Python (no JAX), so
+``"dc-motor/<variant>"`` for a default specific to a controller or an experiment. Pure Python (no JAX), so
 the CLI's help and the firmware generator stay fast.
 """
 
@@ -108,7 +108,7 @@ class Param:
     @property
     def label(self) -> str:
         """``"error decay rate Λ [1/s]"``: meaning, symbol and unit, for messages and help."""
-        text = self.meaning + (f" {self.symbol}" if self.symbol else "")
+        text = self.meaning + (f" {self.symbol}" if self.symbol not in ("", self.name) else "")
         return text + (f" [{self.unit}]" if self.unit not in ("", "1") else "")
 
     @property
@@ -137,11 +137,12 @@ class Param:
         ok_hi = value <= self.hi if self.hi_inc else value < self.hi
         return ok_lo and ok_hi
 
-    def default_for(self, scenario: str | None = None, controller: str | None = None):
-        """The default in ``scenario`` (``controller``-specific first), else the generic one."""
+    def default_for(self, scenario: str | None = None, variant: str | None = None):
+        """The default in ``scenario`` (``"<scenario>/<variant>"`` first: a controller or an
+        experiment), else the generic one."""
         if scenario is not None:
-            if controller is not None and f"{scenario}/{controller}" in self.defaults:
-                return self.defaults[f"{scenario}/{controller}"]
+            if variant is not None and f"{scenario}/{variant}" in self.defaults:
+                return self.defaults[f"{scenario}/{variant}"]
             if scenario in self.defaults:
                 return self.defaults[scenario]
         return self.default
@@ -207,9 +208,9 @@ class Registry(Mapping):
         return tuple(p for p in self._params.values() if p.firmware and p.kind == "real")
 
     def defaults(self, group: str, scenario: str | None = None, part: str | None = None,
-                 controller: str | None = None) -> dict[str, Any]:
+                 variant: str | None = None) -> dict[str, Any]:
         """``{name: default}`` of a group in ``scenario`` (generic defaults otherwise)."""
-        return {p.name: p.default_for(scenario, controller) for p in self.group(group, part)}
+        return {p.name: p.default_for(scenario, variant) for p in self.group(group, part)}
 
 
 def _ctl(name, symbol, unit, meaning, default, puma, motor, bounds=None, **kw) -> Param:
@@ -238,7 +239,7 @@ PARAMS = Registry(
               defaults={"puma3": 1e-3, "dc-motor/pid": 1.5e-3, "dc-motor": 4e-3},
               rig_index=2, rig_choices=RIG_DT_CHOICES, firmware=True),
         Param("T", "loop", "T", "s", "horizon (N = round(T/dt) steps)",
-              defaults={"puma3": 10.0}),
+              defaults={"puma3": 10.0, "dc-motor/trajectory": 45.0, "dc-motor/setpoints": 15.0}),
         Param("plant_dt", "loop", "", "s", "plant integration step (whole sub-steps)",
               default=5e-4, parts=("dc-motor",)),
         Param("h_max", "loop", "", "steps", "static history buffer length (default: H)", 1,
@@ -250,9 +251,9 @@ PARAMS = Registry(
              rig_index=5, firmware=True),
         _ctl("p", "p", "1", "forgetting sharpness", 2.0, 2.0, 1.0, (0.0, 4.0), lo_inc=True,
              rig_index=6, firmware=True),
-        _ctl("eps", "ε", "1", "weight offset of Eq. 34", 0.1, 0.1, 0.1, (1e-3, 10.0),
+        _ctl("eps", "ε", "1", "Eq. 34 weight offset", 0.1, 0.1, 0.1, (1e-3, 10.0),
              rig_index=7, firmware=True),
-        _ctl("H", "H", "steps", "memory length (integer, ≤ h_max)", 200.0, 200.0, 350.0,
+        _ctl("H", "H", "steps", "memory length (≤ h_max)", 200.0, 200.0, 350.0,
              kind="integer", lo=1.0, lo_inc=True, rig_index=3, rig_hi=float(RIG_BUFFER),
              firmware=True),
         _ctl("lambda_a", "λ_a", "1", "rotation factor", 0.06, 0.06, 1.0, (0.0, 1.0),
@@ -261,10 +262,10 @@ PARAMS = Registry(
              rig_index=9, rig_unit="PWM", firmware=True),
         _ctl("qdd_max", "q̈_max", "rad/s² | PWM", "deformation output limit", 1e5, 1e5, 255.0,
              (1e-3, 1e9), rig_index=10, rig_unit="PWM", firmware=True),
-        _ctl("eps_rot", "ε_rot", "rad/s² | PWM", "singularity guard of Algorithm 1", 1e-12,
+        _ctl("eps_rot", "ε_rot", "rad/s² | PWM", "Algorithm 1 singularity guard", 1e-12,
              1e-12, 1e-12, (1e-15, 1e-3), rig_index=11, rig_unit="PWM", firmware=True),
         _ctl("alpha", "α", "1", "linear FPI step", 0.06, 0.06, 1.0, (1e-4, 10.0), rig_index=12),
-        _ctl("ramp_steps", "S^max", "steps", "gain ramp in steps (0 = off)", 0.0, 0.0, 0.0,
+        _ctl("ramp_steps", "S^max", "steps", "gain ramp length (0 = off)", 0.0, 0.0, 0.0,
              (0.0, 5000.0), lo_inc=True, rig_index=13, firmware=True),
         _ctl("Lambda2", "Λ₂", "1/s", "FO-CTC derivative gain", 12.0, 12.0, 15.0, (0.5, 500.0),
              rig_index=14),
@@ -289,7 +290,7 @@ PARAMS = Registry(
                "dc-motor"),
         _plant("theta_w", "θ_w", "kg·m²", "coupling inertia of Eq. 37", 0.002, "dc-motor",
                lo_inc=True),
-        _plant("D_s", "D_s", "N/m", "spring constant (0 = not mounted; --load sets it)", 0.0,
+        _plant("D_s", "D_s", "N/m", "spring constant (0 = none; --load sets it)", 0.0,
                "dc-motor", lo_inc=True),
         _plant("l_e", "l_e", "m", "spring lever", 0.010, "dc-motor"),
         _plant("l_t", "l_t", "m", "spring mount distance", 0.050, "dc-motor"),

@@ -13,37 +13,7 @@ import numpy as np
 
 from ._filters import third_order_spectral_radius
 from ._params import ControlParams, LoopParams, SensingParams
-
-#: name -> (lower, lower_inclusive, upper, upper_inclusive, meaning)
-CONTROL_RANGES = {
-    "Lambda": (0.0, False, math.inf, False, "error decay rate Λ [1/s]"),
-    "lam": (0.0, False, math.inf, False, "derivative decay rate λ [1/s]"),
-    "p": (0.0, True, math.inf, False, "forgetting sharpness p"),
-    "eps": (0.0, False, math.inf, False, "weight offset ε of Eq. 34"),
-    "H": (1.0, True, math.inf, False, "memory length H (integer, ≤ h_max)"),
-    "lambda_a": (0.0, False, 1.0, True, "rotation factor λ_a"),
-    "R": (0.0, False, math.inf, False, "rotation radius R [rad/s²]"),
-    "qdd_max": (0.0, False, math.inf, False, "deformation output limit q̈_max"),
-    "eps_rot": (0.0, False, math.inf, False, "singularity guard ε of Algorithm 1"),
-    "alpha": (0.0, False, math.inf, False, "linear FPI step α"),
-    "ramp_steps": (0.0, True, math.inf, False, "gain ramp S^max in steps (0 = off)"),
-    "Lambda2": (0.0, False, math.inf, False, "FO-CTC derivative gain Λ₂ [1/s]"),
-    "fo_alpha": (0.0, True, 1.0, True, "FO-CTC fractional order α"),
-}
-
-SENSING_RANGES = {
-    "sigma": (0.0, True, math.inf, False, "position noise σ [rad]"),
-    "Lambda_f": (0.0, False, math.inf, False, "Eq. 35 filter pole Λ_f [1/s]"),
-    "f_c": (0.0, False, math.inf, False, "IIR cut-off f_c [Hz]"),
-    "resolution": (0.0, False, math.inf, False, "encoder quantum [rad]"),
-}
-
-
-def _interval(lo, lo_inc, hi, hi_inc) -> str:
-    left = "[" if lo_inc else "("
-    right = "]" if hi_inc else ")"
-    return f"{left}{lo:g}, {hi:g}{right}"
-
+from ._spec import PARAMS, interval_text
 
 def _concrete(x):
     """NumPy view of ``x``, or None when it is traced (cannot be checked now)."""
@@ -72,13 +42,32 @@ def check_range(name: str, x, lo, lo_inc, hi, hi_inc, meaning: str = "") -> None
         bad = a[~ok] if a.ndim else a
         what = f" ({meaning})" if meaning else ""
         raise ValueError(
-            f"{name}{what} must be in {_interval(lo, lo_inc, hi, hi_inc)}; got {np.ravel(bad)[0]:g}"
+            f"{name}{what} must be in {interval_text(lo, lo_inc, hi, hi_inc)}; "
+            f"got {np.ravel(bad)[0]:g}"
         )
 
 
+def check_param(name: str, x, shown: str | None = None) -> None:
+    """``ValueError`` naming the parameter (as ``shown``, default ``name``), its meaning and
+    valid interval (from the registry) if ``x`` (any shape) is outside it."""
+    p = PARAMS[name]
+    check_range(shown or name, x, *p.interval, p.label)
+
+
+def check_registered(tree, group: str, part: str | None = None, where: str = "") -> None:
+    """Check every field of the NamedTuple ``tree`` that the registry knows in ``group`` (of
+    ``part``) against its interval (named ``where.field`` when ``where`` is given); every
+    other leaf must be finite."""
+    known = set(PARAMS.names(group, part))
+    for name in getattr(tree, "_fields", ()):
+        if name in known:
+            check_param(name, getattr(tree, name), f"{where}.{name}" if where else name)
+    for path, leaf in jax.tree_util.tree_leaves_with_path(tree):
+        check_finite(f"{where or group}{jax.tree_util.keystr(path)}", leaf)
+
+
 def validate_control(c: ControlParams, h_max: int) -> None:
-    for name, rng in CONTROL_RANGES.items():
-        check_range(name, getattr(c, name), *rng)
+    check_registered(c, "control")
     H = _concrete(c.H)
     if H is not None:
         if not np.all(H == np.round(H)):
@@ -91,8 +80,7 @@ def validate_control(c: ControlParams, h_max: int) -> None:
 
 
 def validate_sensing(s: SensingParams, sensing, dt: float) -> None:
-    for name, rng in SENSING_RANGES.items():
-        check_range(name, getattr(s, name), *rng)
+    check_registered(s, "sensing")
     if sensing.name == "noisy":
         L = _concrete(s.Lambda_f)
         if L is not None:
@@ -157,7 +145,8 @@ def validate(loop, params: LoopParams, *, batch_dims: int = 0) -> None:
     for name in ("q0", "qd0"):
         _check_shape(name, getattr(params, name), loop.n, batch_dims)
         check_finite(name, getattr(params, name))
-    for part in ("plant", "model", "reference"):
+    check_registered(params.plant, "plant", loop.plant.name, where="plant")
+    for part in ("model", "reference"):
         leaves = jax.tree_util.tree_leaves_with_path(getattr(params, part))
         for path, leaf in leaves:
             check_finite(f"{part}{jax.tree_util.keystr(path)}", leaf)
