@@ -10,12 +10,14 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import fpic_jax as fj
+
 from .client import RigError
 from .params_table import CONTROLLERS, DEFORMATIONS, ParamError, check_all
 
 RIG_PLANT = "dc-motor"
-#: Sensing fields a gains record may set on the rig (tuned filters; not the encoder quantum).
-RIG_SENSING = ("f_c", "Lambda_f")
+#: Sensing fields a gains record may set on the rig: the sensing parameters in its table.
+RIG_SENSING = tuple(p.name for p in fj.PARAMS.group("sensing") if p.rig_index is not None)
 
 
 def load_record(path: str) -> dict:

@@ -1,9 +1,10 @@
 """The rig's parameter table: schema (names, kinds, units, ranges), validation, staging, hash.
 
-Controller ranges come from :data:`fpic_jax._validation.CONTROL_RANGES` (the core's own limits),
-tightened where the board has a hard limit (H ≤ the 350-sample buffer); defaults are the
-paper's rig settings (:data:`fpic_jax.MOTOR_CONTROL`). Values travel as float64; integers and
-enumerations are integer-valued floats (an enumeration is the index of its choice).
+The schema is derived from the parameter registry :data:`fpic_jax.PARAMS` (its rig entries,
+:meth:`~fpic_jax.Registry.rig_table`, in wire order): ranges are the core's own, tightened where
+the board has a hard limit (H ≤ the 350-sample buffer, δt one of the timer's periods); defaults
+are the paper's rig settings (the ``"dc-motor"`` scenario). Values travel as float64; integers
+and enumerations are integer-valued floats (an enumeration is the index of its choice).
 """
 
 from __future__ import annotations
@@ -13,15 +14,14 @@ import math
 import struct
 from typing import NamedTuple
 
-from fpic_jax._scenarios import MOTOR_CONTROL
-from fpic_jax._validation import CONTROL_RANGES, SENSING_RANGES
+import fpic_jax as fj
 
 #: History buffer of the board (samples): the largest memory length H.
-BUFFER = 350
-CONTROLLERS = ("pid", "ws", "wspd", "foctc")
-DEFORMATIONS = ("rotation", "linear", "none")
+BUFFER = int(fj.PARAMS["H"].rig_hi)
+CONTROLLERS = fj.PARAMS["controller"].choices
+DEFORMATIONS = fj.PARAMS["deformation"].choices
 #: Control periods the board's timer supports [s] (the paper: 1.5 ms PID, 4 ms WSPD).
-DT_CHOICES = (0.001, 0.0015, 0.002, 0.004)
+DT_CHOICES = fj.PARAMS["dt"].rig_choices
 
 KINDS = ("float", "int", "enum", "choice")
 
@@ -79,41 +79,36 @@ class Param(NamedTuple):
         return f"{value:.10g}"
 
 
-def _core(name: str, unit: str, *, hi: float | None = None, hi_inc: bool = True) -> Param:
-    ranges = {**CONTROL_RANGES, **SENSING_RANGES}
-    lo, lo_inc, core_hi, core_hi_inc, _ = ranges[name]
-    if hi is None:
-        hi, hi_inc = core_hi, core_hi_inc
-    default = getattr(MOTOR_CONTROL, name) if name in MOTOR_CONTROL._fields else 15.0
-    kind = "int" if name == "H" else "float"
-    return Param(name, kind, unit, lo, lo_inc, hi, hi_inc, float(default))
+#: Registry kinds -> wire kinds (a real with ``rig_choices`` is a "choice" on the rig).
+_KIND = {"real": "float", "integer": "int", "enum": "enum"}
+
+
+def rig_param(p: fj.Param) -> Param:
+    """The table entry of the registry's parameter ``p`` (as the rig states it)."""
+    default = float(p.default_for("dc-motor"))
+    unit = p.rig_unit or p.unit
+    if p.rig_choices:
+        choices = tuple(p.rig_choices)
+        return Param(
+            p.name, "choice", unit, min(choices), True, max(choices), True, default, choices
+        )
+    hi, hi_inc = (p.hi, p.hi_inc) if p.rig_hi is None else (p.rig_hi, True)
+    return Param(
+        p.name,
+        _KIND[p.kind],
+        unit,
+        p.lo,
+        p.lo_inc,
+        hi,
+        hi_inc,
+        default,
+        tuple(p.choices) if p.kind == "enum" else (),
+    )
 
 
 def default_schema() -> tuple[Param, ...]:
     """The table of firmware 1.0 (order = parameter index on the wire)."""
-    return (
-        Param("controller", "enum", "", 0, True, 3, True, 2.0, CONTROLLERS),
-        Param("deformation", "enum", "", 0, True, 2, True, 0.0, DEFORMATIONS),
-        Param("dt", "choice", "s", 0.001, True, 0.004, True, 0.004, DT_CHOICES),
-        _core("H", "steps", hi=float(BUFFER)),
-        _core("Lambda", "1/s"),
-        _core("lam", "1/s"),
-        _core("p", "1"),
-        _core("eps", "1"),
-        _core("lambda_a", "1"),
-        _core("R", "PWM"),
-        _core("qdd_max", "PWM"),
-        _core("eps_rot", "PWM"),
-        _core("alpha", "1"),
-        _core("ramp_steps", "steps"),
-        _core("Lambda2", "1/s"),
-        _core("fo_alpha", "1"),
-        _core("f_c", "Hz"),
-        Param("pwm_limit", "float", "PWM", 0.0, True, 255.0, True, 255.0),
-        Param("vel_limit", "float", "rad/s", 0.0, False, 50.0, True, 12.0),
-        Param("pos_limit", "float", "rad", 0.0, False, 1000.0, True, 20.0),
-        Param("watchdog_ms", "int", "ms", 20.0, True, 60000.0, True, 500.0),
-    )
+    return tuple(rig_param(p) for p in fj.PARAMS.rig_table())
 
 
 SCHEMA = default_schema()

@@ -22,6 +22,8 @@ import threading
 import weakref
 from pathlib import Path
 
+import fpic_jax as fj
+
 #: Environment variable naming the directory the host library is built into.
 CACHE_ENV = "FPIC_FIRMWARE_CACHE"
 #: The core's blocks and deformations (``controller.hpp``), by the rig table's names.
@@ -32,7 +34,8 @@ _CREATE_ERRORS = {-1: "invalid parameters", -2: "the pool of 8 controllers is fu
 #: Core status bits (``StatusBits``, = fpic_jax.Status).
 NONFINITE, DIVERGED, R_EXCEEDED, SATURATED = 1, 2, 4, 8
 
-_SCALARS = "dt Lambda lam p eps lambda_a R qdd_max eps_rot ramp_steps f_c resolution pwm_limit"
+#: The doubles of ``fpic_params`` after its ints: the firmware law's reals, in registry order.
+_SCALARS = tuple(p.name for p in fj.PARAMS.firmware_reals())
 _OUTPUTS = "pwm qdd_des qdd_def angle q_meas qd_meas qdd_meas e_meas"
 
 
@@ -44,7 +47,7 @@ class Params(ctypes.Structure):
         ("deformation", ctypes.c_int),
         ("H", ctypes.c_int),
         ("reserved", ctypes.c_int),
-        *[(name, ctypes.c_double) for name in _SCALARS.split()],
+        *[(name, ctypes.c_double) for name in _SCALARS],
     ]
 
 
@@ -166,7 +169,7 @@ def params_from_values(values: dict[str, float], resolution: float) -> Params:
     deformation = _choice(values, "deformation", RIG_DEFORMATIONS, DEFORMATIONS)
     if not (math.isfinite(resolution) and resolution > 0):
         raise UnsupportedParameter("resolution", f"must be > 0 rad, got {resolution!r}")
-    scalars = {k: float(values[k]) for k in _SCALARS.split() if k != "resolution"}
+    scalars = {k: float(values[k]) for k in _SCALARS if k != "resolution"}
     return Params(
         block=block,
         deformation=deformation,

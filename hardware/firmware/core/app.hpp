@@ -33,6 +33,7 @@ constexpr std::size_t kTxBuffer = 4096;    // bytes of replies and telemetry awa
 constexpr std::size_t kReplyCache = 256;   // the last reply, for a retried request
 constexpr std::size_t kTelemetryReserve = 512;  // room kept free for replies and END frames
 constexpr std::size_t kRxPerPoll = 512;         // bytes read per poll() at most
+static_assert(kBuffer <= kMaxHistory, "the table's largest H must fit the controller's history");
 
 enum Experiment : std::uint8_t { kTrajectory = 0, kSetpoints = 1, kExperiments = 2 };
 
@@ -157,7 +158,7 @@ public:
     bool running() const { return running_; }
     // The applied control period [µs] (the board's tick timer).
     std::uint32_t dt_us() const {
-        return std::uint32_t(table_[kPDt] * 1e6 + 0.5);
+        return std::uint32_t(table_[kP_dt] * 1e6 + 0.5);
     }
     const ParamTable& table() const { return table_; }
     const FrameReader& reader() const { return reader_; }
@@ -339,7 +340,7 @@ private:
             err.msg.add("decimation must be \xE2\x89\xA5 1");  // ≥
             return false;
         }
-        const double dt = table_[kPDt];
+        const double dt = table_[kP_dt];
         const double steps = duration / dt;
         long long n = static_cast<long long>(steps);  // round half to even, as Python's round
         const double frac = steps - double(n);
@@ -350,11 +351,11 @@ private:
             return false;
         }
         ControllerParams<T> p{};
-        const int controller = int(table_[kPController]);
-        const int deformation = int(table_[kPDeformation]);
+        const int controller = int(table_[kP_controller]);
+        const int deformation = int(table_[kP_deformation]);
         if (controller != 0 && controller != 2) {
             err.msg.add("experiment cannot start: controller ");
-            err.msg.add(kSchema[kPController].names[controller]);
+            err.msg.add(kSchema[kP_controller].names[controller]);
             err.msg.add(" is not in this firmware (pid, wspd)");
             return false;
         }
@@ -365,25 +366,17 @@ private:
         }
         p.block = controller == 0 ? kBlockPID : kBlockWSPD;
         p.deformation = deformation == 0 ? kDeformRotation : kDeformNone;
-        p.dt = T(dt);
-        p.Lambda = T(table_[kPLambda]);
-        p.lam = T(table_[kPLam]);
-        p.p = T(table_[kPP]);
-        p.eps = T(table_[kPEps]);
-        p.H = int(table_[kPH]);
-        p.lambda_a = T(table_[kPLambdaA]);
-        p.R = T(table_[kPR]);
-        p.qdd_max = T(table_[kPQddMax]);
-        p.eps_rot = T(table_[kPEpsRot]);
-        p.ramp_steps = T(table_[kPRampSteps]);
-        p.f_c = T(table_[kPFc]);
+        p.H = int(table_[kP_H]);
+#define FPIC_COPY_REAL(name) p.name = T(table_[kP_##name]);
+        FPIC_FIRMWARE_TABLE_REALS(FPIC_COPY_REAL)
+#undef FPIC_COPY_REAL
         p.resolution = T(kResolution);
-        p.pwm_limit = T(kPwmFullScale);
+        p.pwm_limit = T(kPwmFullScale);  // SATURATED at the bridge's range (table's: limits_)
         if (!ctrl_.configure(p)) {
             err.msg.add("experiment cannot start: the controller refused the applied set");
             return false;
         }
-        limits_ = {T(table_[kPPwmLimit]), T(table_[kPVelLimit]), T(table_[kPPosLimit])};
+        limits_ = {T(table_[kP_pwm_limit]), T(table_[kP_vel_limit]), T(table_[kP_pos_limit])};
         experiment_ = kind;
         n_steps_ = std::uint32_t(n);
         decimation_ = decimation;
@@ -394,7 +387,7 @@ private:
         // The shaft is where the experiment starts (homed): q(0) = q^N(0), in whole counts.
         count0_ = board_.encoder_count();
         q0_counts_ = kind == kTrajectory ? 2 * kCountsPerRev : 0;  // 4π
-        watchdog_.timeout_us = std::uint32_t(table_[kPWatchdogMs]) * 1000u;
+        watchdog_.timeout_us = std::uint32_t(table_[kP_watchdog_ms]) * 1000u;
         watchdog_.feed(board_.micros());
         running_ = true;
         return true;

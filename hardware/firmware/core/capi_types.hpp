@@ -12,9 +12,9 @@ struct fpic_params {
     int deformation;
     int H;
     int reserved;
-    double dt, Lambda, lam, p, eps;
-    double lambda_a, R, qdd_max, eps_rot, ramp_steps;
-    double f_c, resolution, pwm_limit;
+#define FPIC_ABI_MEMBER(name) double name;
+    FPIC_FIRMWARE_REALS(FPIC_ABI_MEMBER)  // registry order (bindings.Params)
+#undef FPIC_ABI_MEMBER
 };
 
 struct fpic_output {
@@ -34,20 +34,10 @@ ControllerParams<T> convert(const fpic_params& p) {
     ControllerParams<T> q{};
     q.block = p.block;
     q.deformation = p.deformation;
-    q.dt = T(p.dt);
-    q.Lambda = T(p.Lambda);
-    q.lam = T(p.lam);
-    q.p = T(p.p);
-    q.eps = T(p.eps);
     q.H = p.H;
-    q.lambda_a = T(p.lambda_a);
-    q.R = T(p.R);
-    q.qdd_max = T(p.qdd_max);
-    q.eps_rot = T(p.eps_rot);
-    q.ramp_steps = T(p.ramp_steps);
-    q.f_c = T(p.f_c);
-    q.resolution = T(p.resolution);
-    q.pwm_limit = T(p.pwm_limit);
+#define FPIC_CONVERT_REAL(name) q.name = T(p.name);
+    FPIC_FIRMWARE_REALS(FPIC_CONVERT_REAL)
+#undef FPIC_CONVERT_REAL
     return q;
 }
 

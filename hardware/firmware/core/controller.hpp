@@ -9,6 +9,7 @@
 #include "encoder_sensing.hpp"
 #include "fixed_history.hpp"
 #include "kinematic.hpp"
+#include "params_generated.hpp"
 #include "rotation.hpp"
 #include "weights.hpp"
 
@@ -20,16 +21,18 @@ enum DeformationKind : int { kDeformNone = 0, kDeformRotation = 1 };
 // Status bits, as fpic_jax.Status.
 enum StatusBits : int { kNonfinite = 1, kDiverged = 2, kRExceeded = 4, kSaturated = 8 };
 
+// The law's parameters: the structure, then the reals of fpic_jax.PARAMS's firmware entries in
+// registry order (FPIC_FIRMWARE_REALS: dt [s], Lambda, ..., f_c and resolution of the encoder
+// sensing — resolution <= 0: position is used as given —, pwm_limit: |PWM| above which SATURATED
+// is set, 255 on the rig).
 template <typename T>
 struct ControllerParams {
     int block;        // Block
     int deformation;  // DeformationKind
-    T dt;             // control period [s]
-    T Lambda, lam, p, eps;
-    int H;
-    T lambda_a, R, qdd_max, eps_rot, ramp_steps;
-    T f_c, resolution;  // encoder sensing (resolution <= 0: position is used as given)
-    T pwm_limit;        // |PWM| above which SATURATED is set (255 on the rig)
+    int H;            // memory length [steps]
+#define FPIC_PARAM_MEMBER(name) T name;
+    FPIC_FIRMWARE_REALS(FPIC_PARAM_MEMBER)
+#undef FPIC_PARAM_MEMBER
 };
 
 template <typename T>

@@ -1,5 +1,6 @@
 // The rig's parameter table, as hardware/params_table.py: the schema of firmware 1.0 (names,
-// kinds, units, ranges, defaults; order = index on the wire), validation with the same messages
+// kinds, units, ranges, defaults; order = index on the wire: kSchema and the kP_<name> indices
+// of params_generated.hpp, generated from fpic_jax.PARAMS), validation with the same messages
 // and indices as ParamError, staging, discard, atomic commit with the cross-checks, the schema's
 // wire encoding (carried in HELLO), its hash and the values hash (SHA-256 prefixes). Values are
 // double whatever the controller's scalar type (they travel as f64). No heap.
@@ -7,28 +8,12 @@
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
-#include <limits>
 
 #include "digest.hpp"
+#include "params_generated.hpp"
 #include "text.hpp"
 
 namespace fpic {
-
-enum ParamKind : std::uint8_t { kKindFloat = 0, kKindInt = 1, kKindEnum = 2, kKindChoice = 3 };
-
-struct ParamSpec {
-    const char* name;
-    ParamKind kind;
-    const char* unit;
-    double lo;
-    bool lo_inc;
-    double hi;
-    bool hi_inc;
-    double def;
-    std::uint8_t n_choices;
-    const char* const* names;  // enum: choice names
-    const double* values;      // choice: allowed values
-};
 
 // ERROR codes (messages.ErrorCode).
 enum ErrorCode : std::uint8_t {
@@ -48,47 +33,6 @@ struct Error {
     std::uint8_t code = 0;
     std::uint8_t index = kNoParam;
     Text msg;
-};
-
-constexpr std::size_t kBuffer = 350;  // history buffer of the board: the largest H
-constexpr double kInf = std::numeric_limits<double>::infinity();
-
-namespace schema {
-inline constexpr const char* kControllers[] = {"pid", "ws", "wspd", "foctc"};
-inline constexpr const char* kDeformations[] = {"rotation", "linear", "none"};
-inline constexpr double kDtChoices[] = {0.001, 0.0015, 0.002, 0.004};
-}  // namespace schema
-
-// Indices of the parameters.
-enum ParamIndex : std::uint8_t {
-    kPController = 0, kPDeformation, kPDt, kPH, kPLambda, kPLam, kPP, kPEps, kPLambdaA, kPR,
-    kPQddMax, kPEpsRot, kPAlpha, kPRampSteps, kPLambda2, kPFoAlpha, kPFc, kPPwmLimit,
-    kPVelLimit, kPPosLimit, kPWatchdogMs, kParamCount
-};
-
-// default_schema() of hardware/params_table.py (ranges: fpic_jax._validation, H ≤ kBuffer).
-inline constexpr ParamSpec kSchema[kParamCount] = {
-    {"controller", kKindEnum, "", 0, true, 3, true, 2.0, 4, schema::kControllers, nullptr},
-    {"deformation", kKindEnum, "", 0, true, 2, true, 0.0, 3, schema::kDeformations, nullptr},
-    {"dt", kKindChoice, "s", 0.001, true, 0.004, true, 0.004, 4, nullptr, schema::kDtChoices},
-    {"H", kKindInt, "steps", 1, true, double(kBuffer), true, 350, 0, nullptr, nullptr},
-    {"Lambda", kKindFloat, "1/s", 0, false, kInf, false, 25, 0, nullptr, nullptr},
-    {"lam", kKindFloat, "1/s", 0, false, kInf, false, 95, 0, nullptr, nullptr},
-    {"p", kKindFloat, "1", 0, true, kInf, false, 1, 0, nullptr, nullptr},
-    {"eps", kKindFloat, "1", 0, false, kInf, false, 0.1, 0, nullptr, nullptr},
-    {"lambda_a", kKindFloat, "1", 0, false, 1, true, 1, 0, nullptr, nullptr},
-    {"R", kKindFloat, "PWM", 0, false, kInf, false, 1e6, 0, nullptr, nullptr},
-    {"qdd_max", kKindFloat, "PWM", 0, false, kInf, false, 255, 0, nullptr, nullptr},
-    {"eps_rot", kKindFloat, "PWM", 0, false, kInf, false, 1e-12, 0, nullptr, nullptr},
-    {"alpha", kKindFloat, "1", 0, false, kInf, false, 1, 0, nullptr, nullptr},
-    {"ramp_steps", kKindFloat, "steps", 0, true, kInf, false, 0, 0, nullptr, nullptr},
-    {"Lambda2", kKindFloat, "1/s", 0, false, kInf, false, 15, 0, nullptr, nullptr},
-    {"fo_alpha", kKindFloat, "1", 0, true, 1, true, 0.8, 0, nullptr, nullptr},
-    {"f_c", kKindFloat, "Hz", 0, false, kInf, false, 15, 0, nullptr, nullptr},
-    {"pwm_limit", kKindFloat, "PWM", 0, true, 255, true, 255, 0, nullptr, nullptr},
-    {"vel_limit", kKindFloat, "rad/s", 0, false, 50, true, 12, 0, nullptr, nullptr},
-    {"pos_limit", kKindFloat, "rad", 0, false, 1000, true, 20, 0, nullptr, nullptr},
-    {"watchdog_ms", kKindInt, "ms", 20, true, 60000, true, 500, 0, nullptr, nullptr},
 };
 
 namespace detail {
@@ -173,19 +117,19 @@ inline bool check_param(const ParamSpec& p, double value, Text& reason) {
 
 // cross_check(): R > qdd_max, f_c < 1/(2 dt); fills err (CROSS_CHECK) and returns false.
 inline bool cross_check(const double* v, Error& err) {
-    if (v[kPR] <= v[kPQddMax]) {
+    if (v[kP_R] <= v[kP_qdd_max]) {
         err.code = kErrCrossCheck;
-        err.index = kPR;
-        err.msg.add("R/qdd_max R (").add_g(v[kPR]).add(") must exceed qdd_max (");
-        err.msg.add_g(v[kPQddMax]).add(") so that no norm reaches R");
+        err.index = kP_R;
+        err.msg.add("R/qdd_max R (").add_g(v[kP_R]).add(") must exceed qdd_max (");
+        err.msg.add_g(v[kP_qdd_max]).add(") so that no norm reaches R");
         return false;
     }
-    if (v[kPFc] >= 0.5 / v[kPDt]) {
+    if (v[kP_f_c] >= 0.5 / v[kP_dt]) {
         err.code = kErrCrossCheck;
-        err.index = kPFc;
-        err.msg.add("f_c/dt f_c (").add_g(v[kPFc]);
+        err.index = kP_f_c;
+        err.msg.add("f_c/dt f_c (").add_g(v[kP_f_c]);
         err.msg.add(" Hz) must be below the Nyquist frequency 1/(2 dt) = ");
-        err.msg.add_g(0.5 / v[kPDt]).add(" Hz");
+        err.msg.add_g(0.5 / v[kP_dt]).add(" Hz");
         return false;
     }
     return true;

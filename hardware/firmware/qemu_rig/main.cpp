@@ -33,7 +33,7 @@ int main() {
         g_board.set_running(was_running);
         g_app.poll();
         const bool running = g_app.running();
-        if (running && !was_running) g_board.configure(g_app.table()[fpic::kPDt]);
+        if (running && !was_running) g_board.configure(g_app.table()[fpic::kP_dt]);
         if (running && g_app.tx_pending() <= kTickBacklog) {
             g_app.tick();
             g_board.advance();
