@@ -28,6 +28,8 @@ import jax as _jax
 if _os.environ.get("FPIC_JAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
 
+from ._commands import Command
+from ._commands import register as register_command
 from ._dc_motor import LOADS, DCMotor, MotorParams, dc_motor, motor_params, spring_torque
 from ._deformation import (
     DEFORMATIONS,
@@ -39,6 +41,15 @@ from ._deformation import (
     rotation_matrix,
 )
 from ._filters import butterworth_lowpass, third_order_spectral_radius
+from ._gains import (
+    GAINS_SCHEMA_VERSION,
+    control_params_from_gains,
+    load_gains,
+    make_gains_record,
+    save_gains,
+    validate_gains,
+)
+from ._json import to_json, write_json
 from ._kinematic import BLOCKS, FOCTC, PID, WS, WSPD, BlockInput, ramp_gains
 from ._loop import (
     RECORDED_FIELDS,
@@ -55,6 +66,9 @@ from ._loop import (
 )
 from ._metrics import *  # noqa: F403
 from ._metrics import __all__ as _metrics_all
+from ._options import PROG, parse_sets, parse_window, set_keys, set_keys_help
+from ._provenance import git_commit, package_version, utc_timestamp
+from ._run_metrics import RunMetrics, SetpointRun, default_window, run_metrics
 from ._model import Affine, AffineParams, Identity, InverseDynamics
 from ._params import ControlParams, LoopParams, SensingParams
 from ._plant import LagrangianPlant, PlantState, integrate
@@ -85,12 +99,34 @@ from ._sensing import SENSING, EncoderSensing, ExactSensing, Measurement, NoisyS
 from ._simulate import simulate, simulate_batch, stack_params
 from ._spec import PARAMS, Param, Registry
 from ._status import ERROR_MASK, SimulationError, Status, describe, is_error
-from ._validation import validate
+from ._validation import check_param, validate, validate_sensing
 from ._weights import forgetting_weights, fractional_weights
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "Command",
+    "register_command",
+    "GAINS_SCHEMA_VERSION",
+    "PROG",
+    "RunMetrics",
+    "SetpointRun",
+    "control_params_from_gains",
+    "default_window",
+    "git_commit",
+    "load_gains",
+    "make_gains_record",
+    "package_version",
+    "parse_sets",
+    "parse_window",
+    "run_metrics",
+    "save_gains",
+    "set_keys",
+    "set_keys_help",
+    "to_json",
+    "utc_timestamp",
+    "validate_gains",
+    "write_json",
     "RECORDED_FIELDS",
     "LoopState",
     "StepInputs",
@@ -175,6 +211,8 @@ __all__ = [
     "step",
     "third_order_spectral_radius",
     "validate",
+    "check_param",
+    "validate_sensing",
     "with_overrides",
     *_metrics_all,
 ]
