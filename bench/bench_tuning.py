@@ -157,7 +157,7 @@ def compare(args):
 def _save(path, obj):
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     with open(path, "w") as f:
-        json.dump(fj.cli.to_json(obj) if hasattr(fj, "cli") else obj, f, indent=1)
+        json.dump(fj.to_json(obj), f, indent=1)
 
 
 def main(argv=None):
@@ -188,8 +188,6 @@ def main(argv=None):
                        help="tuning interval of a parameter (repeatable)")
         q.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    import fpic_jax.cli  # noqa: F401  (to_json)
-
     headline(args) if args.cmd == "headline" else compare(args)
 
 

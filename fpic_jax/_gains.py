@@ -1,4 +1,5 @@
-"""The gains file: JSON schema ``"fpic-gains/1"``; ``fpic tune`` writes it, the rig export reads it.
+"""The gains file: JSON schema ``"fpic-gains/1"``, owned by the core; ``fpic tune`` writes it,
+the rig export reads it, ``fpic_jax`` validates it (ranges from :data:`fpic_jax.PARAMS`).
 
 Pure stdlib (``json``): the schema is small and fixed, so a hand-written validator gives better
 messages (each names the bad field by its dotted path) than a ``jsonschema`` dependency would.
@@ -17,14 +18,12 @@ field                   meaning
                         ``[]`` for plants without loads)
 ``dt``                  control period δt [s], > 0
 ``H``                   memory length [steps], integer ≥ 1 (also ``params.H``, must agree)
-``params``              every :class:`fpic_jax.ControlParams` field, a finite number:
-                        ``Lambda`` [1/s] > 0, ``lam`` [1/s] > 0, ``p`` ≥ 0, ``eps`` > 0,
-                        ``H`` integer ≥ 1, ``lambda_a`` ∈ (0, 1], ``R`` > 0, ``qdd_max`` > 0,
-                        ``eps_rot`` > 0, ``alpha`` > 0, ``ramp_steps`` ≥ 0, ``Lambda2`` > 0,
-                        ``fo_alpha`` ∈ [0, 1]. No other keys.
+``params``              every :class:`fpic_jax.ControlParams` field, a finite number inside its
+                        valid interval (``fpic_jax.PARAMS[name].interval_text()``; ``H`` an
+                        integer). No other keys.
 ``sensing``             optional object of :class:`fpic_jax.SensingParams` fields the gains were
-                        tuned with: ``sigma`` [rad] ≥ 0, ``Lambda_f`` [1/s] > 0, ``f_c`` [Hz] > 0,
-                        ``resolution`` [rad] > 0 (any subset). The rig export applies ``f_c``.
+                        tuned with, each inside its interval (any subset). The rig export
+                        applies those on the rig's table (``f_c``), never the encoder quantum.
 ``tuned``               names of the ``params`` (or ``sensing`` fields) that were tuned (the
                         others were frozen)
 ``scenario``            object: ``experiments`` (list of ``"trajectory"`` / ``"setpoints"``),
@@ -50,42 +49,19 @@ an error. Unknown top-level keys are an error (so a typo does not pass silently)
 
 from __future__ import annotations
 
-import datetime as _dt
 import json
 import math
-import os
 import re
-import subprocess
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from ._json import to_json, write_json
+from . import _provenance
+from ._provenance import COMMIT_PATTERN, git_commit, utc_timestamp
+from ._spec import CONTROLLERS, DEFORMATIONS, PARAMS
+
 GAINS_SCHEMA_VERSION = "fpic-gains/1"
 
-#: ControlParams fields and their valid intervals (lo, lo_inclusive, hi, hi_inclusive).
-PARAM_RANGES: dict[str, tuple[float, bool, float, bool]] = {
-    "Lambda": (0.0, False, math.inf, False),
-    "lam": (0.0, False, math.inf, False),
-    "p": (0.0, True, math.inf, False),
-    "eps": (0.0, False, math.inf, False),
-    "H": (1.0, True, math.inf, False),
-    "lambda_a": (0.0, False, 1.0, True),
-    "R": (0.0, False, math.inf, False),
-    "qdd_max": (0.0, False, math.inf, False),
-    "eps_rot": (0.0, False, math.inf, False),
-    "alpha": (0.0, False, math.inf, False),
-    "ramp_steps": (0.0, True, math.inf, False),
-    "Lambda2": (0.0, False, math.inf, False),
-    "fo_alpha": (0.0, True, 1.0, True),
-}
-#: SensingParams fields of the optional ``sensing`` object, with their valid intervals.
-SENSING_RANGES: dict[str, tuple[float, bool, float, bool]] = {
-    "sigma": (0.0, True, math.inf, False),
-    "Lambda_f": (0.0, False, math.inf, False),
-    "f_c": (0.0, False, math.inf, False),
-    "resolution": (0.0, False, math.inf, False),
-}
-CONTROLLERS = ("pid", "ws", "wspd", "foctc")
-DEFORMATIONS = ("rotation", "linear", "none")
 EXPERIMENTS = ("trajectory", "setpoints")
 AGGREGATIONS = ("mean", "smooth_max", "cvar", "max")
 REQUIRED = (
@@ -109,7 +85,6 @@ REQUIRED = (
 )
 OPTIONAL = ("sensing", "notes")
 _TIMESTAMP = re.compile(r"^\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}(\.\d+)?(Z|[+-]\d{2}:\d{2})$")
-_COMMIT = re.compile(r"^[0-9a-f]{40}$")
 
 
 def _fail(field: str, msg: str):
@@ -118,10 +93,6 @@ def _fail(field: str, msg: str):
 
 def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _interval(lo, lo_inc, hi, hi_inc) -> str:
-    return f"{'[' if lo_inc else '('}{lo:g}, {hi:g}{']' if hi_inc else ')'}"
 
 
 def _check_str(field, x, choices=None):
@@ -144,14 +115,12 @@ def _check_positive(field, x):
         _fail(field, f"must be a finite number > 0; got {x!r}")
 
 
-def _check_ranges(field, values, ranges):
-    for name, (lo, lo_inc, hi, hi_inc) in ranges.items():
-        v = values[name]
-        ok = _is_number(v) and math.isfinite(v)
-        ok = ok and (v >= lo if lo_inc else v > lo) and (v <= hi if hi_inc else v < hi)
-        if not ok:
-            rng = _interval(lo, lo_inc, hi, hi_inc)
-            _fail(f"{field}.{name}", f"must be a finite number in {rng}; got {v!r}")
+def _check_ranges(field, values, names):
+    for name in names:
+        v, p = values[name], PARAMS[name]
+        if not (_is_number(v) and math.isfinite(v) and p.contains(float(v))):
+            what = "an integer" if p.kind == "integer" else "a finite number"
+            _fail(f"{field}.{name}", f"must be {what} in {p.interval_text()}; got {v!r}")
 
 
 def _check_metrics(field, m):
@@ -189,27 +158,26 @@ def validate_gains(record: Mapping[str, Any]) -> None:
     params = record["params"]
     if not isinstance(params, dict):
         _fail("params", "must be an object of ControlParams fields")
-    for name in PARAM_RANGES:
+    control = PARAMS.names("control")
+    for name in control:
         if name not in params:
             _fail(f"params.{name}", "is missing")
-    unknown = sorted(set(params) - set(PARAM_RANGES))
+    unknown = sorted(set(params) - set(control))
     if unknown:
-        valid = ", ".join(PARAM_RANGES)
-        _fail(f"params.{unknown[0]}", f"is not a ControlParams field; valid: {valid}")
-    _check_ranges("params", params, PARAM_RANGES)
-    if params["H"] != int(params["H"]):
-        _fail("params.H", f"must be an integer; got {params['H']!r}")
+        _fail(f"params.{unknown[0]}", f"is not a ControlParams field; valid: {', '.join(control)}")
+    _check_ranges("params", params, control)
     if params["H"] != H:
         _fail("H", f"({H!r}) must equal params.H ({params['H']!r})")
     sensing = record.get("sensing", {})
     if not isinstance(sensing, dict):
         _fail("sensing", "must be an object of SensingParams fields")
-    unknown = sorted(set(sensing) - set(SENSING_RANGES))
+    sensing_names = PARAMS.names("sensing")
+    unknown = sorted(set(sensing) - set(sensing_names))
     if unknown:
-        valid = ", ".join(SENSING_RANGES)
+        valid = ", ".join(sensing_names)
         _fail(f"sensing.{unknown[0]}", f"is not a SensingParams field; valid: {valid}")
-    _check_ranges("sensing", sensing, {k: SENSING_RANGES[k] for k in sensing})
-    _check_str_list("tuned", record["tuned"], tuple(PARAM_RANGES) + tuple(sensing))
+    _check_ranges("sensing", sensing, list(sensing))
+    _check_str_list("tuned", record["tuned"], control + tuple(sensing))
 
     scen = record["scenario"]
     if not isinstance(scen, dict):
@@ -253,59 +221,13 @@ def validate_gains(record: Mapping[str, Any]) -> None:
     _check_str("method", record["method"])
     _check_str("package_version", record["package_version"])
     gc = record["git_commit"]
-    if gc is not None and not (isinstance(gc, str) and _COMMIT.match(gc)):
+    if gc is not None and not (isinstance(gc, str) and COMMIT_PATTERN.match(gc)):
         _fail("git_commit", f"must be a 40-hex commit or null; got {gc!r}")
     ts = record["timestamp"]
     if not (isinstance(ts, str) and _TIMESTAMP.match(ts)):
         _fail("timestamp", f"must be an ISO 8601 time such as 2026-12-12T15:40:00Z; got {ts!r}")
     if "notes" in record and not isinstance(record["notes"], str):
         _fail("notes", "must be a string")
-
-
-def _plain(x):
-    """JSON-ready plain data (numpy/JAX scalars and arrays to numbers/lists; NaN/inf -> None)."""
-    if x is None or isinstance(x, (str, bool)):
-        return x
-    if isinstance(x, Mapping):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if hasattr(x, "_asdict"):
-        return _plain(x._asdict())
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if hasattr(x, "tolist"):  # numpy / JAX arrays and scalars
-        return _plain(x.tolist())
-    if isinstance(x, int):
-        return x
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    return str(x)
-
-
-def git_commit(path: str | None = None) -> str | None:
-    """The current git commit of the repository holding ``path`` (default: this file), or None."""
-    cwd = os.path.dirname(os.path.abspath(path or __file__))
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=5
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    sha = out.stdout.strip()
-    return sha if out.returncode == 0 and _COMMIT.match(sha) else None
-
-
-def _package_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("fpic-jax")
-    except Exception:  # pragma: no cover - not installed
-        return "unknown"
-
-
-def utc_timestamp() -> str:
-    """Now, as ``YYYY-MM-DDTHH:MM:SSZ``."""
-    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 def make_gains_record(
@@ -338,7 +260,7 @@ def make_gains_record(
     version and now.
     Raises ``ValueError`` naming the bad field.
     """
-    p = _plain(params)
+    p = to_json(params)
     if not isinstance(p, dict):
         raise ValueError("gains record: params must be a ControlParams or a mapping")
     H = p.get("H")
@@ -351,21 +273,21 @@ def make_gains_record(
         "deformation": deformation,
         "plant": plant,
         "loads": [str(x) for x in loads],
-        "dt": _plain(dt),
+        "dt": to_json(dt),
         "H": H,
         "params": p,
         "tuned": list(tuned),
-        "scenario": _plain(scenario),
-        "objective": _plain(objective),
-        "metrics_before": _plain(metrics_before),
-        "metrics_after": _plain(metrics_after),
+        "scenario": to_json(scenario),
+        "objective": to_json(objective),
+        "metrics_before": to_json(metrics_before),
+        "metrics_after": to_json(metrics_after),
         "method": method,
-        "package_version": package_version or _package_version(),
+        "package_version": package_version or _provenance.package_version(),
         "git_commit": git_commit() if git_commit_sha is True else (git_commit_sha or None),
         "timestamp": timestamp or utc_timestamp(),
     }
     if sensing is not None:
-        record["sensing"] = _plain(sensing)
+        record["sensing"] = to_json(sensing)
     if notes is not None:
         record["notes"] = notes
     validate_gains(record)
@@ -373,11 +295,10 @@ def make_gains_record(
 
 
 def save_gains(path: str, record: Mapping[str, Any]) -> None:
-    """Validate ``record`` and write it to ``path`` as indented strict JSON (no NaN)."""
+    """Validate ``record`` and write it to ``path`` as indented strict JSON (no NaN),
+    atomically."""
     validate_gains(record)
-    with open(path, "w", encoding="utf-8") as f:
-        json.dump(record, f, indent=2, allow_nan=False)
-        f.write("\n")
+    write_json(path, record)
 
 
 def load_gains(path: str) -> dict[str, Any]:
@@ -393,7 +314,7 @@ def load_gains(path: str) -> dict[str, Any]:
 
 def control_params_from_gains(record: Mapping[str, Any]):
     """The record's ``params`` as a :class:`fpic_jax.ControlParams` (floats; H as a float)."""
-    from fpic_jax import ControlParams
+    from ._params import ControlParams
 
     validate_gains(record)
     return ControlParams(**{k: float(v) for k, v in record["params"].items()})

@@ -338,24 +338,27 @@ def read_csv(path: str) -> dict:
 
 
 def metrics_from_csv(path: str, experiment: str, window=None) -> dict:
-    """Table III/IV metrics of a telemetry CSV (the core's metric functions, via
-    :func:`fpic_jax.cli.compute_metrics`)."""
+    """Table III/IV metrics of a telemetry CSV (:func:`fpic_jax.run_metrics`, as a dict; the
+    window by :func:`fpic_jax.default_window` unless given)."""
     import types
 
+    import jax
     import numpy as np
 
-    from fpic_jax.cli import compute_metrics
+    import fpic_jax as fj
 
     d = read_csv(path)
     t = d["t"]
     if window is None:
-        window = (10.0, 45.0) if experiment == "trajectory" and t[-1] > 10.0 else None
+        window = fj.default_window("dc-motor", experiment, float(t[-1]))
     col = lambda k: d[k][:, None]
     traj = types.SimpleNamespace(
-        t=t, e=col("e"), Q=col("pwm"), angle=d["angle"], q=col("q"), q_nom=col("q_nom")
+        t=t, e=col("e"), e_meas=col("e"), Q=col("pwm"), angle=d["angle"], q=col("q"),
+        q_nom=col("q_nom"),
     )
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-    return compute_metrics(traj, dt, window, experiment == "setpoints")
+    m = fj.run_metrics(traj, dt, window, setpoints=experiment == "setpoints")
+    return jax.tree_util.tree_map(np.asarray, m).as_dict()
 
 
 def format_metrics(m: dict) -> str:
@@ -433,7 +436,7 @@ def run_experiment(client, experiment, duration, csv_path, *, decimation=1, prog
 
 
 def cmd_run(args) -> int:
-    from fpic_jax.cli import parse_window
+    from fpic_jax import parse_window
 
     from .messages import Flag, flag_names
 

@@ -22,9 +22,7 @@ RIG_SENSING = tuple(p.name for p in fj.PARAMS.group("sensing") if p.rig_index is
 
 def load_record(path: str) -> dict:
     """Read and validate a gains file (``ValueError`` naming the bad field)."""
-    from tuning.gains_schema import load_gains
-
-    return load_gains(path)
+    return fj.load_gains(path)
 
 
 def _dt_choice(dt: float, choices) -> float:
@@ -42,9 +40,7 @@ class Change(NamedTuple):
 
 def plan(record: dict, current: dict[str, float], schema) -> tuple[dict[str, float], list[Change]]:
     """The complete table to apply and what changes; ``ValueError`` listing every problem."""
-    from tuning.gains_schema import validate_gains
-
-    validate_gains(record)
+    fj.validate_gains(record)
     if record["plant"] != RIG_PLANT:
         raise ValueError(f"gains record: plant is {record['plant']!r}; the rig is {RIG_PLANT!r}")
     by_name = {p.name: p for p in schema}

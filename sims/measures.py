@@ -1,7 +1,7 @@
-"""Per-run metrics: the CLI's (``fpic_jax.cli.compute_metrics``) plus what the claims need.
+"""Per-run metrics: the core's (:func:`fpic_jax.run_metrics`) plus what the claims need.
 
 Every value is a plain float or a list of floats per joint (NaN where undefined), so the whole
-table serialises with ``fpic_jax.cli.to_json``.
+table serialises with :func:`fpic_jax.to_json`.
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ import jax
 import numpy as np
 
 import fpic_jax as fj
-from fpic_jax.cli import compute_metrics
 
 from .runner import ScenarioResult
 
@@ -59,7 +58,8 @@ def variant_measures(res: ScenarioResult, k: int, steady: tuple[float, float]) -
     tr = res.variant(k)
     loop = sc.loop
     window = sc.window if sc.plant == "dc-motor" else steady
-    m = compute_metrics(tr, loop.dt, window, sc.experiment == "setpoints")
+    m = fj.run_metrics(tr, loop.dt, window, setpoints=sc.experiment == "setpoints")
+    m = jax.tree_util.tree_map(np.asarray, m).as_dict()
     Q = np.asarray(tr.Q)
     out = {
         "scenario": sc.name,

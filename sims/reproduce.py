@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from fpic_jax.cli import to_json
+from fpic_jax import to_json
 
 from . import cache, figures, report, tables
 from . import claims as claims_mod

@@ -4,7 +4,7 @@ tests/test_firmware_qemu_rig.py)."""
 import fpic_jax as fj
 from fpic_jax import cli as core_cli
 from hardware.cli import read_csv
-from tuning.gains_schema import make_gains_record, save_gains
+from fpic_jax import make_gains_record, save_gains
 
 
 def write_gains(path, **changes) -> str:

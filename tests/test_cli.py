@@ -11,6 +11,8 @@ import sys
 import numpy as np
 import pytest
 
+import fpic_jax as fj
+
 from fpic_jax import cli
 from fpic_jax._metrics import tracking_metrics
 from fpic_jax._params import ControlParams
@@ -257,9 +259,14 @@ def test_dc_motor_load_1_setpoints_runs_and_reports_table_iii(capsys, tmp_path):
 
 
 def test_default_windows():
-    assert cli.default_window("dc-motor", "trajectory") == (10.0, 45.0)  # Table IV
-    assert cli.default_window("dc-motor", "setpoints") is None
-    assert cli.default_window("puma3") is None
+    assert fj.default_window("dc-motor", "trajectory") == (10.0, 45.0)  # Table IV
+    assert fj.default_window("dc-motor", "trajectory", 45.0) == (10.0, 45.0)
+    assert fj.default_window("dc-motor", "trajectory", 20.0) == (10.0, 20.0)  # cut at T
+    assert fj.default_window("dc-motor", "trajectory", 4.0) == (2.0, 4.0)  # second half
+    assert fj.default_window("dc-motor", "setpoints") is None
+    assert fj.default_window("puma3") is None
+    assert fj.default_window("puma3", horizon=10.0) == (1.0, 10.0)  # past the start transient
+    assert fj.default_window("puma3", horizon=2.0) is None
 
 
 # --------------------------------------------------------------------------------------------

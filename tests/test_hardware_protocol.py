@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fpic_jax._validation import CONTROL_RANGES
+import fpic_jax as fj
 from hardware import cobs, frames, messages
 from hardware.crc import CHECK_VALUE, crc16
 from hardware.emulator import RigEmulator
@@ -248,8 +248,8 @@ def test_retry_gets_the_same_reply_without_acting_twice():
 
 def test_schema_ranges_come_from_the_core():
     for p in SCHEMA:
-        if p.name in CONTROL_RANGES and p.name != "H":
-            lo, lo_inc, hi, hi_inc, _ = CONTROL_RANGES[p.name]
+        if p.name in fj.PARAMS.names("control") and p.name != "H":
+            lo, lo_inc, hi, hi_inc = fj.PARAMS[p.name].interval
             assert (p.lo, p.lo_inc, p.hi, p.hi_inc) == (lo, lo_inc, hi, hi_inc), p.name
     H = SCHEMA[index_of(SCHEMA, "H")]
     assert (H.lo, H.hi, H.kind) == (1.0, BUFFER, "int")

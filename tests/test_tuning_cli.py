@@ -4,7 +4,7 @@ export's reading of it."""
 from fpic_jax.cli import main
 from hardware.gains import plan
 from hardware.params_table import SCHEMA, ParamTable
-from tuning.gains_schema import load_gains
+from fpic_jax import load_gains
 
 
 def test_fpic_tune_writes_a_record_the_rig_export_accepts(tmp_path, capsys):

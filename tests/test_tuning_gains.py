@@ -6,7 +6,7 @@ import json
 import pytest
 
 import fpic_jax as fj
-from tuning.gains_schema import (
+from fpic_jax import (
     GAINS_SCHEMA_VERSION,
     control_params_from_gains,
     load_gains,

@@ -12,7 +12,7 @@ Modules: ``_space`` (parameter selection, bijections), ``_scenarios`` (batched s
 ``_terms`` (cost terms, exact metrics), ``_aggregate`` (mean / smooth max / CVaR),
 ``_objective`` (tasks summed), ``_gradient`` (optax-style tuner, FD check), ``_blackbox``
 (random search, CMA-ES), ``_tune`` (one harness), ``_sweep`` (grids, chunked and sharded),
-``gains_schema`` (the ``fpic-gains/1`` JSON), ``cli`` (``fpic tune`` / ``fpic sweep``).
+``cli`` (``fpic tune`` / ``fpic sweep``).
 """
 
 from ._aggregate import AGGREGATIONS, aggregate
@@ -43,7 +43,7 @@ from ._sweep import (
 )
 from ._terms import PENALTIES, TERMS, TermOptions, term_context, true_metrics
 from ._tune import METHODS, TuneResult, tune
-from .gains_schema import (
+from fpic_jax import (  # the gains file format is the core's (re-exported for convenience)
     GAINS_SCHEMA_VERSION,
     control_params_from_gains,
     load_gains,

@@ -17,6 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import fpic_jax as fj
+
 from ._aggregate import aggregate, check_aggregation
 from ._scenarios import ScenarioSet
 from ._space import SENSING_TUNABLE, ParamSpace
@@ -109,7 +111,7 @@ class Objective:
                 if name not in PENALTIES:
                     v = v / scales[i][name]
                 cost = cost + w * v
-            cost = jnp.where((out.status & 7) != 0, jnp.nan, cost)
+            cost = jnp.where((out.status & fj.ERROR_MASK) != 0, jnp.nan, cost)
             total = total + aggregate(cost, task.aggregation, temperature=task.temperature,
                                       alpha=task.alpha)
             for lst, x in zip(ev, (terms, metrics, out.status, cost), strict=True):
@@ -150,14 +152,12 @@ class Objective:
 def _check_sensing_bounds(space: ParamSpace, scenarios: ScenarioSet, knobs) -> None:
     """Tuned sensing fields must be valid over their whole interval at the loop's δt (f_c below
     Nyquist, Λ_f a stable Eq. 35 filter): a ``ValueError`` before anything runs."""
-    from fpic_jax._validation import validate_sensing
-
     for name, lo, hi, _ in space._rows():
         if name not in SENSING_TUNABLE:
             continue
         ends = np.array([lo, hi * (1 - 1e-9)])  # the interval is open at hi
         try:
-            validate_sensing(knobs.sensing._replace(**{name: ends}), scenarios.loop.sensing,
+            fj.validate_sensing(knobs.sensing._replace(**{name: ends}), scenarios.loop.sensing,
                              scenarios.loop.dt)
         except ValueError as exc:
             raise ValueError(
@@ -204,9 +204,8 @@ def make_objective(space: ParamSpace, tasks, *, normalize: bool = True, values0=
     _, ev = obj.jit_evaluate_values(jnp.asarray(values0, dtype=jnp.float64))
     scales = []
     for t, terms, status in zip(tasks, ev.terms, ev.status, strict=True):
-        bad = np.flatnonzero((np.asarray(status) & 7) != 0)
+        bad = np.flatnonzero(fj.is_error(status))
         if bad.size:
-            import fpic_jax as fj
 
             lab = t.scenarios.labels[bad[0]]
             raise ValueError(

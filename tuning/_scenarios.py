@@ -115,8 +115,8 @@ def motor_scenarios(
 ) -> ScenarioSet:
     """The rig under each of ``loads`` (and ``mismatch_draws`` perturbed plants per load).
 
-    ``window`` defaults to the paper's (10, 45) s clipped to the horizon for the trajectory
-    (``(min(10, T/2), T)`` for short runs) and the whole run for set-points. ``mismatch_spread``
+    ``window`` defaults to :func:`fpic_jax.default_window` (10–45 s cut at the horizon for the
+    trajectory, the whole run for set-points). ``mismatch_spread``
     is the std of the log of the relative perturbation of J, τ_s, ω₀, b, τ_c.
     """
     loads = tuple(str(x) for x in loads)
@@ -144,10 +144,8 @@ def motor_scenarios(
             drawn = _mismatch(params.plant, "dc-motor", mismatch_spread, sub)
             items.append(params._replace(plant=drawn))
             labels.append(f"load {load} / draw {d + 1}")
-    if window is None and experiment == "trajectory":
-        horizon = loop.n_steps * loop.dt
-        t0, t1 = fj.PAPER_TRACKING_WINDOW
-        window = (t0, min(t1, horizon)) if horizon > t0 else (horizon / 2, horizon)
+    if window is None:
+        window = fj.default_window("dc-motor", experiment, loop.n_steps * loop.dt)
     return ScenarioSet(loop, fj.stack_params(items), tuple(labels), experiment, window, None)
 
 
@@ -169,7 +167,8 @@ def puma_scenarios(
     """The PUMA arm: the Table I plant, ``mismatch_draws`` perturbed plants, each per noise seed.
 
     ``noise_sigma > 0`` uses noisy sensing with one key per seed in ``noise_seeds``.
-    ``window`` defaults to ``(1 s, T)`` (past the initial transient) when T > 2 s.
+    ``window`` defaults to :func:`fpic_jax.default_window` (``(1 s, T)``, past the initial
+    transient, when T > 2 s).
     """
     _check_draws(mismatch_draws, mismatch_spread)
     loop, params = fj.puma_scenario(
@@ -193,7 +192,7 @@ def puma_scenarios(
             if s is not None:
                 keys.append(jax.random.key(int(s)))
     if window is None:
-        window = (1.0, T) if T > 2.0 else None
+        window = fj.default_window("puma3", "trajectory", T)
     stacked_keys = jnp.stack(keys) if keys else None
     return ScenarioSet(
         loop, fj.stack_params(items), tuple(labels), "trajectory", window, stacked_keys, "puma3"

@@ -24,46 +24,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import fpic_jax as fj
 from fpic_jax import ControlParams, SensingParams
 
 #: Integer-valued fields: swept (masked), never tuned by gradients (SPEC §1).
-INTEGER_FIELDS = ("H",)
-#: Default tuning intervals of the real ControlParams fields.
-DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
-    "Lambda": (0.5, 500.0),
-    "lam": (0.5, 2000.0),
-    "p": (0.0, 4.0),
-    "eps": (1e-3, 10.0),
-    "lambda_a": (0.0, 1.0),
-    "R": (1.0, 1e9),
-    "qdd_max": (1e-3, 1e9),
-    "eps_rot": (1e-15, 1e-3),
-    "alpha": (1e-4, 10.0),
-    "ramp_steps": (0.0, 5000.0),
-    "Lambda2": (0.5, 500.0),
-    "fo_alpha": (0.0, 1.0),
-    "f_c": (1.0, 100.0),  # [Hz]; below Nyquist at the rig's 4 ms (checked per task)
-    "Lambda_f": (10.0, 450.0),  # [1/s]; Eq. 35 is unstable above ≈ 500 at 1 ms (checked)
-}
-#: Tunable sensing fields (the rest of the table is ControlParams).
-SENSING_TUNABLE = ("f_c", "Lambda_f")
-#: The hard validity limits (from fpic_jax's validation) that tuning bounds must respect.
-VALID = {
-    "Lambda": (0.0, math.inf),
-    "lam": (0.0, math.inf),
-    "p": (0.0, math.inf),
-    "eps": (0.0, math.inf),
-    "lambda_a": (0.0, 1.0),
-    "R": (0.0, math.inf),
-    "qdd_max": (0.0, math.inf),
-    "eps_rot": (0.0, math.inf),
-    "alpha": (0.0, math.inf),
-    "ramp_steps": (0.0, math.inf),
-    "Lambda2": (0.0, math.inf),
-    "fo_alpha": (0.0, 1.0),
-    "f_c": (0.0, math.inf),
-    "Lambda_f": (0.0, math.inf),
-}
+INTEGER_FIELDS = tuple(p.name for p in fj.PARAMS.group("control") if p.kind == "integer")
+#: Default tuning intervals of the tunable parameters (fpic_jax.PARAMS: control and sensing).
+DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {p.name: p.bounds for p in fj.PARAMS.tunable()}
+#: Tunable sensing fields (the rest of the tunable parameters are ControlParams fields).
+SENSING_TUNABLE = tuple(p.name for p in fj.PARAMS.tunable() if p.group == "sensing")
+#: The hard validity limits (the registry's intervals) that tuning bounds must respect.
+VALID = {p.name: (p.lo, p.hi) for p in fj.PARAMS.tunable()}
 KINDS = ("log", "sigmoid", "logsigmoid", "identity")
 
 

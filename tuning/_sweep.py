@@ -215,17 +215,10 @@ def sweep(
         if h_need > scenarios.loop.h_max:
             scenarios = scenarios.with_loop(h_max=h_need)
     base = scenarios.knobs
-    from fpic_jax._validation import (
-        CONTROL_RANGES,
-        SENSING_RANGES,
-        check_range,
-        validate_sensing,
-    )
-
     for j, n in enumerate(names):
-        check_range(n, points[:, j], *{**CONTROL_RANGES, **SENSING_RANGES}[n])
+        fj.check_param(n, points[:, j])
         if n in SENSING_TUNABLE:  # f_c below Nyquist, Λ_f stable, at this loop's δt
-            validate_sensing(base.sensing._replace(**{n: points[:, j]}), scenarios.loop.sensing,
+            fj.validate_sensing(base.sensing._replace(**{n: points[:, j]}), scenarios.loop.sensing,
                              scenarios.loop.dt)
     ctx = term_context(scenarios, options)
     mesh = _mesh(devices)

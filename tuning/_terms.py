@@ -53,6 +53,10 @@ class TermContext:
     #: perfect tracking [Q units]: (B, N, n) for the set; (N, n) inside one run's evaluation
     #: (:func:`run_view`).
     ideal: np.ndarray | None = None
+    #: (t0, t1) [s] of the window (``mask``), either end None; None: the whole run.
+    window: tuple | None = None
+    #: (N,) the concrete reference of joint 0 of a set-point run (segments), else None.
+    q_nom: np.ndarray | None = None
 
 
 def run_view(ctx: TermContext, ideal) -> TermContext:
@@ -81,7 +85,7 @@ def term_context(scenarios, options: TermOptions | None = None) -> TermContext:
     mask = (t >= lo) & (t <= hi)
     if not mask.any():
         raise ValueError(f"window {w} holds no sample of the {t[-1] + loop.dt:g} s run")
-    segments = ()
+    segments, q_nom = (), None
     if scenarios.experiment == "setpoints":
         ref0 = jax.tree_util.tree_map(lambda a: np.asarray(a)[0], scenarios.params.reference)
         q_nom = np.asarray(jax.vmap(lambda s: loop.reference.position(ref0, s))(jnp.asarray(t)))
@@ -95,7 +99,8 @@ def term_context(scenarios, options: TermOptions | None = None) -> TermContext:
             for s, e, p in zip(starts, ends, prev, strict=True)
             if q_nom[s] != p
         )
-    return TermContext(loop.dt, t, mask, segments, options, _ideal_force(scenarios, t))
+    return TermContext(loop.dt, t, mask, segments, options, _ideal_force(scenarios, t),
+                       None if w is None else tuple(w), q_nom)
 
 
 def _m(ctx, e):
@@ -223,41 +228,36 @@ TERMS: dict[str, Callable] = {
 PENALTIES = ("saturation", "overshoot_excess")
 
 
+def _window(ctx):
+    """The window of ``ctx``: its own, or the span of its mask (a context made by hand)."""
+    if ctx.window is not None or ctx.mask.all():
+        return ctx.window
+    inside = ctx.t[ctx.mask]
+    return (float(inside[0]), float(inside[-1]))
+
+
+def _reference(ctx) -> np.ndarray | None:
+    """The (N,) set-point reference of ``ctx``: its own, or rebuilt from its segments (a
+    context made by hand): each segment at its level, the samples before at the level before."""
+    if ctx.q_nom is not None or not ctx.segments:
+        return ctx.q_nom
+    s0, _, level0, step0 = ctx.segments[0]
+    q_nom = np.full(len(ctx.t), level0 - step0)
+    for s, _, level, _ in ctx.segments:
+        q_nom[s:] = level
+    return q_nom
+
+
 def true_metrics(tr, ctx) -> dict[str, jax.Array]:
-    """Exact (non-smooth) metrics of one run: Table IV over the window, effort, and for set-point
-    runs Table III's worst overshoot [%] of the true position (``overshoot_pct``) and of the
-    measured one (``overshoot_meas_pct``: the encoder's reading on the rig, as the paper
-    measured it; a multiple of one count), settling time [s] (inf if never) and |e_ss| [rad]."""
-    a = _masked_abs(ctx, tr.e)
-    n = ctx.mask.sum() * tr.e.shape[-1]
-    mu = jnp.sum(a) / n
-    where = _m(ctx, tr.e)
-    out = {
-        "mu_e": mu,
-        "e_max": jnp.max(jnp.where(where, a, -jnp.inf)),
-        "sigma_e": jnp.sqrt(jnp.sum(jnp.where(where, (a - mu) ** 2, 0.0)) / n),
-        "rms_Q": effort(tr, ctx),
-        "chattering": chattering(tr, ctx),
-    }
+    """Exact (non-smooth) metrics of one run: :meth:`fpic_jax.RunMetrics.pooled` of
+    :func:`fpic_jax.run_metrics` over the window (Table IV pooled over joints, effort,
+    chattering; for set-point runs Table III's worst overshoot [%] of the true position
+    ``overshoot_pct`` and of the measured one ``overshoot_meas_pct`` (the encoder's reading on
+    the rig, as the paper measured it), settling time [s] (inf if never) and |e_ss| [rad]), plus
+    ``rms_Q_excess`` (RMS of Q − Q*) inside one run's evaluation."""
+    m = fj.run_metrics(tr, ctx.dt, _window(ctx), setpoints=bool(ctx.segments),
+                       q_nom=_reference(ctx), band=ctx.options.band)
+    out = m.pooled()
     if ctx.ideal is not None and np.ndim(ctx.ideal) == 2:
         out["rms_Q_excess"] = effort_excess(tr, ctx)
-    if ctx.segments:
-        q = tr.q[:, 0]
-        q_meas = (tr.q_nom - tr.e_meas)[:, 0]  # what the controller saw (the encoder on the rig)
-        os_, osm, ts, ess = [], [], [], []
-        for s, e, level, delta in ctx.segments:
-            dev = q[s:e] - level
-            os_.append(100.0 * jnp.maximum(jnp.max(dev * np.sign(delta)), 0.0) / abs(delta))
-            dev_m = (q_meas[s:e] - level) * np.sign(delta)
-            osm.append(100.0 * jnp.maximum(jnp.max(dev_m), 0.0) / abs(delta))
-            idx = jnp.arange(e - s)
-            outside = ~(jnp.abs(dev) <= ctx.options.band)
-            j = jnp.max(jnp.where(outside, idx, -1)) + 1
-            ts.append(jnp.where(j < e - s, j * ctx.dt, jnp.inf))
-            m = max(1, int(np.ceil(0.1 * (e - s))))
-            ess.append(jnp.abs(jnp.mean(dev[-m:])))
-        out["overshoot_pct"] = jnp.max(jnp.stack(os_))
-        out["overshoot_meas_pct"] = jnp.max(jnp.stack(osm))
-        out["t_s"] = jnp.max(jnp.stack(ts))
-        out["e_ss"] = jnp.max(jnp.stack(ess))
     return out

@@ -1,6 +1,6 @@
 """``fpic tune`` and ``fpic sweep``: the :data:`TUNE` and :data:`SWEEP` command objects.
 
-Registered in :data:`fpic_jax.cli.COMMANDS`; exit statuses as for every ``fpic`` command (0 ok,
+Declared in :mod:`tuning.commands` (entry points); exit statuses as for every ``fpic`` command (0 ok,
 1 a failed run or I/O error, 2 a bad option or value, reported before anything runs).
 """
 
@@ -11,7 +11,8 @@ import math
 import os
 import sys
 
-from fpic_jax.cli import PROG, parse_sets, parse_window, to_json
+import fpic_jax as fj
+from fpic_jax import PROG, parse_sets, parse_window, to_json
 
 _PLANTS = ("dc-motor", "puma3")
 _LOADS = ("none", "1", "2")
@@ -134,7 +135,7 @@ Tune controller parameters through the closed loop, robustly over a batch of sce
 clipped, non-finite steps rejected) or a black-box baseline (cmaes, random) on the same
 objective and budget. Terms are normalised by their value at the starting parameters per
 scenario (1.0 = the start), aggregated over scenarios (--aggregation) and summed over the
-experiments. Writes the gains file (schema fpic-gains/1, see tuning/gains_schema.py), a loss
+experiments. Writes the gains file (schema fpic-gains/1, see fpic_jax/_gains.py), a loss
 curve <out>_loss.png and before/after responses <out>_response.png.
 
 terms: iae, ise, itae, mu_e, e_max (smooth), effort, chattering, saturation (penalty);
@@ -229,7 +230,7 @@ def run_tune(args: argparse.Namespace) -> int:
     from ._space import param_space, parse_bounds
     from ._terms import TermOptions
     from ._tune import tune
-    from .gains_schema import make_gains_record, save_gains
+    from fpic_jax import make_gains_record, save_gains
 
     # every option is checked before anything runs
     experiments = _csv(args.experiments, "--experiments", _EXPERIMENTS)
@@ -273,7 +274,7 @@ def run_tune(args: argparse.Namespace) -> int:
     loss1, ev1 = ev_fn(after)
     mb, ma = _metrics_table(ev0, sets), _metrics_table(ev1, sets)
     status_after = [int(s) for st in ev1.status for s in np.asarray(st)]
-    if any(s & 7 for s in status_after):
+    if any(fj.is_error(s) for s in status_after):
         print(f"{PROG}: warning: the tuned parameters fail on some scenario", file=sys.stderr)
 
     first = next(iter(sets.values()))
