@@ -33,6 +33,7 @@ from ._commands import register as register_command
 from ._dc_motor import LOADS, DCMotor, MotorParams, dc_motor, motor_params, spring_torque
 from ._deformation import (
     DEFORMATIONS,
+    DeformationStep,
     LinearFPI,
     NoDeformation,
     Rotation,
@@ -97,7 +98,7 @@ from ._scenarios import (
 )
 from ._sensing import SENSING, EncoderSensing, ExactSensing, Measurement, NoisySensing, quantise
 from ._simulate import simulate, simulate_batch, stack_params
-from ._spec import PARAMS, Param, Registry
+from ._spec import EXPERIMENTS, LOAD_NAMES, PARAMS, PLANTS, Param, Registry
 from ._status import ERROR_MASK, SimulationError, Status, describe, is_error
 from ._validation import check_param, validate, validate_sensing
 from ._weights import forgetting_weights, fractional_weights
@@ -145,6 +146,13 @@ __all__ = [
     "CustomReference",
     "DCMotor",
     "DEFORMATIONS",
+    "Block",
+    "Deformation",
+    "DeformationStep",
+    "Model",
+    "Plant",
+    "Reference",
+    "Sensing",
     "DEFORMATION_NAMES",
     "ERROR_MASK",
     "EncoderSensing",
@@ -162,7 +170,10 @@ __all__ = [
     "MotorParams",
     "NoDeformation",
     "NoisySensing",
+    "EXPERIMENTS",
+    "LOAD_NAMES",
     "PARAMS",
+    "PLANTS",
     "PID",
     "Param",
     "Registry",

@@ -19,6 +19,7 @@ import dataclasses
 import jax.numpy as jnp
 
 from ._params import params_tuple
+from ._spec import LOAD_NAMES
 
 
 #: Rig parameters (SI units at the output shaft); fields and defaults from fpic_jax.PARAMS.
@@ -28,7 +29,7 @@ MotorParams = params_tuple(
 
 
 #: Spring constants of the paper's loads [N/m] (1.611 N/mm and 0.822 N/mm).
-LOADS = {"none": 0.0, "1": 1611.0, "2": 822.0}
+LOADS = dict(zip(LOAD_NAMES, (0.0, 1611.0, 822.0), strict=True))
 
 
 def motor_params(load: str = "none", **overrides) -> MotorParams:

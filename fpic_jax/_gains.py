@@ -58,11 +58,10 @@ from typing import Any
 from ._json import to_json, write_json
 from . import _provenance
 from ._provenance import COMMIT_PATTERN, git_commit, utc_timestamp
-from ._spec import CONTROLLERS, DEFORMATIONS, PARAMS
+from ._spec import CONTROLLERS, DEFORMATIONS, EXPERIMENTS, PARAMS
 
 GAINS_SCHEMA_VERSION = "fpic-gains/1"
 
-EXPERIMENTS = ("trajectory", "setpoints")
 AGGREGATIONS = ("mean", "smooth_max", "cvar", "max")
 REQUIRED = (
     "schema",

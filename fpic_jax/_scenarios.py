@@ -16,7 +16,7 @@ from ._kinematic import BLOCKS
 from ._loop import ClosedLoop
 from ._model import Identity, InverseDynamics
 from ._params import ControlParams, LoopParams, SensingParams
-from ._spec import PARAMS
+from ._spec import EXPERIMENTS, PARAMS
 from ._puma3 import PUMA_APPROX, PUMA_EXACT, puma3
 from ._reference import (
     PUMA_TRAJECTORY,
@@ -150,7 +150,7 @@ def motor_scenario(
     """
     _check_choice("controller", controller, CONTROLLERS)
     _check_choice("deformation", deformation, DEFORMATION_NAMES)
-    _check_choice("experiment", experiment, ("trajectory", "setpoints"))
+    _check_choice("experiment", experiment, EXPERIMENTS)
     dt = MOTOR_DT[controller] if dt is None else dt
     T = PARAMS["T"].default_for("dc-motor", experiment) if T is None else T
     n_steps = _n_steps(T, dt)

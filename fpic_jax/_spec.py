@@ -41,6 +41,10 @@ CONTROLLERS = ("pid", "ws", "wspd", "foctc")
 DEFORMATIONS = ("rotation", "linear", "none")
 #: The paper's plants.
 PLANTS = ("puma3", "dc-motor")
+#: The motor rig's experiments (Table IV's trajectory, Table III's set-points).
+EXPERIMENTS = ("trajectory", "setpoints")
+#: The motor rig's spring loads (Eq. 37; ``fpic_jax.LOADS`` holds their spring constants).
+LOAD_NAMES = ("none", "1", "2")
 #: Which sensing each paper plant uses (the arm switches to ``noisy`` when σ > 0).
 PLANT_SENSING = {"puma3": ("exact", "noisy"), "dc-motor": ("encoder",)}
 #: History buffer of the motor rig's board [samples]: the largest H it runs.

@@ -20,7 +20,7 @@ from typing import Any
 
 from ._provenance import package_version
 from ._options import PROG, parse_sets, parse_window, set_keys, set_keys_help
-from ._spec import PARAMS, PLANTS
+from ._spec import EXPERIMENTS, LOAD_NAMES, PARAMS, PLANTS
 
 from ._commands import COMMANDS, Command, available_commands, register
 
@@ -31,8 +31,8 @@ __all__ = ["COMMANDS", "Command", "PROG", "available_commands", "build_parser", 
 # ============================================================================================
 # simulate
 
-_LOAD_CHOICES = ("none", "1", "2")
-_EXPERIMENTS = ("trajectory", "setpoints")
+_LOAD_CHOICES = LOAD_NAMES
+_EXPERIMENTS = EXPERIMENTS
 
 
 _SIM_DESCRIPTION = """\

@@ -16,6 +16,8 @@ import sys
 import tempfile
 import time
 
+import fpic_jax as fj
+
 from .client import RigError
 
 PROG = "fpic rig"
@@ -73,7 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--load",
-        choices=("none", "1", "2"),
+        choices=fj.LOAD_NAMES,
         default="none",
         help="spring load of Eq. 37 mounted on the emulated shaft (default: none)",
     )
@@ -118,7 +120,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     _port_options(p)
     p.add_argument(
         "--experiment",
-        choices=("trajectory", "setpoints"),
+        choices=fj.EXPERIMENTS,
         required=True,
         help="trajectory: 4π·cos(0.2πt); setpoints: 45°, 90°, -90°, 5 s each",
     )
@@ -344,8 +346,6 @@ def metrics_from_csv(path: str, experiment: str, window=None) -> dict:
 
     import jax
     import numpy as np
-
-    import fpic_jax as fj
 
     d = read_csv(path)
     t = d["t"]

@@ -6,6 +6,8 @@ import enum
 import struct
 from typing import NamedTuple
 
+import fpic_jax as fj
+
 FIRMWARE_VERSION = (1, 0, 0)
 
 HELLO = struct.Struct("<BBBB8sHH")  # fw major, minor, patch, protocol, schema hash, max, buffer
@@ -18,7 +20,7 @@ TELEMETRY = struct.Struct("<I10fH")
 NO_PARAM = 0xFF
 MAX_MESSAGE = 200
 
-EXPERIMENTS = ("trajectory", "setpoints")
+EXPERIMENTS = fj.EXPERIMENTS  # wire index = position
 
 
 class ErrorCode(enum.IntEnum):

@@ -102,7 +102,7 @@ def motor_scenarios(
     controller: str = "wspd",
     deformation: str = "rotation",
     *,
-    loads: Sequence[str] = ("none", "1", "2"),
+    loads: Sequence[str] = fj.LOAD_NAMES,
     experiment: str = "trajectory",
     T: float | None = None,
     window=None,

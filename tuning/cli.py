@@ -14,9 +14,9 @@ import sys
 import fpic_jax as fj
 from fpic_jax import PROG, parse_sets, parse_window, to_json
 
-_PLANTS = ("dc-motor", "puma3")
-_LOADS = ("none", "1", "2")
-_EXPERIMENTS = ("trajectory", "setpoints")
+_PLANTS = tuple(reversed(fj.PLANTS))  # dc-motor first: the default
+_LOADS = fj.LOAD_NAMES
+_EXPERIMENTS = fj.EXPERIMENTS
 
 
 # ------------------------------------------------------------------------------------------

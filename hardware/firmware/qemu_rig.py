@@ -33,6 +33,8 @@ import threading
 import time
 from pathlib import Path
 
+import fpic_jax as fj
+
 QEMU = "qemu-system-arm"
 _PTY = re.compile(rb"char device redirected to (/dev/\S+)")
 
@@ -126,7 +128,7 @@ class QemuRig:
 def main(argv=None) -> int:
     """Boot the qemu rig, print its port, serve until interrupted (or qemu exits)."""
     ap = argparse.ArgumentParser(prog="python -m hardware.firmware.qemu_rig", description=__doc__)
-    ap.add_argument("--load", choices=("none", "1", "2"), default="1", help="spring load")
+    ap.add_argument("--load", choices=fj.LOAD_NAMES, default="1", help="spring load")
     ap.add_argument("--image", help="an image to boot instead of building one")
     args = ap.parse_args(argv)
     try:
