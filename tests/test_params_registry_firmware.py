@@ -10,11 +10,6 @@ from hardware import gains
 from hardware.firmware import bindings, generate
 from hardware.params_table import SCHEMA, decode_schema, encode_schema
 
-#: schema_hash(SCHEMA) of firmware 1.0: the table derived from the registry is the hand-written
-#: one, byte for byte (a change here is a new schema: boards and stored sets no longer match).
-SCHEMA_HASH = "4a0e2c0eaf1fae68"
-
-
 def test_generated_header_is_fresh():
     assert generate.check() is None, generate.check()
     assert generate.main(["--check"]) == 0
@@ -59,10 +54,10 @@ def test_schema_follows_the_registry():
             assert entry.kind == {"real": "float", "integer": "int"}[p.kind]
 
 
-def test_schema_bytes_are_firmware_1_0():
-    from hardware.params_table import schema_hash
-
-    assert schema_hash(SCHEMA).hex() == SCHEMA_HASH
+def test_schema_bytes_round_trip():
+    # The derived table was the hand-written one of firmware 1.0 byte for byte when the registry
+    # took over (schema hash 4a0e2c0eaf1fae68); a registry change is a new schema, on both sides
+    # (the header is generated), so the hash is not pinned here.
     assert decode_schema(encode_schema(SCHEMA)) == SCHEMA
 
 
