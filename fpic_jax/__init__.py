@@ -72,6 +72,7 @@ from ._provenance import git_commit, package_version, utc_timestamp
 from ._run_metrics import RunMetrics, SetpointRun, default_window, run_metrics
 from ._model import Affine, AffineParams, Identity, InverseDynamics
 from ._params import ControlParams, LoopParams, SensingParams
+from ._parts import Block, Deformation, Model, Plant, Reference, Sensing
 from ._plant import LagrangianPlant, PlantState, integrate
 from ._puma3 import PUMA_APPROX, PUMA_EXACT, PumaParams, puma3
 from ._reference import (

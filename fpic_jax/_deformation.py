@@ -1,8 +1,9 @@
 """Adaptive deformation (SPEC §3): abstract rotation (Algorithm 1), linear FPI (Eq. 31), none.
 
 A deformation is a static object with ``init(n, dtype) -> state`` and
-``step(params, state, A, B, first) -> (state, qdd_def, angle, r_exceeded)`` where
-``A = q̈^Des(t_i)``, ``B = q̈^S(t_{i−1})`` and the state holds ``C = q̈^Def(t_{i−1})``.
+``step(params, state, A, B, first) -> DeformationStep`` where ``A = q̈^Des(t_i)``,
+``B = q̈^S(t_{i−1})`` and the state holds ``C = q̈^Def(t_{i−1})`` (contract:
+:class:`fpic_jax.Deformation`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,15 @@ from ._math import safe_norm, safe_sqrt
 
 class DeformationState(NamedTuple):
     qdd_def: Any  #: q̈^Def(t_{i−1}), (n,)
+
+
+class DeformationStep(NamedTuple):
+    """What a deformation's ``step`` returns."""
+
+    state: Any  #: the deformation's next state
+    qdd_def: Any  #: q̈^Def(t_i) (n,)
+    angle: Any  #: () abstract-rotation angle λ_a·φ [rad] (0 without rotation)
+    r_exceeded: Any  #: () bool: a norm reached the rotation radius R
 
 
 def augment(x, R):
@@ -86,7 +96,7 @@ class Rotation:
         limited = params.qdd_max * jnp.tanh(OC / params.qdd_max)
         qdd_def = jnp.where(first, A, limited)
         angle = jnp.where(first, 0.0, angle)
-        return DeformationState(qdd_def), qdd_def, angle, exceeded
+        return DeformationStep(DeformationState(qdd_def), qdd_def, angle, exceeded)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,7 +110,9 @@ class LinearFPI:
 
     def step(self, params, state, A, B, first):
         qdd_def = jnp.where(first, A, state.qdd_def + params.alpha * (A - B))
-        return DeformationState(qdd_def), qdd_def, jnp.zeros((), A.dtype), jnp.zeros((), bool)
+        return DeformationStep(
+            DeformationState(qdd_def), qdd_def, jnp.zeros((), A.dtype), jnp.zeros((), bool)
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,7 +125,7 @@ class NoDeformation:
         return DeformationState(jnp.zeros((0,), dtype))
 
     def step(self, params, state, A, B, first):
-        return state, A, jnp.zeros((), A.dtype), jnp.zeros((), bool)
+        return DeformationStep(state, A, jnp.zeros((), A.dtype), jnp.zeros((), bool))
 
 
 DEFORMATIONS = {d.name: d for d in (Rotation(), LinearFPI(), NoDeformation())}

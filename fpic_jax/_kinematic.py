@@ -3,7 +3,7 @@
 A block is a static (hashable) object with three pure functions:
 ``init(n, h_max, dtype) -> state``, ``prepare(params, dt, h_max) -> aux`` (per-run constants such as
 the forgetting weights, computed once outside the scan) and
-``step(params, aux, state, inp, dt) -> (state, qdd_des)``.
+``step(params, aux, state, inp, dt) -> (state, qdd_des)`` (contract: :class:`fpic_jax.Block`).
 Weighted sums run on ring buffers (:mod:`._weights`): O(n) writes per step.
 """
 

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 
 from ._kinematic import BlockInput, ramp_gains
 from ._params import LoopParams, as_dtype
+from ._parts import CONTRACTS, Block, Deformation, Model, Plant, Reference, Sensing, check_part
 from ._plant import PlantState, integrate
 from ._reference import sample
 from ._status import ERROR_MASK, Status
@@ -24,13 +25,16 @@ from ._status import ERROR_MASK, Status
 class ClosedLoop:
     """Static structure of a closed loop (hashable: a ``jit`` static argument).
 
+    Each part is checked against its contract (a ``typing.Protocol``, named below) when the loop
+    is built: a ``TypeError`` names a part and the members it lacks.
+
     Attributes:
-        plant: the exact plant (``accel``, ``saturated``, ``n``).
-        block: kinematic block (PID, WS, WSPD, FOCTC).
-        deformation: Rotation, LinearFPI or NoDeformation.
-        model: controller model (InverseDynamics, Affine, Identity).
-        sensing: ExactSensing, NoisySensing or EncoderSensing.
-        reference: nominal trajectory.
+        plant: the exact plant (:class:`Plant`: ``accel``, ``saturated``, ``n``).
+        block: kinematic block (:class:`Block`: PID, WS, WSPD, FOCTC).
+        deformation: :class:`Deformation`: Rotation, LinearFPI or NoDeformation.
+        model: controller model (:class:`Model`: InverseDynamics, Affine, Identity).
+        sensing: :class:`Sensing`: ExactSensing, NoisySensing or EncoderSensing.
+        reference: nominal trajectory (:class:`Reference`).
         dt: control period δt [s].
         n_steps: number of control steps N.
         substeps: plant integration steps per control period.
@@ -45,12 +49,12 @@ class ClosedLoop:
         dtype: "float64" (default) or "float32".
     """
 
-    plant: Any
-    block: Any
-    deformation: Any
-    model: Any
-    sensing: Any
-    reference: Any
+    plant: Plant
+    block: Block
+    deformation: Deformation
+    model: Model
+    sensing: Sensing
+    reference: Reference
     dt: float
     n_steps: int
     substeps: int = 1
@@ -59,6 +63,10 @@ class ClosedLoop:
     checkpoint: int = 0
     truncate: int = 0
     dtype: str = "float64"
+
+    def __post_init__(self):
+        for role in CONTRACTS:
+            check_part(role, getattr(self, role))
 
     @property
     def n(self) -> int:

@@ -1,4 +1,8 @@
-"""Controller models: map the deformed acceleration q̈^Def to the control force Q (SPEC §4)."""
+"""Controller models: map the deformed acceleration q̈^Def to the control force Q (SPEC §4).
+
+A model is a static object with ``force(params, q, qd, qdd_def) -> Q`` and, optionally,
+``validate(params, loop, batch_dims=0)`` (contract: :class:`fpic_jax.Model`).
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,7 @@ import dataclasses
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,6 +36,13 @@ class Affine:
     """Quasi-model-free affine model ``Q = A·q̈^Def + B`` (paper Section 6.1)."""
 
     name: str = "affine"
+
+    def validate(self, params: AffineParams, loop, batch_dims=0):
+        """``A`` must be a scalar, ``(n,)`` or ``(n, n)`` (after ``batch_dims`` batch axes)."""
+        A, n = getattr(params, "A", None), loop.n
+        shape = np.shape(A)[batch_dims:]
+        if A is not None and shape not in ((), (n,), (n, n)):
+            raise ValueError(f"model.A must be a scalar, ({n},) or ({n}, {n}); got {shape}")
 
     def force(self, params: AffineParams, q, qd, qdd_def):
         A = jnp.asarray(params.A)

@@ -1,4 +1,8 @@
-"""Plants: the state pytree, the "bring your own dynamics" Lagrangian plant, and the integrator."""
+"""Plants: the state pytree, the "bring your own dynamics" Lagrangian plant, and the integrator.
+
+A plant is a static object with ``n``, ``name``, ``accel(params, q, qd, Q)`` and
+``saturated(params, Q)`` (contract: :class:`fpic_jax.Plant`).
+"""
 
 from __future__ import annotations
 

@@ -1,7 +1,8 @@
 """Nominal trajectories q^N(t); q̇^N and q̈^N come from ``jax.jvp``, so any smooth law works.
 
 A reference is a static object with ``n`` and ``position(params, t) -> (n,)`` for a scalar ``t``
-[s]; its parameters are a traced pytree (robustness batches can vary them).
+[s]; its parameters are a traced pytree (robustness batches can vary them). Contract:
+:class:`fpic_jax.Reference`.
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """Sensing (SPEC §4–5): what the controller measures of the plant at each control step.
 
 A sensing scheme is a static object with ``needs_noise`` (whether it consumes a standard-normal
-``(n,)`` sample per step), ``init(params, n, dtype) -> state`` and
-``measure(params, state, plant_state, noise, first, dt) -> (state, Measurement)``.
+``(n,)`` sample per step), ``init(params, n, dtype) -> state``,
+``measure(params, state, plant_state, noise, first, dt) -> (state, Measurement)`` and, optionally,
+``validate(params, loop, batch_dims=0)`` (contract: :class:`fpic_jax.Sensing`).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._filters import (
     BiquadState,
@@ -19,8 +21,10 @@ from ._filters import (
     biquad_rest,
     biquad_step,
     butterworth_lowpass,
+    third_order_spectral_radius,
     third_order_step,
 )
+from ._validation import _concrete
 
 
 class Measurement(NamedTuple):
@@ -61,6 +65,19 @@ class NoisySensing:
         z = jnp.zeros((n,), dtype)
         return ThirdOrderState(z, z, z)
 
+    def validate(self, params, loop, batch_dims=0):
+        """The Eq. 35 filter must be stable at δt: spectral radius < 1 for every Λ_f."""
+        L, dt = _concrete(params.Lambda_f), loop.dt
+        if L is None:
+            return
+        for value in np.ravel(L):
+            rho = third_order_spectral_radius(value, dt)
+            if rho >= 1.0:
+                raise ValueError(
+                    f"Lambda_f (Eq. 35 filter pole) = {value:g} 1/s is unstable at dt = {dt:g} s "
+                    f"(spectral radius {rho:.3f} ≥ 1): lower Lambda_f or dt"
+                )
+
     def measure(self, params, state, plant_state, noise, first, dt):
         q_obs = plant_state.q + params.sigma * noise
         start = ThirdOrderState(q_obs, jnp.zeros_like(q_obs), jnp.zeros_like(q_obs))
@@ -91,6 +108,15 @@ class EncoderSensing:
     def init(self, params, n, dtype):
         z = jnp.zeros((n,), dtype)
         return EncoderState(z, z, BiquadState(z, z), BiquadState(z, z))
+
+    def validate(self, params, loop, batch_dims=0):
+        """The IIR cut-off f_c must be below the Nyquist frequency 1/(2δt)."""
+        f, dt = _concrete(params.f_c), loop.dt
+        if f is not None and np.any(f >= 0.5 / dt):
+            raise ValueError(
+                f"f_c (IIR cut-off) must be in (0, {0.5 / dt:g}) Hz, below the Nyquist frequency "
+                f"at dt = {dt:g} s; got {np.max(f):g}"
+            )
 
     def measure(self, params, state, plant_state, noise, first, dt):
         q = quantise(plant_state.q, params.resolution)

@@ -7,13 +7,15 @@ their failures surface through the run's status instead.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import jax
 import numpy as np
 
-from ._filters import third_order_spectral_radius
 from ._params import ControlParams, LoopParams, SensingParams
+from ._parts import validate_part, validate_parts
 from ._spec import PARAMS, interval_text
+
 
 def _concrete(x):
     """NumPy view of ``x``, or None when it is traced (cannot be checked now)."""
@@ -79,26 +81,17 @@ def validate_control(c: ControlParams, h_max: int) -> None:
             )
 
 
-def validate_sensing(s: SensingParams, sensing, dt: float) -> None:
+class _Period(NamedTuple):
+    """The closed loop as far as a caller that only knows its control period δt [s] can say."""
+
+    dt: float
+
+
+def validate_sensing(s: SensingParams, sensing, loop) -> None:
+    """Registry ranges of ``s``, then the sensing part's own ``validate`` (Λ_f stable, f_c below
+    Nyquist, ...); ``loop``: the :class:`ClosedLoop`, or only its δt [s]."""
     check_registered(s, "sensing")
-    if sensing.name == "noisy":
-        L = _concrete(s.Lambda_f)
-        if L is not None:
-            for value in np.ravel(L):
-                rho = third_order_spectral_radius(value, dt)
-                if rho >= 1.0:
-                    raise ValueError(
-                        f"Lambda_f (Eq. 35 filter pole) = {value:g} 1/s is unstable at "
-                        f"dt = {dt:g} s "
-                        f"(spectral radius {rho:.3f} ≥ 1): lower Lambda_f or dt"
-                    )
-    if sensing.name == "encoder":
-        f = _concrete(s.f_c)
-        if f is not None and np.any(f >= 0.5 / dt):
-            raise ValueError(
-                f"f_c (IIR cut-off) must be in (0, {0.5 / dt:g}) Hz, below the Nyquist frequency "
-                f"at dt = {dt:g} s; got {np.max(f):g}"
-            )
+    validate_part(sensing, s, loop if hasattr(loop, "dt") else _Period(float(loop)))
 
 
 def _check_int(name: str, value, lo: int) -> None:
@@ -135,13 +128,15 @@ def _check_shape(name: str, x, n: int, batch_dims: int = 0) -> None:
 def validate(loop, params: LoopParams, *, batch_dims: int = 0) -> None:
     """Check ``loop`` and ``params`` together; raises ``ValueError`` naming the first bad value.
 
+    The generic checks (registry ranges, shapes, finiteness) come first, then each part's own
+    ``validate(params, loop, batch_dims=...)`` (see :mod:`fpic_jax._parts`), a user's part too.
     ``batch_dims`` leading axes of every leaf are batch axes (ranges are checked elementwise).
     """
     validate_loop(loop)
     if not isinstance(params, LoopParams):
         raise ValueError(f"params must be a LoopParams; got {type(params).__name__}")
     validate_control(params.control, loop.h_max)
-    validate_sensing(params.sensing, loop.sensing, loop.dt)
+    check_registered(params.sensing, "sensing")
     for name in ("q0", "qd0"):
         _check_shape(name, getattr(params, name), loop.n, batch_dims)
         check_finite(name, getattr(params, name))
@@ -150,10 +145,4 @@ def validate(loop, params: LoopParams, *, batch_dims: int = 0) -> None:
         leaves = jax.tree_util.tree_leaves_with_path(getattr(params, part))
         for path, leaf in leaves:
             check_finite(f"{part}{jax.tree_util.keystr(path)}", leaf)
-    model_A = getattr(params.model, "A", None)
-    if loop.model.name == "affine" and model_A is not None:
-        shape = np.shape(model_A)[batch_dims:]
-        if shape not in ((), (loop.n,), (loop.n, loop.n)):
-            raise ValueError(
-                f"model.A must be a scalar, ({loop.n},) or ({loop.n}, {loop.n}); got {shape}"
-            )
+    validate_parts(loop, params, batch_dims)
