@@ -50,6 +50,7 @@ from ._gains import (
     save_gains,
     validate_gains,
 )
+from ._jit import ThrowUnderJitWarning, jit, simulation_errors
 from ._json import to_json, write_json
 from ._kinematic import BLOCKS, FOCTC, PID, WS, WSPD, BlockInput, ramp_gains
 from ._loop import (
@@ -194,6 +195,9 @@ __all__ = [
     "Setpoints",
     "sample",
     "SimulationError",
+    "ThrowUnderJitWarning",
+    "jit",
+    "simulation_errors",
     "SinusoidParams",
     "Status",
     "Trajectory",

@@ -7,6 +7,7 @@ import functools
 import jax
 import numpy as np
 
+from ._jit import Translating, check_on_host
 from ._loop import ClosedLoop, Rollout, rollout
 from ._params import LoopParams
 from ._status import ERROR_MASK, SimulationError
@@ -41,23 +42,32 @@ def simulate(
         params: :class:`LoopParams` (traced: new values never retrace).
         key: ``jax.random`` key, required by noisy sensing.
         throw: raise :class:`SimulationError` if the run stopped on an error (non-finite,
-            diverged, R exceeded). With ``False`` the status is returned (per element under vmap).
-            Under ``jit``/``grad``/``vmap`` the check runs as a host callback.
+            diverged, R exceeded); under ``vmap``, the first failing element's. With ``False``
+            the status is returned (per element under vmap).
         check: validate ``loop`` and ``params`` first (skipped for traced values).
 
     Returns:
         :class:`Rollout` ``(trajectory, status, status_step)``.
+
+    Errors under transformations: traced, the check runs as a host callback. Under ``jax.grad``
+    or ``jax.vmap`` without an outer ``jit`` it runs here and raises ``SimulationError``. Inside
+    ``jax.jit`` (or ``lax.scan``) XLA runs it later and reports it as
+    ``jax.errors.JaxRuntimeError``, unless the call goes through :func:`fpic_jax.jit` (a
+    ``jax.jit`` that re-raises the ``SimulationError``) or sits in ``with
+    fpic_jax.simulation_errors():``. Traced under a plain ``jax.jit`` outside both, ``throw=True``
+    warns once (:class:`fpic_jax.ThrowUnderJitWarning`); ``throw=False`` never raises.
     """
     if check:
         validate(loop, params)
     out = _rollout_jit(loop, params, key)
-    if throw:
-        if isinstance(out.status, jax.core.Tracer):
-            jax.debug.callback(
-                functools.partial(_raise_if_error, dt=loop.dt), out.status, out.status_step
-            )
-        else:
-            _raise_if_error(out.status, out.status_step, loop.dt)
+    if not throw:
+        return out
+    check_status = functools.partial(_raise_if_error, dt=loop.dt)
+    if isinstance(out.status, jax.core.Tracer):
+        with Translating():
+            check_on_host(check_status, out.status, out.status_step)
+    else:
+        check_status(out.status, out.status_step)
     return out
 
 

@@ -75,11 +75,14 @@ TUNED = ("Lambda", "lam", "f_c")
 
 def tune_gains(load: str, steps: int, budget: float, horizon: float, progress: bool):
     """``(values, note, before, after)``: tuned Λ, λ, f_c on the rig model, or None on
-    fallback."""
-    try:
-        import tuning
-    except ImportError as exc:
-        return None, f"tuning package unavailable ({exc})", None, None
+    fallback.
+
+    Only a bad setting (``ValueError``) or a tuned set whose run fails (``SimulationError``)
+    falls back, with a warning on stderr; any other error is a bug and propagates.
+    """
+    import tuning
+    from fpic_jax import SimulationError
+
     try:
         space = tuning.param_space(TUNED)
         scen = tuning.motor_scenarios("wspd", "rotation", loads=(load,), T=horizon, h_max=350)
@@ -92,8 +95,10 @@ def tune_gains(load: str, steps: int, budget: float, horizon: float, progress: b
             learning_rate=0.1,
             progress=progress,
         )
-    except (AttributeError, TypeError, ValueError) as exc:
-        return None, f"tuning failed ({type(exc).__name__}: {exc})", None, None
+    except (ValueError, SimulationError) as exc:
+        note = f"tuning failed ({type(exc).__name__}: {exc})"
+        print(f"{PROG}: warning: {note}", file=sys.stderr)
+        return None, note, None, None
     note = (
         f"tuned {', '.join(TUNED)} with adam: {len(res.history['loss'])} steps, objective "
         f"(mu_e + e_max, normalised) {res.initial_loss:.4g} -> {res.loss:.4g}, "

@@ -2,7 +2,11 @@
 
 import json
 
+import pytest
+
+import fpic_jax as fj
 from fpic_jax import cli as core_cli
+from hardware import demo
 from hardware.cli import read_csv
 
 FILES = (
@@ -68,3 +72,31 @@ def test_demo_without_tuning_says_so(tmp_path, capsys):
     text = capsys.readouterr().out
     assert rc == 0
     assert "exporting the paper's gains" in text and "no change" in text
+
+
+def _tuning_raises(monkeypatch, exc):
+    import tuning
+
+    def tune(*args, **kwargs):
+        raise exc
+
+    monkeypatch.setattr(tuning, "tune", tune)
+
+
+def test_a_bug_in_tuning_propagates(monkeypatch):
+    _tuning_raises(monkeypatch, TypeError("a bug in the tuner"))
+    with pytest.raises(TypeError, match="a bug in the tuner"):
+        demo.tune_gains("none", 1, 1.0, 0.5, False)
+
+
+@pytest.mark.parametrize(
+    "exc",
+    [ValueError("learning_rate must be > 0; got -1"), fj.SimulationError(2, 7, 0.004)],
+    ids=["bad-setting", "failing-run"],
+)
+def test_an_expected_tuning_failure_falls_back_loudly(monkeypatch, capsys, tmp_path, exc):
+    _tuning_raises(monkeypatch, exc)
+    values, note, before, after = demo.tune_gains("none", 1, 1.0, 0.5, False)
+    assert (values, before, after) == (None, None, None)
+    reason = f"tuning failed ({type(exc).__name__}: {exc})"
+    assert note == reason and f"fpic demo: warning: {reason}" in capsys.readouterr().err
