@@ -16,6 +16,8 @@ import os
 import sys
 import time
 
+import fpic_jax as fj
+
 PROG = "fpic demo"
 
 
@@ -25,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--out", default="fpic-demo", help="output directory (default: ./fpic-demo)")
     a(
         "--load",
-        choices=("none", "1", "2"),
+        choices=fj.LOAD_NAMES,
         default="1",
         help="spring load on the rig, for tuning and the runs (default: 1)",
     )
@@ -108,12 +110,10 @@ def tune_gains(load: str, steps: int, budget: float, horizon: float, progress: b
 
 
 def _gains_record(values: dict, load: str, horizon: float, note: str, before, after):
-    import fpic_jax as fj
     from tuning import Knobs, replace_knobs
-    from tuning.gains_schema import make_gains_record
 
     knobs = replace_knobs(Knobs(fj.MOTOR_CONTROL, fj.SensingParams()), values)
-    return make_gains_record(
+    return fj.make_gains_record(
         controller="wspd",
         deformation="rotation",
         plant="dc-motor",
@@ -125,7 +125,7 @@ def _gains_record(values: dict, load: str, horizon: float, note: str, before, af
         scenario={
             "experiments": ["trajectory"],
             "T": {"trajectory": horizon},
-            "window": [min(10.0, horizon / 2), horizon],
+            "window": list(fj.default_window("dc-motor", "trajectory", horizon)),
         },
         objective={
             "name": "mu_e+e_max",
@@ -175,8 +175,7 @@ def _compare_plot(before_csv, after_csv, out, title):
 
 
 def run(args: argparse.Namespace) -> int:
-    from fpic_jax import format_table
-    from fpic_jax.cli import to_json
+    from fpic_jax import format_table, to_json
 
     from .cli import metrics_from_csv, plot_csv, run_experiment
     from .client import RigClient, RigError
