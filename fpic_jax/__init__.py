@@ -68,13 +68,12 @@ from ._loop import (
 )
 from ._metrics import *  # noqa: F403
 from ._metrics import __all__ as _metrics_all
-from ._options import PROG, parse_sets, parse_window, set_keys, set_keys_help
-from ._provenance import git_commit, package_version, utc_timestamp
-from ._run_metrics import RunMetrics, SetpointRun, default_window, run_metrics
 from ._model import Affine, AffineParams, Identity, InverseDynamics
+from ._options import PROG, parse_sets, parse_window, set_keys, set_keys_help
 from ._params import ControlParams, LoopParams, SensingParams
 from ._parts import Block, Deformation, Model, Plant, Reference, Sensing
 from ._plant import LagrangianPlant, PlantState, integrate
+from ._provenance import git_commit, package_version, utc_timestamp
 from ._puma3 import PUMA_APPROX, PUMA_EXACT, PumaParams, puma3
 from ._reference import (
     PUMA_TRAJECTORY,
@@ -89,6 +88,7 @@ from ._reference import (
     SinusoidParams,
     sample,
 )
+from ._run_metrics import RunMetrics, SetpointRun, default_window, run_metrics
 from ._scenarios import (
     CONTROLLERS,
     DEFORMATION_NAMES,

@@ -21,7 +21,6 @@ import jax.numpy as jnp
 from ._params import params_tuple
 from ._spec import LOAD_NAMES
 
-
 #: Rig parameters (SI units at the output shaft); fields and defaults from fpic_jax.PARAMS.
 MotorParams = params_tuple(
     "MotorParams", "plant", "dc-motor", doc="Rig parameters (SI units at the output shaft)."

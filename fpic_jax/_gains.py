@@ -55,8 +55,8 @@ import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from ._json import to_json, write_json
 from . import _provenance
+from ._json import to_json, write_json
 from ._provenance import COMMIT_PATTERN, git_commit, utc_timestamp
 from ._spec import CONTROLLERS, DEFORMATIONS, EXPERIMENTS, PARAMS
 

@@ -8,7 +8,6 @@ from ._params import params_tuple
 from ._plant import LagrangianPlant
 from ._spec import PARAMS
 
-
 #: Physical parameters of the arm (SI units); fields from fpic_jax.PARAMS (no defaults).
 PumaParams = params_tuple(
     "PumaParams", "plant", "puma3", doc="Physical parameters of the arm (SI units).",

@@ -16,7 +16,6 @@ from ._kinematic import BLOCKS
 from ._loop import ClosedLoop
 from ._model import Identity, InverseDynamics
 from ._params import ControlParams, LoopParams, SensingParams
-from ._spec import EXPERIMENTS, PARAMS
 from ._puma3 import PUMA_APPROX, PUMA_EXACT, puma3
 from ._reference import (
     PUMA_TRAJECTORY,
@@ -27,6 +26,7 @@ from ._reference import (
     Setpoints,
 )
 from ._sensing import SENSING
+from ._spec import EXPERIMENTS, PARAMS
 
 CONTROLLERS = tuple(BLOCKS)
 DEFORMATION_NAMES = tuple(DEFORMATIONS)

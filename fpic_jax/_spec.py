@@ -21,8 +21,8 @@ Groups:
 
 Scenario keys of :attr:`Param.defaults`: ``"puma3"`` (Section 5), ``"puma3-model"`` (the
 controller's approximate arm model of Table I), ``"dc-motor"`` (Section 6) and
-``"dc-motor/<variant>"`` for a default specific to a controller or an experiment. Pure Python (no JAX), so
-the CLI's help and the firmware generator stay fast.
+``"dc-motor/<variant>"`` for a default specific to a controller or an experiment. Pure Python
+(no JAX), so the CLI's help and the firmware generator stay fast.
 """
 
 from __future__ import annotations

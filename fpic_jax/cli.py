@@ -18,14 +18,13 @@ import os
 import sys
 from typing import Any
 
-from ._provenance import package_version
+from ._commands import COMMANDS, Command, available_commands, register
 from ._options import PROG, parse_sets, parse_window, set_keys, set_keys_help
+from ._provenance import package_version
 from ._spec import EXPERIMENTS, LOAD_NAMES, PARAMS, PLANTS
 
-from ._commands import COMMANDS, Command, available_commands, register
-
 __all__ = ["COMMANDS", "Command", "PROG", "available_commands", "build_parser", "main",
-           "register"]
+           "parse_sets", "parse_window", "register", "set_keys"]
 
 
 # ============================================================================================

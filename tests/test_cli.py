@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 import fpic_jax as fj
-
 from fpic_jax import cli
 from fpic_jax._metrics import tracking_metrics
 from fpic_jax._params import ControlParams

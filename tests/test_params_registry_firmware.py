@@ -10,6 +10,7 @@ from hardware import gains
 from hardware.firmware import bindings, generate
 from hardware.params_table import SCHEMA, decode_schema, encode_schema
 
+
 def test_generated_header_is_fresh():
     assert generate.check() is None, generate.check()
     assert generate.main(["--check"]) == 0

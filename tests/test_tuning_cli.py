@@ -1,10 +1,10 @@
 """`fpic tune` end to end at CI size: a short rig run, the gains record it writes, and the rig
 export's reading of it."""
 
+from fpic_jax import load_gains
 from fpic_jax.cli import main
 from hardware.gains import plan
 from hardware.params_table import SCHEMA, ParamTable
-from fpic_jax import load_gains
 
 
 def test_fpic_tune_writes_a_record_the_rig_export_accepts(tmp_path, capsys):

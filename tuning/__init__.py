@@ -15,6 +15,15 @@ Modules: ``_space`` (parameter selection, bijections), ``_scenarios`` (batched s
 ``cli`` (``fpic tune`` / ``fpic sweep``).
 """
 
+from fpic_jax import (  # the gains file format is the core's (re-exported for convenience)
+    GAINS_SCHEMA_VERSION,
+    control_params_from_gains,
+    load_gains,
+    make_gains_record,
+    save_gains,
+    validate_gains,
+)
+
 from ._aggregate import AGGREGATIONS, aggregate
 from ._blackbox import cmaes, random_search, sample_uniform
 from ._gradient import (
@@ -43,14 +52,6 @@ from ._sweep import (
 )
 from ._terms import PENALTIES, TERMS, TermOptions, term_context, true_metrics
 from ._tune import METHODS, TuneResult, tune
-from fpic_jax import (  # the gains file format is the core's (re-exported for convenience)
-    GAINS_SCHEMA_VERSION,
-    control_params_from_gains,
-    load_gains,
-    make_gains_record,
-    save_gains,
-    validate_gains,
-)
 
 __all__ = [
     "AGGREGATIONS",

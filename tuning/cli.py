@@ -1,7 +1,7 @@
 """``fpic tune`` and ``fpic sweep``: the :data:`TUNE` and :data:`SWEEP` command objects.
 
-Declared in :mod:`tuning.commands` (entry points); exit statuses as for every ``fpic`` command (0 ok,
-1 a failed run or I/O error, 2 a bad option or value, reported before anything runs).
+Declared in :mod:`tuning.commands` (entry points); exit statuses as for every ``fpic`` command
+(0 ok, 1 a failed run or I/O error, 2 a bad option or value, reported before anything runs).
 """
 
 from __future__ import annotations
@@ -223,14 +223,13 @@ def _responses(sets, before, after, space, path, title):
 def run_tune(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from fpic_jax import format_table
+    from fpic_jax import format_table, make_gains_record, save_gains
 
     from ._objective import Task, make_objective
     from ._plots import plot_loss_curves
     from ._space import param_space, parse_bounds
     from ._terms import TermOptions
     from ._tune import tune
-    from fpic_jax import make_gains_record, save_gains
 
     # every option is checked before anything runs
     experiments = _csv(args.experiments, "--experiments", _EXPERIMENTS)
