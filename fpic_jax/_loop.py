@@ -1,7 +1,8 @@
 """The closed loop: one pure step composing the parts, scanned over the horizon (brax-style).
 
 ``ClosedLoop`` holds the static structure (which parts, δt, horizon, buffer length); ``LoopParams``
-holds every traced value. ``rollout(loop, params, key)`` is pure and jit/grad/vmap-able.
+holds every traced value. ``rollout(loop, params, key)`` is pure and jit/grad/vmap-able, and
+resumable: ``rollout(loop, params, state=r.state, start=i)`` goes on from a carried state.
 """
 
 from __future__ import annotations
@@ -95,9 +96,13 @@ class Trajectory(NamedTuple):
 
 
 class Rollout(NamedTuple):
+    """A run's records and outcome, and the state to resume it from."""
+
     trajectory: Trajectory
     status: Any  #: int32 bit flags (Status)
     status_step: Any  #: int32 first step with an error flag, −1 if none
+    #: :class:`LoopState` after the last step: ``rollout(..., state=r.state, start=...)`` resumes
+    state: Any = None
 
 
 class LoopState(NamedTuple):
@@ -142,8 +147,8 @@ def initial_state(loop: ClosedLoop, params: LoopParams) -> LoopState:
 def step_inputs(loop: ClosedLoop, params: LoopParams, key=None, start=0, length=None) -> StepInputs:
     """Inputs of steps ``start … start+length−1`` (default: the whole horizon).
 
-    ``start`` may be traced (streaming a run chunk by chunk, as the rig emulator does); the
-    noise of a chunk is drawn from ``fold_in(key, start)``.
+    ``start`` may be traced (streaming a run chunk by chunk). The noise of a chunk (``length``
+    given) is drawn from ``fold_in(key, start)``, else from ``key``.
     """
     if loop.sensing.needs_noise and key is None:
         raise ValueError(
@@ -272,19 +277,32 @@ def _cut_gradient(carry, i, window: int):
     return jax.tree_util.tree_map(one, carry)
 
 
-def rollout(loop: ClosedLoop, params: LoopParams, key=None) -> Rollout:
-    """Simulate ``loop`` with ``params`` (pure; ``key`` is a PRNG key, used by noisy sensing).
+def rollout(loop: ClosedLoop, params: LoopParams, key=None, *, state=None, start=0) -> Rollout:
+    """Simulate ``loop.n_steps`` steps of ``loop`` with ``params``, from step ``start`` (pure).
 
-    No validation here (use :func:`fpic_jax.simulate` for checked, user-facing runs).
+    Args:
+        key: PRNG key, used by noisy sensing.
+        state: the :class:`LoopState` before step ``start`` (a previous run's ``Rollout.state``);
+            default :func:`initial_state`.
+        start: index of the first step (may be traced: one compile serves every chunk).
+
+    Resuming is exact: ``r1 = rollout(loop.replace(n_steps=a), p)`` then
+    ``rollout(loop.replace(n_steps=b), p, state=r1.state, start=a)`` gives the records and state
+    of one ``a + b`` step rollout, bit for bit where both run alike (both eagerly, or both
+    jitted with ``params`` an argument: XLA folds closed-over constants differently in the last
+    bit). Noise: without ``state`` the ``(n_steps, n)`` noise is drawn from ``key``; with
+    ``state`` (a chunk) from ``fold_in(key, start)``, as :func:`step_inputs` draws a chunk's, so
+    a noisy run resumed in chunks sees other draws (of the same distribution) than one rollout.
+    No validation here (use :func:`fpic_jax.simulate`).
     """
     dtype = jnp.dtype(loop.dtype)
     params = as_dtype(params, dtype)
     aux = loop.block.prepare(params.control, loop.dt, loop.h_max)
-    xs = step_inputs(loop, params, key)
-    carry = initial_state(loop, params)
+    xs = step_inputs(loop, params, key, start, None if state is None else loop.n_steps)
+    carry = initial_state(loop, params) if state is None else state
     if loop.truncate > 0:
         f = lambda c, x: step(loop, params, aux, _cut_gradient(c, x.i, loop.truncate), x)
     else:
         f = lambda c, x: step(loop, params, aux, c, x)
     carry, records = _scan(f, carry, xs, loop.n_steps, loop.checkpoint)
-    return Rollout(unpack_records(records, xs, loop.n), carry.status, carry.status_step)
+    return Rollout(unpack_records(records, xs, loop.n), carry.status, carry.status_step, carry)

@@ -1,7 +1,8 @@
 """The emulated board's physics and controller: the core's motor scenario, stepped in chunks.
 
 One control law in the codebase: the ClosedLoop comes from :func:`fpic_jax.motor_scenario` and
-each control step is :func:`fpic_jax.step` (jitted, ``CHUNK`` steps per call). The only rig
+the run streams through :func:`fpic_jax.rollout`, resumed from its carried state in jitted chunks
+of ``CHUNK`` steps (one compile: the start step is traced). The only rig
 part is :class:`RigActuator`, the board's output stage in place of the scenario's identity
 model: it clamps the PWM to ``pwm_limit`` and refuses drive that would push the shaft further
 past ``vel_limit`` or ``pos_limit``, whatever the gains.
@@ -24,29 +25,15 @@ import jax.numpy as jnp
 import numpy as np
 
 import fpic_jax as fj
-from fpic_jax._params import as_dtype
 
 from .messages import Flag, Sample
 from .params_table import BUFFER, CONTROLLERS, DEFORMATIONS
 
 #: Control steps per jitted call.
 CHUNK = 50
-#: Gains passed to the core by name.
-CORE_PARAMS = (
-    "Lambda",
-    "lam",
-    "p",
-    "eps",
-    "H",
-    "lambda_a",
-    "R",
-    "qdd_max",
-    "eps_rot",
-    "alpha",
-    "ramp_steps",
-    "Lambda2",
-    "fo_alpha",
-    "f_c",
+#: Parameters passed to the core by name: every control parameter and the rig's sensing ones.
+CORE_PARAMS = fj.PARAMS.names("control") + tuple(
+    p.name for p in fj.PARAMS.group("sensing") if p.rig_index is not None
 )
 
 
@@ -69,27 +56,40 @@ class RigActuator:
         return jnp.where(outward(qd, limits.vel_limit) | outward(q, limits.pos_limit), 0.0, u)
 
 
-_COL = {k: j for j, k in enumerate(fj.RECORDED_FIELDS)}
-_ANGLE = len(fj.RECORDED_FIELDS)
+class Telemetry(NamedTuple):
+    """What one step's telemetry sample is built from (floats; one joint)."""
+
+    t: float  #: [s]
+    q_nom: float  #: q^N(t_i) [rad]
+    e_meas: float  #: error the controller saw [rad]
+    Q: float  #: PWM applied
+    qdd_des: float
+    qdd_def: float
+    qd_meas: float  #: [rad/s]
+    qdd_meas: float  #: [rad/s²]
+    angle: float  #: λ_a·φ [rad]
+    status: int  #: the run's status after the step (Status flags)
+
+
+def _statuses(loop, params, before, out, start):
+    """The run's status after each step of the chunk ``out`` (a :class:`fpic_jax.Rollout` of
+    the steps from ``start`` on, from the state ``before``), as the board reports it: the flags
+    so far (SATURATED, the one flag that does not stop the run, from each step's Q), and the
+    final status from the stopping step on."""
+    saturated = jax.vmap(lambda Q: loop.plant.saturated(params.plant, Q))(out.trajectory.Q)
+    running = before.status | jnp.where(jnp.cumsum(saturated) > 0, int(fj.Status.SATURATED), 0)
+    i = start + jnp.arange(loop.n_steps)
+    stopped = (out.status_step >= 0) & (i >= out.status_step)
+    return jnp.where(stopped, out.status, running)
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def _init(loop, params):
-    return fj.initial_state(loop, params)
-
-
-@functools.partial(jax.jit, static_argnums=0)
-def _run_chunk(loop, params, carry, i0):
-    """``CHUNK`` core steps from step ``i0``: rows of (record..., status after the step)."""
-    aux = loop.block.prepare(params.control, loop.dt, loop.h_max)
-    xs = fj.step_inputs(loop, params, start=i0, length=CHUNK)
-
-    def body(c, x):
-        c2, rec = fj.step(loop, params, aux, c, x)
-        return c2, jnp.concatenate([rec, c2.status[None].astype(rec.dtype)])
-
-    carry, rows = jax.lax.scan(body, carry, xs)
-    return carry, rows, xs.t, xs.q_nom[:, 0]
+def _run_chunk(loop, params, state, start):
+    """``CHUNK`` core steps from step ``start`` and state ``state``: ``(state, Telemetry)``."""
+    out = fj.rollout(loop, params, state=state, start=start)
+    records = {k: getattr(out.trajectory, k) for k in Telemetry._fields[:-1]}
+    joint = {k: a if a.ndim == 1 else a[:, 0] for k, a in records.items()}
+    return out.state, Telemetry(**joint, status=_statuses(loop, params, state, out, start))
 
 
 def _scenario(values: dict[str, float], experiment: str, duration: float, load: str):
@@ -111,40 +111,33 @@ def _scenario(values: dict[str, float], experiment: str, duration: float, load: 
     limits = RigLimits(*(float(values[k]) for k in RigLimits._fields))
     params = params._replace(model=limits)
     fj.validate(loop, params)
-    return loop, as_dtype(params, jnp.dtype(loop.dtype)), limits
+    return loop, params, limits
 
 
-def _samples(i0: int, rows, t, q_nom, limits: RigLimits) -> list[Sample]:
-    """Telemetry of steps ``i0 …`` from rows of (record..., angle, status after the step)."""
-    out = []
-    for k in range(len(rows)):
-        r = rows[k]
-        q = q_nom[k] - r[_COL["e_meas"]]  # what the encoder read
-        qd, qdd, status = r[_COL["qd_meas"]], r[_COL["qdd_meas"]], int(r[_ANGLE + 1])
-        flags = status
-        if abs(r[_COL["qdd_def"]]) > limits.pwm_limit:
-            flags |= Flag.PWM_LIMITED
-        if abs(qd) > limits.vel_limit:
-            flags |= Flag.VEL_LIMITED
-        if abs(q) > limits.pos_limit:
-            flags |= Flag.POS_LIMIT
-        out.append(
-            Sample(
-                i0 + k,
-                float(t[k]),
-                float(q_nom[k]),
-                float(q),
-                float(r[_COL["e_meas"]]),
-                float(r[_COL["Q"]]),
-                float(r[_COL["qdd_des"]]),
-                float(r[_COL["qdd_def"]]),
-                float(qd),
-                float(qdd),
-                float(r[_ANGLE]),
-                int(flags),
-            )
-        )
-    return out
+def _sample(step: int, r: Telemetry, limits: RigLimits) -> Sample:
+    """The telemetry sample of control step ``step``; flags: the status and the limits hit."""
+    q = r.q_nom - r.e_meas  # what the encoder read
+    flags = int(r.status)
+    if abs(r.qdd_def) > limits.pwm_limit:
+        flags |= Flag.PWM_LIMITED
+    if abs(r.qd_meas) > limits.vel_limit:
+        flags |= Flag.VEL_LIMITED
+    if abs(q) > limits.pos_limit:
+        flags |= Flag.POS_LIMIT
+    return Sample(
+        step,
+        float(r.t),
+        float(r.q_nom),
+        float(q),
+        float(r.e_meas),
+        float(r.Q),
+        float(r.qdd_des),
+        float(r.qdd_def),
+        float(r.qd_meas),
+        float(r.qdd_meas),
+        float(r.angle),
+        int(flags),
+    )
 
 
 class Experiment:
@@ -158,7 +151,7 @@ class Experiment:
         self.dt = loop.dt
         self.n_steps = loop.n_steps
         self.loop = loop.replace(n_steps=CHUNK)
-        self.carry = _init(self.loop, self.params)
+        self.state = fj.initial_state(self.loop, self.params)
         self.i = 0
 
     @property
@@ -167,11 +160,11 @@ class Experiment:
 
     def advance(self) -> list[Sample]:
         """The next chunk of control steps as telemetry samples (fewer at the end)."""
-        i0 = jnp.asarray(self.i, jnp.int32)
-        self.carry, rows, t, q_nom = _run_chunk(self.loop, self.params, self.carry, i0)
-        rows, t, q_nom = np.asarray(rows), np.asarray(t), np.asarray(q_nom)
+        start = jnp.asarray(self.i, jnp.int32)
+        self.state, telemetry = _run_chunk(self.loop, self.params, self.state, start)
         count = min(CHUNK, self.n_steps - self.i)
-        out = _samples(self.i, rows[:count], t, q_nom, self.limits)
+        rows = zip(*(np.asarray(a)[:count].tolist() for a in telemetry), strict=True)
+        out = [_sample(self.i + k, Telemetry(*r), self.limits) for k, r in enumerate(rows)]
         self.i += count
         return out
 
@@ -281,37 +274,36 @@ class FirmwareExperiment:
             np.asarray(a).tolist()
             for a in _chunk_inputs(self.loop, self.params, jnp.asarray(self.i, jnp.int32))
         )
-        rows = np.full((count, _ANGLE + 2), np.nan)
-        for k in range(count):
-            rows[k] = self._step(q_nom[k], qd_nom[k], qdd_nom[k])
-        out = _samples(self.i, rows, t, q_nom, self.limits)
+        out = [
+            _sample(self.i + k, self._step(t[k], q_nom[k], qd_nom[k], qdd_nom[k]), self.limits)
+            for k in range(count)
+        ]
         self.i += count
         return out
 
-    def _step(self, q_nom: float, qd_nom: float, qdd_nom: float) -> list[float]:
-        """One control step: the row (record..., angle, status after the step)."""
-        nan = math.nan
+    def _step(self, t: float, q_nom: float, qd_nom: float, qdd_nom: float) -> Telemetry:
+        """One control step at ``t`` [s]: its Telemetry (NaN from the stopping step on)."""
         if self.status & fj.ERROR_MASK:
-            return [nan] * (_ANGLE + 1) + [float(self.status)]
+            return self._stopped(t, q_nom)
         q, qd = self.q, self.qd
         o = self.controller.step(round(q / self.resolution), q_nom, qd_nom, qdd_nom)
         Q = rig_output_stage(self.limits, o.q_meas, o.qd_meas, o.qdd_def)
         self.q, self.qd, qdd = self.plant.integrate(q, qd, Q)
         e = q_nom - q
-        fields = dict(
-            q=q,
-            qd=qd,
-            e=e,
+        row = Telemetry(
+            t,
+            q_nom,
             e_meas=o.e_meas,
-            qd_meas=o.qd_meas,
-            qdd_meas=o.qdd_meas,
             Q=Q,
             qdd_des=o.qdd_des,
             qdd_def=o.qdd_def,
-            qdd=qdd,
+            qd_meas=o.qd_meas,
+            qdd_meas=o.qdd_meas,
+            angle=o.angle,
+            status=0,
         )
-        record = [fields[k] for k in fj.RECORDED_FIELDS] + [o.angle]
-        finite = all(math.isfinite(x) for x in record) and math.isfinite(self.q + self.qd)
+        recorded = (q, qd, e, qdd, *row[2:-1])  # the record fpic_jax.step checks
+        finite = all(math.isfinite(x) for x in recorded) and math.isfinite(self.q + self.qd)
         flags = (
             (0 if finite else int(fj.Status.NONFINITE))
             | (int(fj.Status.DIVERGED) if abs(e) > self.max_error else 0)
@@ -320,8 +312,13 @@ class FirmwareExperiment:
         )
         self.status |= flags
         if self.status & fj.ERROR_MASK:
-            record = [nan] * len(record)
-        return record + [float(self.status)]
+            return self._stopped(t, q_nom)
+        return row._replace(status=self.status)
+
+    def _stopped(self, t: float, q_nom: float) -> Telemetry:
+        """The record of a step at or after the stop: NaN but the time, q^N and the status."""
+        nan = math.nan
+        return Telemetry(t, q_nom, nan, nan, nan, nan, nan, nan, nan, self.status)
 
     def close(self) -> None:
         """Give the controller back to the firmware core's pool."""

@@ -277,6 +277,46 @@ def test_streaming_in_chunks_equals_one_rollout():
         np.testing.assert_allclose(getattr(streamed, k), getattr(full, k), rtol=1e-12, err_msg=k)
 
 
+@pytest.mark.parametrize(
+    "make,sensing",
+    [
+        (lambda: fj.puma_scenario("wspd", "rotation", T=0.06), "exact"),
+        (lambda: fj.motor_scenario("wspd", "rotation", load="1", T=0.24), "encoder"),
+        (lambda: fj.puma_scenario("ws", "none", T=0.06), "exact"),  # diverges part way
+    ],
+    ids=["arm", "motor", "arm-diverging"],
+)
+def test_rollout_resumed_from_its_state_equals_one_rollout(make, sensing):
+    """rollout(state=, start=) in chunks, jitted with a traced start (one compile for every
+    chunk), gives one rollout's records, status and final state, bit for bit."""
+    loop, params = make()
+    assert loop.sensing.name == sensing
+    c = loop.n_steps // 3
+    chunk = loop.replace(n_steps=c)
+    whole = jax.jit(fj.rollout, static_argnums=0)(loop.replace(n_steps=3 * c), params)
+    resume = jax.jit(lambda p, state, start: fj.rollout(chunk, p, state=state, start=start))
+    state, parts = fj.initial_state(chunk, params), []
+    for start in (0, c, 2 * c):
+        out = resume(params, state, jnp.int32(start))
+        state = out.state
+        parts.append(out.trajectory)
+    assert resume._cache_size() == 1
+    resumed = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *parts)
+    for k in fj.Trajectory._fields:
+        np.testing.assert_array_equal(getattr(resumed, k), getattr(whole.trajectory, k), k)
+    leaves = jax.tree_util.tree_leaves
+    for a, b in zip(leaves(state), leaves(whole.state), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert (int(out.status), int(out.status_step)) == (int(whole.status), int(whole.status_step))
+    # eagerly, two uneven pieces from the default initial state
+    first = fj.rollout(chunk, params)
+    rest = fj.rollout(loop.replace(n_steps=2 * c), params, state=first.state, start=c)
+    eager = fj.rollout(loop.replace(n_steps=3 * c), params).trajectory
+    for k in fj.Trajectory._fields:
+        joined = np.concatenate([getattr(first.trajectory, k), getattr(rest.trajectory, k)])
+        np.testing.assert_array_equal(joined, getattr(eager, k), k)
+
+
 def test_gradient_truncation_cuts_only_the_carried_derivative():
     loop, params = fj.puma_scenario("wspd", "rotation", T=0.12)
     K = 10
