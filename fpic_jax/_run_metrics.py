@@ -94,7 +94,7 @@ class RunMetrics(NamedTuple):
     def as_dict(self) -> dict[str, Any]:
         """Plain ``{name: value}`` (``setpoints`` as a dict), for JSON and tables."""
         out = self._asdict()
-        out["window"] = list(self.window)
+        out["window"] = [None if w is None else float(w) for w in self.window]
         if self.setpoints is not None:
             out["setpoints"] = self.setpoints._asdict()
         else:

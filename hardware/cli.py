@@ -349,14 +349,15 @@ def metrics_from_csv(path: str, experiment: str, window=None) -> dict:
 
     d = read_csv(path)
     t = d["t"]
-    if window is None:
-        window = fj.default_window("dc-motor", experiment, float(t[-1]))
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    if window is None:  # the run lasted len(t) periods (t is float32 on the wire: to 1 µs)
+        period = (float(t[-1]) - float(t[0])) / (len(t) - 1) if len(t) > 1 else dt
+        window = fj.default_window("dc-motor", experiment, round(len(t) * period, 6))
     col = lambda k: d[k][:, None]
     traj = types.SimpleNamespace(
         t=t, e=col("e"), e_meas=col("e"), Q=col("pwm"), angle=d["angle"], q=col("q"),
         q_nom=col("q_nom"),
     )
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     m = fj.run_metrics(traj, dt, window, setpoints=experiment == "setpoints")
     return jax.tree_util.tree_map(np.asarray, m).as_dict()
 

@@ -115,7 +115,8 @@ def test_end_to_end(rig, tmp_path, capsys):
     d = read_csv(str(csv))
     assert len(d["t"]) == 500 and d["step"][-1] == 499
     m = metrics_from_csv(str(csv), "trajectory")
-    assert m["samples"] == 500 and np.isfinite(m["e_max"][0])
+    # fj.default_window: a run of 10 s or less is measured over its second half
+    assert m["window"] == [1.0, 2.0] and m["samples"] == 250 and np.isfinite(m["e_max"][0])
 
     # One control law: the rig's telemetry is the core's own rollout (float32 on the wire).
     loop, params = fj.motor_scenario(
