@@ -80,6 +80,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="spring load of Eq. 37 mounted on the emulated shaft (default: none)",
     )
     p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        dest="sets",
+        help="a physical constant of the emulated motor (repeatable): "
+        + ", ".join(fj.PARAMS.names("plant", "dc-motor"))
+        + " (units and defaults: fpic simulate --help); a rig whose model is not the default "
+        "one, e.g. --set J=0.026 --set tau_c=0.045. The gains are set over the link "
+        "(fpic rig export), not here",
+    )
+    p.add_argument(
         "--storage",
         default=DEFAULT_STORAGE,
         help=f"file emulating the board's EEPROM (default: {DEFAULT_STORAGE})",
@@ -199,14 +211,32 @@ def _emulate_qemu(args) -> int:
     return 0
 
 
-def cmd_emulate(args) -> int:
-    from .emulator import RigEmulator
+def _plant_sets(items) -> dict[str, float]:
+    """``--set`` of ``fpic rig emulate``: the motor's physical constants only."""
+    sets = fj.parse_sets(items, "dc-motor")
+    others = [k for k in sets if fj.PARAMS[k].group != "plant"]
+    if others:
+        raise ValueError(
+            f"--set {others[0]}: fpic rig emulate takes the emulated motor's physical "
+            f"constants ({', '.join(fj.PARAMS.names('plant', 'dc-motor'))}); gains and "
+            "filters are the rig's table, set over the link (fpic rig export / the gains file)"
+        )
+    return sets
 
+
+def cmd_emulate(args) -> int:
+    from .emulator import RigEmulator, check_plant_constants
+
+    plant = check_plant_constants(_plant_sets(args.sets))
     if args.controller == "qemu":
+        if plant:
+            raise ValueError("--set does not apply to --controller qemu (its motor model is "
+                             "compiled into the image)")
         return _emulate_qemu(args)
     try:
         emu = RigEmulator(
-            args.storage, load=args.load, realtime=args.realtime, controller=args.controller
+            args.storage, load=args.load, realtime=args.realtime, controller=args.controller,
+            plant=plant,
         )
     except RuntimeError as exc:  # no g++, or the firmware core does not build
         print(f"{PROG}: error: {exc}", file=sys.stderr)
@@ -218,7 +248,8 @@ def cmd_emulate(args) -> int:
     print(path, flush=True)
     print(
         f"rig emulator on {path}: load {args.load}, {mode}, {args.controller} controller, "
-        f"storage {args.storage}. "
+        + (f"plant {', '.join(f'{k}={v:g}' for k, v in plant.items())}, " if plant else "")
+        + f"storage {args.storage}. "
         "Ctrl-C to stop.",
         file=sys.stderr,
         flush=True,

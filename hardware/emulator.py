@@ -18,6 +18,8 @@ import threading
 import time
 import tty
 
+import fpic_jax as fj
+
 from . import frames, messages
 from .frames import Frame, FrameType
 from .messages import ErrorCode, Flag
@@ -39,6 +41,20 @@ MAX_DURATION = 3600.0
 CONTROLLERS = ("jax", "firmware", "firmware-due")
 
 
+def check_plant_constants(plant) -> dict[str, float]:
+    """``{name: value}`` of the emulated motor's constants, each a ``MotorParams`` field inside
+    its registry interval; ``ValueError`` naming the bad one."""
+    names = fj.PARAMS.names("plant", "dc-motor")
+    out = {}
+    for name, value in dict(plant or {}).items():
+        if name not in names:
+            raise ValueError(f"plant constant {name!r} is not one of the motor's: "
+                             f"{', '.join(names)}")
+        fj.check_param(name, float(value), f"plant.{name}")
+        out[name] = float(value)
+    return out
+
+
 class RigEmulator:
     """The board. ``start()`` returns the device path; ``close()`` stops and releases the pty.
 
@@ -51,6 +67,9 @@ class RigEmulator:
             "firmware-due" (what the DUE sketch runs: float with the integer weighted sum);
             the C++ builds are made with g++ when first used (``RuntimeError`` naming the fix
             when they cannot be).
+        plant: the emulated motor's physical constants that differ from the defaults, by name
+            (``{"J": 0.026, "tau_c": 0.045}``: ``fpic_jax.MotorParams`` fields, checked against
+            their registry intervals here): a rig that is not ours, to identify and tune on.
     """
 
     def __init__(
@@ -60,12 +79,14 @@ class RigEmulator:
         realtime: bool = False,
         schema=SCHEMA,
         controller: str = "jax",
+        plant=None,
     ):
         if controller not in CONTROLLERS:
             raise ValueError(
                 f"controller must be one of {', '.join(CONTROLLERS)}; got {controller!r}"
             )
         self.controller = controller
+        self.plant = check_plant_constants(plant)
         self._firmware = None
         if controller == "firmware":
             from .firmware.bindings import load_library
@@ -331,8 +352,9 @@ class RigEmulator:
         values, name = self.table.as_dict(), messages.EXPERIMENTS[kind]
         try:
             if self._firmware is not None:
-                return FirmwareExperiment(values, name, duration, self.load, self._firmware)
-            return Experiment(values, name, duration, self.load)
+                return FirmwareExperiment(values, name, duration, self.load, self._firmware,
+                                          plant=self.plant)
+            return Experiment(values, name, duration, self.load, plant=self.plant)
         except UnsupportedParameter as exc:
             try:
                 index = index_of(self.schema, exc.name)

@@ -92,8 +92,12 @@ def _run_chunk(loop, params, state, start):
     return out.state, Telemetry(**joint, status=_statuses(loop, params, state, out, start))
 
 
-def _scenario(values: dict[str, float], experiment: str, duration: float, load: str):
-    """The rig's closed loop from the applied table: ``(loop, params, limits)``, validated."""
+def _scenario(values: dict[str, float], experiment: str, duration: float, load: str,
+              plant=None):
+    """The rig's closed loop from the applied table: ``(loop, params, limits)``, validated.
+
+    ``plant``: the emulated motor's physical constants that differ from the defaults
+    (``{"J": 0.026}``; MotorParams fields)."""
     controller = CONTROLLERS[int(values["controller"])]
     deformation = DEFORMATIONS[int(values["deformation"])]
     gains = {k: float(values[k]) for k in CORE_PARAMS}
@@ -106,6 +110,7 @@ def _scenario(values: dict[str, float], experiment: str, duration: float, load: 
         dt=float(values["dt"]),
         h_max=BUFFER,
         **gains,
+        **dict(plant or {}),
     )
     loop = loop.replace(model=RigActuator())
     limits = RigLimits(*(float(values[k]) for k in RigLimits._fields))
@@ -146,8 +151,9 @@ class Experiment:
     The JAX core is the controller (``fpic rig emulate --controller jax``, the default).
     """
 
-    def __init__(self, values: dict[str, float], experiment: str, duration: float, load: str):
-        loop, self.params, self.limits = _scenario(values, experiment, duration, load)
+    def __init__(self, values: dict[str, float], experiment: str, duration: float, load: str,
+                 plant=None):
+        loop, self.params, self.limits = _scenario(values, experiment, duration, load, plant)
         self.dt = loop.dt
         self.n_steps = loop.n_steps
         self.loop = loop.replace(n_steps=CHUNK)
@@ -245,13 +251,14 @@ class FirmwareExperiment:
     """
 
     def __init__(
-        self, values: dict[str, float], experiment: str, duration: float, load: str, lib=None
+        self, values: dict[str, float], experiment: str, duration: float, load: str, lib=None,
+        plant=None,
     ):
         from .firmware.bindings import FirmwareController, params_from_values
 
         resolution = float(fj.SensingParams().resolution)
         params_from_values(values, resolution)  # unsupported block/deformation: say so first
-        loop, self.params, self.limits = _scenario(values, experiment, duration, load)
+        loop, self.params, self.limits = _scenario(values, experiment, duration, load, plant)
         self.resolution = float(self.params.sensing.resolution)
         self.dt, self.n_steps, self.max_error = loop.dt, loop.n_steps, float(loop.max_error)
         self.loop = loop.replace(n_steps=CHUNK)

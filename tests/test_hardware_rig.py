@@ -293,3 +293,28 @@ def test_setpoint_metrics_from_csv(tmp_path):
     np.testing.assert_allclose(m["setpoints"]["t_s"], np.asarray(ref.t_s), rtol=1e-9)
     np.testing.assert_allclose(m["setpoints"]["e_ss"], np.asarray(ref.e_ss), atol=1e-12)
     assert np.all(np.asarray(ref.t_s) > 0.1)
+
+
+def test_emulated_plant_constants_differ_from_the_default_and_follow_the_core(tmp_path, capsys):
+    from hardware.params_table import ParamTable
+    from hardware.rig_model import Experiment
+
+    def run(**plant):
+        exp = Experiment(ParamTable().as_dict(), "trajectory", 0.4, "1", plant=plant)
+        samples = []
+        while not exp.done:
+            samples += exp.advance()
+        return np.array([s.e for s in samples])
+
+    heavy = run(J=0.026, tau_c=0.045)
+    assert not np.allclose(heavy, run())  # another rig
+    loop, params = fj.motor_scenario("wspd", "rotation", load="1", T=0.4, h_max=350,
+                                     J=0.026, tau_c=0.045)
+    ref = np.asarray(fj.simulate(loop, params).trajectory.e_meas)[:, 0]
+    np.testing.assert_allclose(heavy, ref, atol=1e-12)
+    with pytest.raises(ValueError, match=r"plant.J .* must be in \(0, inf\)"):
+        RigEmulator(str(tmp_path / "e.bin"), plant={"J": -1.0})
+    with pytest.raises(ValueError, match="'Lambda' is not one of the motor's"):
+        RigEmulator(str(tmp_path / "e.bin"), plant={"Lambda": 3.0})
+    assert _fpic("emulate", "--set", "Lambda=3") == 2
+    assert "gains and filters are the rig's table" in capsys.readouterr().err
