@@ -255,6 +255,7 @@ def test_float32_option_runs_in_single_precision():
     np.testing.assert_allclose(out.trajectory.e, ref, atol=1e-5)
 
 
+@pytest.mark.filterwarnings("ignore::fpic_jax.ThrowUnderJitWarning")  # tested on its own
 def test_throw_under_jit_raises_through_host_callback():
     loop, params = fj.puma_scenario("ws", "none", T=0.05)
     with pytest.raises(Exception, match="DIVERGED"):
