@@ -52,25 +52,16 @@ def lib32(tmp_path_factory):
 
 
 def make_params(control: ControlParams, block: str, dt: float, deformation: int = 1, **sens):
-    c = control
-    return Params(
-        block=BLOCKS[block],
-        deformation=deformation,
-        H=int(c.H),
-        dt=dt,
-        Lambda=float(c.Lambda),
-        lam=float(c.lam),
-        p=float(c.p),
-        eps=float(c.eps),
-        lambda_a=float(c.lambda_a),
-        R=float(c.R),
-        qdd_max=float(c.qdd_max),
-        eps_rot=float(c.eps_rot),
-        ramp_steps=float(c.ramp_steps),
-        f_c=float(sens.get("f_c", 15.0)),
-        resolution=float(sens.get("resolution", 2 * np.pi / 2096)),
-        pwm_limit=float(sens.get("pwm_limit", 255.0)),
-    )
+    """``fpic_params`` of the firmware's reals (fpic_jax.PARAMS): from ``control``, ``sens`` or the
+    rig's defaults."""
+    reals = {}
+    for p in fpic_jax.PARAMS.firmware_reals():
+        if p.name in control._fields:
+            reals[p.name] = float(getattr(control, p.name))
+        else:
+            reals[p.name] = float(sens.get(p.name, p.default_for("dc-motor")))
+    reals["dt"] = dt
+    return Params(block=BLOCKS[block], deformation=deformation, H=int(control.H), **reals)
 
 
 class Controller:
