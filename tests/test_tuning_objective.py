@@ -300,3 +300,26 @@ def test_effort_excess_is_zero_for_the_ideal_force_and_reported_on_the_arm():
     q, qd, qdd = fj.sample(sc.loop.reference, fj.PUMA_TRAJECTORY, jnp.asarray(ctx.t[:3]))
     want = jax.vmap(lambda a, b, c: sc.loop.plant.inverse(fj.PUMA_EXACT, a, b, c))(q, qd, qdd)
     np.testing.assert_allclose(ctx.ideal[0, :3], want, rtol=1e-12)
+
+
+def test_least_squares_tuner_lowers_the_true_loss_with_multistart(problem):
+    space, sc, obj = problem
+    u0 = space.initial_u(space.initial(sc.knobs))[0]
+    r = np.asarray(obj.residuals(jnp.asarray(u0)))
+    # the residuals model the loss: ½‖r‖² = Σ over terms of the mean weighted cost
+    _, ev = obj.jit_evaluate_values(space.initial(sc.knobs))
+    assert 0.5 * np.sum(r**2) == pytest.approx(float(np.mean(ev.costs[0])), rel=1e-9)
+    res = tuning.tune(obj, method="lm", steps=3, starts=3, progress=False)
+    assert res.method == "lm" and res.mode == "dense" and len(res.history["loss"]) == 3
+    assert res.loss < res.initial_loss
+    best = [b for b, a in zip(res.history["best_loss"], res.history["accepted"], strict=True)]
+    assert best == sorted(best, reverse=True)
+    loss, _ = obj.jit_evaluate_values(np.array([res.values[n] for n in space.names]))
+    assert float(loss) == pytest.approx(res.loss, rel=1e-9)  # the reported loss is the true one
+    hy = tuning.tune(obj, method="hybrid", steps=3, popsize=3, progress=False)
+    assert hy.method == "hybrid" and hy.loss <= hy.initial_loss
+    assert len(hy.history["time"]) == 3 and hy.history["accepted"][0] is None
+    with pytest.raises(ValueError, match="starts must be an integer ≥ 1"):
+        tuning.tune(obj, method="lm", steps=2, starts=0, progress=False)
+    with pytest.raises(ValueError, match="method must be one of"):
+        tuning.tune(obj, method="newton", steps=2, progress=False)

@@ -36,6 +36,7 @@ from ._gradient import (
     value_and_grad,
     with_checkpoint,
 )
+from ._lsq import LevenbergMarquardt, LMInfo, LMState, least_squares
 from ._objective import Evaluation, Objective, Task, make_objective
 from ._plots import plot_loss_curves, plot_responses, plot_sweep
 from ._scenarios import ScenarioSet, motor_scenarios, puma_scenarios
@@ -57,6 +58,10 @@ __all__ = [
     "AGGREGATIONS",
     "DEFAULT_BOUNDS",
     "Knobs",
+    "LMInfo",
+    "LMState",
+    "LevenbergMarquardt",
+    "least_squares",
     "Evaluation",
     "GAINS_SCHEMA_VERSION",
     "GradientTuner",

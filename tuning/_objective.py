@@ -92,31 +92,56 @@ class Objective:
         """``(loss, Evaluation)`` at parameter values ``(k,)`` (in their units)."""
         return self._evaluate_with(values, self._scales())
 
-    def _evaluate_with(self, values, scales):
-        total = 0.0
-        ev = ([], [], [], [])
+    def _runs(self, values, scales):
+        """Per task: (terms, metrics, status, weighted normalised terms ``{name: (B,)}``)."""
+        out = []
         for i, (task, ctx) in enumerate(zip(self.tasks, self.contexts, strict=True)):
             knobs = self.space.apply(self.base_knobs[i], values)
-            out = task.scenarios.rollout(knobs)
+            run = task.scenarios.rollout(knobs)
 
             def per_run(tr, ideal, ctx=ctx, task=task):
                 c = run_view(ctx, ideal)
                 terms = {name: TERMS[name](tr, c) for name in task.weights}
                 return terms, true_metrics(tr, c)
 
-            terms, metrics = jax.vmap(per_run)(out.trajectory, ctx.ideal)
-            cost = 0.0
-            for name, w in task.weights.items():
-                v = terms[name]
-                if name not in PENALTIES:
-                    v = v / scales[i][name]
-                cost = cost + w * v
-            cost = jnp.where((out.status & fj.ERROR_MASK) != 0, jnp.nan, cost)
+            terms, metrics = jax.vmap(per_run)(run.trajectory, ctx.ideal)
+            weighted = {
+                name: w * (terms[name] if name in PENALTIES else terms[name] / scales[i][name])
+                for name, w in task.weights.items()
+            }
+            out.append((terms, metrics, run.status, weighted))
+        return out
+
+    def _evaluate_with(self, values, scales):
+        total = 0.0
+        ev = ([], [], [], [])
+        for task, (terms, metrics, status, weighted) in zip(
+            self.tasks, self._runs(values, scales), strict=True
+        ):
+            cost = sum(weighted.values())
+            cost = jnp.where((status & fj.ERROR_MASK) != 0, jnp.nan, cost)
             total = total + aggregate(cost, task.aggregation, temperature=task.temperature,
                                       alpha=task.alpha)
-            for lst, x in zip(ev, (terms, metrics, out.status, cost), strict=True):
+            for lst, x in zip(ev, (terms, metrics, status, cost), strict=True):
                 lst.append(x)
         return total, Evaluation(*(tuple(x) for x in ev))
+
+    def residuals(self, u) -> jax.Array:
+        """The least-squares model of the loss at ``u`` ``(k,)``: ``r (m,)`` with ``½‖r‖²`` =
+        half the sum over tasks of the *mean* over scenarios of the weighted, normalised terms
+        (each term ≥ 0 enters as ``√(w·v / B)``; a penalty ``Σ relu(·)²`` as its root). It equals
+        the loss for mean aggregations and models it otherwise (smooth max, CVaR: the true loss
+        still decides which step is taken). NaN for a failed run."""
+        values = self.space.to_values(u)
+        parts = []
+        for task, (_, _, status, weighted) in zip(
+            self.tasks, self._runs(values, self._scales()), strict=True
+        ):
+            failed = (status & fj.ERROR_MASK) != 0
+            for v in weighted.values():
+                r = jnp.sqrt(jnp.maximum(v, 0.0) * (2.0 / task.scenarios.size) + 1e-30)
+                parts.append(jnp.where(failed, jnp.nan, r))
+        return jnp.concatenate(parts)
 
     def jit_evaluate_values(self, values):
         """Jitted :meth:`evaluate_values`; one compilation shared by the objectives that

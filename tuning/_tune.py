@@ -15,11 +15,14 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ._blackbox import cmaes, random_search
+from ._blackbox import cmaes, random_search, sample_uniform
 from ._gradient import GradientTuner, finite_difference_check, resolve_mode, with_checkpoint
+from ._lsq import JACOBIANS, LevenbergMarquardt, check_start
 from ._objective import Objective
 
-METHODS = ("adam", "sgd", "cmaes", "random")
+METHODS = ("adam", "sgd", "lm", "hybrid", "cmaes", "random")
+#: Share of the budget the global phase (CMA-ES) of ``method="hybrid"`` takes.
+HYBRID_GLOBAL_SHARE = 0.3
 #: Reverse mode checkpoints loops longer than this many steps (``checkpoint="auto"``).
 CHECKPOINT_MIN_STEPS = 2000
 
@@ -33,7 +36,8 @@ class TuneResult(NamedTuple):
         loss: the objective at ``values``; initial_loss: at the start.
         history: ``{"time" [s], "loss", "best_loss", "evals", ...}`` lists, one entry per step
             (gradient runs add ``grad_norm`` and ``accepted``).
-        method: "adam", "sgd", "cmaes", "random"; mode: "forward"/"reverse" (gradients) or None.
+        method: "adam", "sgd", "lm", "hybrid", "cmaes", "random"; mode: "forward"/"reverse"
+            (gradients), the Jacobian ("dense"/"matrix-free", least squares) or None.
         n_rejected: non-finite steps rejected (gradient) / failed candidates (black box).
         compile_time: seconds spent compiling before the clock started.
         fd_check: finite-difference report (``fd_check=True``) or None.
@@ -91,13 +95,18 @@ def tune(
     sigma0: float = 1.0,
     seed: int = 0,
     progress: bool = True,
+    starts: int = 1,
+    jacobian: str = "auto",
 ) -> TuneResult:
     """Minimise ``objective`` over its parameter space.
 
     Args:
         objective: from :func:`make_objective`.
-        method: "adam" (default) or "sgd" (gradient; ``optimizer`` overrides either), "cmaes",
-            "random".
+        method: "adam" (default) or "sgd" (gradient; ``optimizer`` overrides either), "lm"
+            (Levenberg–Marquardt on the objective's residuals, steps accepted only when the true
+            loss falls: :mod:`tuning._lsq`), "hybrid" (CMA-ES for a share
+            :data:`HYBRID_GLOBAL_SHARE` of the budget, then "lm" from its best point),
+            "cmaes", "random".
         steps: gradient steps or populations (≥ 1); time_budget: wall seconds (either stops).
         learning_rate: of adam/sgd in the unconstrained coordinates.
         clip_norm: ``optax.clip_by_global_norm`` threshold (None = off).
@@ -108,6 +117,10 @@ def tune(
         popsize, sigma0: population size and initial step (in u) of the black-box methods.
         seed: of the random search / CMA-ES.
         progress: tqdm bar on stderr with the loss, |g| and the worst μ_e/e_max.
+        starts: "lm": evaluate this many starts (``values0`` and ``starts − 1`` random points
+            of the space) in one vmapped batch and refine the best (multi-start).
+        jacobian: "lm"/"hybrid": "dense" (forward mode), "matrix-free" (CG on JVP/VJP) or
+            "auto" (dense up to 16 parameters).
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
@@ -116,6 +129,10 @@ def tune(
         raise ValueError(f"popsize must be an integer ≥ 2; got {popsize!r}")
     if not (np.isfinite(learning_rate) and learning_rate > 0):
         raise ValueError(f"learning_rate must be > 0; got {learning_rate!r}")
+    if not (isinstance(starts, int) and starts >= 1):
+        raise ValueError(f"starts must be an integer ≥ 1; got {starts!r}")
+    if jacobian not in JACOBIANS:
+        raise ValueError(f"jacobian must be one of {', '.join(JACOBIANS)}; got {jacobian!r}")
     space = objective.space
     if values0 is None:
         values0 = space.initial(objective.base_knobs[0])
@@ -130,6 +147,11 @@ def tune(
             objective, method, optimizer, learning_rate, clip_norm, mode, checkpoint, u0, moved,
             fd_check, budget, max_steps if steps is not None else None, progress,
         )
+    if method == "lm":
+        return _tune_lsq(objective, u0, moved, budget, steps, progress, jacobian, starts, seed)
+    if method == "hybrid":
+        return _tune_hybrid(objective, u0, moved, steps, time_budget, progress, jacobian,
+                            popsize, sigma0, seed)
     return _tune_blackbox(objective, method, u0, moved, popsize, sigma0, seed, budget,
                           steps, progress)
 
@@ -239,3 +261,88 @@ def _tune_blackbox(objective, method, u0, moved, popsize, sigma0, seed, budget, 
     values = objective.space.as_dict(objective.space.to_values(best_u))
     return TuneResult(values, np.asarray(best_u), float(run.best_loss), initial_loss,
                       run.history, method, None, run.failed, compile_time, None, moved)
+
+
+def _start_batch(objective, u0, starts, seed):
+    """``(U, compiled)``: ``u0`` and ``starts − 1`` random points, and the compiled vmapped
+    loss that ranks them in one batch (None for a single start)."""
+    if starts == 1:
+        return None, None
+    rng = np.random.default_rng(seed)
+    U = jnp.asarray(np.concatenate([u0[None], sample_uniform(objective.space, u0, starts - 1,
+                                                             rng)]))
+    return U, jax.jit(jax.vmap(objective.value)).lower(U).compile()
+
+
+def _best_start(u0, U, compiled):
+    """The best finite start of the batch ``U`` (``u0`` if none is finite)."""
+    if U is None:
+        return u0
+    f = np.asarray(compiled(U))
+    f = np.where(np.isfinite(f), f, np.inf)
+    return np.asarray(U[int(np.argmin(f))]) if np.isfinite(f).any() else u0
+
+
+def _tune_lsq(objective, u0, moved, budget, total, progress, jacobian, starts, seed,
+              offset=(0.0, 0)):
+    """Levenberg–Marquardt from the best of ``starts`` points; ``offset`` = (time, evals)
+    already spent (the hybrid's global phase), added to the history."""
+    lm = LevenbergMarquardt(objective.residuals, objective.value, jacobian=jacobian)
+    t0 = time.perf_counter()
+    init = jax.jit(lm.init).lower(jnp.asarray(u0)).compile()
+    state = init(jnp.asarray(u0))
+    update = jax.jit(lm.update).lower(state).compile()
+    U, batch = _start_batch(objective, u0, starts, seed)
+    compile_time = time.perf_counter() - t0
+    start = time.perf_counter()
+    initial_loss = float(state.loss)
+    u_start = _best_start(u0, U, batch)
+    state = init(jnp.asarray(u_start)) if u_start is not u0 else state
+    check_start(state)
+    hist: dict[str, list] = {k: [] for k in ("time", "loss", "best_loss", "evals", "accepted",
+                                             "mu", "grad_norm")}
+    bar = _bar(total, progress, f"tune lm ({'dense' if lm._use_dense(len(u0)) else 'cg'})")
+    step = 0
+    while budget(step, time.perf_counter() - start + offset[0]):
+        state, info = update(state)
+        step += 1
+        now = time.perf_counter() - start + offset[0]
+        best = float(state.loss)
+        for k, v in (("time", now), ("loss", float(info.loss)), ("best_loss", best),
+                     ("evals", offset[1] + step), ("accepted", bool(info.accepted)),
+                     ("mu", float(info.mu)), ("grad_norm", float(info.grad_norm))):
+            hist[k].append(v)
+        if bar is not None:
+            bar.set_postfix_str(f"best={_fmt(best)} mu={_fmt(info.mu)} |g|={_fmt(info.grad_norm)}"
+                                + ("" if bool(info.accepted) else " refused"), refresh=False)
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    u = np.asarray(state.u)
+    values = objective.space.as_dict(objective.space.to_values(u))
+    mode = "dense" if lm._use_dense(len(u0)) else "matrix-free"
+    return TuneResult(values, u, float(state.loss), initial_loss, hist, "lm", mode,
+                      int(state.n_rejected), compile_time, None, moved)
+
+
+def _tune_hybrid(objective, u0, moved, steps, time_budget, progress, jacobian, popsize, sigma0,
+                 seed):
+    """CMA-ES for :data:`HYBRID_GLOBAL_SHARE` of the budget, then "lm" from its best point."""
+    share = HYBRID_GLOBAL_SHARE
+    g_steps = None if steps is None else max(1, round(share * steps))
+    g_time = None if time_budget is None else share * time_budget
+    g_max = g_steps if g_steps is not None else 10**9
+    g = _tune_blackbox(objective, "cmaes", u0, moved, popsize, sigma0, seed,
+                       lambda s, now: s < g_max and (g_time is None or now < g_time),
+                       g_steps, progress)
+    spent = g.history["time"][-1] if g.history["time"] else 0.0
+    l_steps = None if steps is None else max(1, steps - g_steps)
+    l_max = l_steps if l_steps is not None else 10**9
+    local = _tune_lsq(objective, np.asarray(g.u), moved,
+                      lambda s, now: s < l_max and (time_budget is None or now < time_budget),
+                      l_steps, progress, jacobian, 1, seed, (spent, g.history["evals"][-1]))
+    pad = [None] * len(g.history["time"])  # the global phase has no μ, |g|, acceptance
+    hist = {k: list(g.history.get(k, pad)) + v for k, v in local.history.items()}
+    return local._replace(method="hybrid", initial_loss=g.initial_loss, history=hist,
+                          compile_time=g.compile_time + local.compile_time,
+                          n_rejected=g.n_rejected + local.n_rejected)

@@ -1,0 +1,59 @@
+"""Levenberg–Marquardt with true-loss acceptance (tuning._lsq): analytic problems."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tuning
+
+
+def rosenbrock(u):
+    return jnp.stack([10.0 * (u[1] - u[0] ** 2), 1.0 - u[0]])
+
+
+@pytest.mark.parametrize("jacobian", ["dense", "matrix-free"])
+def test_converges_to_the_known_minimum(jacobian):
+    state, infos = tuning.least_squares(rosenbrock, jnp.array([-1.2, 1.0]), steps=60,
+                                        jacobian=jacobian)
+    np.testing.assert_allclose(np.asarray(state.u), [1.0, 1.0], atol=1e-6)
+    assert float(state.loss) < 1e-12
+    losses = [float(i.loss) for i in infos if bool(i.accepted)]
+    assert losses == sorted(losses, reverse=True)  # every accepted step lowers the loss
+
+
+def test_a_step_that_raises_the_true_loss_is_refused():
+    # The least-squares model points at (1, 1), but the true loss fails (NaN) past x = 0.5 and
+    # rises steeply past x = 0.3: the method must never take a step across either.
+    def loss(u):
+        ls = 0.5 * jnp.sum(rosenbrock(u) ** 2)
+        return jnp.where(u[0] > 0.5, jnp.nan, ls + 1e3 * jnp.maximum(u[0] - 0.3, 0.0) ** 2)
+
+    start = jnp.array([-1.2, 1.0])
+    state, infos = tuning.least_squares(rosenbrock, start, loss=loss, steps=40)
+    accepted = [bool(i.accepted) for i in infos]
+    assert not all(accepted) and int(state.n_rejected) == accepted.count(False)
+    assert float(state.u[0]) <= 0.5 and np.isfinite(float(state.loss))
+    assert float(state.loss) < float(loss(start))
+    for i in infos:  # a refused candidate was worse (or failed) than the state it left
+        if not bool(i.accepted):
+            assert not np.isfinite(float(i.loss)) or float(i.loss) >= float(state.loss)
+
+
+def test_damping_falls_on_good_steps_and_grows_on_refused_ones():
+    lm = tuning.LevenbergMarquardt(rosenbrock, loss=lambda u: jnp.asarray(jnp.nan))
+    s0 = lm.init(jnp.array([-1.2, 1.0]))
+    s1, info = lm.update(s0)
+    assert not bool(info.accepted) and float(s1.nu) == 4.0
+    s2, _ = lm.update(s1)
+    assert float(s2.mu) == pytest.approx(float(s1.mu) * 4.0)
+
+
+def test_bad_inputs_are_refused():
+    with pytest.raises(ValueError, match="residuals are not finite at the start"):
+        tuning.least_squares(lambda u: jnp.array([jnp.nan, 1.0]), jnp.zeros(2), steps=2)
+    with pytest.raises(ValueError, match="steps must be an integer ≥ 1"):
+        tuning.least_squares(rosenbrock, jnp.zeros(2), steps=0)
+    with pytest.raises(ValueError, match="jacobian must be one of"):
+        tuning.LevenbergMarquardt(rosenbrock, jacobian="exact")
+    with pytest.raises(ValueError, match="max_step must be > 0"):
+        tuning.LevenbergMarquardt(rosenbrock, max_step=0.0)

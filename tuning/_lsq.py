@@ -1,0 +1,181 @@
+"""Levenberg–Marquardt on a residual vector, with steps accepted by the true loss.
+
+The tuner sees two functions of the unconstrained vector ``u`` ``(k,)``:
+
+* ``residuals(u) -> r (m,)``: a least-squares model of the objective, ``½‖r‖²``;
+* ``loss(u) -> L``: the true objective (its aggregation may be a smooth max, a CVaR, ...; a
+  failed run is NaN).
+
+Each step solves the damped Gauss–Newton system ``(JᵀJ + μ·D) δ = −Jᵀr`` (``D`` the diagonal of
+``JᵀJ``, floored: Marquardt's scaling), and **accepts ``u + δ`` only if the true loss is finite
+and lower** — so the method never steps over a failure cliff or uphill. Accepted: μ shrinks by
+the gain ratio ρ of the least-squares model (Nielsen's rule ``μ·max(1/3, 1 − (2ρ − 1)³)``);
+refused: μ grows ×ν and ν doubles. The Jacobian comes from forward mode (``jax.jacfwd``: ``k``
+tangents in one vmapped pass) for a few parameters, or matrix-free (``jax.linearize`` and its
+transpose, conjugate gradients on the damped normal equations) for many.
+
+Pure ``init``/``update`` functions on an :class:`LMState` (optax style); the host loop, budgets
+and progress bars live in :mod:`tuning._tune`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+JACOBIANS = ("auto", "dense", "matrix-free")
+#: ``jacobian="auto"`` uses the dense forward-mode Jacobian up to this many parameters.
+DENSE_MAX_PARAMS = 16
+
+
+class LMState(NamedTuple):
+    """u (k,); r (m,) residuals and loss at u; mu, nu the damping and its growth factor;
+    n_rejected steps; step count."""
+
+    u: Any
+    r: Any
+    loss: Any
+    mu: Any
+    nu: Any
+    n_rejected: Any
+    step: Any
+
+
+class LMInfo(NamedTuple):
+    """One update: the candidate's loss, whether it was accepted, |Jᵀr|, |δ|, the gain ratio ρ
+    of the least-squares model and μ after the update."""
+
+    loss: Any
+    accepted: Any
+    grad_norm: Any
+    step_norm: Any
+    rho: Any
+    mu: Any
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LevenbergMarquardt:
+    """Levenberg–Marquardt with true-loss acceptance (see the module docstring).
+
+    Attributes:
+        residuals: ``u (k,) -> r (m,)``, differentiable.
+        loss: ``u (k,) -> L`` (true objective; NaN for a failed run). Default ``½‖r‖²``.
+        jacobian: "dense" (``jax.jacfwd``), "matrix-free" (CG on JVP/VJP) or "auto".
+        mu0: initial damping relative to max diag(JᵀJ).
+        max_step: largest step ‖δ‖ in u (a trust-region bound: larger steps are scaled down).
+        cg_iters: conjugate-gradient iterations of the matrix-free solve.
+    """
+
+    residuals: Callable
+    loss: Callable | None = None
+    jacobian: str = "auto"
+    mu0: float = 0.1
+    max_step: float = 1.0
+    cg_iters: int = 50
+
+    def __post_init__(self):
+        if self.jacobian not in JACOBIANS:
+            raise ValueError(f"jacobian must be one of {', '.join(JACOBIANS)}; got "
+                             f"{self.jacobian!r}")
+        for name in ("mu0", "max_step"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be > 0; got {v!r}")
+        if not (isinstance(self.cg_iters, int) and self.cg_iters >= 1):
+            raise ValueError(f"cg_iters must be an integer ≥ 1; got {self.cg_iters!r}")
+
+    def _loss(self, u, r):
+        return self.loss(u) if self.loss is not None else 0.5 * jnp.sum(r * r)
+
+    def init(self, u0) -> LMState:
+        """The state at ``u0``; ``ValueError`` if the residuals or the loss are not finite."""
+        u0 = jnp.asarray(u0, jnp.float64)
+        r = self.residuals(u0)
+        loss = self._loss(u0, r)
+        return LMState(u0, r, loss, jnp.asarray(-1.0), jnp.asarray(2.0),
+                       jnp.asarray(0, jnp.int32), jnp.asarray(0, jnp.int32))
+
+    def _dense(self, state):
+        J = jax.jacfwd(self.residuals)(state.u)
+        A = J.T @ J
+        g = J.T @ state.r
+        d = jnp.maximum(jnp.diag(A), 1e-12 * jnp.max(jnp.diag(A)) + 1e-300)
+        mu = jnp.where(state.mu < 0, self.mu0 * jnp.max(d), state.mu)
+        delta = jnp.linalg.solve(A + mu * jnp.diag(d), -g)
+        pred = -(g @ delta + 0.5 * delta @ (A @ delta))
+        return delta, g, mu, pred
+
+    def _matrix_free(self, state):
+        _, jvp = jax.linearize(self.residuals, state.u)
+        vjp = jax.linear_transpose(jvp, state.u)
+        JtJ = lambda v: vjp(jvp(v))[0]
+        g = vjp(state.r)[0]
+        scale = jnp.sum(jvp(jnp.ones_like(state.u)) ** 2) / state.u.shape[0]
+        mu = jnp.where(state.mu < 0, self.mu0 * scale + 1e-300, state.mu)
+        delta, _ = jax.scipy.sparse.linalg.cg(lambda v: JtJ(v) + mu * v, -g,
+                                              maxiter=self.cg_iters)
+        pred = -(g @ delta + 0.5 * delta @ JtJ(delta))
+        return delta, g, mu, pred
+
+    def _use_dense(self, k: int) -> bool:
+        return self.jacobian == "dense" or (self.jacobian == "auto" and k <= DENSE_MAX_PARAMS)
+
+    def update(self, state: LMState) -> tuple[LMState, LMInfo]:
+        """One damped Gauss–Newton step, accepted only if the true loss falls."""
+        solve = self._dense if self._use_dense(state.u.shape[0]) else self._matrix_free
+        delta, g, mu, pred = solve(state)
+        norm = jnp.linalg.norm(delta)
+        delta = delta * jnp.minimum(1.0, self.max_step / jnp.maximum(norm, 1e-300))
+        u_new = state.u + delta
+        r_new = self.residuals(u_new)
+        loss_new = self._loss(u_new, r_new)
+        ok = (jnp.isfinite(loss_new) & jnp.all(jnp.isfinite(r_new)) & (loss_new < state.loss)
+              & jnp.all(jnp.isfinite(delta)))
+        actual = 0.5 * (jnp.sum(state.r**2) - jnp.sum(r_new**2))
+        rho = actual / jnp.where(pred > 0, pred, jnp.inf)
+        mu_ok = mu * jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+        new = LMState(
+            u=jnp.where(ok, u_new, state.u),
+            r=jnp.where(ok, r_new, state.r),
+            loss=jnp.where(ok, loss_new, state.loss),
+            mu=jnp.where(ok, mu_ok, mu * state.nu),
+            nu=jnp.where(ok, 2.0, 2.0 * state.nu),
+            n_rejected=state.n_rejected + jnp.where(ok, 0, 1),
+            step=state.step + 1,
+        )
+        info = LMInfo(loss_new, ok, jnp.linalg.norm(g), jnp.linalg.norm(delta), rho, new.mu)
+        return new, info
+
+
+def least_squares(residuals: Callable, u0, *, loss: Callable | None = None, steps: int = 50,
+                  **options) -> tuple[LMState, list[LMInfo]]:
+    """Run :class:`LevenbergMarquardt` for ``steps`` updates from ``u0`` (one compile).
+
+    Returns the final state (its ``u`` is the best point: only improving steps are taken) and
+    the per-step infos. ``ValueError`` if the start is not finite.
+    """
+    if not (isinstance(steps, int) and steps >= 1):
+        raise ValueError(f"steps must be an integer ≥ 1; got {steps!r}")
+    lm = LevenbergMarquardt(residuals, loss, **options)
+    state = jax.jit(lm.init)(u0)
+    check_start(state)
+    update = jax.jit(lm.update)
+    infos = []
+    for _ in range(steps):
+        state, info = update(state)
+        infos.append(info)
+    return state, infos
+
+
+def check_start(state: LMState) -> None:
+    """``ValueError`` if the residuals or the loss at the start are not finite."""
+    r, loss = np.asarray(state.r), float(state.loss)
+    if not (np.all(np.isfinite(r)) and np.isfinite(loss)):
+        bad = int(np.sum(~np.isfinite(r)))
+        raise ValueError(f"least squares: the residuals are not finite at the start ({bad} of "
+                         f"{r.size} non-finite, loss {loss:g}): start from a working point")
