@@ -8,8 +8,9 @@ random search at equal wall time.
 over no load / Load 1 / Load 2, on a 20 s trajectory (window 10-20 s: one period after the
 transient) plus the Table III set-points with the constraint "overshoot ≤ limit", then reports
 μ_e and e_max over the paper's full 10-45 s window and the set-point metrics for the paper's
-gains (Λ = 25, λ = 95, p = 1, λ_a = 1) and the tuned ones. ``compare`` runs adam, CMA-ES and
-random search on one objective with the same wall-time budget and plots best cost vs time.
+gains (Λ = 25, λ = 95, p = 1, λ_a = 1) and the tuned ones. ``compare`` runs each method (adam, least
+squares, hybrid, CMA-ES, random search) over several seeds on one objective with the same
+wall-time budget, reports median and spread, and plots best cost vs time.
 """
 
 from __future__ import annotations
@@ -131,27 +132,39 @@ def headline(args):
 
 
 def compare(args):
+    """Each method × seed at one wall-time budget on one objective: best cost at the end and
+    the time it first reaches CMA-ES's median final cost; median and spread over the seeds."""
     obj = _objective(tuple(args.params.split(",")), args.T_train, False, args.limit,
                      bounds=tuning.parse_bounds(args.bounds))
-    runs = {}
-    for method in ("adam", "cmaes", "random"):
-        r = tuning.tune(obj, method=method, steps=None, time_budget=args.budget,
-                        learning_rate=args.lr, popsize=args.popsize, seed=0,
-                        progress=not args.no_progress)
-        runs[method] = r
-        print(f"{method}: best {r.loss:.5g} after {r.history['time'][-1]:.1f} s, "
-              f"{r.history['evals'][-1]} evals (compile {r.compile_time:.1f} s) -> {r.values}")
-    cma_final = runs["cmaes"].loss
-    h = runs["adam"].history
-    hit = [t for t, b in zip(h["time"], h["best_loss"], strict=True) if b <= cma_final]
-    t_cma = runs["cmaes"].history["time"][-1]
-    print(f"adam reaches CMA-ES's final cost {cma_final:.5g} at "
-          f"{hit[0] if hit else float('nan'):.1f} s (CMA-ES ran {t_cma:.1f} s)")
-    _save(args.out, {m: {"values": r.values, "loss": r.loss, "history": r.history,
-                         "compile_s": r.compile_time} for m, r in runs.items()}
-          | {"adam_reaches_cma_at_s": hit[0] if hit else None, "settings": vars(args)})
+    methods = tuple(args.methods.split(","))
+    runs = {m: [] for m in methods}
+    for method in methods:
+        for seed in range(args.seeds):
+            r = tuning.tune(obj, method=method, steps=None, time_budget=args.budget,
+                            learning_rate=args.lr, popsize=args.popsize, seed=seed,
+                            starts=args.starts if method == "lm" else 1,
+                            progress=not args.no_progress)
+            runs[method].append(r)
+            print(f"{method} seed {seed}: best {r.loss:.5g} after {r.history['time'][-1]:.1f} s, "
+                  f"{r.history['evals'][-1]} evals (compile {r.compile_time:.1f} s)", flush=True)
+    ref = float(np.median([r.loss for r in runs["cmaes"]])) if "cmaes" in runs else None
+    summary = {}
+    for m, rs in runs.items():
+        final = np.array([r.loss for r in rs])
+        reach = [next((t for t, b in zip(r.history["time"], r.history["best_loss"], strict=True)
+                       if ref is not None and b <= ref), None) for r in rs]
+        summary[m] = {"final_median": float(np.median(final)), "final_min": float(final.min()),
+                      "final_max": float(final.max()), "compile_s": [r.compile_time for r in rs],
+                      "reaches_cmaes_median_at_s": reach}
+        print(f"{m:8s} final median {np.median(final):.5g} [{final.min():.5g}, {final.max():.5g}]"
+              f" reaches CMA-ES's median {ref if ref is None else format(ref, '.5g')} at "
+              f"{reach} s", flush=True)
+    _save(args.out, {"summary": summary, "settings": vars(args),
+                     "runs": {m: [{"values": r.values, "loss": r.loss, "history": r.history,
+                                   "compile_s": r.compile_time} for r in rs]
+                              for m, rs in runs.items()}})
     plot_loss_curves(os.path.splitext(args.out)[0] + ".png",
-                     {m: r.history for m, r in runs.items()})
+                     {f"{m} (seed 0)": rs[0].history for m, rs in runs.items()})
 
 
 def _save(path, obj):
@@ -173,6 +186,10 @@ def main(argv=None):
     c = sub.add_parser("compare")
     c.add_argument("--budget", type=float, default=90.0, help="wall seconds per method")
     c.add_argument("--popsize", type=int, default=8)
+    c.add_argument("--methods", default="adam,lm,hybrid,cmaes,random",
+                   help="comma-separated tuning methods (default: adam,lm,hybrid,cmaes,random)")
+    c.add_argument("--seeds", type=int, default=5, help="seeds per method (default: 5)")
+    c.add_argument("--starts", type=int, default=8, help="starts of lm's multi-start batch")
     c.add_argument("--out", default="bench/out/compare.json")
     for q in (h, c):
         q.add_argument("--T-train", type=float, default=20.0, dest="T_train")
