@@ -7,9 +7,12 @@
 // PWM: analogWrite (8 bit, 1 kHz) on pins 6/7. Serial: SerialUSB (the native USB port).
 // Flash: the last two 256-byte pages of bank 1 (EFC1), one per storage slot
 // (flash_slot_stride() = 256), each erased and written whole through the ROM's IAP
-// (efc_perform_command, command EWP), so saving one slot never touches the other's page. Tick: TC1 channel 0 (TC3 interrupt) latches the encoder count at
-// each period and counts the periods; the loop serves them.
+// (efc_perform_command, command EWP), so saving one slot never touches the other's page.
+// Tick: TC1 channel 0 (TC3 interrupt) latches the encoder count at each period and counts the
+// periods; the loop serves them. A failed assert() (libsam's PWM driver) stops the motor and
+// halts (__assert_func at the end: keeps newlib's stdio and malloc out of the image).
 #include <Arduino.h>
+#include <assert.h>  // newlib's __assert_func declaration, which the definition below must match
 #include <string.h>
 
 #include "due_board.hpp"
@@ -155,10 +158,14 @@ void Board::on_timer_interrupt() {
 }
 
 bool Board::begin_tick() {
+    // The core's noInterrupts()/interrupts() are CMSIS's cpsid/cpsie without a "memory"
+    // clobber: the barriers keep the compiler from moving the accesses out of the section.
     noInterrupts();
+    __asm__ volatile("" ::: "memory");
     const uint32_t due_now = pending_;
     pending_ = 0;
     in_tick_ = due_now > 0;
+    __asm__ volatile("" ::: "memory");
     interrupts();
     if (due_now > 1) overruns_ += due_now - 1;  // periods lost: served once, counted
     return in_tick_;
@@ -187,3 +194,23 @@ void Board::on_encoder_edge() {
 extern "C" void TC3_Handler() {
     if (due::g_board) due::g_board->on_timer_interrupt();
 }
+
+#if !defined(FPIC_NEWLIB_ASSERT)
+// A failed assert(). The only asserts in the image are those of libsam's PWM and TC drivers
+// (pwmc.c, tc.c: precompiled in the core's libsam_sam3x8e_gcc_rel.a, reached through
+// analogWrite): a wrong channel configuration, i.e. a programming error, not a run-time
+// condition. newlib's __assert_func prints the message with fiprintf and aborts, which links
+// stdio and malloc into the image (13 424 B of the 58 980 B .bin and 1 460 B of RAM, measured
+// with arduino:sam 1.6.12 and gcc 12.2.1; ../README.md) although nothing here could show the
+// message. This definition replaces newlib's (the linker takes the sketch's before searching
+// libc): it disables both half-bridges (the motor coasts) and halts with the interrupts off, so
+// nothing drives the bridge again until a reset. It must not return: libsam's callers are
+// compiled as if it never does. -DFPIC_NEWLIB_ASSERT keeps newlib's (to measure the difference).
+extern "C" __attribute__((noreturn)) void __assert_func(const char*, int, const char*,
+                                                        const char*) {
+    noInterrupts();
+    digitalWrite(due::kREn, LOW);
+    digitalWrite(due::kLEn, LOW);
+    for (;;) __asm__ volatile("wfi");
+}
+#endif

@@ -1,21 +1,122 @@
 // COMPILE-CHECK STUB, not the Arduino SAM core: the declarations of Arduino.h (with the SAM
 // core's CMSIS/libsam parts: sam3x8e.h, pio.h, pmc.h, efc.h, tc.h) that the sketch uses, with
 // the SAM core's signatures and register layouts, so that arm-none-eabi-g++ can compile the
-// sketch here (tests/test_firmware_timing.py) where arduino:sam is not installed. Nothing here
-// is linked or run; the real build uses the core (README.md).
+// sketch where arduino:sam is not installed (tests/test_firmware_timing.py,
+// tests/test_firmware_due_core.py; the latter also builds against the real core when
+// FPIC_ARDUINO_SAM_CORE names one). Nothing here is linked or run; the real build uses the core
+// (README.md).
+//
+// The real Arduino.h includes the C headers below first, then defines the function-like macros
+// of wiring_constants.h (min, max, abs, round, constrain, ..., interrupts(), noInterrupts()) and
+// `true`/`false` as integers; they stay defined for every header included after it (the core's
+// own <math.h>/<stdlib.h> have already pulled in <cmath>/<cstdlib>, so including those again
+// does not #undef them). This stub does the same, in the same order and with the same
+// definitions (arduino:sam 1.6.12, cores/arduino/Arduino.h and wiring_constants.h), so that a
+// core header that would collide with them (`std::min(a, b)`, `std::round(x)`, a member named
+// `round`, `numeric_limits<T>::max()` after the macros...) fails here as it would on the board.
+// Not mirrored: binary.h's B0...B11111111, variant.h's pin names, sam3x8e.h's peripheral
+// macros (only the real-core build catches a collision with those).
 #pragma once
-#include <stddef.h>
 #include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#include <math.h>
 
-// -- Arduino API (cores/arduino) -----------------------------------------------------------------
+#include <stddef.h>
+
+// -- CMSIS core_cmFunc.h (as in the core: no "memory" clobber) ----------------------------------
+__attribute__((always_inline)) static inline void __enable_irq(void) {
+    __asm__ volatile("cpsie i");
+}
+__attribute__((always_inline)) static inline void __disable_irq(void) {
+    __asm__ volatile("cpsid i");
+}
+
+// -- cores/arduino/wiring_constants.h, verbatim ---------------------------------------------------
+#ifdef __cplusplus
+extern "C"{
+#endif // __cplusplus
+
 #define HIGH 0x1
-#define LOW 0x0
+#define LOW  0x0
+
 #define INPUT 0x0
 #define OUTPUT 0x1
 #define INPUT_PULLUP 0x2
+
+#define true 0x1
+#define false 0x0
+
+#define PI 3.1415926535897932384626433832795
+#define HALF_PI 1.5707963267948966192313216916398
+#define TWO_PI 6.283185307179586476925286766559
+#define DEG_TO_RAD 0.017453292519943295769236907684886
+#define RAD_TO_DEG 57.295779513082320876798154814105
+#define EULER 2.718281828459045235360287471352
+
+#define SERIAL  0x0
+#define DISPLAY 0x1
+
+enum BitOrder {
+	LSBFIRST = 0,
+	MSBFIRST = 1
+};
+
+//      LOW 0
+//      HIGH 1
 #define CHANGE 2
+#define FALLING 3
+#define RISING 4
+
+#define DEFAULT 1
+#define EXTERNAL 0
+
+// undefine stdlib's abs if encountered
+#ifdef abs
+#undef abs
+#endif // abs
+
+#ifndef min
+#define min(a,b) ((a)<(b)?(a):(b))
+#endif // min
+
+#ifndef max
+#define max(a,b) ((a)>(b)?(a):(b))
+#endif // max
+
+#define abs(x) ((x)>0?(x):-(x))
+#define constrain(amt,low,high) ((amt)<(low)?(low):((amt)>(high)?(high):(amt)))
+#define round(x)     ((x)>=0?(long)((x)+0.5):(long)((x)-0.5))
+#define radians(deg) ((deg)*DEG_TO_RAD)
+#define degrees(rad) ((rad)*RAD_TO_DEG)
+#define sq(x) ((x)*(x))
+
+#define interrupts() __enable_irq()
+#define noInterrupts() __disable_irq()
+
+#define lowByte(w) ((uint8_t) ((w) & 0xff))
+#define highByte(w) ((uint8_t) ((w) >> 8))
+
+#define bitRead(value, bit) (((value) >> (bit)) & 0x01)
+#define bitSet(value, bit) ((value) |= (1UL << (bit)))
+#define bitClear(value, bit) ((value) &= ~(1UL << (bit)))
+#define bitWrite(value, bit, bitvalue) (bitvalue ? bitSet(value, bit) : bitClear(value, bit))
+
+typedef unsigned int word;
+
+#define bit(b) (1UL << (b))
+
+typedef bool boolean ;
+typedef uint8_t byte ;
+
+#ifdef __cplusplus
+} // extern "C"
+#endif // __cplusplus
+
+// -- Arduino API (cores/arduino, variants/arduino_due_x/variant.h) -------------------------------
 #define VARIANT_MCK 84000000
-#define digitalPinToInterrupt(p) (p)
+#define NUM_DIGITAL_PINS (66u)
+#define digitalPinToInterrupt(p) ((p) < NUM_DIGITAL_PINS ? (p) : -1)
 
 extern "C" {
 void pinMode(uint32_t pin, uint32_t mode);
@@ -28,8 +129,6 @@ uint32_t micros(void);
 void delay(uint32_t ms);
 }
 void attachInterrupt(uint32_t pin, void (*callback)(void), uint32_t mode);
-inline void noInterrupts() { __asm__ volatile("cpsid i" ::: "memory"); }
-inline void interrupts() { __asm__ volatile("cpsie i" ::: "memory"); }
 
 class Serial_ {  // cores/arduino/USB/USBAPI.h (the native port's CDC)
 public:
