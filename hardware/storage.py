@@ -3,7 +3,9 @@
 Each slot: ``magic "FPRS" | format u16 | generation u32 | schema hash 8s | count u16 |
 count × f64 | CRC-32``. SAVE overwrites the slot that does not hold the newest valid set, with
 generation + 1, so a cut at any byte leaves the other slot, the last good set, readable.
-LOAD returns the valid slot with the highest generation.
+LOAD returns the valid slot with the highest generation. An emulator holds its file with
+:meth:`SlotStorage.lock`, so that two emulated rigs never share one (one rig's LOAD returned the
+other's gains).
 """
 
 from __future__ import annotations
@@ -26,6 +28,10 @@ class Stored(NamedTuple):
 
 class StorageError(OSError):
     """Nothing valid stored, or the file cannot be written."""
+
+
+class StorageLocked(StorageError):
+    """Another emulator holds the storage file."""
 
 
 def slot_size(count: int) -> int:
@@ -62,17 +68,47 @@ class SlotStorage:
     def __init__(self, path: str, count: int):
         self.path, self.count, self.size = str(path), count, slot_size(count)
         self.write_limit: int | None = None
+        self._lock = None
         if not os.path.exists(self.path):
             with open(self.path, "wb") as f:
                 f.write(b"\xff" * 2 * self.size)
 
-    def _slots(self) -> list[Stored | None]:
+    def lock(self) -> None:
+        """Hold the file exclusively until :meth:`close`; :class:`StorageLocked` when another
+        holder (an emulator in this or another process) has it."""
+        import fcntl
+
+        f = open(self.path, "rb")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.close()
+            raise StorageLocked(
+                f"storage {self.path} is in use by another rig emulator: give each emulator "
+                "its own file (--storage)"
+            ) from None
+        self._lock = f
+
+    def close(self) -> None:
+        """Release the lock (if held)."""
+        lock, self._lock = self._lock, None
+        if lock is not None:
+            lock.close()
+
+    def _read(self) -> bytes:
         try:
             with open(self.path, "rb") as f:
-                data = f.read()
+                return f.read()
         except OSError as exc:
             raise StorageError(f"cannot read {self.path}: {exc.strerror}") from None
+
+    def _slots(self) -> list[Stored | None]:
+        data = self._read()
         return [unpack_slot(data[k * self.size : (k + 1) * self.size]) for k in (0, 1)]
+
+    def blank(self) -> bool:
+        """Whether both slots are erased (every byte 0xFF): nothing was ever saved."""
+        return self._read()[: 2 * self.size] == b"\xff" * (2 * self.size)
 
     def load(self) -> Stored | None:
         """The newest valid set, or ``None`` if nothing valid is stored."""
