@@ -299,9 +299,15 @@ def cmd_load(args) -> int:
 
 
 def cmd_estop(args) -> int:
-    with _client(args) as c:
-        c.estop()
-        print("emergency stop sent: motor off")
+    """ESTOP at once, a few times: no handshake and no port lock, so that it gets through while
+    another client (a ``fpic rig run``) holds the port, and never reads that client's replies."""
+    from .client import ESTOP_INTERVAL, send_estop
+
+    n = send_estop(args.port, baudrate=args.baud)
+    print(
+        f"ESTOP sent to {args.port} ({n} frames over {(n - 1) * ESTOP_INTERVAL * 1e3:.0f} ms, "
+        "no reply awaited): the motor stops; a running client sees END|ESTOP"
+    )
     return 0
 
 
@@ -487,6 +493,7 @@ def cmd_run(args) -> int:
             decimation=args.decimation,
             progress=not args.no_progress,
         )
+        gaps = c.gaps
     ended = flag_names(flags & ~Flag.END & ~Flag.SATURATED)
     print(f"wrote {args.csv} ({time.monotonic() - t0:.1f} s); experiment ended: {ended}")
     print(format_metrics(metrics_from_csv(args.csv, args.experiment, window)))
@@ -494,7 +501,18 @@ def cmd_run(args) -> int:
         plot_csv(args.csv, args.plot, f"rig {args.experiment}")
         print(f"wrote {args.plot}")
     faults = Flag.NONFINITE | Flag.DIVERGED | Flag.R_EXCEEDED | Flag.POS_LIMIT | Flag.WATCHDOG
-    return 1 if flags & (faults | Flag.ESTOP) else 0
+    return 1 if flags & (faults | Flag.ESTOP) or _gaps_reported(gaps) else 0
+
+
+def _gaps_reported(gaps) -> bool:
+    """A run whose telemetry has holes fails (exit 1), with the count, whatever the motor did."""
+    if gaps:
+        print(
+            f"{PROG}: warning: telemetry incomplete: {gaps} (frames dropped on the link: another "
+            "reader on the port, or a host too slow); the CSV and the metrics have holes",
+            file=sys.stderr,
+        )
+    return bool(gaps)
 
 
 COMMANDS = {

@@ -1,17 +1,22 @@
 """Host side: :class:`RigClient` talks to the board (or the emulator) over pyserial.
 
-Usable as a context manager on a port path or any ``serial_for_url`` URL. Opening performs the
-handshake: flush stale input, ask for HELLO, check the protocol version and the parameter
-schema's hash against this host's. Every read and write has a timeout; a request whose reply is
-lost or corrupt is resent with the same ``seq`` (the rig answers a repeat without acting twice),
-at most ``retries`` times. Failures raise :class:`RigError` subclasses with readable messages.
+Usable as a context manager on a port path or any ``serial_for_url`` URL. Opening locks the
+port (one client per port: another gets :class:`PortBusy`) and performs the handshake: flush
+stale input, ask for HELLO (which opens this client's session), check the protocol version and
+the parameter schema's hash against this host's. Every read and write has a timeout; a request
+whose reply is lost or corrupt is resent with the same ``seq`` (the rig answers a repeat without
+acting twice), at most ``retries`` times. Failures raise :class:`RigError` subclasses with
+readable messages. :func:`send_estop` stops the motor from anywhere, lock or no lock.
 """
 
 from __future__ import annotations
 
 import collections
+import errno
+import os
 import struct
 import time
+import warnings
 from collections.abc import Iterator
 
 import serial
@@ -47,6 +52,102 @@ class SchemaMismatch(RigError):
     """The rig's parameter table differs from the one this host was built for."""
 
 
+class PortBusy(RigError):
+    """Another client holds the port's lock."""
+
+
+class OutcomeUnknown(RigError):
+    """A request with an effect was sent but its reply never came: it may have acted."""
+
+
+class RigWarning(UserWarning):
+    """The rig works but says something is wrong (e.g. it booted on its defaults)."""
+
+
+def _busy(exc: serial.SerialException) -> bool:
+    """Whether opening failed on the port's lock (pyserial's ``exclusive``)."""
+    return getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK)
+
+
+def open_port(port: str, *, baudrate: int = 115200, write_timeout: float = 1.0):
+    """The port opened and locked for this client alone; :class:`PortBusy` if another holds it."""
+    try:
+        return serial.serial_for_url(
+            port, baudrate=baudrate, timeout=0.05, write_timeout=write_timeout, exclusive=True
+        )
+    except serial.SerialException as exc:
+        if _busy(exc):
+            raise PortBusy(f"port busy: another fpic client holds {port}") from None
+        raise RigError(f"cannot open {port}: {exc}") from None
+    except (OSError, ValueError) as exc:
+        raise RigError(f"cannot open {port}: {exc}") from None
+
+
+class StepGaps:
+    """Continuity of one run's telemetry: every ``decimation``-th step is sent, then the END
+    sample; counts the gaps and the samples lost in them (a lossy or shared link)."""
+
+    def __init__(self, decimation: int = 1):
+        self.decimation, self.last, self.gaps, self.lost = int(decimation), -1, 0, 0
+
+    def see(self, step: int) -> None:
+        """Account for the sample of ``step`` (a repeated step, the END of a STOP, is fine)."""
+        d = self.decimation
+        missing = (step - 1) // d - self.last // d if step > self.last else 0
+        if missing > 0:
+            self.gaps += 1
+            self.lost += missing
+        self.last = max(self.last, step)
+
+    def __bool__(self) -> bool:
+        return self.lost > 0
+
+    def __str__(self) -> str:
+        return f"{self.lost} sample(s) lost in {self.gaps} gap(s)"
+
+
+#: ESTOP frames :func:`send_estop` sends, and the pause between them [s] (≈ 100 ms in all).
+ESTOP_REPEAT, ESTOP_INTERVAL = 5, 0.025
+
+
+def _estop_link(port: str, baudrate: int):
+    """The port for sending only: locked and configured when free; when a client holds it, a
+    plain write-only descriptor (no reconfiguration, no flush of the holder's input)."""
+    try:
+        return open_port(port, baudrate=baudrate)
+    except PortBusy:
+        try:
+            return open(os.open(port, os.O_WRONLY | os.O_NOCTTY | os.O_NONBLOCK), "wb", 0)
+        except OSError as exc:
+            raise RigError(f"cannot open {port}: {exc}") from None
+
+
+def send_estop(
+    port: str, *, baudrate: int = 115200, repeat: int = ESTOP_REPEAT,
+    interval: float = ESTOP_INTERVAL,
+) -> int:
+    """ESTOP at once, ``repeat`` times ``interval`` s apart: no handshake, no need of the port's
+    lock (another client may hold it), no reply read (so it never eats that client's replies).
+    Returns the frames sent."""
+    frame = frames.DELIMITER + frames.make(_first_seq(), FrameType.ESTOP)
+    link = _estop_link(port, baudrate)
+    try:
+        for k in range(repeat):
+            if k:
+                time.sleep(interval)
+            try:
+                link.write(frame)
+            except (serial.SerialException, OSError) as exc:
+                raise RigError(f"ESTOP to {port} failed: {exc}") from None
+    finally:
+        link.close()
+    return repeat
+
+
+def _first_seq() -> int:
+    return int(time.monotonic() * 1000) & 0x7FFF
+
+
 class RigClient:
     """A session with the rig. ``timeout``: seconds per reply; ``retries``: resends."""
 
@@ -65,15 +166,13 @@ class RigClient:
         self.reader = frames.FrameReader()
         self._frames: list[frames.Frame] = []
         self._telemetry: collections.deque = collections.deque(maxlen=100_000)
-        self._seq = int(time.monotonic() * 1000) & 0x7FFF
+        self._seq = _first_seq()
         self.hello: Hello | None = None
         self.schema: tuple[Param, ...] = ()
-        try:
-            self.link = serial.serial_for_url(
-                port, baudrate=baudrate, timeout=0.05, write_timeout=self.timeout
-            )
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise RigError(f"cannot open {port}: {exc}") from None
+        self._staged = 0  # SETs acknowledged since HELLO, the last COMMIT or a LOAD
+        self._run = b""  # the run token of the last START's ACK (HEARTBEATs carry it)
+        self.gaps = StepGaps()  #: the telemetry continuity of the last experiment
+        self.link = open_port(port, baudrate=baudrate, write_timeout=self.timeout)
         try:
             if handshake:
                 self.handshake()
@@ -88,6 +187,10 @@ class RigClient:
             self.link.close()
         except Exception:  # noqa: BLE001 - closing a dead link must not mask the real error
             pass
+
+    def __del__(self):  # a client dropped without close() releases the port's lock
+        if getattr(self, "link", None) is not None:
+            self.close()
 
     def __enter__(self):
         return self
@@ -125,8 +228,20 @@ class RigClient:
                 f"the rig's parameter schema {hello.schema_hash.hex()} differs from this "
                 f"host's {mine.hex()}{detail}: update the firmware or the host software"
             )
-        self.hello, self.schema = hello, schema
+        self.hello, self.schema, self._staged = hello, schema, 0
+        if hello.storage in messages.STORAGE_WARNINGS:
+            warnings.warn(
+                f"the rig on {self.port} booted on its defaults: "
+                f"{messages.STORAGE_WARNINGS[hello.storage]} (SAVE stores the applied set)",
+                RigWarning,
+                stacklevel=3,
+            )
         return hello
+
+    @property
+    def session(self) -> int:
+        """This client's session token (from its HELLO)."""
+        return self.hello.session if self.hello is not None else 0
 
     # -- framing -------------------------------------------------------------------------------
 
@@ -193,6 +308,8 @@ class RigClient:
                     continue  # stale telemetry, an old reply
                 if f.type == FrameType.ERROR:
                     reply = ErrorReply.unpack(f.payload)
+                    if reply.request_type != type_:
+                        continue  # another request's (e.g. another process's) with this seq
                     raise RigRefused(reply, self._param_name(reply.index))
                 if f.type == reply_type:
                     if reply_type == FrameType.ACK:
@@ -225,10 +342,29 @@ class RigClient:
         echo = self.request(FrameType.SET, payload)
         if echo != payload:
             raise RigError(f"the rig acknowledged SET {name} with a different value")
+        self._staged = (self._staged + 1) & 0xFFFF
 
     def commit(self) -> bytes:
-        """Apply the staged set atomically; returns the applied table's hash."""
-        return self.request(FrameType.COMMIT)
+        """Apply this session's staged set, all of it or nothing (ERROR SESSION when another
+        client's HELLO or SETs came between); returns the applied table's hash."""
+        payload = messages.COMMIT.pack(self.session, self._staged)
+        digest = self._acting(FrameType.COMMIT, payload, self.timeout)
+        self._staged = 0
+        return digest
+
+    def _acting(self, type_: int, payload: bytes, timeout: float) -> bytes:
+        """A request with an effect: a lost link or reply means its outcome is unknown."""
+        try:
+            return self.request(type_, payload, timeout=timeout)
+        except RigRefused:
+            raise
+        except RigError as exc:
+            name = frames.type_name(type_)
+            raise OutcomeUnknown(
+                f"{name} outcome unknown: it was sent to {self.port} but no reply came ({exc}); "
+                f"the rig may have acted: check `fpic rig get` (and repeat the {name}: it is "
+                "harmless twice)"
+            ) from None
 
     def get(self) -> dict[str, float]:
         """The applied values by name."""
@@ -244,11 +380,13 @@ class RigClient:
 
     def save(self) -> int:
         """Persist the applied set; returns the storage generation."""
-        return messages.STORED.unpack(self.request(FrameType.SAVE, timeout=5 * self.timeout))[0]
+        return messages.STORED.unpack(self._acting(FrameType.SAVE, b"", 5 * self.timeout))[0]
 
     def load(self) -> int:
-        """Restore the saved set; returns its storage generation."""
-        return messages.STORED.unpack(self.request(FrameType.LOAD, timeout=5 * self.timeout))[0]
+        """Restore the saved set (the staging too); returns its storage generation."""
+        data = self._acting(FrameType.LOAD, b"", 5 * self.timeout)
+        self._staged = 0
+        return messages.STORED.unpack(data)[0]
 
     # -- experiments ---------------------------------------------------------------------------
 
@@ -257,21 +395,27 @@ class RigClient:
             raise ValueError(f"experiment must be one of {', '.join(messages.EXPERIMENTS)}")
         payload = messages.START.pack(messages.EXPERIMENTS.index(experiment), duration, decimation)
         # The board builds and compiles the loop before it answers.
-        self.request(FrameType.START, payload, timeout=max(60.0, self.timeout))
+        token = self.request(FrameType.START, payload, timeout=max(60.0, self.timeout))
+        if len(token) != messages.TOKEN.size:
+            raise RigError(f"malformed START reply ({len(token)} bytes of run token)")
+        self._run, self.gaps = token, StepGaps(decimation)
 
     def stop(self) -> None:
         self.request(FrameType.STOP)
 
     def estop(self) -> None:
+        """ESTOP within this session (acknowledged); from elsewhere use :func:`send_estop`."""
         self.request(FrameType.ESTOP)
 
     def heartbeat(self) -> None:
-        self.send(FrameType.HEARTBEAT)
+        """Feed the watchdog of the experiment this client started (its run token)."""
+        self.send(FrameType.HEARTBEAT, self._run)
 
     def telemetry(
         self, *, heartbeat_s: float = 0.1, idle_timeout: float = 5.0, heartbeat: bool = True
     ) -> Iterator[Sample]:
-        """Samples until the one flagged END (heartbeats sent meanwhile)."""
+        """Samples until the one flagged END (heartbeats sent meanwhile); the step continuity
+        lands in :attr:`gaps` (a :class:`StepGaps`)."""
         last_beat = last_rx = time.monotonic()
         while True:
             now = time.monotonic()
@@ -293,6 +437,7 @@ class RigClient:
                 sample = Sample.unpack(f.payload)
             except ValueError:
                 continue
+            self.gaps.see(sample.step)
             yield sample
             if sample.flags & messages.Flag.END:
                 return

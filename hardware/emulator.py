@@ -5,15 +5,23 @@ and telemetry out, the core's motor scenario stepped a chunk at a time (:mod:`.r
 the watchdog, and the parameter storage file. ``realtime=False`` runs the experiment in virtual
 time, as fast as the host reads the telemetry. ``controller="firmware"`` runs the C++ firmware
 core as the emulated motor's controller (firmware in the loop) instead of the JAX core.
+
+Connection ownership (PROTOCOL.md): each HELLO opens a session (its token in the reply), and a
+COMMIT applies the staged set only when it names the current session and the number of values
+staged in it; START's ACK carries a run token and only HEARTBEATs carrying it feed the
+watchdog; every request's payload length is checked; ESTOP acts whatever else the frame says.
+The storage file is locked for the emulator's life.
 """
 
 from __future__ import annotations
 
+import collections
 import errno
 import math
 import os
 import select
 import struct
+import sys
 import threading
 import time
 import tty
@@ -22,7 +30,7 @@ import fpic_jax as fj
 
 from . import frames, messages
 from .frames import Frame, FrameType
-from .messages import ErrorCode, Flag
+from .messages import ErrorCode, Flag, StorageState
 from .params_table import (
     BUFFER,
     SCHEMA,
@@ -37,6 +45,8 @@ from .storage import SlotStorage, StorageError
 #: Output bytes held before fast mode waits for the host (and realtime mode drops telemetry).
 OUT_HIGH_WATER = 64 * 1024
 MAX_DURATION = 3600.0
+#: Requests refused as BUSY while an experiment runs.
+BUSY_TYPES = (FrameType.COMMIT, FrameType.LOAD, FrameType.START)
 #: Who computes the PWM: the JAX core, or the C++ firmware core through its C ABI.
 CONTROLLERS = ("jax", "firmware", "firmware-due")
 
@@ -59,7 +69,8 @@ class RigEmulator:
     """The board. ``start()`` returns the device path; ``close()`` stops and releases the pty.
 
     Args:
-        storage: path of the emulated EEPROM (created when missing).
+        storage: path of the emulated EEPROM (created when missing), locked until ``close()``
+            (``StorageLocked`` when another emulator holds it).
         load: spring load "none", "1" or "2".
         realtime: pace experiments by the wall clock (default: virtual time).
         schema: the parameter table's schema (tests pass a different one).
@@ -99,27 +110,22 @@ class RigEmulator:
         self.load, self.realtime, self.schema = str(load), realtime, tuple(schema)
         self.table = ParamTable(self.schema)
         self.storage = SlotStorage(storage, len(self.schema))
+        self.storage.lock()
         self._hash = schema_hash(self.schema)
-        self._hello = messages.Hello(
-            messages.FIRMWARE_VERSION,
-            frames.PROTOCOL_VERSION,
-            self._hash,
-            frames.MAX_PAYLOAD,
-            BUFFER,
-            encode_schema(self.schema),
-        ).pack()
-        try:
-            stored = self.storage.load()
-            if stored is not None and stored.schema_hash == self._hash:
-                self.table.replace(stored.values)
-        except (StorageError, ParamError):
-            pass  # boot on the defaults
+        self._schema_bytes = encode_schema(self.schema)
+        self.storage_state = self._boot_storage()
+        self.session = 0  #: the current session's token (0: none since boot)
+        self._staged = 0  #: SETs staged since the session's HELLO, its last COMMIT or a LOAD
+        self._run_token = 0  #: the running experiment's token
+        self._tokens = 0
         self.reader = frames.FrameReader()
         self.experiment = None
         self.decimation = 1
         self.last_sample = None
         self._pending: list = []
         self.drop_replies = 0
+        self.drop_telemetry: set[int] = set()  #: tests: steps whose samples the link loses
+        self.received: collections.Counter = collections.Counter()  #: frames by type (tests)
         self._watchdog = 0.5
         self.ended: list[int] = []  #: end flags of each finished experiment (for tests)
         self._out = bytearray()
@@ -133,6 +139,46 @@ class RigEmulator:
         self.path = ""
         self.error: BaseException | None = None
 
+    def _boot_storage(self) -> StorageState:
+        """Load the stored set when valid for this schema (else keep the defaults, saying why
+        on stderr); returns the :class:`StorageState` HELLO reports."""
+        try:
+            stored = self.storage.load()
+            if stored is None:
+                state = StorageState.BLANK if self.storage.blank() else StorageState.CORRUPT
+            elif stored.schema_hash != self._hash:
+                state = StorageState.OTHER_SCHEMA
+            else:
+                self.table.replace(stored.values)
+                state = StorageState.OK
+        except (StorageError, ParamError):
+            state = StorageState.CORRUPT
+        if state in messages.STORAGE_WARNINGS:
+            print(
+                f"rig emulator: warning: storage {self.storage.path}: "
+                f"{messages.STORAGE_WARNINGS[state]}; booted on the defaults",
+                file=sys.stderr,
+            )
+        return state
+
+    def _hello(self) -> bytes:
+        """HELLO's payload: versions, the schema, the session and the storage state."""
+        return messages.Hello(
+            messages.FIRMWARE_VERSION,
+            frames.PROTOCOL_VERSION,
+            self._hash,
+            frames.MAX_PAYLOAD,
+            BUFFER,
+            self._schema_bytes,
+            self.session,
+            self.storage_state,
+        ).pack()
+
+    def _next_token(self) -> int:
+        """Session and run tokens: 1, 2, … 65535, 1, … (one counter since boot; never 0)."""
+        self._tokens = self._tokens % 0xFFFF + 1
+        return self._tokens
+
     # -- lifecycle -----------------------------------------------------------------------------
 
     def open(self) -> str:
@@ -141,7 +187,7 @@ class RigEmulator:
         tty.setraw(self.slave)
         os.set_blocking(self.master, False)
         self.path = os.ttyname(self.slave)
-        self._send(FrameType.HELLO, self._hello, seq=0)
+        self._send(FrameType.HELLO, self._hello(), seq=0)
         return self.path
 
     def start(self) -> str:
@@ -166,6 +212,7 @@ class RigEmulator:
                 except OSError:
                     pass
         self.master = self.slave = -1
+        self.storage.close()
 
     def __enter__(self):
         self.start()
@@ -204,7 +251,6 @@ class RigEmulator:
                 data = b""
             if data:
                 for frame in self.reader.feed(data):
-                    self._last_rx = time.monotonic()
                     self.handle(frame)
         if writable or self._out:
             self._flush()
@@ -231,7 +277,12 @@ class RigEmulator:
 
     def handle(self, frame: Frame) -> None:
         """Answer one frame (every request gets an ACK or an ERROR echoing its seq)."""
+        self.received[frame.type] += 1
+        ours = frame.version == frames.PROTOCOL_VERSION
+        if frame.type == FrameType.ESTOP and ours:
+            self._end(Flag.ESTOP)  # at once, whatever else: a repeat, a bad payload
         if frame.type == FrameType.HEARTBEAT:
+            self._heartbeat(frame, ours)
             return
         if frame.type == FrameType.HELLO:
             self._last_reply = None  # a new session: never answer it from the old one's cache
@@ -254,6 +305,14 @@ class RigEmulator:
 
     def _error(self, frame, code, message, index=messages.NO_PARAM):
         return FrameType.ERROR, messages.error(code, frame.type, message, index)
+
+    def _heartbeat(self, frame: Frame, ours: bool) -> None:
+        """Feed the watchdog, only from the run's owner: the token of START's ACK (no reply)."""
+        if ours and self.experiment is not None and frame.payload == self._run_token_bytes():
+            self._last_rx = time.monotonic()
+
+    def _run_token_bytes(self) -> bytes:
+        return messages.TOKEN.pack(self._run_token)
 
     def _answer(self, frame: Frame) -> tuple[int, bytes]:
         T = FrameType
@@ -283,6 +342,16 @@ class RigEmulator:
                 ErrorCode.UNKNOWN_TYPE,
                 f"frame type {frames.type_name(frame.type)} is not a request",
             )
+        size = messages.PAYLOAD_SIZES[frame.type]
+        if len(frame.payload) != size:
+            return self._error(
+                frame,
+                ErrorCode.BAD_PAYLOAD,
+                f"{frames.type_name(frame.type)} payload must be {size} bytes, "
+                f"got {len(frame.payload)}",
+            )
+        if frame.type in BUSY_TYPES and self.experiment is not None:
+            return self._error(frame, ErrorCode.BUSY, "an experiment is running: STOP it first")
         try:
             return handler(frame)
         except ParamError as exc:
@@ -291,29 +360,36 @@ class RigEmulator:
         except StorageError as exc:
             return self._error(frame, ErrorCode.STORAGE, str(exc))
 
-    def _busy(self, frame):
-        if self.experiment is not None:
-            return self._error(frame, ErrorCode.BUSY, "an experiment is running: STOP it first")
-        return None
-
     def _on_hello(self, frame):
+        """A new session: its token, the staging discarded."""
+        self.session, self._staged = self._next_token(), 0
         self.table.discard()
-        return FrameType.HELLO, self._hello
+        return FrameType.HELLO, self._hello()
 
     def _on_set(self, frame):
-        if len(frame.payload) != messages.SET.size:
-            return self._error(
-                frame, ErrorCode.BAD_PAYLOAD, f"SET payload must be {messages.SET.size} bytes"
-            )
         index, value = messages.SET.unpack(frame.payload)
         self.table.stage(index, value)
+        self._staged = (self._staged + 1) & 0xFFFF
         return FrameType.ACK, messages.ack(frame.type, frame.payload)
 
+    def _session_error(self, frame, session: int, staged: int):
+        """ERROR SESSION unless the COMMIT names the current session and its staged count."""
+        if session != self.session:
+            why = (f"COMMIT of session {session}, but session {self.session} holds the staged "
+                   "values (another client said HELLO)")
+        elif staged != self._staged:
+            why = (f"COMMIT of {staged} staged value(s), but session {self.session} holds "
+                   f"{self._staged} staged (another client's SETs)")
+        else:
+            return None
+        return self._error(frame, ErrorCode.SESSION, why + ": nothing applied; reconnect")
+
     def _on_commit(self, frame):
-        busy = self._busy(frame)
-        if busy:
-            return busy
+        refused = self._session_error(frame, *messages.COMMIT.unpack(frame.payload))
+        if refused:
+            return refused
         self.table.commit()
+        self._staged = 0
         return FrameType.ACK, messages.ack(frame.type, self.table.hash())
 
     def _on_get(self, frame):
@@ -326,20 +402,19 @@ class RigEmulator:
 
     def _on_save(self, frame):
         generation = self.storage.save(self._hash, self.table.applied)
+        self.storage_state = StorageState.OK
         return FrameType.ACK, messages.ack(
             frame.type, messages.STORED.pack(generation, self.table.hash())
         )
 
     def _on_load(self, frame):
-        busy = self._busy(frame)
-        if busy:
-            return busy
         stored = self.storage.load()
         if stored is None:
             raise StorageError("nothing valid is stored (SAVE first)")
         if stored.schema_hash != self._hash:
             raise StorageError("the stored set was written for another parameter schema")
         self.table.replace(stored.values)
+        self._staged, self.storage_state = 0, StorageState.OK
         return FrameType.ACK, messages.ack(
             frame.type, messages.STORED.pack(stored.generation, self.table.hash())
         )
@@ -365,13 +440,6 @@ class RigEmulator:
             raise ParamError("experiment", f"cannot start: {exc}") from None
 
     def _on_start(self, frame):
-        busy = self._busy(frame)
-        if busy:
-            return busy
-        if len(frame.payload) != messages.START.size:
-            return self._error(
-                frame, ErrorCode.BAD_PAYLOAD, f"START payload must be {messages.START.size} bytes"
-            )
         kind, duration, decimation = messages.START.unpack(frame.payload)
         if kind >= len(messages.EXPERIMENTS):
             raise ParamError("experiment", f"must be 0 (trajectory) or 1 (setpoints), got {kind}")
@@ -389,15 +457,15 @@ class RigEmulator:
         self._watchdog = self.table.as_dict()["watchdog_ms"] / 1000.0  # fixed while it runs
         self._next_chunk = time.monotonic()
         self._last_rx = time.monotonic()
-        return FrameType.ACK, messages.ack(frame.type)
+        self._run_token = self._next_token()
+        return FrameType.ACK, messages.ack(frame.type, self._run_token_bytes())
 
     def _on_stop(self, frame):
         self._end(Flag.STOPPED)
         return FrameType.ACK, messages.ack(frame.type)
 
     def _on_estop(self, frame):
-        self._end(Flag.ESTOP)
-        return FrameType.ACK, messages.ack(frame.type)
+        return FrameType.ACK, messages.ack(frame.type)  # handle() stopped the motor
 
     # -- experiment ----------------------------------------------------------------------------
 
@@ -438,7 +506,9 @@ class RigEmulator:
                 return
             if s.step == exp.n_steps - 1:
                 break  # the last sample goes out with END
-            if s.step % self.decimation == 0 and len(self._out) < 4 * OUT_HIGH_WATER:
+            if s.step % self.decimation or s.step in self.drop_telemetry:
+                continue
+            if len(self._out) < 4 * OUT_HIGH_WATER:
                 self._send(FrameType.TELEMETRY, s.pack())
         if exp.done:
             self._end(0)

@@ -14,7 +14,7 @@ from typing import NamedTuple
 from . import cobs
 from .crc import crc16
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2  # 2: sessions, run tokens, storage state in HELLO (PROTOCOL.md)
 DELIMITER = b"\x00"
 HEADER = struct.Struct("<BHB")
 CRC = struct.Struct("<H")

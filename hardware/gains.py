@@ -2,7 +2,8 @@
 
 :func:`plan` maps the record onto the rig's parameters, keeps the rig's own settings (limits,
 watchdog, filter) and validates the result against the rig's schema, listing every problem.
-:func:`export` stages, commits, reads back and compares, then saves.
+:func:`export` stages, commits, reads back and compares, then saves; on a mismatch it puts the
+previous set back and says what the rig holds.
 """
 
 from __future__ import annotations
@@ -91,15 +92,35 @@ class ExportMismatch(RigError):
     """The read-back differs from what was sent."""
 
 
-def export(client, target: dict[str, float], *, save: bool = True) -> int | None:
-    """Stage every value, commit, read back and compare each, then save (returns generation)."""
+def _apply(client, values: dict[str, float]) -> list[str]:
+    """Stage every value, commit (this session's whole set or nothing), read back; returns
+    the differences (``name: sent …, rig holds …``), empty when the rig holds ``values``."""
     for p in client.schema:
-        client.set(p.name, target[p.name])
+        client.set(p.name, values[p.name])
     client.commit()
     back = client.get()
-    wrong = [
-        f"{n}: sent {target[n]!r}, rig holds {back[n]!r}" for n in target if back[n] != target[n]
+    return [
+        f"{n}: sent {values[n]!r}, rig holds {back[n]!r}" for n in values if back[n] != values[n]
     ]
+
+
+def _restore(client, previous: dict[str, float]) -> str:
+    """Put ``previous`` back after a failed export; says what the rig holds."""
+    try:
+        wrong = _apply(client, previous)
+    except RigError as exc:
+        return f"restoring the previous set failed ({exc}): check `fpic rig get`"
     if wrong:
-        raise ExportMismatch("read-back differs from the export: " + "; ".join(wrong))
+        return "restoring the previous set failed too: " + "; ".join(wrong)
+    return "restored the previous set: the rig holds it again (nothing saved)"
+
+
+def export(client, target: dict[str, float], *, save: bool = True) -> int | None:
+    """Stage every value, commit, read back and compare each, then save (returns generation).
+    A read-back that differs restores the set the rig held before (:class:`ExportMismatch`)."""
+    previous = client.get()
+    wrong = _apply(client, target)
+    if wrong:
+        held = _restore(client, previous)
+        raise ExportMismatch(f"read-back differs from the export: {'; '.join(wrong)}; {held}")
     return client.save() if save else None

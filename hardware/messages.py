@@ -8,17 +8,37 @@ from typing import NamedTuple
 
 import fpic_jax as fj
 
-FIRMWARE_VERSION = (1, 0, 0)
+from .frames import FrameType
 
-HELLO = struct.Struct("<BBBB8sHH")  # fw major, minor, patch, protocol, schema hash, max, buffer
+FIRMWARE_VERSION = (1, 1, 0)
+
+#: fw major, minor, patch, protocol, schema hash, max payload, buffer, session, storage state
+HELLO = struct.Struct("<BBBB8sHHHB")
 SET = struct.Struct("<Bd")  # index, value (ACK echoes the same)
+COMMIT = struct.Struct("<HH")  # session, values it staged
 HASH = struct.Struct("<8s")
 STORED = struct.Struct("<I8s")  # SAVE/LOAD ACK: slot generation, table hash
 START = struct.Struct("<BfH")  # experiment, duration [s], decimation
+TOKEN = struct.Struct("<H")  # START's ACK: the run token; HEARTBEAT: the same
 ERROR = struct.Struct("<BBB")  # code, request type, parameter index (0xFF: none)
 TELEMETRY = struct.Struct("<I10fH")
 NO_PARAM = 0xFF
 MAX_MESSAGE = 200
+
+#: The exact payload length of every request (anything else: BAD_PAYLOAD; HEARTBEAT: ignored).
+PAYLOAD_SIZES = {
+    FrameType.HELLO: 0,
+    FrameType.SET: SET.size,
+    FrameType.COMMIT: COMMIT.size,
+    FrameType.GET: 0,
+    FrameType.SAVE: 0,
+    FrameType.LOAD: 0,
+    FrameType.HASH: 0,
+    FrameType.START: START.size,
+    FrameType.STOP: 0,
+    FrameType.ESTOP: 0,
+    FrameType.HEARTBEAT: TOKEN.size,
+}
 
 EXPERIMENTS = fj.EXPERIMENTS  # wire index = position
 
@@ -31,6 +51,23 @@ class ErrorCode(enum.IntEnum):
     CROSS_CHECK = 5
     BUSY = 6  #: an experiment is running
     STORAGE = 7  #: nothing saved, or the storage failed
+    SESSION = 8  #: COMMIT of a session that does not hold the whole staged set
+
+
+class StorageState(enum.IntEnum):
+    """HELLO's storage byte: where the applied set came from at boot (until SAVE or LOAD)."""
+
+    OK = 0  #: the stored set (or a SAVE/LOAD since boot)
+    BLANK = 1  #: nothing stored yet: the defaults
+    CORRUPT = 2  #: storage written but no valid set in it, or unreadable: the defaults
+    OTHER_SCHEMA = 3  #: the stored set is another parameter schema's: the defaults
+
+
+#: Why the rig booted on its defaults, for the storage states that deserve a warning.
+STORAGE_WARNINGS = {
+    StorageState.CORRUPT: "the storage holds no valid set (corrupt or unreadable)",
+    StorageState.OTHER_SCHEMA: "the stored set was written for another parameter schema",
+}
 
 
 class Flag(enum.IntFlag):
@@ -64,21 +101,20 @@ class Hello(NamedTuple):
     max_payload: int
     buffer: int
     schema_bytes: bytes
+    session: int = 0  #: the session this HELLO opened (0: the boot HELLO)
+    storage: int = StorageState.OK  #: a :class:`StorageState`
 
     def pack(self) -> bytes:
-        return (
-            HELLO.pack(
-                *self.firmware, self.protocol, self.schema_hash, self.max_payload, self.buffer
-            )
-            + self.schema_bytes
-        )
+        head = HELLO.pack(*self.firmware, self.protocol, self.schema_hash, self.max_payload,
+                          self.buffer, self.session, self.storage)
+        return head + self.schema_bytes
 
     @classmethod
     def unpack(cls, payload: bytes) -> Hello:
         if len(payload) < HELLO.size:
             raise ValueError(f"HELLO payload of {len(payload)} bytes is too short")
-        a, b, c, proto, h, mx, buf = HELLO.unpack_from(payload)
-        return cls((a, b, c), proto, h, mx, buf, payload[HELLO.size :])
+        a, b, c, proto, h, mx, buf, session, storage = HELLO.unpack_from(payload)
+        return cls((a, b, c), proto, h, mx, buf, payload[HELLO.size :], session, storage)
 
 
 class Sample(NamedTuple):

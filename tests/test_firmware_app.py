@@ -37,6 +37,11 @@ from hardware.params_table import (
 )
 from hardware.storage import SlotStorage, pack_slot, slot_size, unpack_slot
 
+try:
+    from test_hardware_protocol import _bad_payloads
+except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
+    from tests.test_hardware_protocol import _bad_payloads
+
 pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
 
 T = FrameType
@@ -365,6 +370,11 @@ def _set(index, value):
     return struct.pack("<Bd", index, value)
 
 
+def _commit(staged, session=0):
+    """COMMIT's payload: the session (0: none since boot) and the values it staged."""
+    return struct.pack("<HH", session, staged)
+
+
 def _session_script():
     """(seq, type, payload[, version]) of a scripted host session (no valid START: that would
     compile the emulator's JAX loop; experiments are checked on the C++ side below)."""
@@ -382,25 +392,25 @@ def _session_script():
         (10, T.SET, _set(i["eps"], -math.inf)),
         (11, T.SET, _set(99, 1.0)),
         (12, T.SET, b"\x04\x00"),
-        (13, T.COMMIT, b""),
-        (13, T.COMMIT, b""),  # a retry: the cached reply
+        (13, T.COMMIT, _commit(1, 1)),  # session 1 staged one value (Lambda)
+        (13, T.COMMIT, _commit(1, 1)),  # a retry: the cached reply
         (13, T.SET, _set(i["lam"], 50.0)),  # same seq, other type: answered afresh
         (14, T.GET, b""),
         (15, T.SET, _set(i["R"], 100.0)),
-        (16, T.COMMIT, b""),  # R ≤ qdd_max: CROSS_CHECK
+        (16, T.COMMIT, _commit(2, 1)),  # R ≤ qdd_max: CROSS_CHECK
         (17, T.SET, _set(i["R"], 1e6)),
         (18, T.SET, _set(i["f_c"], 200.0)),
-        (19, T.COMMIT, b""),  # f_c above Nyquist at dt = 4 ms
+        (19, T.COMMIT, _commit(4, 1)),  # f_c above Nyquist at dt = 4 ms
         (20, T.HELLO, b""),  # discards the staged set
-        (21, T.COMMIT, b""),
+        (21, T.COMMIT, _commit(0, 2)),  # session 2, nothing staged
         (22, T.LOAD, b""),  # nothing stored yet
         (23, T.SAVE, b""),
         (24, T.SET, _set(i["lam"], 70.0)),
-        (25, T.COMMIT, b""),
+        (25, T.COMMIT, _commit(1, 2)),
         (26, T.SAVE, b""),
         (27, T.SAVE, b""),
         (28, T.SET, _set(i["lam"], 80.0)),
-        (29, T.COMMIT, b""),
+        (29, T.COMMIT, _commit(1, 2)),
         (30, T.LOAD, b""),  # back to lam = 70
         (31, T.GET, b""),
         (32, T.HEARTBEAT, b""),  # no reply
@@ -410,7 +420,7 @@ def _session_script():
         (36, T.ACK, b""),
         (37, 0x7F, b""),
         (38, 0xFF, b"abc"),
-        (39, T.GET, b"", 2),  # another protocol version
+        (39, T.GET, b"", 1),  # another protocol version (the old one)
         (40, T.START, b"\x00"),
         (41, T.START, struct.pack("<BfH", 2, 10.0, 1)),
         (42, T.START, struct.pack("<BfH", 0, 0.0, 1)),
@@ -423,20 +433,60 @@ def _session_script():
         (47, T.HELLO, b""),  # HELLO is always answered afresh
         (48, T.SET, _set(i["watchdog_ms"], 19.0)),
         (49, T.SET, _set(i["pos_limit"], 1000.0)),
-        (50, T.COMMIT, b""),
+        (50, T.COMMIT, _commit(1, 4)),  # sessions 3 and 4: the two HELLOs
         (0xFFFF, T.HASH, b""),
         (0, T.GET, b""),
+        # sessions (issue 13): a COMMIT applies its own session's whole staging or nothing
+        (51, T.COMMIT, _commit(0, 3)),  # an old session: SESSION
+        (52, T.SET, _set(i["lam"], 60.0)),
+        (53, T.COMMIT, _commit(2, 4)),  # a count that is not the session's: SESSION
+        (54, T.COMMIT, _commit(1, 5)),  # a session not yet opened: SESSION
+        (55, T.COMMIT, _commit(1, 4)),
+        (56, T.HEARTBEAT, b"\x01\x00"),  # no experiment: ignored
+        (57, T.HEARTBEAT, b"\x01"),  # the wrong length: ignored too
+        (58, T.ESTOP, b"\x00"),  # BAD_PAYLOAD (and the motor off, were it running)
     ]
+    s += [(100 + k, t, p) for k, (t, p, _) in enumerate(_bad_payloads())]
     return s
 
 
+def _boot(emu) -> bytes:
+    """The emulator's boot HELLO, as its pty would carry it."""
+    try:
+        emu.open()
+        return bytes(emu._out)
+    finally:
+        emu.close()
+
+
 def test_boot_hello_is_the_emulators(lib, tmp_path):
-    emu = _emulator(tmp_path / "e.bin")
-    expected = frames.make(0, T.HELLO, emu._hello)
+    expected = _boot(_emulator(tmp_path / "e.bin"))
     with App(lib) as app:
         assert app.boot == expected
     hello = messages.Hello.unpack(frames.decode(expected[:-1]).payload)
     assert hello.schema_hash == schema_hash(SCHEMA) and hello.buffer == 350
+    assert (hello.session, hello.storage) == (0, messages.StorageState.BLANK)
+
+
+def test_boot_hello_reports_the_storage_as_the_emulator(lib, tmp_path):
+    """A valid set, a blank, a corrupt or another schema's storage: the same boot HELLO, and
+    the same warning byte (issue 13: a corrupt storage booted on the defaults silently)."""
+    S = messages.StorageState
+    good = pack_slot(3, schema_hash(SCHEMA), _valid_set(Lambda=30.0)) + b"\xff" * slot_size(N)
+    images = {
+        S.OK: good,
+        S.BLANK: b"\xff" * (2 * slot_size(N)),
+        S.CORRUPT: bytes(range(256)) + bytes(2 * slot_size(N) - 256),
+        S.OTHER_SCHEMA: pack_slot(5, b"\x01" * 8, DEFAULTS) + b"\xff" * slot_size(N),
+    }
+    for k, (state, image) in enumerate(images.items()):
+        path = tmp_path / f"e{k}.bin"
+        path.write_bytes(image)
+        expected = _boot(_emulator(path))
+        with App(lib, image) as app:
+            assert app.boot == expected, state
+        hello = messages.Hello.unpack(frames.decode(expected[:-1]).payload)
+        assert hello.storage == state
 
 
 def test_scripted_session_byte_for_byte(both, tmp_path):
@@ -451,7 +501,75 @@ def test_scripted_session_byte_for_byte(both, tmp_path):
             replies += len(_frames(want))
         assert app.flash() == (tmp_path / "e.bin").read_bytes()  # the same two saved slots
         assert app.applied() == emu.table.applied
-    assert replies == len(_session_script()) - 1  # all but the HEARTBEAT
+    assert replies == sum(step[1] != T.HEARTBEAT for step in _session_script())
+
+
+def test_every_request_checks_its_payload_length(both):
+    """Issue 13: HELLO, GET, HASH, COMMIT, SAVE, LOAD, STOP, ESTOP with extra bytes were ACKed
+    (SAVE + 1 byte wrote the flash); now each type's exact length, as in the emulator."""
+    with App(both) as app:
+        flash, applied = app.flash(), app.applied()
+        for seq, (t, payload, message) in enumerate(_bad_payloads()):
+            (r,) = app.request(seq, t, payload)
+            err = messages.ErrorReply.unpack(r.payload)
+            assert (r.type, err.code, err.request_type) == (T.ERROR, ErrorCode.BAD_PAYLOAD, t)
+            assert err.message == message
+        assert app.flash() == flash and app.applied() == applied
+
+
+def test_commit_needs_its_sessions_whole_staging(lib):
+    """Issue 13: another client's HELLO discarded the staging and the next COMMIT applied a mix;
+    now a COMMIT names its session and how many values it staged, or nothing is applied."""
+    lam = index_of(SCHEMA, "lam")
+    with App(lib) as app:
+        (a,) = app.request(1, T.HELLO)
+        a = messages.Hello.unpack(a.payload).session
+        app.request(2, T.SET, _set(index_of(SCHEMA, "f_c"), 20.0))
+        (b,) = app.request(3, T.HELLO)  # another client
+        b = messages.Hello.unpack(b.payload).session
+        app.request(4, T.SET, _set(lam, 70.0))  # a's next value
+        for seq, payload in ((5, _commit(2, a)), (6, _commit(0, b))):
+            (r,) = app.request(seq, T.COMMIT, payload)
+            err = messages.ErrorReply.unpack(r.payload)
+            assert err.code == ErrorCode.SESSION and "nothing applied" in err.message
+        assert app.applied() == DEFAULTS and (a, b) == (1, 2)
+        (r,) = app.request(7, T.COMMIT, _commit(1, b))
+        assert r.type == T.ACK and app.applied() == _valid_set(lam=70.0)
+
+
+def test_a_run_byte_for_byte(lib, tmp_path, monkeypatch):
+    """START and its run token (a retry gets the same), BUSY while it runs, the owner's and a
+    stranger's HEARTBEATs, an ESTOP with a bad payload: answered alike by the emulator (with its
+    firmware controller: no JAX compile) and the C++, telemetry aside (the emulator's END
+    repeats its first computed sample, the C++ board's ran no tick)."""
+    from hardware.firmware import bindings
+
+    monkeypatch.setenv(bindings.CACHE_ENV, str(tmp_path / "cache"))
+    emu = RigEmulator(str(tmp_path / "e.bin"), controller="firmware")
+    start = struct.pack("<BfH", 0, 1.0, 50)
+    script = [
+        (1, T.HELLO, b""),  # session 1
+        (2, T.START, start),  # run 2
+        (2, T.START, start),  # a retry: the same token, no second start
+        (3, T.COMMIT, _commit(0, 1)),  # BUSY
+        (4, T.HEARTBEAT, struct.pack("<H", 1)),  # the session's token is not the run's
+        (5, T.HEARTBEAT, struct.pack("<H", 2)),
+        (6, T.START, start),  # BUSY
+        (7, T.ESTOP, b"\x00"),  # the motor off, then BAD_PAYLOAD
+        (8, T.HASH, b""),
+    ]
+    try:
+        with App(lib) as app:
+            for step in script:
+                wire = _wire(*step)
+                want, got = _frames(_emu_feed(emu, wire)), _frames(app.feed(wire))
+                assert [f for f in got if f.type != T.TELEMETRY] == [
+                    f for f in want if f.type != T.TELEMETRY
+                ], step
+                assert [f.type for f in got] == [f.type for f in want], step
+        assert emu.experiment is None and emu.ended == [Flag.ESTOP | Flag.END]
+    finally:
+        emu.close()
 
 
 def test_messages_name_the_parameter_and_range(lib):
@@ -482,7 +600,7 @@ def test_python_image_boots_in_cpp_and_back(lib, tmp_path):
     with App(lib, path.read_bytes()) as app:
         assert app.applied() == b  # booted on the newest slot
         (r,) = app.request(1, T.SET, _set(index_of(SCHEMA, "Lambda"), 40.0))
-        (r,) = app.request(2, T.COMMIT)
+        (r,) = app.request(2, T.COMMIT, _commit(1))
         (r,) = app.request(3, T.SAVE)
         gen, h = messages.STORED.unpack(r.payload[1:])
         image = app.flash()
@@ -522,7 +640,7 @@ def test_cut_at_every_byte_of_a_save(both, tmp_path):
         with App(lib, good) as app:
             assert app.applied() == second
             app.request(1, T.SET, _set(index_of(SCHEMA, "Lambda"), 32.0))
-            app.request(2, T.COMMIT)
+            app.request(2, T.COMMIT, _commit(1))
             app.lib.fpic_app_flash_cut(app.h, k)
             (r,) = app.request(3, T.SAVE)
             assert r.type == T.ERROR and r.payload[0] == ErrorCode.STORAGE, k
@@ -539,7 +657,7 @@ def test_cut_at_every_byte_of_a_save(both, tmp_path):
             assert app.applied() == second, k
     with App(lib, good) as app:
         app.request(1, T.SET, _set(index_of(SCHEMA, "Lambda"), 32.0))
-        app.request(2, T.COMMIT)
+        app.request(2, T.COMMIT, _commit(1))
         (r,) = app.request(3, T.SAVE)
         assert messages.STORED.unpack(r.payload[1:])[0] == 2
         path.write_bytes(app.flash())
@@ -553,7 +671,7 @@ def test_page_aligned_slots(lib):
     with App(lib, b"\xff" * 512, stride=256) as app:
         for seq, lam in ((1, 50.0), (4, 60.0), (7, 70.0)):
             app.request(seq, T.SET, _set(index_of(SCHEMA, "lam"), lam))
-            app.request(seq + 1, T.COMMIT)
+            app.request(seq + 1, T.COMMIT, _commit(1))
             app.request(seq + 2, T.SAVE)
         image = app.flash()
     assert image[size:256] == b"\xff" * (256 - size)
@@ -598,12 +716,20 @@ def _start(app, seq, kind=0, duration=0.2, decimation=5):
     return app.request(seq, T.START, struct.pack("<BfH", kind, duration, decimation))
 
 
+def _run_token(replies) -> int:
+    """The run token of START's ACK (HEARTBEATs must carry it)."""
+    (ack,) = replies
+    assert ack.type == T.ACK and ack.payload[0] == T.START and len(ack.payload) == 3
+    return struct.unpack("<H", ack.payload[1:])[0]
+
+
 def test_experiment_telemetry_and_end(lib):
     with App(lib) as app:
         (ack,) = _start(app, 1, duration=0.2, decimation=5)  # 50 steps at dt = 4 ms
-        assert ack.type == T.ACK and ack.payload == bytes([T.START])
+        assert ack.type == T.ACK and ack.payload == bytes([T.START]) + struct.pack("<H", 1)
         for cmd in (T.COMMIT, T.LOAD, T.START):
-            (r,) = app.request(2, cmd, struct.pack("<BfH", 0, 1.0, 1) if cmd == T.START else b"")
+            payload = {T.COMMIT: _commit(0), T.START: struct.pack("<BfH", 0, 1.0, 1)}
+            (r,) = app.request(2, cmd, payload.get(cmd, b""))
             assert r.type == T.ERROR and r.payload[0] == ErrorCode.BUSY
         out = []
         for i in range(60):
@@ -625,12 +751,12 @@ def test_experiment_telemetry_and_end(lib):
 def test_stop_estop_watchdog_repeat_the_last_sample(both, reason):
     lib = both
     with App(lib) as app:
-        _start(app, 1, duration=10.0, decimation=1)
+        run = _run_token(_start(app, 1, duration=10.0, decimation=1))
         for i in range(20):
             app.time(i * 4000)
             app.tick(_track(i * 0.004))
             if i % 5 == 0:
-                app.feed(_wire(100 + i, T.HEARTBEAT))
+                app.feed(_wire(100 + i, T.HEARTBEAT, struct.pack("<H", run)))
         sent = _telemetry(_frames(app.take()))
         assert sent[-1].step == 19 and all(s.flags & Flag.END == 0 for s in sent)
         if reason == "watchdog":
@@ -648,13 +774,36 @@ def test_stop_estop_watchdog_repeat_the_last_sample(both, reason):
         assert app.tick(0) == (0, 0.0)
 
 
+def test_watchdog_is_fed_only_by_the_run_owner(lib):
+    """Issue 13: another process's HEARTBEATs kept the motor running after the run client was
+    killed; only those carrying START's run token feed the watchdog now."""
+    with App(lib) as app:
+        run = _run_token(_start(app, 1, duration=10.0, decimation=50))
+        out = b""
+        for k, payload in enumerate([b"", struct.pack("<H", run + 1), b"\x00" * 3] * 40):
+            app.time(k * 20_000)  # 20 ms apart: 2.4 s of foreign heartbeats
+            out += app.feed(_wire(50 + k, T.HEARTBEAT, payload))
+            app.tick(_track(k * 0.004))
+            if not app.lib.fpic_app_running(app.h):
+                break
+        assert k * 20_000 == 520_000  # 500 ms after START, whatever arrived meanwhile
+        end = _telemetry(_frames(out + app.take()))[-1]
+        assert end.flags & (Flag.END | Flag.WATCHDOG) == Flag.END | Flag.WATCHDOG
+        run = _run_token(_start(app, 2, duration=10.0, decimation=50))
+        for k in range(120):  # the owner's heartbeats keep it running
+            app.time(600_000 + k * 20_000)
+            app.feed(_wire(200 + k, T.HEARTBEAT, struct.pack("<H", run)))
+            app.tick(_track(k * 0.004))
+        assert app.lib.fpic_app_running(app.h) == 1
+
+
 def test_limits_cut_the_drive(both):
     lib = both
     i = {p.name: k for k, p in enumerate(SCHEMA)}
     with App(lib) as app:
         app.request(1, T.SET, _set(i["pwm_limit"], 50.0))
         app.request(2, T.SET, _set(i["pos_limit"], 13.0))
-        app.request(3, T.COMMIT)
+        app.request(3, T.COMMIT, _commit(2))
         _start(app, 4, duration=5.0, decimation=1)
         # the shaft 0.5 rad behind the trajectory: a large push, limited to 50
         _, pwm = app.tick(_track(0.0) - round(0.5 / RESOLUTION))
@@ -700,7 +849,7 @@ def test_stop_before_the_first_step_reports_step_zero_at_rest(lib):
 def test_unsupported_controller_is_refused_at_start(lib):
     with App(lib) as app:
         app.request(1, T.SET, _set(0, 1.0))  # ws
-        app.request(2, T.COMMIT)
+        app.request(2, T.COMMIT, _commit(1))
         (r,) = _start(app, 3)
         err = messages.ErrorReply.unpack(r.payload)
         assert err.code == ErrorCode.BAD_PARAM and "controller ws" in err.message
@@ -725,6 +874,7 @@ REQUESTS = [
     0x42,
 ]
 
+_V = frames.PROTOCOL_VERSION
 _frame = st.tuples(
     st.integers(0, 6),  # seq (small: repeats hit the reply cache)
     st.sampled_from(REQUESTS),
@@ -736,8 +886,9 @@ _frame = st.tuples(
             st.integers(0, N - 1),
             st.sampled_from([0.0, 1.0, 2.0, 350.0, 0.004, 1e6, 255.0, 500.0]),
         ),
+        st.builds(_commit, st.integers(0, 3), st.integers(0, 3)),  # sessions 0-3
     ),
-    st.sampled_from([1, 1, 1, 1, 0, 2]),  # version
+    st.sampled_from([_V, _V, _V, _V, 0, _V - 1]),  # version
     st.binary(max_size=3),  # garbage before it
 )
 
@@ -839,7 +990,7 @@ def test_experiment_replays_the_emulators_rig(request, name, scalar, tol):
     with App(lib) as app:
         for k, x in enumerate(values):
             app.request(k, T.SET, _set(k, x))
-        assert app.request(N, T.COMMIT)[0].type == T.ACK
+        assert app.request(N, T.COMMIT, _commit(N))[0].type == T.ACK
         _start(app, N + 1, kind=kind, duration=duration, decimation=1)
         got = []
         for s in want:

@@ -1,6 +1,7 @@
 """Serial protocol codec (hardware/PROTOCOL.md): CRC, COBS, golden frames, parser fuzzing,
 the rig's parameter table and its two-slot storage. No pty, no JAX compile: fast."""
 
+import itertools
 import math
 import struct
 import tempfile
@@ -52,27 +53,33 @@ def test_crc_matches_definition(data):
     assert crc16(data) == _crc_bitwise(data)
 
 
-# Golden frames: bytes on the wire, written out by hand-checked construction.
+# Golden frames of protocol 2: bytes on the wire, written out by hand-checked construction (the
+# CRC by _crc_bitwise's definition).
 GOLDEN = [
-    # GET, seq 5: body 01 05 00 04, CRC 0x5900 (LE 00 59) -> COBS 03 01 05 | 02 04 | 02 59 | 00
-    (Frame(5, T.GET), "0301050204025900"),
+    # GET, seq 5: body 02 05 00 04, CRC 0xC2DC (LE DC C2) -> COBS 03 02 05 | 04 04 DC C2 | 00
+    (Frame(5, T.GET), "0302050404dcc200"),
     # SET Lambda (index 4) = 30.0, seq 0x1234
-    (Frame(0x1234, T.SET, struct.pack("<Bd", 4, 30.0)), "0601341202040101010101053e40fee000"),
+    (Frame(0x1234, T.SET, struct.pack("<Bd", 4, 30.0)), "0602341202040101010101053e405b2f00"),
     # SET H (index 3) = 0.0, seq 7: zeros everywhere in the payload
-    (Frame(7, T.SET, struct.pack("<Bd", 3, 0.0)), "0301070302030101010101010103ea9600"),
+    (Frame(7, T.SET, struct.pack("<Bd", 3, 0.0)), "03020703020301010101010101034f5900"),
     # ERROR BAD_PARAM to a SET of H, seq 0x1234
     (
         Frame(0x1234, T.ERROR, bytes([4, 2, 3]) + b"H must be in [1, 350] steps, got 400"),
-        "2e0134122104020348206d75737420626520696e205b312c203335305d2073746570732c20676f7420"
-        "343030b31b00",
+        "2e0234122104020348206d75737420626520696e205b312c203335305d2073746570732c20676f7420"
+        "3430302da400",
     ),
     # ACK of COMMIT with a table hash, seq 9
     (
         Frame(9, T.ACK, bytes([3]) + bytes.fromhex("f94bd37bb1fe17ff")),
-        "0301090d2003f94bd37bb1fe17ffb38300",
+        "0302090d2003f94bd37bb1fe17ff164c00",
     ),
     # START trajectory, 45 s, decimation 10, seq 2
-    (Frame(2, T.START, struct.pack("<BfH", 0, 45.0, 10)), "030102020801010434420a0308b600"),
+    (Frame(2, T.START, struct.pack("<BfH", 0, 45.0, 10)), "030202020801010434420a03f2ce00"),
+    # COMMIT of session 1 with 2 staged values, seq 12: body 02 0C 00 03 01 00 02 00
+    (Frame(12, T.COMMIT, struct.pack("<HH", 1, 2)), "03020c030301020203f71200"),
+    # ACK of START with run token 7, seq 3; the HEARTBEAT carrying it, seq 4
+    (Frame(3, T.ACK, bytes([8]) + struct.pack("<H", 7)), "0302030420080703b55800"),
+    (Frame(4, T.HEARTBEAT, struct.pack("<H", 7)), "0302040311070392e100"),
 ]
 
 
@@ -88,6 +95,7 @@ def test_golden_payload_encodings():
     assert messages.SET.pack(4, 30.0) == bytes.fromhex("04") + struct.pack("<d", 30.0)
     assert messages.error(4, T.SET, "x", 3) == bytes([4, 2, 3]) + b"x"
     assert messages.START.size == 7 and messages.TELEMETRY.size == 46
+    assert messages.COMMIT.pack(1, 2) == bytes([1, 0, 2, 0]) and messages.HELLO.size == 19
 
 
 @given(st.binary(max_size=600))
@@ -136,10 +144,13 @@ def test_reader_random_streams_never_raise(chunks):
 # -- the rig's side of the parser: random and mutated streams change no parameter -----------
 
 _DIR = tempfile.mkdtemp(prefix="fpic-hw-test-")
+_FILES = itertools.count()
 
 
 def _emulator():
-    return RigEmulator(f"{_DIR}/fuzz.bin")  # no pty: frames go through reader + handle
+    """An emulator on a storage file of its own (each locks its file); no pty: frames go
+    through reader + handle."""
+    return RigEmulator(f"{_DIR}/fuzz-{next(_FILES)}.bin")
 
 
 def _feed(emu, data):
@@ -158,10 +169,11 @@ def test_emulator_survives_random_bytes(data):
 
 
 _L, _H = index_of(SCHEMA, "Lambda"), index_of(SCHEMA, "H")
-_STREAM = (
-    frames.make(10, T.SET, messages.SET.pack(_L, 33.0))
+_STREAM = (  # a fresh rig's first session is 1
+    frames.make(9, T.HELLO)
+    + frames.make(10, T.SET, messages.SET.pack(_L, 33.0))
     + frames.make(11, T.SET, messages.SET.pack(_H, 120.0))
-    + frames.make(12, T.COMMIT)
+    + frames.make(12, T.COMMIT, messages.COMMIT.pack(1, 2))
 )
 
 
@@ -314,3 +326,80 @@ def test_blank_and_corrupt_storage(tmp_path):
     raw[10] ^= 0xFF
     (tmp_path / "e.bin").write_bytes(bytes(raw))
     assert store.load() is None
+
+
+# -- resilience (issue 13): payload lengths, sessions, tokens ---------------------------------
+
+#: Every request's payload length (PROTOCOL.md), HEARTBEAT's included (it gets no reply).
+PAYLOAD_SIZES = {
+    T.HELLO: 0,
+    T.SET: 9,
+    T.COMMIT: 4,
+    T.GET: 0,
+    T.SAVE: 0,
+    T.LOAD: 0,
+    T.HASH: 0,
+    T.START: 7,
+    T.STOP: 0,
+    T.ESTOP: 0,
+}
+
+
+def _bad_payloads():
+    """(type, wrong payload, expected message) for every request: one byte more, one less."""
+    for t, n in PAYLOAD_SIZES.items():
+        for m in sorted({n + 1, n - 1} - {-1}):
+            yield t, bytes(m), f"{T(t).name} payload must be {n} bytes, got {m}"
+
+
+def test_every_request_checks_its_payload_length():
+    emu = _emulator()
+    image, before = open(emu.storage.path, "rb").read(), emu.table.applied
+    emu._out.clear()
+    for seq, (t, payload, message) in enumerate(_bad_payloads()):
+        _feed(emu, frames.make(seq, t, payload))
+        (reply,) = _replies(emu)
+        err = messages.ErrorReply.unpack(reply.payload)
+        assert (reply.seq, reply.type, err.code) == (seq, T.ERROR, messages.ErrorCode.BAD_PAYLOAD)
+        assert (err.request_type, err.message) == (t, message)
+    assert open(emu.storage.path, "rb").read() == image  # SAVE + 1 byte wrote nothing
+    assert emu.table.applied == before
+
+
+def _hello_session(emu, seq):
+    _feed(emu, frames.make(seq, T.HELLO))
+    (reply,) = _replies(emu)
+    return messages.Hello.unpack(reply.payload).session
+
+
+def _commit(emu, seq, session, staged):
+    _feed(emu, frames.make(seq, T.COMMIT, messages.COMMIT.pack(session, staged)))
+    (reply,) = _replies(emu)
+    return reply
+
+
+def test_commit_applies_one_sessions_whole_staged_set_or_nothing():
+    emu = _emulator()
+    emu._out.clear()
+    before = emu.table.applied
+    a = _hello_session(emu, 1)
+    _feed(emu, frames.make(2, T.SET, messages.SET.pack(_L, 33.0)))
+    _replies(emu)
+    b = _hello_session(emu, 3)  # another client: a's staging is gone
+    assert a != b and 0 not in (a, b)
+    _feed(emu, frames.make(4, T.SET, messages.SET.pack(_H, 120.0)))  # a's next SET
+    _replies(emu)
+    reply = _commit(emu, 5, a, 2)
+    err = messages.ErrorReply.unpack(reply.payload)
+    assert reply.type == T.ERROR and err.code == messages.ErrorCode.SESSION
+    assert f"COMMIT of session {a}, but session {b} holds the staged values" in err.message
+    reply = _commit(emu, 6, b, 0)  # b's own commit: a's SET is in b's staging
+    err = messages.ErrorReply.unpack(reply.payload)
+    assert err.code == messages.ErrorCode.SESSION and "1 staged" in err.message
+    assert emu.table.applied == before
+    c = _hello_session(emu, 7)
+    _feed(emu, frames.make(8, T.SET, messages.SET.pack(_L, 33.0)))
+    _feed(emu, frames.make(9, T.SET, messages.SET.pack(_H, 120.0)))
+    _replies(emu)
+    assert _commit(emu, 10, c, 2).type == T.ACK
+    assert emu.table.as_dict()["Lambda"] == 33.0 and emu.table.as_dict()["H"] == 120.0

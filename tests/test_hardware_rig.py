@@ -4,6 +4,7 @@ every read has a timeout. One controller configuration (WSPD + rotation, 4 ms, t
 is used throughout so that the chunk function compiles once."""
 
 import os
+import time
 
 import numpy as np
 import pytest
@@ -318,3 +319,198 @@ def test_emulated_plant_constants_differ_from_the_default_and_follow_the_core(tm
         RigEmulator(str(tmp_path / "e.bin"), plant={"Lambda": 3.0})
     assert _fpic("emulate", "--set", "Lambda=3") == 2
     assert "gains and filters are the rig's table" in capsys.readouterr().err
+
+
+# -- resilience (issue 13): each fault reproduced, then made impossible or loud ---------------
+
+
+def _raw_writer(path):
+    """Another process's view of the port, write-only and lock-free (no flush, no reads)."""
+    fd = os.open(path, os.O_WRONLY | os.O_NOCTTY)
+    return open(fd, "wb", buffering=0)
+
+
+def test_a_second_client_gets_port_busy(rig, capsys):
+    emu = rig()
+    with _client(emu) as a:
+        with pytest.raises(RigError, match=f"port busy: another fpic client holds {emu.path}"):
+            _client(emu)
+        assert _fpic("get", "--port", emu.path) == 1
+        assert "port busy" in capsys.readouterr().err
+        assert a.get()["Lambda"] == 25.0  # the holder is undisturbed
+    with _client(emu) as b:  # released on close
+        assert b.get()["Lambda"] == 25.0
+
+
+def test_estop_from_another_shell_gets_through_without_a_handshake(rig, capsys):
+    from hardware.frames import FrameType as T
+
+    emu = rig()
+    with _client(emu) as a:
+        a.start("trajectory", 3600.0, 10)
+        stream = a.telemetry()
+        first = [next(stream) for _ in range(3)]
+        hellos = emu.received[T.HELLO]
+        assert _fpic("estop", "--port", emu.path) == 0  # while `a` holds the port
+        assert "ESTOP sent" in capsys.readouterr().out
+        rest = list(stream)
+        assert rest[-1].flags & Flag.ESTOP and rest[-1].flags & Flag.END
+        assert [s.step for s in first] == [0, 10, 20]
+        assert emu.received[T.HELLO] == hellos and emu.received[T.ESTOP] >= 3  # no handshake
+        a.set("Lambda", 31.0)  # a's session and its replies are intact
+        a.commit()
+        assert a.get()["Lambda"] == 31.0
+
+
+def test_a_hello_from_another_client_never_half_applies(rig):
+    from hardware.frames import FrameType as T
+
+    emu = rig()
+    with _client(emu) as a:
+        before = a.get()
+        a.set("f_c", 20.0)
+        with _raw_writer(emu.path) as other:  # another client's HELLO discards a's staging
+            other.write(frames.DELIMITER + frames.make(4242, T.HELLO))
+        deadline = time.monotonic() + 2.0
+        while emu.received[T.HELLO] < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for name in ("Lambda", "lam", "p"):
+            a.set(name, 31.0)
+        with pytest.raises(RigRefused, match="SESSION") as exc:
+            a.commit()
+        assert "nothing applied" in str(exc.value)
+        assert a.get() == before  # neither the new f_c nor the rest
+    with _client(emu) as b:  # a fresh session commits its own set whole
+        b.set("f_c", 20.0)
+        b.set("Lambda", 31.0)
+        b.commit()
+        assert (b.get()["f_c"], b.get()["Lambda"]) == (20.0, 31.0)
+
+
+class _LossyTable:
+    """A client double whose first COMMIT applies all but ``lost``: a half-applied set."""
+
+    def __init__(self, lost):
+        from hardware.params_table import ParamTable
+
+        self.table, self.lost, self.schema = ParamTable(), lost, SCHEMA
+
+    def set(self, name, value):
+        self.table.stage([p.name for p in SCHEMA].index(name), value)
+
+    def commit(self):
+        if self.lost:
+            i = [p.name for p in SCHEMA].index(self.lost)
+            self.table.staged[i], self.lost = self.table.applied[i], None
+        self.table.commit()
+
+    def get(self):
+        return self.table.as_dict()
+
+    def save(self):
+        raise AssertionError("a mismatched export must not be saved")
+
+
+def test_export_restores_the_previous_set_on_a_readback_mismatch():
+    from hardware.gains import ExportMismatch, export
+
+    client = _LossyTable(lost="Lambda")
+    before = client.get()
+    target = dict(before, f_c=20.0, Lambda=31.0, lam=70.0)
+    with pytest.raises(ExportMismatch, match="Lambda: sent 31.0, rig holds 25.0") as exc:
+        export(client, target)
+    assert "restored the previous set" in str(exc.value)
+    assert client.get() == before
+
+
+def test_telemetry_gaps_fail_the_run(rig, tmp_path, capsys):
+    emu = rig()
+    emu.drop_telemetry = set(range(10, 250, 25))  # the link loses 10 samples, one at a time
+    csv = tmp_path / "run.csv"
+    argv = ["--experiment", "trajectory", "--duration", 1, "--csv", csv, "--no-progress"]
+    assert _fpic("run", "--port", emu.path, *argv) == 1
+    captured = capsys.readouterr()
+    assert "telemetry incomplete: 10 sample(s) lost in 10 gap(s)" in captured.err
+    assert "experiment ended: OK" in captured.out  # the motor's side went fine
+    assert len(read_csv(str(csv))["t"]) == 240
+    with _client(emu) as c:  # the client's own count, for scripts
+        emu.drop_telemetry = {0, 1, 2, 50, 51}
+        c.start("trajectory", 0.4, 1)
+        samples = list(c.telemetry())
+        assert (c.gaps.gaps, c.gaps.lost) == (2, 5) and len(samples) == 95
+
+
+def test_watchdog_is_fed_only_by_the_run_owner(rig):
+    import threading
+
+    from hardware.frames import FrameType as T
+
+    emu = rig()
+    stop = threading.Event()
+
+    def foreign_heartbeats():
+        with _raw_writer(emu.path) as other:
+            k = 0
+            while not stop.is_set():  # another process's heartbeats: none, or a stale token
+                payload = b"" if k % 2 else bytes(2)
+                other.write(frames.DELIMITER + frames.make(k, T.HEARTBEAT, payload))
+                k += 1
+                time.sleep(0.03)
+
+    with _client(emu) as c:
+        _set(c, watchdog_ms=200)
+        c.start("trajectory", 3600.0, 50)
+        feeder = threading.Thread(target=foreign_heartbeats, daemon=True)
+        feeder.start()
+        try:
+            last = list(c.telemetry(heartbeat=False, idle_timeout=10.0))[-1]
+        finally:
+            stop.set()
+            feeder.join(2)
+    assert last.flags & Flag.WATCHDOG and last.flags & Flag.END and last.t < 100.0
+
+
+def test_two_emulators_on_one_storage_file(rig, tmp_path):
+    from hardware.storage import StorageError
+
+    a = rig()
+    with pytest.raises(StorageError, match="in use by another rig emulator"):
+        RigEmulator(str(tmp_path / "eeprom.bin"))
+    a.close()
+    b = rig()  # free again once the first is closed
+    with _client(b) as c:
+        assert c.get()["Lambda"] == 25.0
+
+
+def test_corrupt_storage_boots_on_defaults_loudly(rig, tmp_path, capsys):
+    from hardware.client import RigWarning
+    from hardware.messages import StorageState
+
+    (tmp_path / "eeprom.bin").write_bytes(os.urandom(400))
+    emu = rig()
+    capsys.readouterr()  # the emulator's warning: test_corrupt_storage_is_logged_on_stderr
+    with pytest.warns(RigWarning, match="booted on its defaults: the storage holds no valid"):
+        c = _client(emu)
+    with c:
+        assert c.hello.storage == StorageState.CORRUPT
+        assert c.get() == {p.name: p.default for p in SCHEMA}
+        c.save()  # repaired
+    with _client(emu) as c:
+        assert c.hello.storage == StorageState.OK
+
+
+def test_corrupt_storage_is_logged_on_stderr(tmp_path, capsys):
+    (tmp_path / "e.bin").write_bytes(b"\x00" * 400)
+    RigEmulator(str(tmp_path / "e.bin")).close()
+    err = capsys.readouterr().err
+    assert "rig emulator: warning: storage" in err and "booted on the defaults" in err
+
+
+def test_link_lost_during_save_says_outcome_unknown(rig):
+    emu = rig()
+    with RigClient(emu.path, timeout=0.3, retries=1) as c:
+        emu.drop_replies = 2  # the rig saves; every reply to it is lost
+        with pytest.raises(RigError, match="SAVE outcome unknown.*fpic rig get") as exc:
+            c.save()
+        assert "link lost" not in str(exc.value)
+    assert emu.storage.load().generation == 0  # the save did happen

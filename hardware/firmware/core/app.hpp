@@ -2,8 +2,13 @@
 // (Controller<T>, limits, watchdog) behind the board interface of hal.hpp. It answers the
 // requests of hardware/PROTOCOL.md as hardware/emulator.py does, byte for byte: seq echo, the
 // last-reply memory (a repeat of the last (seq, type) gets the same reply bytes and has no second
-// effect; HELLO is always answered afresh and clears it), ERROR codes and messages, BUSY while
-// an experiment runs, TELEMETRY on the rig's own counter, the boot HELLO with seq 0.
+// effect; HELLO is always answered afresh and clears it), every request's payload length, ERROR
+// codes and messages, BUSY while an experiment runs, TELEMETRY on the rig's own counter, the
+// boot HELLO with seq 0 and the storage state. Ownership: each HELLO opens a session (its token
+// in the reply) and COMMIT applies the staging only when it names the current session and the
+// number of values staged in it (else ERROR SESSION, nothing applied); START's ACK carries a
+// run token and only HEARTBEATs carrying it feed the watchdog; ESTOP stops the motor whatever
+// else the frame says (a repeat, a bad payload).
 //
 // The board calls begin() once, poll() as often as it can and tick() every dt_us() µs. While no
 // experiment runs, tick() only holds the motor off. No heap; ≈ 8 KB of buffers plus the
@@ -73,12 +78,8 @@ public:
         tx_seq_ = 0;
         running_ = false;
         tx_dropped_ = 0;
-        Stored s;
-        if (storage_.load(s) == kStoreOk &&
-            detail::same_bytes(s.schema_hash, table_.schema_hash_bytes(), kHashSize)) {
-            Error ignored;
-            table_.replace(s.values, ignored);
-        }
+        session_ = staged_ = run_token_ = tokens_ = 0;
+        storage_state_ = boot_storage();
         board_.pwm_write(0.0f);
         Writer w{payload_, sizeof payload_};
         hello_payload(w);
@@ -170,8 +171,14 @@ private:
     // -- requests -------------------------------------------------------------------------------
 
     void handle(const Frame& f) {
-        watchdog_.feed(board_.micros());  // any valid frame counts as a sign of the host
-        if (f.type == kHeartbeat) return;
+        const bool ours = f.version == kProtocolVersion;
+        if (f.type == kEstop && ours) end(kFlagEstop);  // at once, whatever else the frame says
+        if (f.type == kHeartbeat) {  // only the run's owner feeds the watchdog; never a reply
+            if (ours && running_ && f.payload_len == kTokenPayload &&
+                get_u16(f.payload) == run_token_)
+                watchdog_.feed(board_.micros());
+            return;
+        }
         if (f.type == kHello) {
             cache_len_ = 0;  // a new session is never answered from the old one's cache
         } else if (cache_len_ && cache_seq_ == f.seq && cache_type_ == f.type) {
@@ -217,24 +224,36 @@ private:
             err.msg.add(" not supported (this rig speaks ").add_int(kProtocolVersion).add(')');
             return kErrorFrame;
         }
+        const int size = request_payload(f.type);
+        if (size < 0 || f.type == kHeartbeat) return unknown_type(f, err);
+        if (f.payload_len != std::size_t(size)) {
+            err.code = kErrBadPayload;
+            err.msg.add(frame_type_name(f.type)).add(" payload must be ").add_int(size);
+            err.msg.add(" bytes, got ").add_int(static_cast<long long>(f.payload_len));
+            return kErrorFrame;
+        }
         const bool busy_type = f.type == kCommit || f.type == kLoad || f.type == kStart;
         if (busy_type && running_)
             return fail(err, kErrBusy, "an experiment is running: STOP it first");
         switch (f.type) {
-            case kHello:
+            case kHello:  // a new session: its token, the staging discarded
+                session_ = next_token();
+                staged_ = 0;
                 table_.discard();
                 hello_payload(w);
                 return kHello;
             case kSet: {
-                if (f.payload_len != kSetPayload)
-                    return fail(err, kErrBadPayload, "SET payload must be 9 bytes");
                 if (!table_.stage(f.payload[0], get_f64(f.payload + 1), err)) return kErrorFrame;
+                staged_ = std::uint16_t(staged_ + 1);
                 w.put(kSet);
                 w.bytes(f.payload, kSetPayload);
                 return kAck;
             }
             case kCommit:
+                if (!session_holds(get_u16(f.payload), get_u16(f.payload + 2), err))
+                    return kErrorFrame;
                 if (!table_.commit(err)) return kErrorFrame;
+                staged_ = 0;
                 w.put(kCommit);
                 put_hash(w);
                 return kAck;
@@ -251,6 +270,7 @@ private:
                 std::uint32_t gen = 0;
                 if (storage_.save(table_.schema_hash_bytes(), table_.applied(), &gen) != kStoreOk)
                     return fail(err, kErrStorage, "cannot write the parameter storage (flash)");
+                storage_state_ = kStorageOk;
                 w.put(kSave);
                 w.u32(gen);
                 put_hash(w);
@@ -267,6 +287,8 @@ private:
                     return fail(err, kErrStorage,
                                 "the stored set was written for another parameter schema");
                 if (!table_.replace(s.values, err)) return kErrorFrame;
+                staged_ = 0;
+                storage_state_ = kStorageOk;
                 w.put(kLoad);
                 w.u32(s.generation);
                 put_hash(w);
@@ -274,30 +296,72 @@ private:
             }
             case kStart:
                 if (!start(f, err)) return kErrorFrame;
+                run_token_ = next_token();
                 w.put(kStart);
+                w.u16(run_token_);
                 return kAck;
             case kStop:
                 end(kFlagStopped);
                 w.put(kStop);
                 return kAck;
-            case kEstop:
-                end(kFlagEstop);
+            case kEstop:  // handle() has stopped the motor
                 w.put(kEstop);
                 return kAck;
-            default: {
-                err.code = kErrUnknownType;
-                err.msg.add("frame type ");
-                const char* name = frame_type_name(f.type);
-                if (name) {
-                    err.msg.add(name);
-                } else {
-                    static constexpr char hex[] = "0123456789abcdef";
-                    err.msg.add("0x").add(hex[f.type >> 4]).add(hex[f.type & 15]);
-                }
-                err.msg.add(" is not a request");
-                return kErrorFrame;
-            }
+            default:
+                return unknown_type(f, err);
         }
+    }
+
+    static std::uint8_t unknown_type(const Frame& f, Error& err) {
+        err.code = kErrUnknownType;
+        err.msg.add("frame type ");
+        const char* name = frame_type_name(f.type);
+        if (name) {
+            err.msg.add(name);
+        } else {
+            static constexpr char hex[] = "0123456789abcdef";
+            err.msg.add("0x").add(hex[f.type >> 4]).add(hex[f.type & 15]);
+        }
+        err.msg.add(" is not a request");
+        return kErrorFrame;
+    }
+
+    // Whether a COMMIT of (session, staged) may apply the staging: it names the current session
+    // and the number of values staged in it; else ERROR SESSION (emulator._session_error).
+    bool session_holds(std::uint16_t session, std::uint16_t staged, Error& err) {
+        if (session != session_) {
+            err.msg.add("COMMIT of session ").add_int(session).add(", but session ");
+            err.msg.add_int(session_).add(" holds the staged values (another client said HELLO)");
+        } else if (staged != staged_) {
+            err.msg.add("COMMIT of ").add_int(staged).add(" staged value(s), but session ");
+            err.msg.add_int(session_).add(" holds ").add_int(staged_);
+            err.msg.add(" staged (another client's SETs)");
+        } else {
+            return true;
+        }
+        err.code = kErrSession;
+        err.index = kNoParam;
+        err.msg.add(": nothing applied; reconnect");
+        return false;
+    }
+
+    // Session and run tokens: 1, 2, … 65535, 1, … (one counter since boot; never 0).
+    std::uint16_t next_token() {
+        tokens_ = std::uint16_t(tokens_ % 0xFFFF + 1);
+        return tokens_;
+    }
+
+    // The stored set when valid for this schema (else the defaults kept); the storage state
+    // HELLO reports (emulator._boot_storage).
+    std::uint8_t boot_storage() {
+        Stored s;
+        const StorageStatus st = storage_.load(s);
+        if (st == kStoreEmpty) return storage_.blank() ? kStorageBlank : kStorageCorrupt;
+        if (st != kStoreOk) return kStorageCorrupt;
+        if (!detail::same_bytes(s.schema_hash, table_.schema_hash_bytes(), kHashSize))
+            return kStorageOtherSchema;
+        Error ignored;
+        return table_.replace(s.values, ignored) ? kStorageOk : kStorageCorrupt;
     }
 
     void hello_payload(Writer& w) {
@@ -306,6 +370,8 @@ private:
         w.bytes(table_.schema_hash_bytes(), kHashSize);
         w.u16(std::uint16_t(kMaxPayload));
         w.u16(std::uint16_t(kBuffer));
+        w.u16(session_);
+        w.put(storage_state_);
         encode_schema(w);
     }
 
@@ -318,10 +384,6 @@ private:
     // -- experiments ----------------------------------------------------------------------------
 
     bool start(const Frame& f, Error& err) {
-        if (f.payload_len != kStartPayload) {
-            fail(err, kErrBadPayload, "START payload must be 7 bytes");
-            return false;
-        }
         const std::uint8_t kind = f.payload[0];
         const double duration = double(get_f32(f.payload + 1));
         const std::uint16_t decimation = std::uint16_t(f.payload[5] | f.payload[6] << 8);
@@ -465,6 +527,11 @@ private:
     std::int32_t count0_ = 0;
     std::int32_t q0_counts_ = 0;
     std::uint32_t tx_dropped_ = 0;
+    std::uint16_t session_ = 0;    // the current session's token (0: none since boot)
+    std::uint16_t staged_ = 0;     // SETs staged since its HELLO, its last COMMIT or a LOAD
+    std::uint16_t run_token_ = 0;  // the running experiment's (HEARTBEATs must carry it)
+    std::uint16_t tokens_ = 0;     // the last token handed out
+    std::uint8_t storage_state_ = kStorageBlank;
     std::uint8_t payload_[kMaxPayload] = {};
     std::uint8_t wire_[kMaxWireFrame] = {};
     std::uint8_t tx_[kTxBuffer] = {};

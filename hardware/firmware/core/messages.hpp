@@ -1,6 +1,6 @@
 // Frame types and payloads of hardware/PROTOCOL.md, as hardware/frames.py and messages.py:
-// the type bytes, the telemetry flags, the HELLO header, the 46-byte TELEMETRY sample, and a
-// little-endian payload writer. No heap.
+// the type bytes, every request's payload length, the telemetry flags, the HELLO header and its
+// storage states, the 46-byte TELEMETRY sample, and a little-endian payload writer. No heap.
 #pragma once
 #include <cstddef>
 #include <cstdint>
@@ -46,10 +46,34 @@ inline const char* frame_type_name(std::uint8_t t) {
     }
 }
 
-constexpr std::uint8_t kFirmwareVersion[3] = {1, 0, 0};
-constexpr std::size_t kHelloHeader = 16;    // fw major, minor, patch, protocol, hash 8s, u16, u16
+constexpr std::uint8_t kFirmwareVersion[3] = {1, 1, 0};
+// fw major, minor, patch, protocol, hash 8s, max payload u16, buffer u16, session u16, storage u8
+constexpr std::size_t kHelloHeader = 19;
 constexpr std::size_t kSetPayload = 9;      // index u8, value f64
+constexpr std::size_t kCommitPayload = 4;   // session u16, values staged u16
 constexpr std::size_t kStartPayload = 7;    // experiment u8, duration f32 [s], decimation u16
+constexpr std::size_t kTokenPayload = 2;    // START's ACK and HEARTBEAT: the run token u16
+
+// The exact payload length of a request (messages.PAYLOAD_SIZES); -1: not a request.
+inline int request_payload(std::uint8_t t) {
+    switch (t) {
+        case kHello: case kGet: case kSave: case kLoad: case kHash: case kStop: case kEstop:
+            return 0;
+        case kSet: return int(kSetPayload);
+        case kCommit: return int(kCommitPayload);
+        case kStart: return int(kStartPayload);
+        case kHeartbeat: return int(kTokenPayload);
+        default: return -1;
+    }
+}
+
+// HELLO's storage byte (messages.StorageState): where the applied set came from at boot.
+enum StorageState : std::uint8_t {
+    kStorageOk = 0,           // the stored set (or a SAVE/LOAD since boot)
+    kStorageBlank = 1,        // nothing stored yet: the defaults
+    kStorageCorrupt = 2,      // written but no valid set, or unreadable: the defaults
+    kStorageOtherSchema = 3,  // another schema's set: the defaults
+};
 constexpr std::size_t kTelemetrySize = 46;  // step u32, 10 × f32, flags u16
 constexpr std::size_t kMaxMessage = 200;    // ERROR message bytes
 constexpr double kMaxDuration = 3600.0;     // [s]
@@ -125,6 +149,9 @@ inline double get_f64(const std::uint8_t* p) {
     double v;
     std::memcpy(&v, p, 8);
     return v;
+}
+inline std::uint16_t get_u16(const std::uint8_t* p) {
+    return std::uint16_t(p[0] | p[1] << 8);
 }
 inline float get_f32(const std::uint8_t* p) {
     float v;

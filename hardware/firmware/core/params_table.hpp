@@ -24,6 +24,7 @@ enum ErrorCode : std::uint8_t {
     kErrCrossCheck = 5,
     kErrBusy = 6,
     kErrStorage = 7,
+    kErrSession = 8,  // COMMIT of a session that does not hold the whole staged set
 };
 constexpr std::uint8_t kNoParam = 0xFF;
 

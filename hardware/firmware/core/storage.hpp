@@ -105,6 +105,19 @@ public:
         return kStoreOk;
     }
 
+    // Whether both slots read erased (every byte 0xFF): nothing was ever saved (else a load
+    // that finds no valid set means a corrupt storage).
+    bool blank() {
+        if (board_.flash_size() < stride() + kSlotSize) return false;
+        std::uint8_t buf[kSlotSize];
+        for (std::size_t k = 0; k < 2; ++k) {
+            if (!board_.flash_read(k * stride(), buf, kSlotSize)) return false;
+            for (std::uint8_t b : buf)
+                if (b != 0xFF) return false;
+        }
+        return true;
+    }
+
     // Writes values into the older slot; the new generation in *generation.
     StorageStatus save(const std::uint8_t* shash, const double* values,
                        std::uint32_t* generation) {
