@@ -305,8 +305,11 @@ def test_effort_excess_is_zero_for_the_ideal_force_and_reported_on_the_arm():
 def test_least_squares_tuner_lowers_the_true_loss_with_multistart(problem):
     space, sc, obj = problem
     u0 = space.initial_u(space.initial(sc.knobs))[0]
-    r = np.asarray(obj.residuals(jnp.asarray(u0)))
-    # the residuals model the loss: ½‖r‖² = Σ over terms of the mean weighted cost
+    with pytest.raises(ValueError, match="with_residual_scales"):
+        obj.residuals(jnp.asarray(u0))
+    r = np.asarray(obj.with_residual_scales(u0).residuals(jnp.asarray(u0)))
+    assert r.size > 100  # every sample of the window, per scenario, for the tracking terms
+    # the residuals model the loss, normalised at the start: ½‖r‖² = the mean weighted cost
     _, ev = obj.jit_evaluate_values(space.initial(sc.knobs))
     assert 0.5 * np.sum(r**2) == pytest.approx(float(np.mean(ev.costs[0])), rel=1e-9)
     res = tuning.tune(obj, method="lm", steps=3, starts=3, progress=False)

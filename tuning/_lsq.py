@@ -35,20 +35,23 @@ DENSE_MAX_PARAMS = 16
 
 class LMState(NamedTuple):
     """u (k,); r (m,) residuals and loss at u; mu, nu the damping and its growth factor;
-    n_rejected steps; step count."""
+    radius the trust region's ‖δ‖ bound in u; n_rejected steps; step count."""
 
     u: Any
     r: Any
     loss: Any
     mu: Any
     nu: Any
+    radius: Any
     n_rejected: Any
     step: Any
 
 
 class LMInfo(NamedTuple):
     """One update: the candidate's loss, whether it was accepted, |Jᵀr|, |δ|, the gain ratio ρ
-    of the least-squares model and μ after the update."""
+    of the least-squares model, μ after the update, and ``stalled``: the trust region has
+    shrunk below ``min_step`` (no step that short lowers the loss: a minimum at the loss's
+    resolution, e.g. its quantisation)."""
 
     loss: Any
     accepted: Any
@@ -56,6 +59,7 @@ class LMInfo(NamedTuple):
     step_norm: Any
     rho: Any
     mu: Any
+    stalled: Any
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -66,8 +70,12 @@ class LevenbergMarquardt:
         residuals: ``u (k,) -> r (m,)``, differentiable.
         loss: ``u (k,) -> L`` (true objective; NaN for a failed run). Default ``½‖r‖²``.
         jacobian: "dense" (``jax.jacfwd``), "matrix-free" (CG on JVP/VJP) or "auto".
-        mu0: initial damping relative to max diag(JᵀJ).
-        max_step: largest step ‖δ‖ in u (a trust-region bound: larger steps are scaled down).
+        mu0: initial damping (dense: of Marquardt's diag(JᵀJ); matrix-free: relative to the
+            mean diagonal of JᵀJ, estimated).
+        max_step: the initial trust region, a bound on ‖δ‖ in u (longer steps are scaled
+            down to it); it doubles after a good step that reached it (ρ > 0.75), up to
+            ``16·max_step``, and halves with every refused step.
+        min_step: the trust region below which the method reports ``stalled``.
         cg_iters: conjugate-gradient iterations of the matrix-free solve.
     """
 
@@ -76,13 +84,14 @@ class LevenbergMarquardt:
     jacobian: str = "auto"
     mu0: float = 0.1
     max_step: float = 1.0
+    min_step: float = 1e-3
     cg_iters: int = 50
 
     def __post_init__(self):
         if self.jacobian not in JACOBIANS:
             raise ValueError(f"jacobian must be one of {', '.join(JACOBIANS)}; got "
                              f"{self.jacobian!r}")
-        for name in ("mu0", "max_step"):
+        for name in ("mu0", "max_step", "min_step"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be > 0; got {v!r}")
@@ -98,17 +107,17 @@ class LevenbergMarquardt:
         r = self.residuals(u0)
         loss = self._loss(u0, r)
         return LMState(u0, r, loss, jnp.asarray(-1.0), jnp.asarray(2.0),
-                       jnp.asarray(0, jnp.int32), jnp.asarray(0, jnp.int32))
+                       jnp.asarray(self.max_step), jnp.asarray(0, jnp.int32),
+                       jnp.asarray(0, jnp.int32))
 
     def _dense(self, state):
         J = jax.jacfwd(self.residuals)(state.u)
         A = J.T @ J
         g = J.T @ state.r
         d = jnp.maximum(jnp.diag(A), 1e-12 * jnp.max(jnp.diag(A)) + 1e-300)
-        mu = jnp.where(state.mu < 0, self.mu0 * jnp.max(d), state.mu)
+        mu = jnp.where(state.mu < 0, self.mu0, state.mu)  # dimensionless: D carries the scale
         delta = jnp.linalg.solve(A + mu * jnp.diag(d), -g)
-        pred = -(g @ delta + 0.5 * delta @ (A @ delta))
-        return delta, g, mu, pred
+        return delta, g, mu, lambda v: A @ v
 
     def _matrix_free(self, state):
         _, jvp = jax.linearize(self.residuals, state.u)
@@ -119,8 +128,7 @@ class LevenbergMarquardt:
         mu = jnp.where(state.mu < 0, self.mu0 * scale + 1e-300, state.mu)
         delta, _ = jax.scipy.sparse.linalg.cg(lambda v: JtJ(v) + mu * v, -g,
                                               maxiter=self.cg_iters)
-        pred = -(g @ delta + 0.5 * delta @ JtJ(delta))
-        return delta, g, mu, pred
+        return delta, g, mu, JtJ
 
     def _use_dense(self, k: int) -> bool:
         return self.jacobian == "dense" or (self.jacobian == "auto" and k <= DENSE_MAX_PARAMS)
@@ -128,9 +136,11 @@ class LevenbergMarquardt:
     def update(self, state: LMState) -> tuple[LMState, LMInfo]:
         """One damped Gauss–Newton step, accepted only if the true loss falls."""
         solve = self._dense if self._use_dense(state.u.shape[0]) else self._matrix_free
-        delta, g, mu, pred = solve(state)
+        delta, g, mu, JtJ = solve(state)
         norm = jnp.linalg.norm(delta)
-        delta = delta * jnp.minimum(1.0, self.max_step / jnp.maximum(norm, 1e-300))
+        clipped = norm > state.radius
+        delta = delta * jnp.minimum(1.0, state.radius / jnp.maximum(norm, 1e-300))
+        pred = -(g @ delta + 0.5 * delta @ JtJ(delta))  # the model's decrease of ½‖r‖²
         u_new = state.u + delta
         r_new = self.residuals(u_new)
         loss_new = self._loss(u_new, r_new)
@@ -145,10 +155,15 @@ class LevenbergMarquardt:
             loss=jnp.where(ok, loss_new, state.loss),
             mu=jnp.where(ok, mu_ok, mu * state.nu),
             nu=jnp.where(ok, 2.0, 2.0 * state.nu),
+            radius=jnp.where(ok, jnp.where(clipped & (rho > 0.75),
+                                           jnp.minimum(2.0 * state.radius, 16 * self.max_step),
+                                           state.radius),
+                             0.5 * state.radius),
             n_rejected=state.n_rejected + jnp.where(ok, 0, 1),
             step=state.step + 1,
         )
-        info = LMInfo(loss_new, ok, jnp.linalg.norm(g), jnp.linalg.norm(delta), rho, new.mu)
+        info = LMInfo(loss_new, ok, jnp.linalg.norm(g), jnp.linalg.norm(delta), rho, new.mu,
+                      new.radius < self.min_step)
         return new, info
 
 

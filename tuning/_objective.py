@@ -23,6 +23,7 @@ from ._aggregate import aggregate, check_aggregation
 from ._scenarios import ScenarioSet
 from ._space import SENSING_TUNABLE, ParamSpace
 from ._terms import (
+    RESIDUALS,
     PENALTIES,
     TERMS,
     TermContext,
@@ -71,6 +72,8 @@ class Objective:
     contexts: tuple[TermContext, ...]
     scales: tuple[dict[str, np.ndarray], ...] | None = None
     base_knobs: tuple[Any, ...] = ()  #: each task's unbatched :class:`Knobs`
+    #: per task ``{term: (B,)}`` residual scales (:meth:`with_residual_scales`), or None
+    residual_scales: tuple[dict[str, np.ndarray], ...] | None = None
     shared: dict = dataclasses.field(default_factory=dict)  #: compiled functions, reused
 
     @property
@@ -126,21 +129,58 @@ class Objective:
                 lst.append(x)
         return total, Evaluation(*(tuple(x) for x in ev))
 
+    def _raw_residuals(self, values):
+        """Per task, per term: the residual forms ``(B, m)`` of every scenario, and status."""
+        out = []
+        for i, (task, ctx) in enumerate(zip(self.tasks, self.contexts, strict=True)):
+            run = task.scenarios.rollout(self.space.apply(self.base_knobs[i], values))
+
+            def per_run(tr, ideal, ctx=ctx, task=task):
+                c = run_view(ctx, ideal)
+                return {name: RESIDUALS[name](tr, c) for name in task.weights}
+
+            out.append((jax.vmap(per_run)(run.trajectory, ctx.ideal), run.status))
+        return out
+
+    def with_residual_scales(self, u) -> Objective:
+        """This objective with its residuals normalised at ``u``: each scenario's and term's
+        ``½‖r‖²`` is then ``w / B`` there (the loss's share of a normalised term; a penalty keeps
+        its own scale, ``w·v``). ``ValueError`` when a residual is not finite at ``u``."""
+        raw = jax.jit(self._raw_residuals)(self.space.to_values(jnp.asarray(u, jnp.float64)))
+        scales = []
+        for task, (res, status) in zip(self.tasks, raw, strict=True):
+            if np.any(fj.is_error(status)):
+                raise ValueError("least squares: a scenario fails at the start "
+                                 f"({task.scenarios.labels[int(np.argmax(fj.is_error(status)))]}"
+                                 "): start from a working point")
+            sc = {}
+            for name, w in task.weights.items():
+                half = 0.5 * np.sum(np.asarray(res[name]) ** 2, axis=1)  # (B,)
+                if not np.all(np.isfinite(half)):
+                    raise ValueError(f"least squares: term {name} is not finite at the start")
+                share = w / task.scenarios.size
+                sc[name] = np.sqrt(share / np.maximum(half, 1e-300)) if name not in PENALTIES \
+                    else np.full(task.scenarios.size, np.sqrt(w))
+            scales.append(sc)
+        return dataclasses.replace(self, residual_scales=tuple(scales), shared=self.shared)
+
     def residuals(self, u) -> jax.Array:
-        """The least-squares model of the loss at ``u`` ``(k,)``: ``r (m,)`` with ``½‖r‖²`` =
-        half the sum over tasks of the *mean* over scenarios of the weighted, normalised terms
-        (each term ≥ 0 enters as ``√(w·v / B)``; a penalty ``Σ relu(·)²`` as its root). It equals
-        the loss for mean aggregations and models it otherwise (smooth max, CVaR: the true loss
-        still decides which step is taken). NaN for a failed run."""
-        values = self.space.to_values(u)
+        """The least-squares model of the loss at ``u`` ``(k,)``: the residual forms of every
+        term (:data:`tuning.TERMS`' ``RESIDUALS``: every sample of the window for tracking and
+        effort terms), per scenario, scaled by :meth:`with_residual_scales` (required first).
+        Its ``½‖r‖²`` equals the normalised loss at the start; elsewhere it models it (the true
+        loss still decides which step is taken). NaN for a failed run."""
+        if self.residual_scales is None:
+            raise ValueError("call Objective.with_residual_scales(u0) before residuals()")
         parts = []
-        for task, (_, _, status, weighted) in zip(
-            self.tasks, self._runs(values, self._scales()), strict=True
+        for task, sc, (res, status) in zip(
+            self.tasks, self.residual_scales, self._raw_residuals(self.space.to_values(u)),
+            strict=True,
         ):
-            failed = (status & fj.ERROR_MASK) != 0
-            for v in weighted.values():
-                r = jnp.sqrt(jnp.maximum(v, 0.0) * (2.0 / task.scenarios.size) + 1e-30)
-                parts.append(jnp.where(failed, jnp.nan, r))
+            failed = ((status & fj.ERROR_MASK) != 0)[:, None]
+            for name in task.weights:
+                r = res[name] * jnp.asarray(sc[name])[:, None]
+                parts.append(jnp.ravel(jnp.where(failed, jnp.nan, r)))
         return jnp.concatenate(parts)
 
     def jit_evaluate_values(self, values):

@@ -228,6 +228,48 @@ TERMS: dict[str, Callable] = {
 PENALTIES = ("saturation", "overshoot_excess")
 
 
+def _flat_masked(ctx, x):
+    return jnp.ravel(jnp.where(_m(ctx, x), x, 0.0))
+
+
+def _itae_weighted(tr, ctx):
+    t0 = ctx.t[ctx.mask][0]
+    w = np.sqrt(np.where(ctx.mask, ctx.t - t0, 0.0))
+    return jnp.ravel(jnp.asarray(w)[:, None] * jnp.where(_m(ctx, tr.e), tr.e, 0.0))
+
+
+def _chatter_samples(tr, ctx):
+    pairs = jnp.asarray(ctx.mask[1:] & ctx.mask[:-1])[:, None]
+    return jnp.ravel(jnp.where(pairs, jnp.diff(jnp.where(_m(ctx, tr.Q), tr.Q, 0.0), axis=0),
+                               0.0))
+
+
+def _root(term):
+    return lambda tr, ctx: jnp.sqrt(jnp.maximum(term(tr, ctx), 0.0) + 1e-30)[None]
+
+
+#: Least-squares forms of the terms, ``(trajectory, ctx) -> r (m,)``: each ``½‖r‖²`` grows
+#: with its term and is smooth where the term is. Tracking terms keep every sample of the
+#: window (e, √(t−t0)·e; e² for e_max, a peak-weighted L4 proxy), effort terms every Q (Q − Q*,
+#: ΔQ, relu(|Q| − u_limit)); the set-point terms their root. Normalised per scenario at the start
+#: (:meth:`Objective.with_residual_scales`).
+RESIDUALS: dict[str, Callable] = {
+    "iae": lambda tr, ctx: _flat_masked(ctx, tr.e),
+    "ise": lambda tr, ctx: _flat_masked(ctx, tr.e),
+    "itae": _itae_weighted,
+    "mu_e": lambda tr, ctx: _flat_masked(ctx, tr.e),
+    "e_max": lambda tr, ctx: _flat_masked(ctx, tr.e) ** 2,
+    "effort": lambda tr, ctx: _flat_masked(ctx, tr.Q),
+    "effort_excess": lambda tr, ctx: _flat_masked(ctx, tr.Q - ctx.ideal),
+    "chattering": _chatter_samples,
+    "saturation": lambda tr, ctx: _flat_masked(
+        ctx, jax.nn.relu(jnp.abs(tr.Q) - ctx.options.u_limit)),
+    "overshoot": _root(overshoot),
+    "overshoot_excess": _root(overshoot_excess),
+    "settle": _root(settle),
+}
+
+
 def _window(ctx):
     """The window of ``ctx``: its own, or the span of its mask (a context made by hand)."""
     if ctx.window is not None or ctx.mask.all():

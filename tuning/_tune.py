@@ -287,6 +287,7 @@ def _tune_lsq(objective, u0, moved, budget, total, progress, jacobian, starts, s
               offset=(0.0, 0)):
     """Levenberg–Marquardt from the best of ``starts`` points; ``offset`` = (time, evals)
     already spent (the hybrid's global phase), added to the history."""
+    objective = objective.with_residual_scales(u0)
     lm = LevenbergMarquardt(objective.residuals, objective.value, jacobian=jacobian)
     t0 = time.perf_counter()
     init = jax.jit(lm.init).lower(jnp.asarray(u0)).compile()
@@ -300,7 +301,7 @@ def _tune_lsq(objective, u0, moved, budget, total, progress, jacobian, starts, s
     state = init(jnp.asarray(u_start)) if u_start is not u0 else state
     check_start(state)
     hist: dict[str, list] = {k: [] for k in ("time", "loss", "best_loss", "evals", "accepted",
-                                             "mu", "grad_norm")}
+                                             "mu", "grad_norm", "stalled")}
     bar = _bar(total, progress, f"tune lm ({'dense' if lm._use_dense(len(u0)) else 'cg'})")
     step = 0
     while budget(step, time.perf_counter() - start + offset[0]):
@@ -310,12 +311,15 @@ def _tune_lsq(objective, u0, moved, budget, total, progress, jacobian, starts, s
         best = float(state.loss)
         for k, v in (("time", now), ("loss", float(info.loss)), ("best_loss", best),
                      ("evals", offset[1] + step), ("accepted", bool(info.accepted)),
-                     ("mu", float(info.mu)), ("grad_norm", float(info.grad_norm))):
+                     ("mu", float(info.mu)), ("grad_norm", float(info.grad_norm)),
+                     ("stalled", bool(info.stalled))):
             hist[k].append(v)
         if bar is not None:
             bar.set_postfix_str(f"best={_fmt(best)} mu={_fmt(info.mu)} |g|={_fmt(info.grad_norm)}"
                                 + ("" if bool(info.accepted) else " refused"), refresh=False)
             bar.update(1)
+        if bool(info.stalled):  # no step longer than min_step lowers the loss: done
+            break
     if bar is not None:
         bar.close()
     u = np.asarray(state.u)
