@@ -23,8 +23,8 @@ from ._aggregate import aggregate, check_aggregation
 from ._scenarios import ScenarioSet
 from ._space import SENSING_TUNABLE, ParamSpace
 from ._terms import (
-    RESIDUALS,
     PENALTIES,
+    RESIDUALS,
     TERMS,
     TermContext,
     TermOptions,
