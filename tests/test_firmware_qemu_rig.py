@@ -115,7 +115,8 @@ def test_handshake_set_commit_get(rig, tmp_path):
     emulator = RigEmulator(str(tmp_path / "eeprom.bin"))  # the Python rig's HELLO, not opened
     with RigClient(rig.port, timeout=TIMEOUT) as c:
         assert c.hello.schema_hash == schema_hash(SCHEMA) and c.schema == SCHEMA
-        assert c.hello.pack() == emulator._hello  # byte for byte
+        emulator.session = c.hello.session  # the session this HELLO opened (a token)
+        assert c.hello.pack() == emulator._hello()  # byte for byte
         c.set("Lambda", 30.0)
         c.set("lam", 60.0)
         values = dict(DEFAULTS, Lambda=30.0, lam=60.0)
