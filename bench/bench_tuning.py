@@ -35,10 +35,11 @@ GAINS = ("Lambda", "lam", "p", "lambda_a")
 
 
 def _objective(names, T_train, with_setpoints, limit, args_w=1.0, settle_w=0.2, normalize=True,
-               bounds=None):
+               bounds=None, dither=0):
     space = tuning.param_space(names, bounds)
     opts = tuning.TermOptions(overshoot_limit=limit, overshoot_temp=5e-5)
-    tasks = [tuning.Task(tuning.motor_scenarios(T=T_train, window=(10.0, T_train)),
+    tasks = [tuning.Task(tuning.motor_scenarios(T=T_train, window=(10.0, T_train),
+                                                dither_draws=dither),
                          {"mu_e": 1.0, "e_max": 1.0}, "smooth_max", options=opts)]
     if with_setpoints:
         tasks.append(tuning.Task(tuning.motor_scenarios(experiment="setpoints"),
@@ -135,7 +136,7 @@ def compare(args):
     """Each method × seed at one wall-time budget on one objective: best cost at the end and
     the time it first reaches CMA-ES's median final cost; median and spread over the seeds."""
     obj = _objective(tuple(args.params.split(",")), args.T_train, False, args.limit,
-                     bounds=tuning.parse_bounds(args.bounds))
+                     bounds=tuning.parse_bounds(args.bounds), dither=args.dither)
     methods = tuple(args.methods.split(","))
     runs = {m: [] for m in methods}
     for method in methods:
@@ -190,6 +191,8 @@ def main(argv=None):
                    help="comma-separated tuning methods (default: adam,lm,hybrid,cmaes,random)")
     c.add_argument("--seeds", type=int, default=5, help="seeds per method (default: 5)")
     c.add_argument("--starts", type=int, default=8, help="starts of lm's multi-start batch")
+    c.add_argument("--dither", type=int, default=0,
+                   help="encoder grid phases per scenario (tuning.motor_scenarios dither_draws)")
     c.add_argument("--out", default="bench/out/compare.json")
     for q in (h, c):
         q.add_argument("--T-train", type=float, default=20.0, dest="T_train")

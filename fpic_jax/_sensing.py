@@ -85,9 +85,12 @@ class NoisySensing:
         return state, Measurement(state.q, state.qd, state.qdd)
 
 
-def quantise(q, resolution):
-    """Encoder quantisation to multiples of ``resolution`` with a straight-through gradient."""
-    exact = jnp.round(q / resolution) * resolution
+def quantise(q, resolution, phase=0.0):
+    """Encoder quantisation with a straight-through gradient: ``q`` to the grid of multiples of
+    ``resolution`` shifted by ``phase`` counts (``round(q/res + phase) − phase``, ·res), so the
+    reading is within half a count of ``q`` whatever the phase (``phase = 0``: multiples of
+    ``resolution``, exactly)."""
+    exact = (jnp.round(q / resolution + phase) - phase) * resolution
     return q + jax.lax.stop_gradient(exact - q)
 
 
@@ -119,7 +122,7 @@ class EncoderSensing:
             )
 
     def measure(self, params, state, plant_state, noise, first, dt):
-        q = quantise(plant_state.q, params.resolution)
+        q = quantise(plant_state.q, params.resolution, params.dither)
         coeffs = butterworth_lowpass(params.f_c, dt)
         q_prev = jnp.where(first, q, state.q_prev)
         qd_raw = (q - q_prev) / dt

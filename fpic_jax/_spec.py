@@ -284,6 +284,8 @@ PARAMS = Registry(
               bounds=(1.0, 100.0), parts=("encoder",), rig_index=16, firmware=True),
         Param("resolution", "sensing", "", "rad", "encoder quantum",
               default=2.0 * _PI / 2096.0, parts=("encoder",), firmware=True),
+        Param("dither", "sensing", "", "1", "encoder grid phase in counts (0 = aligned)", -0.5,
+              True, 0.5, False, default=0.0, parts=("encoder",)),
         # -- the motor rig's plant (MotorParams, Eq. 37) -----------------------------------
         _plant("J", "J", "kg·m²", "reflected rotor + gearbox inertia", 0.02, "dc-motor"),
         _plant("tau_s", "τ_s", "N·m", "stall torque at full duty", 4.41, "dc-motor"),

@@ -57,3 +57,24 @@ def test_bad_inputs_are_refused():
         tuning.LevenbergMarquardt(rosenbrock, jacobian="exact")
     with pytest.raises(ValueError, match="max_step must be > 0"):
         tuning.LevenbergMarquardt(rosenbrock, max_step=0.0)
+
+
+def test_encoder_grid_phase_shifts_the_quantisation_only():
+    import fpic_jax as fj
+
+    res = 0.01
+    q = jnp.linspace(-0.1, 0.1, 201)
+    np.testing.assert_array_equal(np.asarray(fj.quantise(q, res)),
+                                  np.asarray(jnp.round(q / res) * res))  # phase 0: as before
+    for phase in (-0.5, -0.2, 0.3, 0.49):
+        read = np.asarray(fj.quantise(q, res, phase))
+        assert np.all(np.abs(read - np.asarray(q)) <= 0.5 * res + 1e-15)
+        assert not np.array_equal(read, np.asarray(fj.quantise(q, res)))
+    s = tuning.motor_scenarios(loads=("1",), T=0.2, dither_draws=4)
+    np.testing.assert_allclose(np.asarray(s.params.sensing.dither), [-0.375, -0.125, 0.125, 0.375])
+    assert s.labels[0] == "load 1 / dither 1"
+    loop, params = fj.motor_scenario(T=0.2, dither=0.7)
+    with pytest.raises(ValueError, match=r"dither .* must be in \[-0.5, 0.5\)"):
+        fj.validate(loop, params)
+    with pytest.raises(ValueError, match="dither_draws must be an integer"):
+        tuning.motor_scenarios(T=0.2, dither_draws=-1)

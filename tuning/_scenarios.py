@@ -111,6 +111,7 @@ def motor_scenarios(
     seed: int = 0,
     h_max: int | None = None,
     checkpoint: int = 0,
+    dither_draws: int = 0,
     **overrides,
 ) -> ScenarioSet:
     """The rig under each of ``loads`` (and ``mismatch_draws`` perturbed plants per load).
@@ -118,11 +119,17 @@ def motor_scenarios(
     ``window`` defaults to :func:`fpic_jax.default_window` (10–45 s cut at the horizon for the
     trajectory, the whole run for set-points). ``mismatch_spread``
     is the std of the log of the relative perturbation of J, τ_s, ω₀, b, τ_c.
+    ``dither_draws = K > 0`` runs every scenario K times, at the encoder grid phases
+    ``(k + ½)/K − ½`` counts (stratified over one count: where the rig's count boundaries fall
+    relative to the shaft is arbitrary), so a mean over the set is an expectation over the
+    phase, continuous in the gains where one quantised run is not.
     """
     loads = tuple(str(x) for x in loads)
     if not loads:
         raise ValueError("loads must name at least one of none, 1, 2")
     _check_draws(mismatch_draws, mismatch_spread)
+    if not (isinstance(dither_draws, int) and dither_draws >= 0):
+        raise ValueError(f"dither_draws must be an integer ≥ 0; got {dither_draws!r}")
     items, labels = [], []
     loop = None
     key = jax.random.key(seed)
@@ -144,9 +151,19 @@ def motor_scenarios(
             drawn = _mismatch(params.plant, "dc-motor", mismatch_spread, sub)
             items.append(params._replace(plant=drawn))
             labels.append(f"load {load} / draw {d + 1}")
+    if dither_draws:
+        items, labels = _dithered(items, labels, dither_draws)
     if window is None:
         window = fj.default_window("dc-motor", experiment, loop.n_steps * loop.dt)
     return ScenarioSet(loop, fj.stack_params(items), tuple(labels), experiment, window, None)
+
+
+def _dithered(items, labels, K: int):
+    """Every scenario at the K stratified encoder grid phases (see :func:`motor_scenarios`)."""
+    phases = [(k + 0.5) / K - 0.5 for k in range(K)]
+    out = [(p._replace(sensing=p.sensing._replace(dither=d)), f"{lab} / dither {k + 1}")
+           for p, lab in zip(items, labels, strict=True) for k, d in enumerate(phases)]
+    return [p for p, _ in out], [lab for _, lab in out]
 
 
 def puma_scenarios(
