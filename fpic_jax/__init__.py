@@ -66,6 +66,7 @@ from ._loop import (
     step_inputs,
     unpack_records,
 )
+from ._memory import check_memory, estimate_memory, memory_limit, require_memory
 from ._metrics import *  # noqa: F403
 from ._metrics import __all__ as _metrics_all
 from ._model import Affine, AffineParams, Identity, InverseDynamics
@@ -222,6 +223,10 @@ __all__ = [
     "rotation_matrix",
     "simulate",
     "simulate_batch",
+    "check_memory",
+    "estimate_memory",
+    "memory_limit",
+    "require_memory",
     "spring_torque",
     "stack_params",
     "step",

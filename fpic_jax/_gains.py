@@ -7,44 +7,69 @@ messages (each names the bad field by its dotted path) than a ``jsonschema`` dep
 A record is one JSON object. Units: seconds for times, rad for angles and errors, 1/s for
 rates; the control signal on ``dc-motor`` is the PWM duty in [-255, 255].
 
-======================  ===========================================================================
-field                   meaning
-======================  ===========================================================================
-``schema``              ``"fpic-gains/1"`` (:data:`GAINS_SCHEMA_VERSION`)
-``controller``          kinematic block: ``"pid"``, ``"ws"``, ``"wspd"``, ``"foctc"``
-``deformation``         ``"rotation"``, ``"linear"``, ``"none"``
-``plant``               ``"dc-motor"``, ``"puma3"`` or a user plant's name (non-empty string)
-``loads``               list of load names the gains were tuned on (``["none", "1", "2"]``;
-                        ``[]`` for plants without loads)
-``dt``                  control period δt [s], > 0
-``H``                   memory length [steps], integer ≥ 1 (also ``params.H``, must agree)
-``params``              every :class:`fpic_jax.ControlParams` field, a finite number inside its
-                        valid interval (``fpic_jax.PARAMS[name].interval_text()``; ``H`` an
-                        integer). No other keys.
-``sensing``             optional object of :class:`fpic_jax.SensingParams` fields the gains were
-                        tuned with, each inside its interval (any subset). The rig export
-                        applies those on the rig's table (``f_c``), never the encoder quantum.
-``tuned``               names of the ``params`` (or ``sensing`` fields) that were tuned (the
-                        others were frozen)
-``scenario``            object: ``experiments`` (list of ``"trajectory"`` / ``"setpoints"``),
-                        ``T`` (object experiment -> horizon [s] > 0), ``window`` ([t0, t1] [s]
-                        of the tracking metrics, either may be null), optional extras
-``objective``           object: ``name`` (str), ``terms`` (list of str), ``weights`` (object
-                        term -> number), ``aggregation`` (``"mean"``, ``"smooth_max"``,
+Only ``controller`` and ``params`` are required, so that gains can be written by hand
+(``{"controller": "wspd", "params": {"Lambda": 30}}``). A field left out takes the default in
+the third column: the structural ones from the scenario (:data:`fpic_jax.PARAMS`' defaults of
+``plant`` and ``controller``); the provenance ones (``tuned`` and below) stay absent.
+:func:`load_gains` returns the record with the structural defaults filled in, so a reader always
+finds every structural field. ``fpic tune`` writes every field.
+
+======================  ===============================================  ======================
+field                   meaning                                          when left out
+======================  ===============================================  ======================
+``schema``              ``"fpic-gains/1"`` (:data:`GAINS_SCHEMA_VERSION`)  that
+``controller``          kinematic block: ``"pid"``, ``"ws"``, ``"wspd"``,  required
+                        ``"foctc"``
+``deformation``         ``"rotation"``, ``"linear"``, ``"none"``          the registry's
+                                                                         (``"rotation"``)
+``plant``               ``"dc-motor"``, ``"puma3"`` or a user plant's     ``"dc-motor"``
+                        name (non-empty string)
+``loads``               load names the gains were tuned on (``["none",    ``[]``
+                        "1", "2"]``; ``[]`` for plants without loads)
+``dt``                  control period δt [s], > 0                       the scenario's (4 ms;
+                                                                         1.5 ms for pid on the
+                                                                         rig); required for a
+                                                                         user plant
+``H``                   memory length [steps], integer ≥ 1 (also         ``params.H``
+                        ``params.H``, must agree)
+``params``              :class:`fpic_jax.ControlParams` fields, each a    required; a missing
+                        finite number inside its valid interval          field takes the
+                        (``fpic_jax.PARAMS[name].interval_text()``;      scenario's default
+                        ``H`` an integer). No other keys.                (``PARAMS.defaults``)
+``sensing``             object of :class:`fpic_jax.SensingParams`         absent
+                        fields the gains were tuned with, each inside
+                        its interval (any subset). The rig export
+                        applies those on the rig's table (``f_c``),
+                        never the encoder quantum.
+``tuned``               names of the ``params`` (or ``sensing`` fields)  absent
+                        that were tuned (the others were frozen)
+``scenario``            object: ``experiments`` (list of                  absent
+                        ``"trajectory"`` / ``"setpoints"``), ``T``
+                        (object experiment -> horizon [s] > 0),
+                        ``window`` ([t0, t1] [s] of the tracking
+                        metrics, either may be null), optional extras
+``objective``           object: ``name`` (str), ``terms`` (list of        absent
+                        str), ``weights`` (object term -> number),
+                        ``aggregation`` (``"mean"``, ``"smooth_max"``,
                         ``"cvar"``, ``"max"``), optional extras
-``metrics_before``      object scenario name -> object metric name -> number or null
-``metrics_after``       same shape as ``metrics_before`` (same scenario names)
-``method``              ``"adam"``, ``"sgd"``, ``"cmaes"``, ``"random"``, ``"grid"``, ``"manual"``
-                        or another optimiser name (non-empty string)
-``package_version``     fpic-jax version string
-``git_commit``          40-hex commit of the code that tuned, or null when unknown
-``timestamp``           ISO 8601 UTC time, e.g. ``"2026-12-12T15:40:00Z"``
-``notes``               optional free text
-======================  ===========================================================================
+``metrics_before``      object scenario name -> object metric name ->     absent
+                        number or null
+``metrics_after``       same shape as ``metrics_before`` (same scenario   absent
+                        names when both are given)
+``method``              ``"adam"``, ``"sgd"``, ``"cmaes"``, ``"random"``,  absent
+                        ``"grid"``, ``"manual"`` or another optimiser
+                        name (non-empty string)
+``package_version``     fpic-jax version string                          absent
+``git_commit``          40-hex commit of the code that tuned, or null    absent
+``timestamp``           ISO 8601 UTC time, e.g. ``"2026-12-12T15:40:00Z"``  absent
+``notes``               free text                                        absent
+======================  ===============================================  ======================
 
 Metrics are null where they are not finite (strict JSON has no NaN); a ``null`` in ``params`` is
-an error. Unknown top-level keys are an error (so a typo does not pass silently); extras go in
-``notes`` or inside ``scenario`` / ``objective``.
+an error, and so is a number too large for a float (``1e400``, a 400-digit integer). Unknown
+top-level keys are an error (so a typo does not pass silently); extras go in ``notes`` or inside
+``scenario`` / ``objective``. A file whose object names a key twice is an error naming the key
+(JSON readers would otherwise keep the last one silently), and so is one nested too deeply.
 """
 
 from __future__ import annotations
@@ -63,26 +88,15 @@ from ._spec import CONTROLLERS, DEFORMATIONS, EXPERIMENTS, PARAMS
 GAINS_SCHEMA_VERSION = "fpic-gains/1"
 
 AGGREGATIONS = ("mean", "smooth_max", "cvar", "max")
-REQUIRED = (
-    "schema",
-    "controller",
-    "deformation",
-    "plant",
-    "loads",
-    "dt",
-    "H",
-    "params",
-    "tuned",
-    "scenario",
-    "objective",
-    "metrics_before",
-    "metrics_after",
-    "method",
-    "package_version",
-    "git_commit",
-    "timestamp",
-)
-OPTIONAL = ("sensing", "notes")
+REQUIRED = ("controller", "params")
+#: Structural fields a record may leave out: defaulted from the scenario.
+STRUCTURAL = ("schema", "deformation", "plant", "loads", "dt", "H")
+#: Where the gains came from: optional, validated when present.
+PROVENANCE = ("tuned", "scenario", "objective", "metrics_before", "metrics_after", "method",
+              "package_version", "git_commit", "timestamp")
+OPTIONAL = STRUCTURAL + ("sensing",) + PROVENANCE + ("notes",)
+#: The plant a record without ``plant`` is for: the rig.
+DEFAULT_PLANT = "dc-motor"
 _TIMESTAMP = re.compile(r"^\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}(\.\d+)?(Z|[+-]\d{2}:\d{2})$")
 
 
@@ -94,9 +108,26 @@ def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+def _finite(x) -> float | None:
+    """``x`` as a finite float, or None (not a number, NaN, inf, or too large for a float)."""
+    if not _is_number(x):
+        return None
+    try:
+        v = float(x)
+    except OverflowError:
+        return None
+    return v if math.isfinite(v) else None
+
+
+def _shown(x) -> str:
+    """``x`` for a message (a 400-digit integer cut short)."""
+    text = repr(x)
+    return text if len(text) <= 40 else f"{text[:20]}...({len(text)} characters)"
+
+
 def _check_str(field, x, choices=None):
     if not isinstance(x, str) or not x:
-        _fail(field, f"must be a non-empty string; got {x!r}")
+        _fail(field, f"must be a non-empty string; got {_shown(x)}")
     if choices is not None and x not in choices:
         _fail(field, f"must be one of {', '.join(choices)}; got {x!r}")
 
@@ -104,22 +135,30 @@ def _check_str(field, x, choices=None):
 def _check_str_list(field, x, choices=None, allow_empty=True):
     if not isinstance(x, list) or (not allow_empty and not x):
         what = "a non-empty list" if not allow_empty else "a list"
-        _fail(field, f"must be {what} of strings; got {x!r}")
+        _fail(field, f"must be {what} of strings; got {_shown(x)}")
     for i, v in enumerate(x):
         _check_str(f"{field}[{i}]", v, choices)
 
 
 def _check_positive(field, x):
-    if not _is_number(x) or not math.isfinite(x) or x <= 0:
-        _fail(field, f"must be a finite number > 0; got {x!r}")
+    v = _finite(x)
+    if v is None or v <= 0:
+        _fail(field, f"must be a finite number > 0; got {_shown(x)}")
 
 
 def _check_ranges(field, values, names):
     for name in names:
-        v, p = values[name], PARAMS[name]
-        if not (_is_number(v) and math.isfinite(v) and p.contains(float(v))):
+        v, p = _finite(values[name]), PARAMS[name]
+        if v is None or not p.contains(v):
             what = "an integer" if p.kind == "integer" else "a finite number"
-            _fail(f"{field}.{name}", f"must be {what} in {p.interval_text()}; got {v!r}")
+            _fail(f"{field}.{name}",
+                  f"must be {what} in {p.interval_text()}; got {_shown(values[name])}")
+
+
+def _check_memory_length(field, H):
+    v = _finite(H)
+    if v is None or v != int(v) or v < 1:
+        _fail(field, f"must be an integer ≥ 1 [steps]; got {_shown(H)}")
 
 
 def _check_metrics(field, m):
@@ -129,12 +168,11 @@ def _check_metrics(field, m):
         if not isinstance(vals, dict):
             _fail(f"{field}.{scen}", "must be an object metric -> number or null")
         for k, v in vals.items():
-            if v is not None and not (_is_number(v) and math.isfinite(v)):
-                _fail(f"{field}.{scen}.{k}", f"must be a finite number or null; got {v!r}")
+            if v is not None and _finite(v) is None:
+                _fail(f"{field}.{scen}.{k}", f"must be a finite number or null; got {_shown(v)}")
 
 
-def validate_gains(record: Mapping[str, Any]) -> None:
-    """Check ``record`` against schema ``"fpic-gains/1"``; ``ValueError`` naming the bad field."""
+def _check_fields(record) -> None:
     if not isinstance(record, Mapping):
         raise ValueError(f"gains record must be a JSON object; got {type(record).__name__}")
     for key in REQUIRED:
@@ -143,30 +181,58 @@ def validate_gains(record: Mapping[str, Any]) -> None:
     extra = sorted(set(record) - set(REQUIRED) - set(OPTIONAL))
     if extra:
         _fail(", ".join(extra), f"unknown field(s); valid: {', '.join(REQUIRED + OPTIONAL)}")
-    if record["schema"] != GAINS_SCHEMA_VERSION:
-        _fail("schema", f"must be {GAINS_SCHEMA_VERSION!r}; got {record['schema']!r}")
-    _check_str("controller", record["controller"], CONTROLLERS)
-    _check_str("deformation", record["deformation"], DEFORMATIONS)
-    _check_str("plant", record["plant"])
-    _check_str_list("loads", record["loads"])
-    _check_positive("dt", record["dt"])
-    H = record["H"]
-    if not _is_number(H) or not math.isfinite(H) or H != int(H) or H < 1:
-        _fail("H", f"must be an integer ≥ 1 [steps]; got {H!r}")
 
+
+def _complete_params(record, plant: str, controller: str) -> dict[str, Any]:
+    """``params`` with the scenario's defaults for the fields left out, each range-checked."""
     params = record["params"]
     if not isinstance(params, dict):
         _fail("params", "must be an object of ControlParams fields")
     control = PARAMS.names("control")
-    for name in control:
-        if name not in params:
-            _fail(f"params.{name}", "is missing")
     unknown = sorted(set(params) - set(control))
     if unknown:
         _fail(f"params.{unknown[0]}", f"is not a ControlParams field; valid: {', '.join(control)}")
-    _check_ranges("params", params, control)
-    if params["H"] != H:
-        _fail("H", f"({H!r}) must equal params.H ({params['H']!r})")
+    _check_ranges("params", params, list(params))
+    full = {**PARAMS.defaults("control", plant, variant=controller), **params}
+    H = record.get("H", full["H"])
+    _check_memory_length("H", H)
+    if full["H"] != H:
+        _fail("H", f"({_shown(H)}) must equal params.H ({_shown(full['H'])})")
+    full["H"] = int(H)
+    return full
+
+
+def _complete_dt(record, plant: str, controller: str) -> float:
+    if "dt" not in record:
+        dt = PARAMS["dt"].default_for(plant, controller)
+        if dt is None:
+            _fail("dt", f"is missing (no default control period for plant {plant!r})")
+        return dt
+    _check_positive("dt", record["dt"])
+    return record["dt"]
+
+
+def complete_gains(record: Mapping[str, Any]) -> dict[str, Any]:
+    """Validate ``record`` (schema ``"fpic-gains/1"``) and return a copy with every structural
+    field present: the ones left out from the scenario's defaults (see the module's table).
+    ``ValueError`` naming the bad field."""
+    _check_fields(record)
+    if record.get("schema", GAINS_SCHEMA_VERSION) != GAINS_SCHEMA_VERSION:
+        _fail("schema", f"must be {GAINS_SCHEMA_VERSION!r}; got {_shown(record['schema'])}")
+    _check_str("controller", record["controller"], CONTROLLERS)
+    plant = record.get("plant", DEFAULT_PLANT)
+    _check_str("plant", plant)
+    default = PARAMS["deformation"]
+    deformation = record.get("deformation", default.choices[int(default.default_for(plant))])
+    _check_str("deformation", deformation, DEFORMATIONS)
+    loads = record.get("loads", [])
+    _check_str_list("loads", loads)
+    controller = record["controller"]
+    out = dict(record)
+    out.update(schema=GAINS_SCHEMA_VERSION, deformation=deformation, plant=plant, loads=loads,
+               dt=_complete_dt(record, plant, controller),
+               params=_complete_params(record, plant, controller))
+    out["H"] = out["params"]["H"]
     sensing = record.get("sensing", {})
     if not isinstance(sensing, dict):
         _fail("sensing", "must be an object of SensingParams fields")
@@ -176,9 +242,11 @@ def validate_gains(record: Mapping[str, Any]) -> None:
         valid = ", ".join(sensing_names)
         _fail(f"sensing.{unknown[0]}", f"is not a SensingParams field; valid: {valid}")
     _check_ranges("sensing", sensing, list(sensing))
-    _check_str_list("tuned", record["tuned"], control + tuple(sensing))
+    _check_provenance(record, PARAMS.names("control") + tuple(sensing))
+    return out
 
-    scen = record["scenario"]
+
+def _check_scenario(scen) -> None:
     if not isinstance(scen, dict):
         _fail("scenario", "must be an object")
     for key in ("experiments", "T", "window"):
@@ -191,14 +259,15 @@ def validate_gains(record: Mapping[str, Any]) -> None:
         _check_positive(f"scenario.T.{k}", v)
     w = scen["window"]
     if not (isinstance(w, list) and len(w) == 2):
-        _fail("scenario.window", f"must be [t0, t1] [s] (either may be null); got {w!r}")
+        _fail("scenario.window", f"must be [t0, t1] [s] (either may be null); got {_shown(w)}")
     for i, b in enumerate(w):
-        if b is not None and not (_is_number(b) and math.isfinite(b)):
-            _fail(f"scenario.window[{i}]", f"must be a finite number or null; got {b!r}")
+        if b is not None and _finite(b) is None:
+            _fail(f"scenario.window[{i}]", f"must be a finite number or null; got {_shown(b)}")
     if w[0] is not None and w[1] is not None and w[0] > w[1]:
         _fail("scenario.window", f"t0 must not exceed t1; got {w!r}")
 
-    obj = record["objective"]
+
+def _check_objective(obj) -> None:
     if not isinstance(obj, dict):
         _fail("objective", "must be an object")
     for key in ("name", "terms", "weights", "aggregation"):
@@ -209,24 +278,42 @@ def validate_gains(record: Mapping[str, Any]) -> None:
     if not isinstance(obj["weights"], dict):
         _fail("objective.weights", "must be an object term -> number")
     for k, v in obj["weights"].items():
-        if not (_is_number(v) and math.isfinite(v)):
-            _fail(f"objective.weights.{k}", f"must be a finite number; got {v!r}")
+        if _finite(v) is None:
+            _fail(f"objective.weights.{k}", f"must be a finite number; got {_shown(v)}")
     _check_str("objective.aggregation", obj["aggregation"], AGGREGATIONS)
 
-    _check_metrics("metrics_before", record["metrics_before"])
-    _check_metrics("metrics_after", record["metrics_after"])
-    if set(record["metrics_before"]) != set(record["metrics_after"]):
+
+def _check_provenance(record, tunable) -> None:
+    """The optional fields saying where the gains came from, each when present."""
+    if "tuned" in record:
+        _check_str_list("tuned", record["tuned"], tunable)
+    if "scenario" in record:
+        _check_scenario(record["scenario"])
+    if "objective" in record:
+        _check_objective(record["objective"])
+    for key in ("metrics_before", "metrics_after"):
+        if key in record:
+            _check_metrics(key, record[key])
+    if "metrics_before" in record and "metrics_after" in record and (
+            set(record["metrics_before"]) != set(record["metrics_after"])):
         _fail("metrics_after", "must name the same scenarios as metrics_before")
-    _check_str("method", record["method"])
-    _check_str("package_version", record["package_version"])
-    gc = record["git_commit"]
+    for key in ("method", "package_version"):
+        if key in record:
+            _check_str(key, record[key])
+    gc = record.get("git_commit")
     if gc is not None and not (isinstance(gc, str) and COMMIT_PATTERN.match(gc)):
-        _fail("git_commit", f"must be a 40-hex commit or null; got {gc!r}")
-    ts = record["timestamp"]
-    if not (isinstance(ts, str) and _TIMESTAMP.match(ts)):
-        _fail("timestamp", f"must be an ISO 8601 time such as 2026-12-12T15:40:00Z; got {ts!r}")
+        _fail("git_commit", f"must be a 40-hex commit or null; got {_shown(gc)}")
+    ts = record.get("timestamp")
+    if "timestamp" in record and not (isinstance(ts, str) and _TIMESTAMP.match(ts)):
+        _fail("timestamp", f"must be an ISO 8601 time such as 2026-12-12T15:40:00Z; got "
+                           f"{_shown(ts)}")
     if "notes" in record and not isinstance(record["notes"], str):
         _fail("notes", "must be a string")
+
+
+def validate_gains(record: Mapping[str, Any]) -> None:
+    """Check ``record`` against schema ``"fpic-gains/1"``; ``ValueError`` naming the bad field."""
+    complete_gains(record)
 
 
 def make_gains_record(
@@ -236,12 +323,12 @@ def make_gains_record(
     plant: str,
     dt: float,
     params: Mapping[str, Any],
-    tuned: Sequence[str],
-    scenario: Mapping[str, Any],
-    objective: Mapping[str, Any],
-    metrics_before: Mapping[str, Mapping[str, Any]],
-    metrics_after: Mapping[str, Mapping[str, Any]],
-    method: str,
+    tuned: Sequence[str] | None = None,
+    scenario: Mapping[str, Any] | None = None,
+    objective: Mapping[str, Any] | None = None,
+    metrics_before: Mapping[str, Mapping[str, Any]] | None = None,
+    metrics_after: Mapping[str, Mapping[str, Any]] | None = None,
+    method: str | None = None,
     loads: Sequence[str] = (),
     package_version: str | None = None,
     git_commit_sha: str | None | bool = True,
@@ -254,7 +341,9 @@ def make_gains_record(
     ``params`` is a :class:`fpic_jax.ControlParams` or a mapping of all its fields (numbers,
     0-d arrays). ``H`` is taken from ``params.H`` (rounded; it must be integer-valued).
     ``sensing`` (a :class:`fpic_jax.SensingParams` or a mapping of some of its fields) is
-    stored when given. ``git_commit_sha=True`` looks the commit up with git (None if that fails);
+    stored when given, and so is each of ``tuned`` ... ``method`` (the tuning's provenance: a
+    record of gains read off a rig has none). ``git_commit_sha=True`` looks the commit up with
+    git (None if that fails);
     pass a string or None to set it. ``package_version``/``timestamp`` default to the installed
     version and now.
     Raises ``ValueError`` naming the bad field.
@@ -275,16 +364,16 @@ def make_gains_record(
         "dt": to_json(dt),
         "H": H,
         "params": p,
-        "tuned": list(tuned),
-        "scenario": to_json(scenario),
-        "objective": to_json(objective),
-        "metrics_before": to_json(metrics_before),
-        "metrics_after": to_json(metrics_after),
-        "method": method,
+    }
+    given = {"tuned": None if tuned is None else list(tuned), "scenario": scenario,
+             "objective": objective, "metrics_before": metrics_before,
+             "metrics_after": metrics_after, "method": method}
+    record.update({k: to_json(v) for k, v in given.items() if v is not None})
+    record.update({
         "package_version": package_version or _provenance.package_version(),
         "git_commit": git_commit() if git_commit_sha is True else (git_commit_sha or None),
         "timestamp": timestamp or utc_timestamp(),
-    }
+    })
     if sensing is not None:
         record["sensing"] = to_json(sensing)
     if notes is not None:
@@ -300,20 +389,43 @@ def save_gains(path: str, record: Mapping[str, Any]) -> None:
     write_json(path, record)
 
 
-def load_gains(path: str) -> dict[str, Any]:
-    """Read a gains file and validate it (``ValueError`` naming the bad field)."""
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _unique_keys(pairs) -> dict[str, Any]:
+    """``object_pairs_hook`` of :func:`load_gains`: a key given twice is an error, not "the last
+    one wins"."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKey(f"key {key!r} appears twice in one object")
+        out[key] = value
+    return out
+
+
+def _read_json(path: str) -> Any:
+    """The JSON document in ``path``; ``ValueError`` naming the file on anything unreadable."""
     with open(path, encoding="utf-8") as f:
         try:
-            record = json.load(f)
-        except json.JSONDecodeError as exc:
+            return json.load(f, object_pairs_hook=_unique_keys)
+        except _DuplicateKey as exc:
+            raise ValueError(f"gains file {path}: {exc}") from None
+        except RecursionError:
+            raise ValueError(f"gains file {path}: nested too deeply to read") from None
+        except ValueError as exc:  # JSONDecodeError, an integer of more than 4300 digits
             raise ValueError(f"gains file {path}: not valid JSON ({exc})") from None
-    validate_gains(record)
-    return record
+
+
+def load_gains(path: str) -> dict[str, Any]:
+    """Read a gains file and validate it (``ValueError`` naming the bad field); returns the
+    record with every structural field present (defaults filled in, see the module's table)."""
+    return complete_gains(_read_json(path))
 
 
 def control_params_from_gains(record: Mapping[str, Any]):
-    """The record's ``params`` as a :class:`fpic_jax.ControlParams` (floats; H as a float)."""
+    """The record's ``params`` as a :class:`fpic_jax.ControlParams` (floats; H as a float), the
+    fields it leaves out from the scenario's defaults."""
     from ._params import ControlParams
 
-    validate_gains(record)
-    return ControlParams(**{k: float(v) for k, v in record["params"].items()})
+    return ControlParams(**{k: float(v) for k, v in complete_gains(record)["params"].items()})

@@ -12,6 +12,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 class PlantState(NamedTuple):
@@ -71,6 +72,38 @@ class LagrangianPlant:
         """Whether ``Q`` is beyond the actuator limit (never, for an ideal Lagrangian plant)."""
         del params, Q
         return jnp.zeros((), dtype=bool)
+
+    def validate(self, params, loop, batch_dims: int = 0) -> None:
+        """Call ``mass_matrix`` and ``bias`` once with ``params`` (a batch's first element) at
+        q = q̇ = 0 [rad, rad/s] and check their results: shapes ``(n, n)`` and ``(n,)``, real,
+        finite. ``ValueError`` naming the function at fault; skipped for traced ``params``."""
+        leaves = jax.tree_util.tree_leaves(params)
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return
+        first = jax.tree_util.tree_map(lambda x: np.asarray(x)[(0,) * batch_dims], params)
+        z = jnp.zeros((self.n,), loop.dtype)
+        _check_output("mass_matrix(params, q)", lambda: self.mass_matrix(first, z),
+                      (self.n, self.n), first)
+        _check_output("bias(params, q, qd)", lambda: self.bias(first, z, z), (self.n,), first)
+
+
+def _check_output(call: str, run, shape: tuple[int, ...], params) -> None:
+    """Run a user's plant function once; ``ValueError`` naming it (``call``) when it raises or
+    returns other than real, finite values of ``shape``."""
+    name = call.split("(")[0]
+    try:
+        out = np.asarray(run())
+    except (KeyError, IndexError, TypeError, AttributeError, ValueError) as exc:
+        keys = f" (params has keys: {', '.join(map(str, params))})" if isinstance(
+            params, dict) else ""
+        raise ValueError(f"{call} raised {type(exc).__name__} {exc} at q = q̇ = 0{keys}") from exc
+    n = shape[0]
+    if out.shape != shape:
+        raise ValueError(f"{name} returned shape {out.shape}; expected {shape} for n = {n}")
+    if out.dtype.kind not in "iuf":
+        raise ValueError(f"{name} returned {out.dtype} values; expected real numbers")
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"{name} returned non-finite values at q = q̇ = 0: {out.tolist()}")
 
 
 def integrate(plant, params, state: PlantState, Q, dt: float, substeps: int) -> PlantState:

@@ -7,6 +7,7 @@ Each constructor returns ``(loop, params)``; controller parameters can be overri
 from __future__ import annotations
 
 import math
+import warnings
 
 import jax.numpy as jnp
 
@@ -14,6 +15,7 @@ from ._dc_motor import dc_motor, motor_params
 from ._deformation import DEFORMATIONS
 from ._kinematic import BLOCKS
 from ._loop import ClosedLoop
+from ._memory import check_steps
 from ._model import Identity, InverseDynamics
 from ._params import ControlParams, LoopParams, SensingParams
 from ._puma3 import PUMA_APPROX, PUMA_EXACT, puma3
@@ -72,10 +74,23 @@ def _n_steps(T: float, dt: float) -> int:
         raise ValueError(f"T (horizon) must be a finite number > 0 s; got {T!r}")
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt (control period) must be a finite number > 0 s; got {dt!r}")
-    n = int(round(T / dt))
+    n = check_steps(T, dt)
     if n < 1:
         raise ValueError(f"T = {T:g} s is shorter than one control period dt = {dt:g} s")
     return n
+
+
+def _substeps(dt: float, plant_dt: float) -> int:
+    """Whole plant sub-steps per control period δt [s]; warns when ``plant_dt`` [s] is rounded."""
+    if not (math.isfinite(plant_dt) and plant_dt > 0):
+        raise ValueError(f"plant_dt (plant integration step) must be a finite number > 0 s; "
+                         f"got {plant_dt!r}")
+    substeps = max(1, int(round(dt / plant_dt)))
+    used = dt / substeps
+    if not math.isclose(used, plant_dt, rel_tol=1e-9):
+        warnings.warn(f"plant_dt = {plant_dt:g} s is not a whole fraction of dt = {dt:g} s: the "
+                      f"plant is integrated in {substeps} sub-steps of {used:.3g} s", stacklevel=3)
+    return substeps
 
 
 def _h_max(h_max, H):
@@ -154,8 +169,7 @@ def motor_scenario(
     dt = MOTOR_DT[controller] if dt is None else dt
     T = PARAMS["T"].default_for("dc-motor", experiment) if T is None else T
     n_steps = _n_steps(T, dt)
-    if not (plant_dt > 0):
-        raise ValueError(f"plant_dt must be > 0 s; got {plant_dt!r}")
+    substeps = _substeps(dt, plant_dt)
     control = ControlParams(**PARAMS.defaults("control", "dc-motor", variant=controller))
     reference, ref_params = (
         (Cosine(), RIG_TRAJECTORY) if experiment == "trajectory" else (Setpoints(), RIG_SETPOINTS)
@@ -184,7 +198,7 @@ def motor_scenario(
         reference=reference,
         dt=float(dt),
         n_steps=n_steps,
-        substeps=max(1, int(round(dt / plant_dt))),
+        substeps=substeps,
         h_max=_h_max(h_max, params.control.H),
         checkpoint=checkpoint,
         dtype=dtype,

@@ -9,6 +9,7 @@ import numpy as np
 
 from ._jit import Translating, check_on_host
 from ._loop import ClosedLoop, Rollout, rollout
+from ._memory import check_memory
 from ._params import LoopParams
 from ._status import ERROR_MASK, SimulationError
 from ._validation import validate
@@ -44,7 +45,8 @@ def simulate(
         throw: raise :class:`SimulationError` if the run stopped on an error (non-finite,
             diverged, R exceeded); under ``vmap``, the first failing element's. With ``False``
             the status is returned (per element under vmap).
-        check: validate ``loop`` and ``params`` first (skipped for traced values).
+        check: validate ``loop`` and ``params`` first (skipped for traced values) and refuse a
+            run that cannot fit in memory (:func:`fpic_jax.check_memory`).
 
     Returns:
         :class:`Rollout` ``(trajectory, status, status_step)``.
@@ -59,6 +61,7 @@ def simulate(
     """
     if check:
         validate(loop, params)
+        check_memory(loop)
     out = _rollout_jit(loop, params, key)
     if not throw:
         return out
@@ -81,6 +84,7 @@ def simulate_batch(
     """
     if check:
         validate(loop, params, batch_dims=1)
+        check_memory(loop, batch=np.shape(jax.tree_util.tree_leaves(params)[0])[0])
     key_axis = None if keys is None else 0
     return _batch_jit(loop, params, keys, key_axis)
 

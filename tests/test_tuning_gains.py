@@ -53,12 +53,15 @@ def test_round_trip(tmp_path):
 @pytest.mark.parametrize(
     "mutate, field",
     [
-        (lambda r: r.pop("dt"), "dt"),
+        (lambda r: r.update(dt=0.0), "dt"),
+        (lambda r: r.pop("controller"), "controller"),
         (lambda r: r.update(schema="fpic-gains/0"), "schema"),
         (lambda r: r.update(controller="pd"), "controller"),
         (lambda r: r["params"].update(lambda_a=1.5), "params.lambda_a"),
         (lambda r: r["params"].update(Lambda=None), "params.Lambda"),
-        (lambda r: r["params"].pop("eps"), "params.eps"),
+        (lambda r: r["params"].update(eps=0.0), "params.eps"),
+        (lambda r: r["params"].update(Lambda=10**400), "params.Lambda"),
+        (lambda r: r.update(dt=1e400), "dt"),
         (lambda r: r["params"].update(bogus=1.0), "params.bogus"),
         (lambda r: r.update(H=351), "H"),
         (lambda r: r.update(tuned=["Lamda"]), "tuned[0]"),
@@ -101,3 +104,18 @@ def test_load_rejects_invalid_json(tmp_path):
     p.write_text("{not json")
     with pytest.raises(ValueError, match="not valid JSON"):
         load_gains(str(p))
+
+
+def test_a_hand_written_record_takes_its_scenario_defaults():
+    """Only controller and params are required: the rest from the scenario (fpic_jax._gains)."""
+    rec = {"controller": "pid", "plant": "puma3", "params": {"Lambda": 9.0}}
+    validate_gains(rec)
+    cp = control_params_from_gains(rec)
+    defaults = fj.PARAMS.defaults("control", "puma3", variant="pid")
+    assert cp == fj.ControlParams(**{**defaults, "Lambda": 9.0})
+    with pytest.raises(ValueError, match="dt is missing .* plant 'arm'"):
+        validate_gains({"controller": "pid", "plant": "arm", "params": {}})
+    # what the tuner writes is complete, and reads back as it was written
+    full = _record()
+    assert {k: v for k, v in full.items() if k in ("dt", "H", "params")} == {
+        "dt": 4e-3, "H": 350, "params": {**fj.MOTOR_CONTROL._asdict(), "H": 350}}
