@@ -93,7 +93,11 @@ def estimate_memory(loop, batch: int = 1) -> int:
 
 
 def _gib(nbytes: float) -> str:
-    return f"{nbytes / 2**30:.3g} GiB" if nbytes >= 2**30 else f"{nbytes / 2**20:.3g} MiB"
+    """``nbytes`` in MiB, GiB or TiB, three digits."""
+    for unit, size in (("TiB", 2**40), ("GiB", 2**30)):
+        if nbytes >= size:
+            return f"{nbytes / size:.3g} {unit}"
+    return f"{nbytes / 2**20:.3g} MiB"
 
 
 def _physical_memory() -> int:

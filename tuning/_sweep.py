@@ -10,7 +10,6 @@ the same code runs on one CPU, several GPUs, or several hosts under ``jax.distri
 from __future__ import annotations
 
 import csv
-import itertools
 import math
 import sys
 from collections.abc import Mapping, Sequence
@@ -103,6 +102,7 @@ def parse_grid(spec: str) -> tuple[str, np.ndarray]:
         raise ValueError(f"grid {name}: bounds reversed or not finite (lo = {lo:g}, hi = {hi:g})")
     if log and lo <= 0:
         raise ValueError(f"grid {name}: a log grid needs lo > 0; got {lo:g}")
+    fj.require_memory(n * _FLOAT, f"grid {name} ({n} values)", "use fewer points")
     values = np.geomspace(lo, hi, n) if log else np.linspace(lo, hi, n)
     if name == "H":  # an integer memory length: round, drop duplicates
         values = np.unique(np.round(values))
@@ -118,8 +118,31 @@ def grid_points(axes: Mapping[str, Sequence[float]]) -> tuple[tuple[str, ...], n
         _check_name(n)
         if len(axes[n]) == 0:
             raise ValueError(f"grid {n}: empty grid")
-    pts = np.array(list(itertools.product(*(np.asarray(axes[n], float) for n in names))))
-    return names, pts
+    P = math.prod(len(axes[n]) for n in names)
+    fj.require_memory(2 * P * len(names) * _FLOAT, f"a grid of {P:.3g} points",
+                      "use fewer points")
+    mesh = np.meshgrid(*(np.asarray(axes[n], float) for n in names), indexing="ij")
+    return names, np.stack([m.ravel() for m in mesh], axis=1)
+
+
+#: Bytes of one float64 value.
+_FLOAT = 8
+#: Values kept per (point, scenario): the metrics (at most 14), status and status_step.
+_VALUES_PER_RUN = 16
+
+
+def check_sweep_memory(scenarios: ScenarioSet, n_points: int, n_names: int, chunk: int) -> int:
+    """Refuse (``ValueError``) a sweep of ``n_points`` points of ``n_names`` parameters, ``chunk``
+    per compiled call, that cannot fit: the points, the results (held twice while they are
+    joined) and one chunk's rollouts (:func:`fpic_jax.estimate_memory`). Returns the bytes."""
+    results = 2 * n_points * (n_names + scenarios.size * _VALUES_PER_RUN) * _FLOAT
+    runs = fj.estimate_memory(scenarios.loop, batch=min(chunk, n_points) * scenarios.size)
+    fj.require_memory(
+        results + runs,
+        f"a sweep of {n_points:.3g} points x {scenarios.size} scenarios ({chunk} points at once)",
+        "use fewer points, a smaller --chunk, or shorten T",
+    )
+    return results + runs
 
 
 def random_points(bounds: Mapping[str, tuple[float, float]], n: int, seed: int = 0,
@@ -214,6 +237,7 @@ def sweep(
         h_need = int(points[:, names.index("H")].max())
         if h_need > scenarios.loop.h_max:
             scenarios = scenarios.with_loop(h_max=h_need)
+    check_sweep_memory(scenarios, points.shape[0], len(names), chunk)
     base = scenarios.knobs
     for j, n in enumerate(names):
         fj.check_param(n, points[:, j])

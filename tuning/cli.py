@@ -220,6 +220,24 @@ def _responses(sets, before, after, space, path, title):
     plot_responses(path, panels, title)
 
 
+def _check_tune_memory(args, sets, k: int) -> None:
+    """Refuse (``ValueError``) a tuning whose evaluation cannot fit: every scenario of every
+    experiment at once, times the population (cmaes, random) or the copies a gradient carries
+    (forward mode: the value and k tangents; reverse mode, checkpointed: about 2)."""
+    from ._gradient import resolve_mode
+
+    if args.method in ("cmaes", "random"):
+        copies, why = args.popsize, f"a population of {args.popsize}"
+    elif resolve_mode(args.grad_mode, k) == "forward":
+        copies, why = k + 1, f"the value and {k} forward-mode tangents"
+    else:
+        copies, why = 2, "reverse mode"
+    need = sum(fj.estimate_memory(s.loop, batch=s.size * copies) for s in sets.values())
+    runs = sum(s.size for s in sets.values())
+    fj.require_memory(need, f"tuning over {runs} scenario run(s) x {copies} ({why})",
+                      "shorten T (--T), use fewer loads or draws, or a smaller --popsize")
+
+
 def run_tune(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -256,6 +274,7 @@ def run_tune(args: argparse.Namespace) -> int:
         args.T = 20.0
 
     sets = _scenario_sets(args, experiments)
+    _check_tune_memory(args, sets, len(space.names))
     tasks = [Task(s, weights[e], args.aggregation, args.temperature, args.alpha, options)
              for e, s in sets.items()]
     objective = make_objective(space, tasks)
@@ -376,19 +395,18 @@ def run_sweep(args: argparse.Namespace) -> int:
     from fpic_jax import describe, is_error
 
     from ._space import parse_bounds
-    from ._sweep import grid_points, parse_grid, random_points, save_csv, save_npz, sweep
+    from ._sweep import (
+        check_sweep_memory,
+        grid_points,
+        parse_grid,
+        random_points,
+        save_csv,
+        save_npz,
+        sweep,
+    )
 
     if bool(args.grid) == (args.random is not None):
         raise ValueError("give either --grid (one or more) or --random N with --bounds")
-    if args.grid:
-        axes = dict(parse_grid(g) for g in args.grid)
-        if len(axes) != len(args.grid):
-            raise ValueError("each --grid parameter may appear once")
-        names, points = grid_points(axes)
-        axis_values = tuple(axes.values())
-    else:
-        names, points = random_points(parse_bounds(args.bounds), args.random, args.seed)
-        axis_values = None
     metrics_ok = ("mu_e", "e_max", "sigma_e", "rms_Q", "chattering")
     if args.experiment == "setpoints":
         metrics_ok += ("overshoot_pct", "t_s", "e_ss")
@@ -398,7 +416,22 @@ def run_sweep(args: argparse.Namespace) -> int:
         raise ValueError(f"--chunk must be ≥ 1; got {args.chunk}")
     if not str(args.out).endswith(".npz"):
         raise ValueError(f"--out must name a .npz file; got {args.out!r}")
+    if args.grid:
+        axes = dict(parse_grid(g) for g in args.grid)
+        if len(axes) != len(args.grid):
+            raise ValueError("each --grid parameter may appear once")
+        size = (math.prod(len(v) for v in axes.values()), len(axes))
+    else:
+        bounds = parse_bounds(args.bounds)
+        size = (args.random, len(bounds))
     s = _scenario_sets(args, (args.experiment,))[args.experiment]
+    check_sweep_memory(s, *size, args.chunk)  # before the grid is built
+    if args.grid:
+        names, points = grid_points(axes)
+        axis_values = tuple(axes.values())
+    else:
+        names, points = random_points(bounds, args.random, args.seed)
+        axis_values = None
     print(f"sweep {len(points)} points x {s.size} scenarios on {len(jax.devices())} device(s) "
           f"({jax.devices()[0].platform})", file=sys.stderr)
     res = sweep(s, names, points, axes=axis_values, chunk=args.chunk,
