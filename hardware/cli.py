@@ -1,7 +1,8 @@
 """``fpic rig``: talk to the motor rig (or its emulator) over a serial port.
 
 Subcommands: ``emulate`` (serve an emulated rig on a pty), ``info``, ``export GAINS.json``,
-``run``, ``get``, ``save``, ``load``, ``estop``. Errors on the link print one readable line and
+``set NAME=VALUE ...``, ``run``, ``get`` (``--json``: a gains record), ``save``, ``load``,
+``estop``. Errors on the link print one readable line and
 exit 1; bad options or values exit 2.
 """
 
@@ -9,16 +10,21 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import os
+import re
 import signal
+import struct
 import sys
 import tempfile
 import time
 
 import fpic_jax as fj
 
+from . import messages
 from .client import RigError
+from .emulator import MAX_DURATION
 
 PROG = "fpic rig"
 DEFAULT_STORAGE = os.path.join(tempfile.gettempdir(), "fpic-rig-storage.bin")
@@ -40,17 +46,58 @@ Exit status: 0 success, 1 the rig refused, timed out or the link failed, 2 a bad
 value (including a gains file that does not fit the rig)."""
 
 
+def _bounded(lo: float, hi: float, *, integer: bool = False, lo_open: bool = False,
+             unit: str = ""):
+    """An argparse ``type``: a number in [lo, hi] (``lo_open``: (lo, hi]); anything else (NaN,
+    inf, too large for the wire) is a usage error naming the valid range (exit 2)."""
+    what = "an integer" if integer else "a number"
+    valid = f"must be {what} in {'(' if lo_open else '['}{lo:g}, {hi:g}]" + (
+        f" {unit}" if unit else "")
+
+    def parse(text: str):
+        try:
+            value = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{valid}; got {text!r}") from None
+        if not ((value > lo if lo_open else value >= lo) and value <= hi):
+            raise argparse.ArgumentTypeError(f"{valid}; got {text}")
+        return value
+
+    return parse
+
+
+def _wire_max(layout, field: int) -> int:
+    """The largest value field ``field`` of the ``struct.Struct`` ``layout`` carries (an
+    unsigned integer code: B, H, I or Q)."""
+    codes = "".join(c * int(n or 1) for n, c in re.findall(r"(\d*)([a-zA-Z?])", layout.format))
+    code = codes[field]
+    if code not in "BHIQ":
+        raise TypeError(f"field {field} of {layout.format!r} is not an unsigned integer")
+    return 2 ** (8 * struct.calcsize(code)) - 1
+
+
+#: Seconds a reply may be waited for: an hour (START, which compiles the loop, takes < 60 s).
+MAX_TIMEOUT = 3600.0
+#: Resends of a lost request.
+MAX_RETRIES = 100
+#: Baud rates the OS's serial API takes (a C int).
+MAX_BAUD = 2**31 - 1
+#: START's decimation is a u16 on the wire.
+MAX_DECIMATION = _wire_max(messages.START, 2)
+
+
 def _port_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", required=True, help="serial device path or pyserial URL")
-    p.add_argument("--baud", type=int, default=115200, help="baud rate (default: 115200)")
-    p.add_argument(
-        "--timeout", type=float, default=1.0, help="seconds to wait for each reply (default: 1)"
-    )
+    p.add_argument("--baud", type=_bounded(1, MAX_BAUD, integer=True), default=115200,
+                   help="baud rate (default: 115200)")
+    p.add_argument("--timeout", type=_bounded(0, MAX_TIMEOUT, lo_open=True, unit="s"),
+                   default=1.0, help=f"seconds to wait for each reply, in (0, {MAX_TIMEOUT:g}] "
+                   "(default: 1)")
     p.add_argument(
         "--retries",
-        type=int,
+        type=_bounded(0, MAX_RETRIES, integer=True),
         default=3,
-        help="resends of a request whose reply is lost (default: 3)",
+        help=f"resends of a request whose reply is lost, 0 to {MAX_RETRIES} (default: 3)",
     )
 
 
@@ -113,6 +160,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     _port_options(p)
     p = sub.add_parser("get", help="print the applied parameter values")
     _port_options(p)
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print them as a gains record (schema fpic-gains/1) that fpic rig export takes "
+        "back: controller, deformation, dt, the gains and f_c; the rig's own settings (limits, "
+        "watchdog) are not gains and stay out of it",
+    )
+    p = sub.add_parser(
+        "set", help="set parameters by hand: validated, staged, committed, read back"
+    )
+    p.add_argument(
+        "assignments",
+        nargs="+",
+        metavar="NAME=VALUE",
+        help="a parameter of the rig's table (fpic rig info lists them, with their ranges) and "
+        "its value; an enumeration by name (controller=pid)",
+    )
+    _port_options(p)
+    p.add_argument("--save", action="store_true", help="also SAVE the new set in the storage")
     p = sub.add_parser("save", help="persist the applied values in the rig's storage")
     _port_options(p)
     p = sub.add_parser("load", help="restore the values saved in the rig's storage")
@@ -138,19 +204,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--duration",
-        type=float,
+        type=_bounded(0, MAX_DURATION, lo_open=True, unit="s"),
         required=True,
         metavar="S",
-        help="experiment length [s] (the paper: 45 trajectory, 15 set-points)",
+        help=f"experiment length [s], in (0, {MAX_DURATION:g}] (the rig's limit; the paper: 45 "
+        "trajectory, 15 set-points)",
     )
     p.add_argument("--csv", required=True, metavar="OUT.csv", help="telemetry CSV to write")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="plot q, e and PWM")
     p.add_argument(
         "--decimation",
-        type=int,
+        type=_bounded(1, MAX_DECIMATION, integer=True),
         default=1,
         metavar="N",
-        help="keep every N-th control step (default: 1)",
+        help=f"keep every N-th control step, 1 to {MAX_DECIMATION} (a u16 on the wire; "
+        "default: 1)",
     )
     p.add_argument(
         "--window",
@@ -276,11 +344,82 @@ def cmd_info(args) -> int:
     return 0
 
 
+def gains_record(values: dict[str, float], port: str) -> dict:
+    """The gains record (``"fpic-gains/1"``) of a rig's applied table ``values``."""
+    from .gains import RIG_PLANT, RIG_SENSING
+    from .params_table import CONTROLLERS, DEFORMATIONS
+
+    return fj.make_gains_record(
+        controller=CONTROLLERS[int(values["controller"])],
+        deformation=DEFORMATIONS[int(values["deformation"])],
+        plant=RIG_PLANT,
+        dt=values["dt"],
+        params={n: values[n] for n in fj.PARAMS.names("control") if n in values},
+        sensing={n: values[n] for n in RIG_SENSING if n in values},
+        git_commit_sha=None,
+        notes=f"read from the rig on {port}",
+    )
+
+
 def cmd_get(args) -> int:
     with _client(args) as c:
         values = c.get()
+        if args.json:
+            print(json.dumps(gains_record(values, args.port), indent=2, allow_nan=False))
+            return 0
         for p in c.schema:
             print(f"{p.name} = {p.show(values[p.name])}")
+    return 0
+
+
+def _table_value(p, text: str) -> float:
+    """``text`` as the rig's table holds it for entry ``p`` (an enumeration's choice by name or
+    index, else a number); ``ValueError`` naming ``p`` and its valid values."""
+    if p.kind == "enum" and text in p.choices:
+        return float(p.choices.index(text))
+    try:
+        value = float(text)
+    except ValueError:
+        what = f"one of {p.interval()}" if p.kind in ("enum", "choice") else "a number"
+        raise ValueError(f"{p.name} must be {what}; got {text!r}") from None
+    reason = p.check(value)
+    if reason:
+        raise ValueError(f"{p.name} {reason}")
+    return value
+
+
+def parse_assignments(items, schema) -> dict[str, float]:
+    """``["Lambda=30", "controller=pid"]`` -> ``{name: table value}``, each checked against the
+    rig's ``schema`` (``ValueError`` naming the entry and its range)."""
+    by_name = {p.name: p for p in schema}
+    values: dict[str, float] = {}
+    for item in items:
+        name, sep, text = (part.strip() for part in item.partition("="))
+        if not sep or not name or not text:
+            raise ValueError(f"fpic rig set expects NAME=VALUE; got {item!r}")
+        if name not in by_name:
+            raise ValueError(f"the rig has no parameter {name!r}; it has {', '.join(by_name)}")
+        if name in values:
+            raise ValueError(f"{name} is set twice")
+        values[name] = _table_value(by_name[name], text)
+    return values
+
+
+def cmd_set(args) -> int:
+    from .gains import Change, export, format_changes
+    from .params_table import SCHEMA, check_all
+
+    values = parse_assignments(args.assignments, SCHEMA)  # exit 2 before touching the port
+    with _client(args) as c:
+        current = c.get()
+        target = {**current, **values}
+        check_all(c.schema, [target[p.name] for p in c.schema])  # the cross-checks (R > q̈_max)
+        changes = [Change(n, current[n], v) for n, v in values.items() if current[n] != v]
+        print(format_changes(changes, c.schema))
+        gen = export(c, target, save=args.save)
+        saved = f"saved (generation {gen})" if gen is not None else "not saved (fpic rig save)"
+        print(f"set {len(values)} value(s), {len(changes)} changed: committed, read back and "
+              f"verified, {saved}; table hash {c.table_hash().hex()}")
     return 0
 
 
@@ -523,6 +662,7 @@ COMMANDS = {
     "load": cmd_load,
     "estop": cmd_estop,
     "export": cmd_export,
+    "set": cmd_set,
     "run": cmd_run,
 }
 
