@@ -156,10 +156,12 @@ def check_memory(loop, batch: int = 1, *, what: str | None = None) -> int:
             f"most {MAX_STEPS} (the step index is an int32): shorten T or raise dt"
         )
     nbytes = estimate_memory(loop, batch)
-    per_step = loop.n_steps * _step_bytes(loop)
-    hint = "shorten T or raise dt" if per_step >= _fixed_bytes(loop) else "lower H (and h_max)"
-    if batch > 1:
-        hint += ", or run fewer elements at once"
+    if batch > 1 and estimate_memory(loop) <= memory_limit():
+        hint = "run fewer elements at once"
+    elif loop.n_steps * _step_bytes(loop) >= _fixed_bytes(loop):
+        hint = "shorten T or raise dt"
+    else:
+        hint = "lower H (and h_max)"
     shown = what or (f"the run (N = {loop.n_steps} steps of dt = {loop.dt:g} s, T = {T:g} s, "
                      f"n = {loop.n}, h_max = {loop.h_max}" + (f", batch {batch}" if batch > 1
                                                               else "") + ")")

@@ -29,6 +29,7 @@ from ._reference import (
 )
 from ._sensing import SENSING
 from ._spec import EXPERIMENTS, PARAMS
+from ._validation import check_param
 
 CONTROLLERS = tuple(BLOCKS)
 DEFORMATION_NAMES = tuple(DEFORMATIONS)
@@ -94,6 +95,8 @@ def _substeps(dt: float, plant_dt: float) -> int:
 
 
 def _h_max(h_max, H):
+    if h_max is None and not math.isfinite(float(H)):
+        check_param("H", H)  # the registry's message for a memory length of inf or NaN
     return int(h_max) if h_max is not None else max(int(round(float(H))), 1)
 
 

@@ -31,6 +31,8 @@ __all__ = ["COMMANDS", "Command", "PROG", "available_commands", "build_parser", 
 # simulate
 
 _LOAD_CHOICES = LOAD_NAMES
+#: The largest seed of ``jax.random.key`` (a signed 64-bit integer).
+MAX_SEED = 2**63 - 1
 _EXPERIMENTS = EXPERIMENTS
 
 
@@ -159,8 +161,8 @@ def _build_scenario(args, sets):
     sigma = args.noise_sigma
     if sigma is not None and not (math.isfinite(sigma) and sigma >= 0):
         raise ValueError(f"--noise-sigma must be a finite number ≥ 0 rad; got {sigma:g}")
-    if args.seed < 0:
-        raise ValueError(f"--seed must be an integer ≥ 0; got {args.seed}")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise ValueError(f"--seed must be an integer in [0, 2**63 - 1]; got {args.seed}")
     if args.plant == "puma3":
         if args.load not in (None, "none"):
             raise ValueError("--load applies to --plant dc-motor only")

@@ -40,6 +40,7 @@ then, in another terminal:
   fpic rig info --port /dev/pts/3
   fpic rig export gains.json --port /dev/pts/3 --dry-run
   fpic rig export gains.json --port /dev/pts/3
+  fpic rig set Lambda=30 --port /dev/pts/3 --save
   fpic rig run --port /dev/pts/3 --experiment trajectory --duration 45 --csv run.csv --plot run.png
 
 Exit status: 0 success, 1 the rig refused, timed out or the link failed, 2 a bad option or

@@ -106,6 +106,33 @@ def test_tune_refuses_a_batch_that_cannot_fit(capsys, tmp_path):
     assert time.monotonic() - t0 < 20
 
 
+BIG = "1" + "0" * 40
+
+
+@pytest.mark.parametrize(
+    "argv, pattern",
+    [
+        (["simulate", "--seed", BIG, "--noise-sigma", "1e-6"], r"--seed must be an integer in"),
+        (["simulate", "--set", "H=1e400"], r"H must be finite; got inf"),
+        (["tune", "--mismatch-draws", BIG, "--T", "0.1"], r"3e\+40 scenario runs .* needs ≈"),
+        (["tune", "--plant", "puma3", "--noise-sigma", "1e-6", "--noise-seeds", BIG],
+         r"--noise-seeds: .1000.* is not an"),
+        (["sweep", "--random", BIG, "--bounds", "Lambda=1:2"], r"1e\+40 points .* needs ≈"),
+    ],
+)
+def test_absurd_numbers_exit_2(capsys, argv, pattern):
+    t0 = time.monotonic()
+    rc, _, err = _fpic(capsys, *argv)
+    assert rc == 2 and re.search(pattern, err), err
+    assert time.monotonic() - t0 < 20
+
+
+def test_sweep_chunk_larger_than_the_grid_is_clamped(capsys, tmp_path):
+    rc, out, err = _fpic(capsys, "sweep", "--grid", "Lambda=20:30:2", "--chunk", BIG, "--T", "0.05",
+                         "--loads", "none", "--out", tmp_path / "s.npz", "--no-progress")
+    assert rc == 0 and "0 of 2 points failed" in out, err
+
+
 # -- 2. tracebacks instead of exit 2 ------------------------------------------------------------
 
 

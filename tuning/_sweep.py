@@ -247,7 +247,7 @@ def sweep(
     ctx = term_context(scenarios, options)
     mesh = _mesh(devices)
     n_dev = mesh.devices.size
-    chunk = int(math.ceil(chunk / n_dev) * n_dev)
+    chunk = int(math.ceil(min(chunk, points.shape[0]) / n_dev) * n_dev)  # never pad beyond P
     sharding = NamedSharding(mesh, PartitionSpec("points"))
 
     def one(point):

@@ -7,6 +7,7 @@ Declared in :mod:`tuning.commands` (entry points); exit statuses as for every ``
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import sys
@@ -32,6 +33,24 @@ def _csv(text: str, what: str, choices=None) -> tuple[str, ...]:
             if s not in choices:
                 raise ValueError(f"{what}: {s!r} is not one of {', '.join(choices)}")
     return items
+
+
+#: The largest seed of ``jax.random.key`` (a signed 64-bit integer).
+MAX_SEED = 2**63 - 1
+
+
+def _seeds(text: str, what: str) -> tuple[int, ...]:
+    """``"0,1,2"`` -> ``(0, 1, 2)``, each an integer in [0, MAX_SEED]."""
+    out = []
+    for s in _csv(text, what):
+        try:
+            seed = int(s)
+        except ValueError:
+            seed = -1
+        if not 0 <= seed <= MAX_SEED:
+            raise ValueError(f"{what}: {s!r} is not an integer in [0, 2**63 - 1]")
+        out.append(seed)
+    return tuple(out)
 
 
 def parse_weights(text: str, what: str) -> dict[str, float]:
@@ -95,6 +114,7 @@ def _scenario_sets(args, experiments):
 
     sets = parse_sets(args.sets, args.plant)
     window = parse_window(args.window)
+    _seeds(str(args.seed), "--seed")
     if args.T is not None and not (math.isfinite(args.T) and args.T > 0):
         raise ValueError(f"--T must be a horizon > 0 s; got {args.T:g}")
     T_set = sets.pop("T", None)
@@ -107,23 +127,33 @@ def _scenario_sets(args, experiments):
         if experiments != ("trajectory",):
             raise ValueError("puma3 has the trajectory experiment only (use --experiments "
                              "trajectory)")
-        seeds = tuple(int(s) for s in _csv(args.noise_seeds, "--noise-seeds"))
-        return {"trajectory": puma_scenarios(
-            args.controller, args.deformation, T=T or 10.0, window=window,
-            noise_sigma=args.noise_sigma, noise_seeds=seeds,
-            mismatch_draws=args.mismatch_draws, mismatch_spread=args.mismatch_spread,
-            seed=args.seed, **sets)}
+        seeds = _seeds(args.noise_seeds, "--noise-seeds")
+        return {"trajectory": _built(functools.partial(
+            puma_scenarios, args.controller, args.deformation, T=T or 10.0, window=window,
+            noise_sigma=args.noise_sigma, noise_seeds=seeds, mismatch_spread=args.mismatch_spread,
+            seed=args.seed, **sets), args.mismatch_draws)}
     if args.noise_sigma:
         raise ValueError("--noise-sigma applies to --plant puma3 only")
     loads = _csv(args.loads, "--loads", _LOADS)
     out = {}
     for e in experiments:
-        out[e] = motor_scenarios(
-            args.controller, args.deformation, loads=loads, experiment=e,
+        out[e] = _built(functools.partial(
+            motor_scenarios, args.controller, args.deformation, loads=loads, experiment=e,
             T=T if e == "trajectory" else None, window=window if e == "trajectory" else None,
-            mismatch_draws=args.mismatch_draws, mismatch_spread=args.mismatch_spread,
-            seed=args.seed, **sets)
+            mismatch_spread=args.mismatch_spread, seed=args.seed, **sets), args.mismatch_draws)
     return out
+
+
+def _built(build, draws: int):
+    """``build(mismatch_draws=draws)``, refused first (``ValueError``) when the set cannot fit:
+    the set without draws gives the loop and the runs each draw adds."""
+    base = build(mismatch_draws=0)
+    if not draws:
+        return base
+    runs = base.size * (1 + draws)
+    fj.check_memory(base.loop, batch=runs,
+                    what=f"{runs:.3g} scenario runs ({base.size} x {1 + draws:.3g} plants)")
+    return build(mismatch_draws=draws)
 
 
 # ------------------------------------------------------------------------------------------
