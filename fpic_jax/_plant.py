@@ -81,10 +81,12 @@ class LagrangianPlant:
         if any(isinstance(x, jax.core.Tracer) for x in leaves):
             return
         first = jax.tree_util.tree_map(lambda x: np.asarray(x)[(0,) * batch_dims], params)
-        z = jnp.zeros((self.n,), loop.dtype)
-        _check_output("mass_matrix(params, q)", lambda: self.mass_matrix(first, z),
-                      (self.n, self.n), first)
-        _check_output("bias(params, q, qd)", lambda: self.bias(first, z, z), (self.n,), first)
+        with jax.ensure_compile_time_eval():  # concrete values even inside a caller's jit
+            z = jnp.zeros((self.n,), loop.dtype)
+            _check_output("mass_matrix(params, q)", lambda: self.mass_matrix(first, z),
+                          (self.n, self.n), first)
+            _check_output("bias(params, q, qd)", lambda: self.bias(first, z, z), (self.n,),
+                          first)
 
 
 def _check_output(call: str, run, shape: tuple[int, ...], params) -> None:
