@@ -1,7 +1,7 @@
 """Memory a run needs, estimated before it starts, checked against what this machine has.
 
 A run that cannot fit is refused with a ``ValueError`` that gives the estimate and what to change
-(``the run ... needs ≈ 596 GiB; this machine allows 11.8 GiB (...): shorten T or raise dt``),
+(``the run ... needs ≈ 600 GiB; this machine allows 11.8 GiB (...): shorten T or raise dt``),
 instead of an allocation failure deep inside XLA or minutes of swapping. Nothing is allocated or
 compiled to estimate.
 

@@ -81,6 +81,11 @@ def test_memory_limit_is_a_fraction_of_the_machine(monkeypatch):
     monkeypatch.delenv("FPIC_MEMORY_LIMIT", raising=False)
     phys = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     assert fj.memory_limit() <= phys * MEMORY_FRACTION
+    # an accelerator's own memory, when it reports a smaller one (no GPU here: simulated)
+    monkeypatch.setattr("fpic_jax._memory._device_limit", lambda: 2**30)
+    assert fj.memory_limit() == 2**30
+    with pytest.raises(ValueError, match=r"needs ≈ 2 GiB; the [A-Z]+ holds 1 GiB: x"):
+        fj.require_memory(2**31, "it", "x")
 
 
 @pytest.mark.parametrize(

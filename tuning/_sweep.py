@@ -28,6 +28,10 @@ from ._terms import TermOptions, run_view, term_context, true_metrics
 #: Sweepable parameters: every ControlParams field (H included: masked inside h_max) and the
 #: tunable sensing fields (f_c, Lambda_f).
 SWEEPABLE = tuple(fj.ControlParams._fields) + SENSING_TUNABLE
+#: Bytes of one float64 value.
+_FLOAT = 8
+#: Values kept per (point, scenario), a bound: the metrics (10 for set-points), status, status_step.
+_VALUES_PER_RUN = 16
 
 
 class SweepResult(NamedTuple):
@@ -125,12 +129,6 @@ def grid_points(axes: Mapping[str, Sequence[float]]) -> tuple[tuple[str, ...], n
     return names, np.stack([m.ravel() for m in mesh], axis=1)
 
 
-#: Bytes of one float64 value.
-_FLOAT = 8
-#: Values kept per (point, scenario): the metrics (at most 14), status and status_step.
-_VALUES_PER_RUN = 16
-
-
 def check_sweep_memory(scenarios: ScenarioSet, n_points: int, n_names: int, chunk: int) -> int:
     """Refuse (``ValueError``) a sweep of ``n_points`` points of ``n_names`` parameters, ``chunk``
     per compiled call, that cannot fit: the points, the results (held twice while they are
@@ -139,7 +137,8 @@ def check_sweep_memory(scenarios: ScenarioSet, n_points: int, n_names: int, chun
     runs = fj.estimate_memory(scenarios.loop, batch=min(chunk, n_points) * scenarios.size)
     fj.require_memory(
         results + runs,
-        f"a sweep of {n_points:.3g} points x {scenarios.size} scenarios ({chunk} points at once)",
+        f"a sweep of {n_points:.3g} points x {scenarios.size} scenarios "
+        f"({min(chunk, n_points):.3g} points at once)",
         "use fewer points, a smaller --chunk, or shorten T",
     )
     return results + runs
