@@ -23,3 +23,16 @@ def test_fpic_tune_writes_a_record_the_rig_export_accepts(tmp_path, capsys):
     target, changes = plan(rec, ParamTable(SCHEMA).as_dict(), SCHEMA)
     assert target["f_c"] == rec["sensing"]["f_c"] and target["Lambda"] == rec["params"]["Lambda"]
     assert {"f_c", "Lambda"} <= {c.name for c in changes}
+
+
+def test_fpic_tune_least_squares(tmp_path):
+    out = tmp_path / "gains_lm.json"
+    argv = ["tune", "--plant", "dc-motor", "--experiments", "trajectory", "--loads", "1",
+            "--T", "1.2", "--window", "0.6:1.2", "--params", "Lambda,lam", "--steps", "2",
+            "--method", "lm", "--starts", "2", "--no-progress", "--no-plots", "--out", str(out)]
+    assert main(argv) == 0
+    rec = load_gains(str(out))
+    assert rec["method"] == "lm"
+    loss0, loss1 = (float(x) for x in rec["notes"].split(";")[0].split()[1::2])
+    assert loss1 <= loss0
+    assert main(argv[:-2] + ["--starts", "0", "--out", str(out)]) == 2

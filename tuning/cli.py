@@ -188,8 +188,10 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
       help="parameters to tune, the others frozen (default: Lambda,lam,p,lambda_a)")
     a("--bounds", action="append", default=[], metavar="NAME=LO:HI",
       help="tuning interval of a parameter (repeatable; defaults in tuning.DEFAULT_BOUNDS)")
-    a("--method", choices=("adam", "sgd", "cmaes", "random"), default="adam",
-      help="optimiser (default: adam)")
+    a("--method", choices=("adam", "sgd", "lm", "hybrid", "cmaes", "random"), default="adam",
+      help="optimiser: adam, sgd (gradient steps), lm (Levenberg-Marquardt on the objective's "
+      "residuals, a step taken only when the true loss falls), hybrid (CMA-ES for 30%% of the "
+      "budget, then lm), cmaes, random (default: adam)")
     a("--steps", type=int, default=50, help="gradient steps or populations (default: 50)")
     a("--time-budget", type=float, default=None, metavar="S",
       help="wall-time budget after compilation [s] (stops at whichever comes first)")
@@ -200,6 +202,9 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
       help="auto: forward mode (jacfwd) for ≤ 6 parameters, else reverse with checkpointing")
     a("--fd-check", action="store_true", help="check the gradient by central differences")
     a("--popsize", type=int, default=8, help="population of cmaes/random (default: 8)")
+    a("--starts", type=int, default=1,
+      help="lm: rank this many starts (the initial values and random points) in one vmapped "
+      "batch and refine the best (default: 1)")
     a("--terms", default="mu_e=1,e_max=1", metavar="T=W,...",
       help="trajectory terms and weights (default: mu_e=1,e_max=1)")
     a("--setpoint-terms", default="overshoot_excess=0.01,settle=0.2", metavar="T=W,...",
@@ -256,8 +261,12 @@ def _check_tune_memory(args, sets, k: int) -> None:
     (forward mode: the value and k tangents; reverse mode, checkpointed: about 2)."""
     from ._gradient import resolve_mode
 
-    if args.method in ("cmaes", "random"):
+    if args.method in ("cmaes", "random", "hybrid"):
         copies, why = args.popsize, f"a population of {args.popsize}"
+        if args.method == "hybrid":
+            copies, why = max(args.popsize, k + 1), f"a population of {args.popsize} / k+1 tangents"
+    elif args.method == "lm":
+        copies, why = max(k + 1, args.starts), f"the value and {k} tangents, {args.starts} starts"
     elif resolve_mode(args.grad_mode, k) == "forward":
         copies, why = k + 1, f"the value and {k} forward-mode tangents"
     else:
@@ -312,7 +321,7 @@ def run_tune(args: argparse.Namespace) -> int:
         objective, method=args.method, steps=args.steps, time_budget=args.time_budget,
         learning_rate=args.lr, clip_norm=args.clip or None, mode=args.grad_mode,
         fd_check=args.fd_check, popsize=args.popsize, seed=args.seed,
-        progress=not args.no_progress,
+        progress=not args.no_progress, starts=args.starts,
     )
 
     before = space.initial(objective.base_knobs[0])
