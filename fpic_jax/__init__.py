@@ -70,7 +70,7 @@ from ._memory import check_memory, estimate_memory, memory_limit, require_memory
 from ._metrics import *  # noqa: F403
 from ._metrics import __all__ as _metrics_all
 from ._model import Affine, AffineParams, Identity, InverseDynamics
-from ._options import PROG, parse_sets, parse_window, set_keys, set_keys_help
+from ._options import MAX_SEED, PROG, parse_sets, parse_window, set_keys, set_keys_help
 from ._params import ControlParams, LoopParams, SensingParams
 from ._parts import Block, Deformation, Model, Plant, Reference, Sensing
 from ._plant import LagrangianPlant, PlantState, integrate
@@ -112,6 +112,7 @@ __all__ = [
     "Command",
     "register_command",
     "GAINS_SCHEMA_VERSION",
+    "MAX_SEED",
     "PROG",
     "RunMetrics",
     "SetpointRun",

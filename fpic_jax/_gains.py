@@ -183,16 +183,22 @@ def _check_fields(record) -> None:
         _fail(", ".join(extra), f"unknown field(s); valid: {', '.join(REQUIRED + OPTIONAL)}")
 
 
+def _check_known(field: str, values, group: str, what: str) -> None:
+    """``values`` must be an object of the registry's ``group`` fields, each inside its
+    interval."""
+    if not isinstance(values, dict):
+        _fail(field, f"must be an object of {what} fields")
+    names = PARAMS.names(group)
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        _fail(f"{field}.{unknown[0]}", f"is not a {what} field; valid: {', '.join(names)}")
+    _check_ranges(field, values, list(values))
+
+
 def _complete_params(record, plant: str, controller: str) -> dict[str, Any]:
     """``params`` with the scenario's defaults for the fields left out, each range-checked."""
     params = record["params"]
-    if not isinstance(params, dict):
-        _fail("params", "must be an object of ControlParams fields")
-    control = PARAMS.names("control")
-    unknown = sorted(set(params) - set(control))
-    if unknown:
-        _fail(f"params.{unknown[0]}", f"is not a ControlParams field; valid: {', '.join(control)}")
-    _check_ranges("params", params, list(params))
+    _check_known("params", params, "control", "ControlParams")
     full = {**PARAMS.defaults("control", plant, variant=controller), **params}
     H = record.get("H", full["H"])
     _check_memory_length("H", H)
@@ -234,14 +240,7 @@ def complete_gains(record: Mapping[str, Any]) -> dict[str, Any]:
                params=_complete_params(record, plant, controller))
     out["H"] = out["params"]["H"]
     sensing = record.get("sensing", {})
-    if not isinstance(sensing, dict):
-        _fail("sensing", "must be an object of SensingParams fields")
-    sensing_names = PARAMS.names("sensing")
-    unknown = sorted(set(sensing) - set(sensing_names))
-    if unknown:
-        valid = ", ".join(sensing_names)
-        _fail(f"sensing.{unknown[0]}", f"is not a SensingParams field; valid: {valid}")
-    _check_ranges("sensing", sensing, list(sensing))
+    _check_known("sensing", sensing, "sensing", "SensingParams")
     _check_provenance(record, PARAMS.names("control") + tuple(sensing))
     return out
 

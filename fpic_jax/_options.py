@@ -14,10 +14,12 @@ from typing import Any
 
 from ._spec import PARAMS, PLANT_SENSING, PLANTS, Param
 
-__all__ = ["PROG", "parse_sets", "parse_window", "set_keys", "set_keys_help"]
+__all__ = ["MAX_SEED", "PROG", "parse_sets", "parse_window", "set_keys", "set_keys_help"]
 
 #: The console script's name.
 PROG = "fpic"
+#: The largest seed of ``jax.random.key`` (a signed 64-bit integer), for every ``--seed``.
+MAX_SEED = 2**63 - 1
 
 
 def _applies(p: Param, plant: str) -> bool:

@@ -22,6 +22,7 @@ from ._math import safe_sqrt
 from ._metrics import (
     PAPER_SETPOINT_BAND,
     PAPER_TRACKING_WINDOW,
+    _window_bounds,
     segment_bounds,
     setpoint_metrics,
     tracking_metrics,
@@ -92,11 +93,11 @@ class RunMetrics(NamedTuple):
         return out
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain ``{name: value}`` (``setpoints`` as a dict), for JSON and tables."""
-        out = self._asdict()
+        """Plain ``{name: numpy value}`` (``setpoints`` as a dict), for JSON and tables."""
+        out = jax.tree_util.tree_map(np.asarray, self)._asdict()
         out["window"] = [None if w is None else float(w) for w in self.window]
         if self.setpoints is not None:
-            out["setpoints"] = self.setpoints._asdict()
+            out["setpoints"] = out["setpoints"]._asdict()
         else:
             del out["setpoints"]
         return out
@@ -122,8 +123,7 @@ def default_window(plant: str, experiment: str = "trajectory", horizon: float | 
 
 
 def _window_weights(t, window):
-    lo = -jnp.inf if window is None or window[0] is None else window[0]
-    hi = jnp.inf if window is None or window[1] is None else window[1]
+    lo, hi = _window_bounds(window)
     return (t >= lo) & (t <= hi)
 
 

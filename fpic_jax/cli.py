@@ -19,7 +19,7 @@ import sys
 from typing import Any
 
 from ._commands import COMMANDS, Command, available_commands, register
-from ._options import PROG, parse_sets, parse_window, set_keys, set_keys_help
+from ._options import MAX_SEED, PROG, parse_sets, parse_window, set_keys, set_keys_help
 from ._provenance import package_version
 from ._spec import EXPERIMENTS, LOAD_NAMES, PARAMS, PLANTS
 
@@ -29,11 +29,6 @@ __all__ = ["COMMANDS", "Command", "PROG", "available_commands", "build_parser", 
 
 # ============================================================================================
 # simulate
-
-_LOAD_CHOICES = LOAD_NAMES
-#: The largest seed of ``jax.random.key`` (a signed 64-bit integer).
-MAX_SEED = 2**63 - 1
-_EXPERIMENTS = EXPERIMENTS
 
 
 _SIM_DESCRIPTION = """\
@@ -93,14 +88,14 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     )
     a(
         "--load",
-        choices=_LOAD_CHOICES,
+        choices=LOAD_NAMES,
         default=None,
         help="dc-motor only: spring load of Eq. 37, none, 1 (D_s = 1.611 N/mm) or 2 "
         "(0.822 N/mm) (default: none)",
     )
     a(
         "--experiment",
-        choices=_EXPERIMENTS,
+        choices=EXPERIMENTS,
         default=None,
         help="dc-motor only: trajectory (4π·cos(0.2πt) rad) or setpoints (45°, 90°, -90°, "
         "5 s each) (default: trajectory)",
@@ -316,8 +311,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     }
     config = to_json(info)
     setpoints = experiment == "setpoints" and args.plant == "dc-motor"
-    metrics = run_metrics(traj, loop.dt, window, setpoints=setpoints)
-    metrics = jax.tree_util.tree_map(np.asarray, metrics).as_dict()
+    metrics = run_metrics(traj, loop.dt, window, setpoints=setpoints).as_dict()
     error = SimulationError(status, status_step, loop.dt) if failed else None
 
     if error is None or args.no_throw:

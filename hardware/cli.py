@@ -521,7 +521,6 @@ def metrics_from_csv(path: str, experiment: str, window=None) -> dict:
     window by :func:`fpic_jax.default_window` unless given)."""
     import types
 
-    import jax
     import numpy as np
 
     d = read_csv(path)
@@ -536,7 +535,7 @@ def metrics_from_csv(path: str, experiment: str, window=None) -> dict:
         q_nom=col("q_nom"),
     )
     m = fj.run_metrics(traj, dt, window, setpoints=experiment == "setpoints")
-    return jax.tree_util.tree_map(np.asarray, m).as_dict()
+    return m.as_dict()
 
 
 def format_metrics(m: dict) -> str:

@@ -58,8 +58,7 @@ def variant_measures(res: ScenarioResult, k: int, steady: tuple[float, float]) -
     tr = res.variant(k)
     loop = sc.loop
     window = sc.window if sc.plant == "dc-motor" else steady
-    m = fj.run_metrics(tr, loop.dt, window, setpoints=sc.experiment == "setpoints")
-    m = jax.tree_util.tree_map(np.asarray, m).as_dict()
+    m = fj.run_metrics(tr, loop.dt, window, setpoints=sc.experiment == "setpoints").as_dict()
     Q = np.asarray(tr.Q)
     out = {
         "scenario": sc.name,

@@ -95,24 +95,31 @@ class Objective:
         """``(loss, Evaluation)`` at parameter values ``(k,)`` (in their units)."""
         return self._evaluate_with(values, self._scales())
 
-    def _runs(self, values, scales):
-        """Per task: (terms, metrics, status, weighted normalised terms ``{name: (B,)}``)."""
+    def _map_runs(self, values, per_run):
+        """Per task: ``(vmap of per_run(task, ctx, trajectory) over its scenarios, status)`` at
+        parameter ``values`` (``ctx``: the run's own view of the task's context)."""
         out = []
         for i, (task, ctx) in enumerate(zip(self.tasks, self.contexts, strict=True)):
-            knobs = self.space.apply(self.base_knobs[i], values)
-            run = task.scenarios.rollout(knobs)
+            run = task.scenarios.rollout(self.space.apply(self.base_knobs[i], values))
+            one = lambda tr, ideal, task=task, ctx=ctx: per_run(task, run_view(ctx, ideal), tr)
+            out.append((jax.vmap(one)(run.trajectory, ctx.ideal), run.status))
+        return out
 
-            def per_run(tr, ideal, ctx=ctx, task=task):
-                c = run_view(ctx, ideal)
-                terms = {name: TERMS[name](tr, c) for name in task.weights}
-                return terms, true_metrics(tr, c)
+    def _runs(self, values, scales):
+        """Per task: (terms, metrics, status, weighted normalised terms ``{name: (B,)}``)."""
 
-            terms, metrics = jax.vmap(per_run)(run.trajectory, ctx.ideal)
+        def per_run(task, c, tr):
+            return {name: TERMS[name](tr, c) for name in task.weights}, true_metrics(tr, c)
+
+        out = []
+        for i, (task, ((terms, metrics), status)) in enumerate(
+            zip(self.tasks, self._map_runs(values, per_run), strict=True)
+        ):
             weighted = {
                 name: w * (terms[name] if name in PENALTIES else terms[name] / scales[i][name])
                 for name, w in task.weights.items()
             }
-            out.append((terms, metrics, run.status, weighted))
+            out.append((terms, metrics, status, weighted))
         return out
 
     def _evaluate_with(self, values, scales):
@@ -131,16 +138,9 @@ class Objective:
 
     def _raw_residuals(self, values):
         """Per task, per term: the residual forms ``(B, m)`` of every scenario, and status."""
-        out = []
-        for i, (task, ctx) in enumerate(zip(self.tasks, self.contexts, strict=True)):
-            run = task.scenarios.rollout(self.space.apply(self.base_knobs[i], values))
-
-            def per_run(tr, ideal, ctx=ctx, task=task):
-                c = run_view(ctx, ideal)
-                return {name: RESIDUALS[name](tr, c) for name in task.weights}
-
-            out.append((jax.vmap(per_run)(run.trajectory, ctx.ideal), run.status))
-        return out
+        return self._map_runs(
+            values, lambda task, c, tr: {name: RESIDUALS[name](tr, c) for name in task.weights}
+        )
 
     def with_residual_scales(self, u) -> Objective:
         """This objective with its residuals normalised at ``u``: each scenario's and term's

@@ -35,8 +35,6 @@ def _csv(text: str, what: str, choices=None) -> tuple[str, ...]:
     return items
 
 
-#: The largest seed of ``jax.random.key`` (a signed 64-bit integer).
-MAX_SEED = 2**63 - 1
 
 
 def _seeds(text: str, what: str) -> tuple[int, ...]:
@@ -47,7 +45,7 @@ def _seeds(text: str, what: str) -> tuple[int, ...]:
             seed = int(s)
         except ValueError:
             seed = -1
-        if not 0 <= seed <= MAX_SEED:
+        if not 0 <= seed <= fj.MAX_SEED:
             raise ValueError(f"{what}: {s!r} is not an integer in [0, 2**63 - 1]")
         out.append(seed)
     return tuple(out)
@@ -261,10 +259,10 @@ def _check_tune_memory(args, sets, k: int) -> None:
     (forward mode: the value and k tangents; reverse mode, checkpointed: about 2)."""
     from ._gradient import resolve_mode
 
-    if args.method in ("cmaes", "random", "hybrid"):
+    if args.method in ("cmaes", "random"):
         copies, why = args.popsize, f"a population of {args.popsize}"
-        if args.method == "hybrid":
-            copies, why = max(args.popsize, k + 1), f"a population of {args.popsize} / k+1 tangents"
+    elif args.method == "hybrid":
+        copies, why = max(args.popsize, k + 1), f"a population of {args.popsize} or {k} tangents"
     elif args.method == "lm":
         copies, why = max(k + 1, args.starts), f"the value and {k} tangents, {args.starts} starts"
     elif resolve_mode(args.grad_mode, k) == "forward":
