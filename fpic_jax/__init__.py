@@ -51,7 +51,7 @@ from ._gains import (
     validate_gains,
 )
 from ._jit import ThrowUnderJitWarning, jit, simulation_errors
-from ._json import to_json, write_json
+from ._json import atomic_open, check_output_path, to_json, write_json
 from ._kinematic import BLOCKS, FOCTC, PID, WS, WSPD, BlockInput, ramp_gains
 from ._loop import (
     RECORDED_FIELDS,
@@ -132,6 +132,8 @@ __all__ = [
     "utc_timestamp",
     "validate_gains",
     "write_json",
+    "atomic_open",
+    "check_output_path",
     "RECORDED_FIELDS",
     "LoopState",
     "StepInputs",

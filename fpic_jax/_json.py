@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -11,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["to_json", "write_json"]
+__all__ = ["atomic_open", "check_output_path", "to_json", "write_json"]
 
 
 def to_json(obj: Any) -> Any:
@@ -52,3 +53,57 @@ def write_json(path: str, data: Any) -> None:
     except BaseException:
         os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0o22)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_open(path: str, mode: str = "wb", **kwargs):
+    """``open`` for writing ``path`` atomically: the file object of a temporary file in the same
+    folder, renamed onto ``path`` when the block ends without an exception (removed when it
+    raises). Readers see the old file or the new one, never half of one (NPZ, CSV, PNG, ...)."""
+    if not any(c in mode for c in "wx") or "+" in mode:
+        raise ValueError(f"atomic_open writes a new file: mode 'w' or 'wb'; got {mode!r}")
+    folder = os.path.dirname(os.path.abspath(path))
+    suffix = os.path.splitext(path)[1]
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
+    try:
+        with os.fdopen(fd, mode.replace("x", "w"), **kwargs) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would make outputs private
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def check_output_path(path, option: str = "--out", *, directory: bool = False) -> None:
+    """Refuse (``ValueError`` naming ``option``), before any work, an output path that cannot be
+    written: a missing or unwritable folder, a folder where a file is expected (or a file where
+    a folder is, ``directory=True``: that folder may exist or not, its parent must)."""
+    path = os.fspath(path)
+    if not path:
+        raise ValueError(f"{option}: empty path")
+    target = os.path.abspath(path)
+    parent = os.path.dirname(target)
+    if directory and os.path.exists(target):
+        if not os.path.isdir(target):
+            raise ValueError(f"{option} {path}: exists and is not a folder")
+        if not os.access(target, os.W_OK | os.X_OK):
+            raise ValueError(f"{option} {path}: the folder is not writable")
+    if not directory and os.path.isdir(target):
+        raise ValueError(f"{option} {path}: is a folder; give a file name")
+    if not os.path.isdir(parent):
+        raise ValueError(f"{option} {path}: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {path}: the folder {parent} is not writable")
+    if not directory and os.path.exists(target) and not os.access(target, os.W_OK):
+        # replaced by a rename, but a read-only file is a sign the user does not want that
+        raise ValueError(f"{option} {path}: the file is read-only")
