@@ -370,6 +370,7 @@ def _main(argv: list[str]) -> int:
         parser.print_help(sys.stderr)
         print(f"{PROG}: error: a command is required", file=sys.stderr)
         return 2
+    args._argv = list(argv)  # the command line, for launchers that rerun it (--processes N)
     rc = run(args)
     return 0 if rc is None else int(rc)
 
