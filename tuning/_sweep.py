@@ -4,12 +4,16 @@ Every point runs every scenario of a :class:`ScenarioSet`; each (point, scenario
 status, so a diverging corner is reported and the rest kept. Points are processed in chunks of a
 fixed size (one compilation, bounded memory); each chunk is padded to a multiple of the device
 count and sharded over a 1-D ``jax.sharding.Mesh`` (axis ``"points"``) with ``NamedSharding``:
-the same code runs on one CPU, several GPUs, or several hosts under ``jax.distributed``.
+the same code runs on one CPU, several GPUs, or several processes / hosts under
+``jax.distributed`` (:mod:`tuning._distributed`; every process gets the whole result, process 0
+writes it). Completed chunks are checkpointed (:mod:`tuning._checkpoint`) and a stop request
+(Ctrl-C) ends the sweep after the running chunk with a result marked ``partial``.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import math
 import sys
 from collections.abc import Mapping, Sequence
@@ -17,10 +21,11 @@ from typing import Any, NamedTuple
 
 import jax
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import fpic_jax as fj
 
+from . import _checkpoint as ckpt
+from . import _distributed as dist
 from ._scenarios import ScenarioSet
 from ._space import SENSING_TUNABLE, replace_knobs
 from ._terms import TermOptions, run_view, term_context, true_metrics
@@ -42,6 +47,8 @@ class SweepResult(NamedTuple):
         points: ``(P, k)`` parameter values [their units]; labels: the B scenario labels.
         metrics: ``{name: (P, B)}`` exact metrics (NaN where a run failed).
         status, status_step: ``(P, B)`` int flags (:class:`fpic_jax.Status`) and first bad step.
+        partial: the sweep was stopped early: only the first P of ``total`` points ran.
+        total: points of the whole sweep (P when it ran to the end).
     """
 
     names: tuple[str, ...]
@@ -51,6 +58,8 @@ class SweepResult(NamedTuple):
     metrics: dict[str, np.ndarray]
     status: np.ndarray
     status_step: np.ndarray
+    partial: bool = False
+    total: int | None = None
 
     @property
     def failed(self) -> np.ndarray:
@@ -171,29 +180,6 @@ def random_points(bounds: Mapping[str, tuple[float, float]], n: int, seed: int =
     return names, pts
 
 
-def _mesh(devices) -> Mesh:
-    devices = list(jax.devices() if devices is None else devices)
-    if not devices:
-        raise ValueError("devices must hold at least one JAX device")
-    return Mesh(np.array(devices), ("points",))
-
-
-def _global_array(block: np.ndarray, sharding) -> jax.Array:
-    """``block`` as one array sharded over the mesh. Each process supplies only its addressable
-    shards, so under ``jax.distributed`` (several hosts, every process sweeping the same points)
-    no process needs the others' devices."""
-    return jax.make_array_from_callback(block.shape, sharding, lambda idx: block[idx])
-
-
-def _to_host(a: jax.Array) -> np.ndarray:
-    """The whole of a sharded result on this host (gathered across processes on several hosts)."""
-    if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
-
-        return np.asarray(multihost_utils.process_allgather(a, tiled=True))
-    return np.asarray(a)
-
-
 def _check_points(names, points, h_max):
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != len(names) or points.shape[0] == 0:
@@ -217,12 +203,17 @@ def sweep(
     devices=None,
     options: TermOptions | None = None,
     progress: bool = False,
+    checkpointer: ckpt.Checkpointer | None = None,
 ) -> SweepResult:
     """Run every scenario at every point ``(P, k)`` of parameters ``names``.
 
     ``chunk`` points per compiled call (rounded up to a multiple of the device count); the batch
     is sharded over ``devices`` (default: all). Controller parameters are checked first
     (``ValueError`` naming the first bad one); H > the loop's buffer raises the buffer to max H.
+    ``checkpointer`` (default: the current one, :func:`tuning._checkpoint.using`) keeps the
+    completed chunks and, made with ``resume=True``, skips those it holds. A stop request
+    (:func:`tuning._checkpoint.interruptible`) ends it after the running chunk: the result holds
+    the points done, ``partial=True``.
     """
     names = tuple(names)
     for n in names:
@@ -244,10 +235,9 @@ def sweep(
             fj.validate_sensing(base.sensing._replace(**{n: points[:, j]}), scenarios.loop.sensing,
                              scenarios.loop.dt)
     ctx = term_context(scenarios, options)
-    mesh = _mesh(devices)
-    n_dev = mesh.devices.size
+    devices = list(jax.devices() if devices is None else devices)
+    n_dev = len(devices)
     chunk = int(math.ceil(min(chunk, points.shape[0]) / n_dev) * n_dev)  # never pad beyond P
-    sharding = NamedSharding(mesh, PartitionSpec("points"))
 
     def one(point):
         out = scenarios.rollout(replace_knobs(base, {n: point[j] for j, n in enumerate(names)}))
@@ -256,38 +246,64 @@ def sweep(
         )
         return metrics, out.status, out.status_step
 
-    run = jax.jit(jax.vmap(one), in_shardings=sharding, out_shardings=sharding)
+    run = dist.batch_evaluator(jax.vmap(one), points[:chunk], devices)
     P = points.shape[0]
-    pieces = []
-    starts = range(0, P, chunk)
+    check = checkpointer if checkpointer is not None else ckpt.current()
+    tag = _fingerprint(names, points, chunk, scenarios)
+    saved = check.restore("sweep")
+    if saved is not None and saved.get("fingerprint") != tag:
+        raise ValueError(f"--resume: checkpoint {check.path} is of another sweep (other points, "
+                         "chunk or scenarios)")
+    pieces = list(saved["pieces"]) if saved is not None else []
+    done = int(saved["done"]) if saved is not None else 0
+    state = lambda: {"fingerprint": tag, "done": done, "pieces": list(pieces)}
     bar = None
-    if progress:
+    if progress and dist.is_primary():
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=P, desc="sweep", file=sys.stderr, dynamic_ncols=True)
-    for s in starts:
+        bar = tqdm(total=P, initial=done, desc="sweep", file=sys.stderr, dynamic_ncols=True)
+    stopped = False
+    for s in range(done, P, chunk):
+        if ckpt.should_stop():
+            stopped = True
+            break
         block = points[s : s + chunk]
         n_real = block.shape[0]
         if n_real < chunk:  # pad with copies of the last point (valid values, dropped below)
             block = np.concatenate([block, np.repeat(block[-1:], chunk - n_real, axis=0)])
-        x = _global_array(block, sharding)
-        out = jax.tree_util.tree_map(lambda a, n_real=n_real: _to_host(a)[:n_real], run(x))
+        out = jax.tree_util.tree_map(lambda a, n_real=n_real: np.asarray(a)[:n_real], run(block))
         pieces.append(out)
+        done = s + n_real
+        check.save("sweep", len(pieces), state)
         if bar is not None:
             bar.update(n_real)
     if bar is not None:
         bar.close()
+    check.save("sweep", len(pieces), state, force=True)
+    if not pieces:
+        raise KeyboardInterrupt  # stopped before the first chunk: nothing to report
     metrics = {k: np.concatenate([p[0][k] for p in pieces]) for k in pieces[0][0]}
     status = np.concatenate([p[1] for p in pieces]).astype(np.int64)
     status_step = np.concatenate([p[2] for p in pieces]).astype(np.int64)
     if axes is not None:
         axes = tuple(np.asarray(a, float) for a in axes)
-    return SweepResult(names, axes, points, scenarios.labels, metrics, status, status_step)
+    return SweepResult(names, axes, points[:done], scenarios.labels, metrics, status, status_step,
+                       partial=stopped, total=P)
+
+
+def _fingerprint(names, points, chunk, scenarios) -> str:
+    """What a sweep's checkpoint must match to be resumed: names, points, chunk, scenarios."""
+    h = hashlib.sha256()
+    h.update(repr((tuple(names), points.shape, int(chunk), tuple(scenarios.labels),
+                   scenarios.loop.n_steps, float(scenarios.loop.dt))).encode())
+    h.update(np.ascontiguousarray(points).tobytes())
+    return h.hexdigest()
 
 
 def save_npz(path: str, result: SweepResult) -> None:
     """Write ``names``, ``points (P, k)``, ``axis_<name>``, ``labels``, ``metric_<m> (P, B)``,
-    ``status``, ``status_step`` (exactly to ``path``)."""
+    ``status``, ``status_step``, ``partial`` (stopped early), ``points_total`` (exactly to
+    ``path``, atomically)."""
     arrays: dict[str, Any] = {
         "names": np.array(result.names),
         "points": result.points,
@@ -300,14 +316,17 @@ def save_npz(path: str, result: SweepResult) -> None:
             arrays[f"axis_{n}"] = a
     for k, v in result.metrics.items():
         arrays[f"metric_{k}"] = v
-    with open(path, "wb") as f:
+    arrays["partial"] = np.array(bool(result.partial))
+    arrays["points_total"] = np.array(result.total if result.total is not None
+                                      else result.points.shape[0])
+    with fj.atomic_open(path, "wb") as f:
         np.savez(f, **arrays)
 
 
 def save_csv(path: str, result: SweepResult) -> None:
     """One row per (point, scenario): parameters, scenario, status, status text, metrics."""
     mnames = list(result.metrics)
-    with open(path, "w", newline="", encoding="utf-8") as f:
+    with fj.atomic_open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow([*result.names, "scenario", "status", "status_text", "status_step", *mnames])
         for i in range(result.points.shape[0]):

@@ -1,0 +1,245 @@
+"""Resumable long work: checkpoints of sweeps and tuners, and a clean stop on Ctrl-C.
+
+A :class:`Checkpointer` keeps one file (a pickle, format ``fpic-checkpoint/1``) holding a
+``key`` (what the run is: its options, so a checkpoint is never resumed into another run) and
+one state per *part* (``"sweep"``, ``"cmaes"``, ``"gradient"``, ``"lm"``, ...). A loop calls
+``save(part, step, state_fn)`` after each step; the state is written every ``every_s`` seconds
+or every ``every_steps`` steps (and always when forced: at a stop), atomically (temporary file
+and rename: a ``kill -9`` leaves the previous checkpoint whole), by process 0 only. On resume
+``restore(part)`` gives the state back on every process (read by process 0, broadcast).
+
+:class:`StopFlag` turns the first SIGINT (Ctrl-C) into a request the loops honour between
+steps (all processes agreeing on the step: :func:`tuning._distributed.any_process`); a second
+SIGINT interrupts at once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import os
+import pickle
+import signal
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import fpic_jax as fj
+
+from . import _distributed as dist
+
+FORMAT = "fpic-checkpoint/1"
+
+
+def parse_every(text: str) -> tuple[float | None, int | None]:
+    """``"30"`` / ``"30s"`` -> every 30 s; ``"5steps"`` -> every 5 steps; ``"0"`` every step."""
+    t = str(text).strip()
+    try:
+        if t.endswith("steps"):
+            n = int(t[:-5])
+            if n < 1:
+                raise ValueError
+            return None, n
+        v = float(t[:-1] if t.endswith("s") else t)
+        if not (v >= 0 and v < float("inf")):
+            raise ValueError
+        return v, None
+    except ValueError:
+        raise ValueError(f"--checkpoint-every: expected seconds ≥ 0 (e.g. 60) or N steps "
+                         f"(e.g. 10steps); got {text!r}") from None
+
+
+class Checkpointer:
+    """One checkpoint file: ``key`` (a mapping of plain values), states by part."""
+
+    def __init__(self, path: str, *, key: Mapping[str, Any] | None = None,
+                 every_s: float | None = 60.0, every_steps: int | None = None,
+                 resume: bool = False):
+        fj.check_output_path(path, "--checkpoint")
+        self.path = str(path)
+        self.key = dict(key or {})
+        self.every_s, self.every_steps = every_s, every_steps
+        self.parts: dict[str, Any] = {}
+        self._last = time.monotonic()
+        self.writes = 0
+        if resume:
+            self._load()
+
+    def _load(self) -> None:
+        data = b""
+        if dist.is_primary():
+            if not os.path.exists(self.path):
+                raise ValueError(f"--resume: no checkpoint {self.path}")
+            with open(self.path, "rb") as f:
+                data = f.read()
+        data = dist.broadcast_bytes(data)
+        try:
+            doc = pickle.loads(data)
+        except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
+            raise ValueError(f"--resume: {self.path} is not a readable checkpoint ({exc})") \
+                from None
+        if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+            raise ValueError(f"--resume: {self.path} is not an {FORMAT} checkpoint")
+        saved = doc.get("key", {})
+        for k in sorted(set(saved) | set(self.key)):
+            if saved.get(k) != self.key.get(k):
+                raise ValueError(f"--resume: {self.path} is from another run: {k} was "
+                                 f"{saved.get(k)!r}, now {self.key.get(k)!r}")
+        self.parts = dict(doc.get("parts", {}))
+
+    def restore(self, part: str) -> Any | None:
+        """The state saved for ``part`` (None when there is none)."""
+        return self.parts.get(part)
+
+    def save(self, part: str, step: int, state_fn: Callable[[], Any], *,
+             force: bool = False) -> bool:
+        """Keep ``state_fn()`` for ``part`` and write the file if it is due (or ``force``)."""
+        due = force
+        if self.every_steps is not None:
+            due = due or step % self.every_steps == 0
+        if self.every_s is not None:
+            due = due or time.monotonic() - self._last >= self.every_s
+        if not due:
+            return False
+        self.parts[part] = state_fn()
+        self._write()
+        return True
+
+    def _write(self) -> None:
+        self._last = time.monotonic()
+        if not dist.is_primary():
+            return
+        blob = pickle.dumps({"format": FORMAT, "key": self.key, "parts": self.parts},
+                            protocol=pickle.HIGHEST_PROTOCOL)
+        with fj.atomic_open(self.path, "wb") as f:
+            f.write(blob)
+        self.writes += 1
+
+
+class _Null:
+    """No checkpoint: nothing restored, nothing written."""
+
+    path = None
+
+    def restore(self, part):
+        return None
+
+    def save(self, part, step, state_fn, *, force=False):
+        return False
+
+
+NULL = _Null()
+_current: contextvars.ContextVar = contextvars.ContextVar("fpic_checkpointer", default=NULL)
+_stop: contextvars.ContextVar = contextvars.ContextVar("fpic_stop", default=None)
+
+
+def current() -> Checkpointer | _Null:
+    """The checkpointer of the running tuner or sweep (a no-op one by default)."""
+    return _current.get()
+
+
+@contextlib.contextmanager
+def using(checkpointer: Checkpointer | None, stop: StopFlag | None = None):
+    """Make ``checkpointer`` (and ``stop``) the current ones inside the block."""
+    t1 = _current.set(checkpointer if checkpointer is not None else NULL)
+    t2 = _stop.set(stop if stop is not None else _stop.get())
+    try:
+        yield
+    finally:
+        _current.reset(t1)
+        _stop.reset(t2)
+
+
+class StopFlag:
+    """A request to stop between steps; ``requested`` is this process's, :meth:`agreed` is
+    every process's (a collective)."""
+
+    def __init__(self):
+        self.requested = False
+        self.stopped = False  # a loop ended early because of it
+
+    def request(self) -> None:
+        self.requested = True
+
+    def agreed(self) -> bool:
+        stop = dist.any_process(self.requested)
+        self.stopped = self.stopped or stop
+        return stop
+
+
+def stop_flag() -> StopFlag | None:
+    """The stop flag of the running command (None outside :func:`interruptible`)."""
+    return _stop.get()
+
+
+def should_stop() -> bool:
+    """Whether every process is to stop now (False without a stop flag; a collective with one
+    on several processes)."""
+    s = _stop.get()
+    return s.agreed() if s is not None else False
+
+
+def agreed_budget(budget: Callable[[int, float], bool]) -> Callable[[int, float], bool]:
+    """``budget(step, now)`` that every process agrees on (go on only if all would), False
+    too once a stop is requested (the stop flag then records that it ended the loop)."""
+
+    def go_on(step: int, now: float) -> bool:
+        s = _stop.get()
+        asked = s is not None and s.requested
+        if dist.process_count() == 1 and s is None:
+            return bool(budget(step, now))
+        done, asked = dist.any_process(not budget(step, now), asked)
+        if asked and s is not None:
+            s.stopped = True
+        return not (done or asked)
+
+    return go_on
+
+
+@contextlib.contextmanager
+def interruptible(flag: StopFlag | None = None):
+    """Inside the block the first SIGINT sets ``flag`` (the loops stop at their next step and
+    the command writes what is done, marked partial); a second one raises KeyboardInterrupt."""
+    flag = flag or StopFlag()
+
+    def handler(signum, frame):
+        if flag.requested:
+            raise KeyboardInterrupt
+        flag.request()
+
+    try:
+        old = signal.signal(signal.SIGINT, handler)
+    except ValueError:  # not the main thread: no handler, Ctrl-C behaves as usual
+        old = None
+    t = _stop.set(flag)
+    try:
+        yield flag
+    finally:
+        _stop.reset(t)
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
+
+
+#: Options that may change between a run and its resumption.
+RESUMABLE_CHANGES = ("steps", "time_budget", "out", "csv", "plot", "no_progress", "no_plots",
+                     "checkpoint", "checkpoint_every", "resume", "processes", "distributed")
+
+
+def args_key(args, command: str) -> dict[str, Any]:
+    """A checkpoint key from a command's options: every option but those a resumed run may
+    change (:data:`RESUMABLE_CHANGES`)."""
+    out = {"command": command}
+    for k, v in sorted(vars(args).items()):
+        if k.startswith("_") or k in RESUMABLE_CHANGES or callable(v):
+            continue
+        out[k] = v
+    return out
+
+
+def from_args(args, command: str) -> Checkpointer | None:
+    """The :class:`Checkpointer` of ``--checkpoint``/``--checkpoint-every``/``--resume``."""
+    if not getattr(args, "checkpoint", None):
+        return None
+    every_s, every_steps = parse_every(args.checkpoint_every)
+    return Checkpointer(args.checkpoint, key=args_key(args, command), every_s=every_s,
+                        every_steps=every_steps, resume=args.resume)
