@@ -52,7 +52,31 @@ from ._gains import (
 )
 from ._jit import ThrowUnderJitWarning, jit, simulation_errors
 from ._json import atomic_open, check_output_path, to_json, write_json
-from ._kinematic import BLOCKS, FOCTC, PID, WS, WSPD, BlockInput, ramp_gains
+from ._kernel_soe import Soe, SoeState
+from ._kernel_taps import Taps, TapsParams, taps_from_logits, taps_logits, taps_roughness
+from ._kernels import (
+    KERNEL_NAMES,
+    SOE_TOL,
+    Exact,
+    FractionalLaw,
+    PowerLaw,
+    kernel_label,
+    make_kernel,
+    soe_order,
+)
+from ._kinematic import (
+    BLOCKS,
+    FOCTC,
+    PID,
+    WS,
+    WSPD,
+    BlockInput,
+    block_kernel,
+    default_kernel_params,
+    prepare_block,
+    ramp_gains,
+    with_kernel,
+)
 from ._loop import (
     RECORDED_FIELDS,
     ClosedLoop,
@@ -97,11 +121,21 @@ from ._scenarios import (
     PUMA_CONTROL,
     motor_scenario,
     puma_scenario,
+    with_kernel_choice,
     with_overrides,
 )
 from ._sensing import SENSING, EncoderSensing, ExactSensing, Measurement, NoisySensing, quantise
 from ._simulate import simulate, simulate_batch, stack_params
-from ._spec import EXPERIMENTS, LOAD_NAMES, PARAMS, PLANTS, Param, Registry
+from ._spec import (
+    EXCITATIONS,
+    EXPERIMENTS,
+    LOAD_NAMES,
+    PARAMS,
+    PLANTS,
+    RIG_EXPERIMENTS,
+    Param,
+    Registry,
+)
 from ._status import ERROR_MASK, SimulationError, Status, describe, is_error
 from ._validation import check_param, validate, validate_sensing
 from ._weights import forgetting_weights, fractional_weights
@@ -109,6 +143,27 @@ from ._weights import forgetting_weights, fractional_weights
 __version__ = "0.1.0"
 
 __all__ = [
+    # kernels of the weighted sums (issue 12)
+    "KERNEL_NAMES",
+    "SOE_TOL",
+    "Exact",
+    "FractionalLaw",
+    "PowerLaw",
+    "Soe",
+    "SoeState",
+    "Taps",
+    "TapsParams",
+    "block_kernel",
+    "default_kernel_params",
+    "kernel_label",
+    "make_kernel",
+    "prepare_block",
+    "soe_order",
+    "taps_from_logits",
+    "taps_logits",
+    "taps_roughness",
+    "with_kernel",
+    "with_kernel_choice",
     "Command",
     "register_command",
     "GAINS_SCHEMA_VERSION",
@@ -176,7 +231,9 @@ __all__ = [
     "MotorParams",
     "NoDeformation",
     "NoisySensing",
+    "EXCITATIONS",
     "EXPERIMENTS",
+    "RIG_EXPERIMENTS",
     "LOAD_NAMES",
     "PARAMS",
     "PLANTS",

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._filters import (
+    Biquad,
     BiquadState,
     ThirdOrderState,
     biquad_rest,
@@ -99,18 +100,48 @@ class EncoderState(NamedTuple):
     qd_raw_prev: Any  #: previous backward-difference velocity (n,)
     qd_filter: BiquadState
     qdd_filter: BiquadState
+    #: the last MAX_DELAY quantised readings, newest first (MAX_DELAY, n): the transport delay
+    readings: Any = None
+
+
+#: Largest encoder transport delay [steps] (the registry's ``delay`` interval).
+MAX_DELAY = 3
+
+
+def first_order_lowpass(f_c, dt) -> Biquad:
+    """1st-order low-pass by the bilinear transform, prewarped at ``f_c`` [Hz], as a biquad
+    (``b2 = a2 = 0``): ``K = tan(π f_c δt)``, ``b0 = b1 = K/(1+K)``, ``a1 = (K−1)/(K+1)``."""
+    K = jnp.tan(jnp.pi * f_c * dt)
+    b0 = K / (1.0 + K)
+    zero = jnp.zeros_like(b0)
+    return Biquad(b0, b0, zero, (K - 1.0) / (K + 1.0), zero)
+
+
+def encoder_lowpass(params, dt) -> Biquad:
+    """The encoder chain's IIR: 2nd-order Butterworth (``iir_order`` = 2, the default) or
+    1st order (``iir_order`` = 1) at ``f_c``; ``iir_order`` may be traced."""
+    second = butterworth_lowpass(params.f_c, dt)
+    order = getattr(params, "iir_order", 2.0)
+    if isinstance(order, (int, float)) and order == 2:
+        return second
+    first = first_order_lowpass(params.f_c, dt)
+    return Biquad(*(jnp.where(order == 1, a, b) for a, b in zip(first, second, strict=True)))
 
 
 @dataclasses.dataclass(frozen=True)
 class EncoderSensing:
-    """Encoder quantisation, backward differences and a Butterworth IIR low-pass (f_c)."""
+    """Encoder quantisation, backward differences and a Butterworth IIR low-pass (f_c).
+
+    Structure options (registry, defaults = the original chain): ``iir_order`` 1 or 2 (the
+    filter of q̇ and q̈), ``delay`` the reading's transport delay in whole steps."""
 
     name: str = "encoder"
     needs_noise: bool = False
 
     def init(self, params, n, dtype):
         z = jnp.zeros((n,), dtype)
-        return EncoderState(z, z, BiquadState(z, z), BiquadState(z, z))
+        return EncoderState(z, z, BiquadState(z, z), BiquadState(z, z),
+                            jnp.zeros((MAX_DELAY, n), dtype))
 
     def validate(self, params, loop, batch_dims=0):
         """The IIR cut-off f_c must be below the Nyquist frequency 1/(2δt)."""
@@ -122,8 +153,9 @@ class EncoderSensing:
             )
 
     def measure(self, params, state, plant_state, noise, first, dt):
-        q = quantise(plant_state.q, params.resolution, params.dither)
-        coeffs = butterworth_lowpass(params.f_c, dt)
+        q_now = quantise(plant_state.q, params.resolution, params.dither)
+        q, readings = _delayed(q_now, state.readings, getattr(params, "delay", 0.0), first)
+        coeffs = encoder_lowpass(params, dt)
         q_prev = jnp.where(first, q, state.q_prev)
         qd_raw = (q - q_prev) / dt
         qd_raw_prev = jnp.where(first, qd_raw, state.qd_raw_prev)
@@ -133,7 +165,22 @@ class EncoderSensing:
         f_qdd, qdd = biquad_step(
             coeffs, _start_if_first(first, rest_qdd, state.qdd_filter), qdd_raw
         )
-        return EncoderState(q, qd_raw, f_qd, f_qdd), Measurement(q, qd, qdd)
+        return EncoderState(q, qd_raw, f_qd, f_qdd, readings), Measurement(q, qd, qdd)
+
+
+def _delayed(q_now, readings, delay, first):
+    """The reading ``delay`` steps old (the first reading before the run began: a shaft at
+    rest) and the updated history; ``delay`` = 0 gives ``q_now`` itself (may be traced)."""
+    if readings is None:
+        return q_now, None
+    readings = jnp.where(first, jnp.broadcast_to(q_now, readings.shape), readings)
+    if isinstance(delay, (int, float)) and delay == 0:
+        q = q_now
+    else:
+        stack = jnp.concatenate([q_now[None], readings])
+        k = jnp.clip(jnp.asarray(delay).astype(jnp.int32), 0, readings.shape[0])
+        q = jnp.take(stack, k, axis=0)
+    return q, jnp.concatenate([q_now[None], readings[:-1]])
 
 
 SENSING = {s.name: s for s in (ExactSensing(), NoisySensing(), EncoderSensing())}

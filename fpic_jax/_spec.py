@@ -43,6 +43,10 @@ DEFORMATIONS = ("rotation", "linear", "none")
 PLANTS = ("puma3", "dc-motor")
 #: The motor rig's experiments (Table IV's trajectory, Table III's set-points).
 EXPERIMENTS = ("trajectory", "setpoints")
+#: The rig's open-loop identification experiments (PWM from the excitation generator).
+EXCITATIONS = ("chirp", "prbs", "steps")
+#: Every experiment the rig runs, in wire order (START's experiment byte = position).
+RIG_EXPERIMENTS = EXPERIMENTS + EXCITATIONS
 #: The motor rig's spring loads (Eq. 37; ``fpic_jax.LOADS`` holds their spring constants).
 LOAD_NAMES = ("none", "1", "2")
 #: Which sensing each paper plant uses (the arm switches to ``noisy`` when σ > 0).
@@ -51,6 +55,8 @@ PLANT_SENSING = {"puma3": ("exact", "noisy"), "dc-motor": ("encoder",)}
 RIG_BUFFER = 350
 #: Control periods the board's timer supports [s] (the paper: 1.5 ms PID, 4 ms WSPD).
 RIG_DT_CHOICES = (0.001, 0.0015, 0.002, 0.004)
+#: Kernels of the weighted sums (``fpic_jax._kernels``; issue 12), in this order.
+KERNELS = ("exact", "soe", "taps")
 
 _INF = math.inf
 
@@ -324,5 +330,35 @@ PARAMS = Registry(
               False, 1000.0, True, default=20.0, rig_index=19),
         Param("watchdog_ms", "rig", "", "ms", "heartbeat timeout", 20.0, True, 60000.0, True,
               kind="integer", default=500.0, rig_index=20),
+        # -- issue 15: identification experiments (rig) and the sensing path's structure ----
+        # Open-loop excitation of the rig (experiments chirp, prbs, steps: EXCITATIONS, the
+        # generator of hardware/excitation.py and core/excitation.hpp); the duty goes through
+        # the rig's limits as the controller's does: clamped to ±pwm_limit, drive outward cut
+        # beyond vel_limit or pos_limit, and |q| > pos_limit ends the run (END | POS_LIMIT:
+        # the envelope of an open-loop run; set pos_limit to the rig's travel before one).
+        # The schema travels in HELLO (≤ 1024 bytes: 993 with these 3 entries). The band
+        # [exc_f0, exc_f1]: the chirp's sweep; PRBS bits of round(0.44/(exc_f1·δt)) steps
+        # (its −3 dB band up to exc_f1); steps +A, 0, −A, 0 each held 1/(4·exc_f0).
+        Param("exc_amp", "rig", "", "PWM", "excitation amplitude (open loop)", 0.0, True,
+              255.0, True, default=60.0, rig_index=21),
+        Param("exc_f0", "rig", "", "Hz", "excitation band: lowest frequency", 0.0, False,
+              500.0, True, default=0.2, rig_index=22),
+        Param("exc_f1", "rig", "", "Hz", "excitation band: highest frequency", 0.0, False,
+              500.0, True, default=8.0, rig_index=23),
+        # The encoder sensing's structure (the rig calibration's discrete choices;
+        # sims/calibrate.py): the defaults are the model as it was before them, bit for bit.
+        Param("iir_order", "sensing", "", "1", "IIR low-pass order (1 or 2 Butterworth)", 1.0,
+              True, 2.0, True, kind="integer", default=2.0, parts=("encoder",)),
+        Param("delay", "sensing", "", "steps", "encoder transport delay", 0.0, True, 3.0, True,
+              kind="integer", default=0.0, parts=("encoder",)),
+        # -- issue 12: the weighted sums' kernel (static structure; fpic_jax._kernels) -------
+        Param("kernel", "loop", "", "", "weighted-sum kernel (exact ring, soe(K), taps(M))", 0,
+              True, len(KERNELS) - 1, True, kind="enum", default=0.0, choices=KERNELS),
+        Param("soe_K", "loop", "K", "1", "soe: exponentials (default: from soe_tol)", 4, True,
+              4096, True, kind="integer"),
+        Param("soe_tol", "loop", "", "1", "soe: kernel error Σ|ΔC_ℓ| that picks K", 0.0, False,
+              1.0, False, default=1e-7),
+        Param("taps_M", "loop", "M", "steps", "taps: free taps (default: H; ≤ h_max)", 1, True,
+              kind="integer"),
     ]
 )

@@ -70,6 +70,9 @@ enum ParamIndex : std::uint8_t {
     kP_vel_limit,
     kP_pos_limit,
     kP_watchdog_ms,
+    kP_exc_amp,
+    kP_exc_f0,
+    kP_exc_f1,
     kParamCount
 };
 
@@ -96,6 +99,9 @@ inline constexpr ParamSpec kSchema[kParamCount] = {
     {"vel_limit", kKindFloat, "rad/s", 0.0, false, 50.0, true, 12.0, 0, nullptr, nullptr},
     {"pos_limit", kKindFloat, "rad", 0.0, false, 1000.0, true, 20.0, 0, nullptr, nullptr},
     {"watchdog_ms", kKindInt, "ms", 20.0, true, 60000.0, true, 500.0, 0, nullptr, nullptr},
+    {"exc_amp", kKindFloat, "PWM", 0.0, true, 255.0, true, 60.0, 0, nullptr, nullptr},
+    {"exc_f0", kKindFloat, "Hz", 0.0, false, 500.0, true, 0.2, 0, nullptr, nullptr},
+    {"exc_f1", kKindFloat, "Hz", 0.0, false, 500.0, true, 8.0, 0, nullptr, nullptr},
 };
 
 }  // namespace fpic
