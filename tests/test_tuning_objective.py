@@ -326,3 +326,44 @@ def test_least_squares_tuner_lowers_the_true_loss_with_multistart(problem):
         tuning.tune(obj, method="lm", steps=2, starts=0, progress=False)
     with pytest.raises(ValueError, match="method must be one of"):
         tuning.tune(obj, method="newton", steps=2, progress=False)
+
+
+def test_rise_constraint_is_relative_to_the_start_and_in_the_residuals():
+    space = tuning.param_space(["Lambda", "lam"])
+    sc = _pendulum_set()
+    w = 50.0
+    tasks = [tuning.Task(sc, {"mu_e": 1.0, "chattering_rise": w}, "mean",
+                         options=TermOptions(rise_limit=0.9))]
+    obj = tuning.make_objective(space, tasks)
+    v0 = space.initial(sc.knobs)
+    _, ev0 = obj.jit_evaluate_values(v0)
+    # at the start x = x0: the cost is mu_e's 1 plus w (1 - 0.9)^2, on every scenario
+    np.testing.assert_allclose(np.asarray(ev0.costs[0]), 1.0 + w * 0.01, rtol=1e-9)
+    v1 = v0 * np.array([1.6, 1.3])
+    loss1, ev1 = obj.jit_evaluate_values(v1)
+    x0 = np.asarray(ev0.terms[0]["chattering_rise"])
+    x1 = np.asarray(ev1.terms[0]["chattering_rise"])
+    expect = w * np.maximum(x1 / x0 - 0.9, 0.0) ** 2
+    mu = np.asarray(ev1.terms[0]["mu_e"]) / np.asarray(ev0.terms[0]["mu_e"])
+    np.testing.assert_allclose(np.asarray(ev1.costs[0]), mu + expect, rtol=1e-9)
+    # the residual form: the rise part of ½‖r‖² is the mean of the penalty over scenarios
+    u0, _ = space.initial_u(v0)
+    ro = obj.with_residual_scales(u0)
+    u1, _ = space.initial_u(v1)
+    r = np.asarray(jax.jit(ro.residuals)(u1))
+    n_mu = r.size - sc.size  # mu_e's samples first, then one rise residual per scenario
+    np.testing.assert_allclose(0.5 * np.sum(r[n_mu:] ** 2), np.mean(expect), rtol=1e-9)
+
+
+def test_smoothed_adam_logs_the_estimators_cosine(problem):
+    space, sc, obj = problem
+    sm = tuning.Smoothing(sigma=0.02, samples=2)
+    r = tuning.tune(obj, method="adam", steps=2, mode="forward", smoothing=sm, progress=False)
+    assert r.history["evals"] == [5, 10]  # u and 2 antithetic pairs per step
+    assert all(-1.0 <= c <= 1.0 for c in r.history["cosine"])
+    assert all(0.0 <= a <= 1.0 for a in r.history["fo_weight"])
+    assert r.loss <= r.initial_loss
+    with pytest.raises(ValueError, match="smoothing applies to the gradient methods"):
+        tuning.tune(obj, method="lm", steps=1, smoothing=sm, progress=False)
+    with pytest.raises(ValueError, match="samples must be an integer"):
+        tuning.tune(obj, method="adam", steps=1, smoothing=(0.1, 1), progress=False)

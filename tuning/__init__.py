@@ -36,10 +36,24 @@ from ._gradient import (
     value_and_grad,
     with_checkpoint,
 )
+from ._identify import (
+    Combination,
+    Identification,
+    PlantSpec,
+    Prediction,
+    fit_metrics,
+    identify,
+    motor_spec,
+    predict,
+    puma_spec,
+    simulate_log,
+)
+from ._logs import ExperimentLog, LogError, load_log, make_log, write_log
 from ._lsq import LevenbergMarquardt, LMInfo, LMState, least_squares
 from ._objective import Evaluation, Objective, Task, make_objective
 from ._plots import plot_loss_curves, plot_responses, plot_sweep
 from ._scenarios import ScenarioSet, motor_scenarios, puma_scenarios
+from ._smoothing import BLENDS, SmoothedGradient, Smoothing, smoothed_gradient
 from ._space import DEFAULT_BOUNDS, Knobs, ParamSpace, param_space, parse_bounds, replace_knobs
 from ._sweep import (
     SWEEPABLE,
@@ -51,17 +65,36 @@ from ._sweep import (
     save_npz,
     sweep,
 )
-from ._terms import PENALTIES, TERMS, TermOptions, term_context, true_metrics
+from ._terms import PENALTIES, RISES, TERMS, TermOptions, term_context, true_metrics
 from ._tune import METHODS, TuneResult, tune
 
 __all__ = [
     "AGGREGATIONS",
+    "BLENDS",
+    "SmoothedGradient",
+    "Smoothing",
+    "smoothed_gradient",
     "DEFAULT_BOUNDS",
     "Knobs",
     "LMInfo",
     "LMState",
     "LevenbergMarquardt",
     "least_squares",
+    "Combination",
+    "ExperimentLog",
+    "Identification",
+    "LogError",
+    "PlantSpec",
+    "Prediction",
+    "fit_metrics",
+    "identify",
+    "load_log",
+    "make_log",
+    "motor_spec",
+    "predict",
+    "puma_spec",
+    "simulate_log",
+    "write_log",
     "Evaluation",
     "GAINS_SCHEMA_VERSION",
     "GradientTuner",
@@ -69,6 +102,7 @@ __all__ = [
     "MODES",
     "Objective",
     "PENALTIES",
+    "RISES",
     "ParamSpace",
     "ScenarioSet",
     "SWEEPABLE",

@@ -19,6 +19,7 @@ import numpy as np
 import optax
 
 from ._objective import Objective
+from ._smoothing import Smoothing, smoothed_gradient
 
 MODES = ("auto", "reverse", "forward")
 #: ``mode="auto"`` picks forward mode up to this many parameters.
@@ -51,6 +52,10 @@ class StepInfo(NamedTuple):
     scale: Any
     values: Any
     worst: Any
+    #: smoothed tuners only (NaN otherwise): cosine between the first- and zeroth-order
+    #: estimates, and the weight α of the first-order one in the blend
+    cosine: Any = float("nan")
+    fo_weight: Any = float("nan")
 
 
 def resolve_mode(mode: str, k: int) -> str:
@@ -103,6 +108,9 @@ class GradientTuner:
     optimizer: optax.GradientTransformation
     mode: str
     clip_norm: float | None = 1.0
+    #: randomised smoothing of the gradient (:class:`tuning.Smoothing`), or None (plain AD)
+    smoothing: Smoothing | None = None
+    seed: int = 0
 
     def __post_init__(self):
         if self.clip_norm is not None and not (self.clip_norm > 0):
@@ -127,7 +135,17 @@ class GradientTuner:
         )
 
     def update(self, state: TunerState) -> tuple[TunerState, StepInfo]:
-        (loss, ev), g = value_and_grad(self.objective, self.mode)(state.u)
+        vg = value_and_grad(self.objective, self.mode)
+        (loss, ev), g = vg(state.u)
+        extra = ()
+        if self.smoothing is not None:
+            sm = self.smoothing
+            key = jax.random.fold_in(jax.random.key(self.seed), state.step)
+            est = smoothed_gradient(lambda x: (lambda r: (r[0][0], r[1]))(vg(x)), state.u, key,
+                                    sigma=sm.sigma, samples=sm.samples, blend=sm.blend,
+                                    guard=sm.guard)
+            g = est.grad
+            extra = (est.cosine, est.weight)
         gnorm = jnp.sqrt(jnp.sum(g * g))
         updates, opt_state = self._tx.update(g, state.opt_state, state.u)
         u_new = state.u + state.scale * updates
@@ -147,7 +165,8 @@ class GradientTuner:
             scale=jnp.where(ok, state.scale, 0.5 * state.scale),
         )
         info = StepInfo(
-            loss, g, gnorm, ok, state.scale, self.objective.space.to_values(state.u), _worst(ev)
+            loss, g, gnorm, ok, state.scale, self.objective.space.to_values(state.u), _worst(ev),
+            *extra,
         )
         return new, info
 

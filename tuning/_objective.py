@@ -25,9 +25,11 @@ from ._space import SENSING_TUNABLE, ParamSpace
 from ._terms import (
     PENALTIES,
     RESIDUALS,
+    RISES,
     TERMS,
     TermContext,
     TermOptions,
+    rise,
     run_view,
     term_context,
     true_metrics,
@@ -61,6 +63,16 @@ class Evaluation(NamedTuple):
     metrics: tuple[dict[str, Any], ...]
     status: tuple[Any, ...]
     costs: tuple[Any, ...]  #: (B,) weighted per-scenario cost of each task
+
+
+def _weighted_term(name, value, scale, task):
+    """A term's share of the per-scenario cost before its weight: normalised by its start value
+    ``scale``, a penalty as it is, a relative constraint ``relu(x/x0 - limit)^2``."""
+    if name in PENALTIES:
+        return value
+    if name in RISES:
+        return rise(value, scale, task.options.rise_limit)
+    return value / scale
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -115,10 +127,8 @@ class Objective:
         for i, (task, ((terms, metrics), status)) in enumerate(
             zip(self.tasks, self._map_runs(values, per_run), strict=True)
         ):
-            weighted = {
-                name: w * (terms[name] if name in PENALTIES else terms[name] / scales[i][name])
-                for name, w in task.weights.items()
-            }
+            weighted = {name: w * _weighted_term(name, terms[name], scales[i][name], task)
+                        for name, w in task.weights.items()}
             out.append((terms, metrics, status, weighted))
         return out
 
@@ -159,8 +169,12 @@ class Objective:
                 if not np.all(np.isfinite(half)):
                     raise ValueError(f"least squares: term {name} is not finite at the start")
                 share = w / task.scenarios.size
-                sc[name] = np.sqrt(share / np.maximum(half, 1e-300)) if name not in PENALTIES \
-                    else np.full(task.scenarios.size, np.sqrt(w))
+                if name in RISES:  # the start's value x0 (the residual is relu(x/x0 - limit))
+                    sc[name] = np.asarray(res[name])[:, 0]
+                elif name in PENALTIES:
+                    sc[name] = np.full(task.scenarios.size, np.sqrt(w))
+                else:
+                    sc[name] = np.sqrt(share / np.maximum(half, 1e-300))
             scales.append(sc)
         return dataclasses.replace(self, residual_scales=tuple(scales), shared=self.shared)
 
@@ -178,8 +192,13 @@ class Objective:
             strict=True,
         ):
             failed = ((status & fj.ERROR_MASK) != 0)[:, None]
-            for name in task.weights:
-                r = res[name] * jnp.asarray(sc[name])[:, None]
+            for name, w in task.weights.items():
+                if name in RISES:
+                    x0 = jnp.asarray(sc[name])[:, None]
+                    r = np.sqrt(2.0 * w / task.scenarios.size) * jax.nn.relu(
+                        res[name] / x0 - task.options.rise_limit)
+                else:
+                    r = res[name] * jnp.asarray(sc[name])[:, None]
                 parts.append(jnp.ravel(jnp.where(failed, jnp.nan, r)))
         return jnp.concatenate(parts)
 

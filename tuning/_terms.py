@@ -30,6 +30,8 @@ class TermOptions(NamedTuple):
         band: settling band [rad] (Table III: 0.05).
         band_width: sigmoid width of the smooth time-outside-band [rad].
         u_limit: actuator limit of the saturation penalty (PWM 255 on the rig) [Q units].
+        rise_limit: the constraint of the ``*_rise`` terms, "term ≤ rise_limit × its value at
+            the start" (relative; 0.9 leaves a margin for horizons longer than the tuning one).
     """
 
     emax_rel_temp: float = 0.02
@@ -38,6 +40,7 @@ class TermOptions(NamedTuple):
     band: float = fj.PAPER_SETPOINT_BAND
     band_width: float = 0.005
     u_limit: float = 255.0
+    rise_limit: float = 0.9
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -223,9 +226,20 @@ TERMS: dict[str, Callable] = {
     "overshoot": overshoot,
     "overshoot_excess": overshoot_excess,
     "settle": settle,
+    "chattering_rise": chattering,
+    "effort_rise": effort,
 }
 #: Penalty terms: zero when satisfied, so never normalised by their initial value.
 PENALTIES = ("saturation", "overshoot_excess")
+#: Relative constraints: ``relu(x / x₀ − rise_limit)²`` of the named term's value x against its
+#: value x₀ at the start ("the motor must not work harder than with the starting gains").
+#: Computed from the raw term and its normalisation scale, zero when satisfied.
+RISES = ("chattering_rise", "effort_rise")
+
+
+def rise(x, x0, limit):
+    """``relu(x / x₀ − limit)²``: the penalty of a relative constraint ``x ≤ limit·x₀``."""
+    return jax.nn.relu(x / x0 - limit) ** 2
 
 
 def _flat_masked(ctx, x):
@@ -267,6 +281,9 @@ RESIDUALS: dict[str, Callable] = {
     "overshoot": _root(overshoot),
     "overshoot_excess": _root(overshoot_excess),
     "settle": _root(settle),
+    # relative constraints: the raw scalar; Objective.residuals applies relu(x/x0 - limit)
+    "chattering_rise": lambda tr, ctx: chattering(tr, ctx)[None],
+    "effort_rise": lambda tr, ctx: effort(tr, ctx)[None],
 }
 
 

@@ -15,10 +15,13 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from . import _checkpoint as ckpt
+from . import _distributed as dist
 from ._blackbox import cmaes, random_search, sample_uniform
 from ._gradient import GradientTuner, finite_difference_check, resolve_mode, with_checkpoint
 from ._lsq import JACOBIANS, LevenbergMarquardt, check_start
 from ._objective import Objective
+from ._smoothing import Smoothing
 
 METHODS = ("adam", "sgd", "lm", "hybrid", "cmaes", "random")
 #: Share of the budget the global phase (CMA-ES) of ``method="hybrid"`` takes.
@@ -42,6 +45,8 @@ class TuneResult(NamedTuple):
         compile_time: seconds spent compiling before the clock started.
         fd_check: finite-difference report (``fd_check=True``) or None.
         moved: starting values moved inside their bounds (see ``ParamSpace.initial_u``).
+        partial: a stop request (Ctrl-C under :func:`tuning.interruptible`) ended the run
+            early; the values are the best so far.
     """
 
     values: dict[str, float]
@@ -55,6 +60,7 @@ class TuneResult(NamedTuple):
     compile_time: float
     fd_check: dict[str, Any] | None
     moved: tuple[str, ...]
+    partial: bool = False
 
 
 def _check_budget(steps, time_budget):
@@ -67,7 +73,7 @@ def _check_budget(steps, time_budget):
 
 
 def _bar(total, enabled, desc):
-    if not enabled:
+    if not enabled or not dist.is_primary():
         return None
     from tqdm.auto import tqdm
 
@@ -78,6 +84,7 @@ def _fmt(x) -> str:
     return format(float(x), ".4g")
 
 
+@ckpt.resumable
 def tune(
     objective: Objective,
     *,
@@ -97,6 +104,7 @@ def tune(
     progress: bool = True,
     starts: int = 1,
     jacobian: str = "auto",
+    smoothing: Smoothing | None = None,
 ) -> TuneResult:
     """Minimise ``objective`` over its parameter space.
 
@@ -121,6 +129,9 @@ def tune(
             of the space) in one vmapped batch and refine the best (multi-start).
         jacobian: "lm"/"hybrid": "dense" (forward mode), "matrix-free" (CG on JVP/VJP) or
             "auto" (dense up to 16 parameters).
+        smoothing: adam/sgd: a :class:`Smoothing` (σ in u, antithetic pairs, blend): each step's
+            gradient is the blend of the first- and zeroth-order estimates of the σ-smoothed
+            loss (:mod:`tuning._smoothing`); the history logs their cosine and the blend weight.
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
@@ -133,6 +144,11 @@ def tune(
         raise ValueError(f"starts must be an integer ≥ 1; got {starts!r}")
     if jacobian not in JACOBIANS:
         raise ValueError(f"jacobian must be one of {', '.join(JACOBIANS)}; got {jacobian!r}")
+    if smoothing is not None:
+        if method not in ("adam", "sgd"):
+            raise ValueError(f"smoothing applies to the gradient methods adam and sgd, not "
+                             f"{method!r}")
+        smoothing = Smoothing(*smoothing).check()
     space = objective.space
     if values0 is None:
         values0 = space.initial(objective.base_knobs[0])
@@ -142,10 +158,13 @@ def tune(
     def budget(step, now):
         return step < max_steps and (time_budget is None or now < time_budget)
 
+    budget = ckpt.agreed_budget(budget)  # every process stops at the same step
+
     if method in ("adam", "sgd"):
         return _tune_gradient(
             objective, method, optimizer, learning_rate, clip_norm, mode, checkpoint, u0, moved,
-            fd_check, budget, max_steps if steps is not None else None, progress,
+            fd_check, budget, max_steps if steps is not None else None, progress, smoothing,
+            seed,
         )
     if method == "lm":
         return _tune_lsq(objective, u0, moved, budget, steps, progress, jacobian, starts, seed)
@@ -157,7 +176,7 @@ def tune(
 
 
 def _tune_gradient(objective, method, optimizer, lr, clip_norm, mode, checkpoint, u0, moved,
-                   fd_check, budget, total, progress):
+                   fd_check, budget, total, progress, smoothing=None, seed=0):
     mode = resolve_mode(mode, objective.space.size)
     if mode == "reverse" and checkpoint is not None:
         longest = max(t.scenarios.loop.n_steps for t in objective.tasks)
@@ -167,7 +186,7 @@ def _tune_gradient(objective, method, optimizer, lr, clip_norm, mode, checkpoint
         elif int(checkpoint) > 0:
             objective = with_checkpoint(objective, int(checkpoint))
     opt = optimizer or (optax.adam(lr) if method == "adam" else optax.sgd(lr))
-    tuner = GradientTuner(objective, opt, mode, clip_norm)
+    tuner = GradientTuner(objective, opt, mode, clip_norm, smoothing, seed)
     update = jax.jit(tuner.update)
     state = tuner.init(u0)
     t0 = time.perf_counter()
@@ -181,13 +200,26 @@ def _tune_gradient(objective, method, optimizer, lr, clip_norm, mode, checkpoint
         )
     hist: dict[str, list] = {k: [] for k in ("time", "loss", "best_loss", "evals", "grad_norm",
                                              "accepted", "scale")}
+    if smoothing is not None:
+        hist.update(cosine=[], fo_weight=[])
+    per_step = 1 if smoothing is None else 1 + 2 * smoothing.samples
     hist["values"] = []
     bar = _bar(total, progress, f"tune {method} ({mode})")
     start = time.perf_counter()
     initial_loss = None
     best = np.inf
     step = 0
-    while True:
+    check, saved = ckpt.current(), ckpt.current().restore("gradient")
+    if saved is not None:
+        state, hist, best, step, initial_loss = (
+            saved[k] for k in ("state", "hist", "best", "step", "initial_loss"))
+        start -= saved["time"]
+        if bar is not None:
+            bar.update(step)
+    snap = lambda: {"state": state, "hist": hist, "best": best, "step": step,
+                    "initial_loss": initial_loss, "time": time.perf_counter() - start}
+    finished = saved is not None and not budget(step, saved["time"])
+    while not finished:
         state, info = compiled(state)
         loss = float(info.loss)
         initial_loss = loss if initial_loss is None else initial_loss
@@ -195,10 +227,13 @@ def _tune_gradient(objective, method, optimizer, lr, clip_norm, mode, checkpoint
         if ok:
             best = min(best, loss)
         now = time.perf_counter() - start
-        for k, v in (("time", now), ("loss", loss), ("best_loss", best), ("evals", step + 1),
-                     ("grad_norm", float(info.grad_norm)), ("accepted", ok),
-                     ("scale", float(info.scale))):
+        for k, v in (("time", now), ("loss", loss), ("best_loss", best),
+                     ("evals", (step + 1) * per_step), ("grad_norm", float(info.grad_norm)),
+                     ("accepted", ok), ("scale", float(info.scale))):
             hist[k].append(v)
+        if smoothing is not None:
+            hist["cosine"].append(float(info.cosine))
+            hist["fo_weight"].append(float(info.fo_weight))
         hist["values"].append(np.asarray(info.values).tolist())
         step += 1
         if bar is not None:
@@ -206,12 +241,16 @@ def _tune_gradient(objective, method, optimizer, lr, clip_norm, mode, checkpoint
             bar.set_postfix_str(
                 f"loss={_fmt(loss)} best={_fmt(best)} |g|={_fmt(info.grad_norm)} "
                 f"mu_e={_fmt(w['mu_e'])} e_max={_fmt(w['e_max'])}"
+                + ("" if smoothing is None else
+                   f" cos={_fmt(info.cosine)} alpha={_fmt(info.fo_weight)}")
                 + ("" if ok else " REJECTED"),
                 refresh=False,
             )
             bar.update(1)
         if not budget(step, now):
+            check.save("gradient", step, snap, force=True)
             break
+        check.save("gradient", step, snap)
     if bar is not None:
         bar.close()
     # the final state's point has not been evaluated yet: evaluate it once
@@ -230,10 +269,10 @@ def _grad_from(compiled, tuner, u):
 
 
 def _tune_blackbox(objective, method, u0, moved, popsize, sigma0, seed, budget, steps, progress):
-    batch = jax.jit(jax.vmap(objective.value))
+    batch = jax.vmap(objective.value)
     U0 = jnp.asarray(np.repeat(u0[None], popsize, axis=0))
     t0 = time.perf_counter()
-    compiled = batch.lower(U0).compile()
+    compiled = dist.batch_evaluator(batch, U0)  # the population split across processes
     compile_time = time.perf_counter() - t0
     initial_loss = float(np.asarray(compiled(U0))[0])
     bar = _bar(steps, progress, f"tune {method}")
@@ -271,7 +310,7 @@ def _start_batch(objective, u0, starts, seed):
     rng = np.random.default_rng(seed)
     U = jnp.asarray(np.concatenate([u0[None], sample_uniform(objective.space, u0, starts - 1,
                                                              rng)]))
-    return U, jax.jit(jax.vmap(objective.value)).lower(U).compile()
+    return U, dist.batch_evaluator(jax.vmap(objective.value), U)  # split across processes
 
 
 def _best_start(u0, U, compiled):
@@ -304,7 +343,15 @@ def _tune_lsq(objective, u0, moved, budget, total, progress, jacobian, starts, s
                                              "mu", "grad_norm", "stalled")}
     bar = _bar(total, progress, f"tune lm ({'dense' if lm._use_dense(len(u0)) else 'cg'})")
     step = 0
-    while budget(step, time.perf_counter() - start + offset[0]):
+    check, saved = ckpt.current(), ckpt.current().restore("lm")
+    if saved is not None:
+        state, hist, step, initial_loss = (saved[k] for k in ("state", "hist", "step",
+                                                               "initial_loss"))
+        start -= saved["time"]
+    snap = lambda: {"state": state, "hist": hist, "step": step, "initial_loss": initial_loss,
+                    "time": time.perf_counter() - start, "stalled": stalled}
+    stalled = saved is not None and saved["stalled"]
+    while not stalled and budget(step, time.perf_counter() - start + offset[0]):
         state, info = update(state)
         step += 1
         now = time.perf_counter() - start + offset[0]
@@ -318,8 +365,11 @@ def _tune_lsq(objective, u0, moved, budget, total, progress, jacobian, starts, s
             bar.set_postfix_str(f"best={_fmt(best)} mu={_fmt(info.mu)} |g|={_fmt(info.grad_norm)}"
                                 + ("" if bool(info.accepted) else " refused"), refresh=False)
             bar.update(1)
-        if bool(info.stalled):  # no step longer than min_step lowers the loss: done
+        stalled = bool(info.stalled)
+        check.save("lm", step, snap)
+        if stalled:  # no step longer than min_step lowers the loss: done
             break
+    check.save("lm", step, snap, force=True)
     if bar is not None:
         bar.close()
     u = np.asarray(state.u)
@@ -336,14 +386,18 @@ def _tune_hybrid(objective, u0, moved, steps, time_budget, progress, jacobian, p
     g_steps = None if steps is None else max(1, round(share * steps))
     g_time = None if time_budget is None else share * time_budget
     g_max = g_steps if g_steps is not None else 10**9
-    g = _tune_blackbox(objective, "cmaes", u0, moved, popsize, sigma0, seed,
-                       lambda s, now: s < g_max and (g_time is None or now < g_time),
-                       g_steps, progress)
+    g = ckpt.current().restore("hybrid_global") or _tune_blackbox(
+        objective, "cmaes", u0, moved, popsize, sigma0, seed,
+        ckpt.agreed_budget(lambda s, now: s < g_max and (g_time is None or now < g_time)),
+        g_steps, progress)
+    if not ckpt.stopped():  # the global phase is done: a resumed run goes on with lm
+        ckpt.current().save("hybrid_global", 0, lambda: g, force=True)
     spent = g.history["time"][-1] if g.history["time"] else 0.0
     l_steps = None if steps is None else max(1, steps - g_steps)
     l_max = l_steps if l_steps is not None else 10**9
     local = _tune_lsq(objective, np.asarray(g.u), moved,
-                      lambda s, now: s < l_max and (time_budget is None or now < time_budget),
+                      ckpt.agreed_budget(
+                          lambda s, now: s < l_max and (time_budget is None or now < time_budget)),
                       l_steps, progress, jacobian, 1, seed, (spent, g.history["evals"][-1]))
     pad = [None] * len(g.history["time"])  # the global phase has no μ, |g|, acceptance
     hist = {k: list(g.history.get(k, pad)) + v for k, v in local.history.items()}
