@@ -21,7 +21,7 @@ from hardware.firmware.bindings import BLOCKS, Output, Params, declare_controlle
 
 pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
 
-H_MAX = 350
+H_MAX = 2000  # core/weights.hpp kMaxHistory (the rig: H ≤ 2000)
 
 
 def load(tmp_path_factory, scalar):
@@ -116,7 +116,7 @@ def jax_block_run(block_name, control, dt, e, ed, qdd_nom):
 def test_block_matches_jax(lib, block_name, control):
     dt = 0.004 if block_name == "wspd" else 0.0015
     rng = np.random.default_rng(0)
-    n = 900  # more than two laps of the 350-slot ring
+    n = 900  # more than two windows of H = 350
     e, ed, qn = rng.normal(0, 0.05, n), rng.normal(0, 0.5, n), rng.normal(0, 5.0, n)
     ref = jax_block_run(block_name, control, dt, e, ed, qn)
     ctl = Controller(lib, make_params(control, block_name, dt))

@@ -144,7 +144,12 @@ IMAGE_FLAGS = (
 IMAGE_OPTS = ("-O2", "-Os")  # -Os: what the Arduino SAM core builds with
 #: The timing programs: the controller variants (main.cpp), the whole application tick of
 #: core/app.hpp on a fake board (app_main.cpp).
-PROGRAMS = {"controllers": "main.cpp", "app": "app_main.cpp", "app_fixed": "app_fixed_main.cpp"}
+PROGRAMS = {
+    "controllers": "main.cpp",
+    "app": "app_main.cpp",
+    "app_fixed": "app_fixed_main.cpp",
+    "kernels": "kernels_main.cpp",  # exact vs soe kernels at H = 350, 2000 (issue 12)
+}
 
 
 def _program(program: str) -> Path:

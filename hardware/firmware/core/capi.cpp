@@ -62,6 +62,25 @@ int fpic_create(const fpic_params* p) {
     return -2;
 }
 
+// The same with a kernel (capi::make_kernel: kind 0 paper, 1 soe with rates a and weights b,
+// 2 taps a; n terms): -1 on invalid parameters or kernel.
+int fpic_create_kernel(const fpic_params* p, int kind, int n, const double* a, const double* b) {
+    static fpic::Kernel k;
+    if (!fpic::capi::make_kernel(kind, n, a, b, k)) return -1;
+    for (int h = 0; h < kPool; ++h) {
+        if (g_used[h]) continue;
+        if (!g_pool[h].configure(convert<Scalar>(*p), &k)) return -1;
+        g_used[h] = true;
+        return h;
+    }
+    return -2;
+}
+
+// The cost model (kernel.hpp): seconds of one board tick with this kernel.
+double fpic_tick_seconds(int kind, int n, int H) {
+    return fpic::tick_seconds(std::uint8_t(kind), std::size_t(n), std::size_t(H));
+}
+
 static bool valid(int h) { return h >= 0 && h < kPool && g_used[h]; }
 
 int fpic_destroy(int h) {

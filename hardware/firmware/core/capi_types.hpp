@@ -29,6 +29,25 @@ struct fpic_output {
 namespace fpic {
 namespace capi {
 
+// The kernel of fpic_create_kernel: kind (KernelKind), n terms; soe: a = rates, b = weights;
+// taps: a = taps (rounded to f32, as on the wire). False when n is too large.
+inline bool make_kernel(int kind, int n, const double* a, const double* b, Kernel& k) {
+    k.kind = std::uint8_t(kind);
+    k.n = std::uint16_t(n);
+    if (n < 0 || (kind == kKernelSoe && std::size_t(n) > kMaxSoe) ||
+        (kind == kKernelTaps && std::size_t(n) > kMaxTaps))
+        return false;
+    for (int i = 0; i < n; ++i) {
+        if (kind == kKernelSoe) {
+            k.rate[i] = a[i];
+            k.weight[i] = b[i];
+        } else if (kind == kKernelTaps) {
+            k.taps[i] = float(a[i]);
+        }
+    }
+    return true;
+}
+
 template <typename T>
 ControllerParams<T> convert(const fpic_params& p) {
     ControllerParams<T> q{};

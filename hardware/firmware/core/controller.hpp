@@ -8,6 +8,7 @@
 
 #include "encoder_sensing.hpp"
 #include "fixed_history.hpp"
+#include "kernel.hpp"
 #include "kinematic.hpp"
 #include "params_generated.hpp"
 #include "rotation.hpp"
@@ -54,14 +55,29 @@ struct Controller {
     RotationDeformation<T> rot;
     std::size_t i;
 
-    // Returns false on invalid parameters (controller left unusable).
-    bool configure(const ControllerParams<T>& p) {
+    // Returns false on invalid parameters (controller left unusable). kernel: the WSPD sum's
+    // kernel (kernel.hpp; nullptr or kKernelPaper: the forgetting weights of p, ε, H; taps:
+    // M ≤ H free taps, normalised here; soe: K terms over the window H).
+    bool configure(const ControllerParams<T>& p, const Kernel* kernel = nullptr) {
         prm = p;
         if (!(p.dt > T(0)) || p.H < 1 || p.H > int(kMaxHistory)) return false;
         if (p.block != kBlockPID && p.block != kBlockWSPD) return false;
         if (p.deformation != kDeformNone && p.deformation != kDeformRotation) return false;
         if (!(p.f_c > T(0)) || !(p.f_c * p.dt < T(0.5))) return false;
-        if (!forgetting_weights(p.p, p.eps, std::size_t(p.H), c)) return false;
+        const std::uint8_t kind = kernel ? kernel->kind : std::uint8_t(kKernelPaper);
+        wspd.use_soe = kind == kKernelSoe;
+        wspd.H = std::size_t(p.H);
+        if (kind == kKernelPaper) {
+            if (!forgetting_weights(p.p, p.eps, std::size_t(p.H), c)) return false;
+        } else if (kind == kKernelTaps) {
+            if (kernel->n > p.H || !normalised_taps(kernel->taps, kernel->n, c)) return false;
+        } else if (kind == kKernelSoe) {
+            if (!wspd.soe.configure(kernel->rate, kernel->weight, kernel->n, std::size_t(p.H)))
+                return false;
+            for (std::size_t l = 0; l < kMaxHistory; ++l) c[l] = T(l == 0);  // (not read)
+        } else {
+            return false;
+        }
         wspd.hist.set_weights(c);
         sensing.configure(p.f_c, p.dt, p.resolution);
         reset();

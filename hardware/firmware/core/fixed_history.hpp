@@ -55,6 +55,18 @@ struct FixedHistory {
     }
     bool clipped() const { return clip; }
 
+    // x_{count−d}[j] as held (dequantised; History::delayed): the soe kernel's delay line.
+    double delayed(std::size_t d, std::size_t j) const {
+        if (count == 0) return 0.0;
+        const std::int32_t q = d > count ? first[j] : buf[(count - d) % kMaxHistory][j];
+        return double(q) * (1.0 / double(std::int32_t(1) << kSampleFracBits));  // exact
+    }
+    // A sample as this history will hold it (the soe kernel adds exactly what it later drops).
+    double held(T x) {
+        const std::int32_t q = to_fixed(x);
+        return double(q) * (1.0 / double(std::int32_t(1) << kSampleFracBits));
+    }
+
     std::int32_t to_fixed(T x) {
         const T hi = T(2147483520.0);  // 2^31 − 2^7: below 2^31 in float and double
         T s = x * T(std::int32_t(1) << kSampleFracBits);

@@ -3,7 +3,14 @@
 #include <cmath>
 #include <cstddef>
 
+#include "kernel.hpp"
 #include "weights.hpp"
+
+// The soe kernel's state type (kernel.hpp): double, the board's choice; -DFPIC_SOE_STATE=float
+// builds the float-state variant that tests/test_firmware_kernels.py measures against it.
+#ifndef FPIC_SOE_STATE
+#define FPIC_SOE_STATE double
+#endif
 
 namespace fpic {
 
@@ -35,16 +42,31 @@ struct PIDBlock {
 };
 
 // q̈Des = q̈N + (λ+Λ)[ė − Λδt ΣC ė] + Λλ[e − Λδt ΣC e]. Hist: the history of (e, ė) and its
-// weighted sum, History (float, the default) or FixedHistory (fixed_history.hpp).
+// weighted sum, History (float, the default) or FixedHistory (fixed_history.hpp). With
+// use_soe the sums are the soe kernel's (kernel.hpp), over the same ring as its delay line.
 template <typename T, typename Hist = History<T, 2>>
 struct WSPDBlock {
     Hist hist;
+    SoeSum<2, FPIC_SOE_STATE> soe;
+    bool use_soe = false;
+    std::size_t H = 1;  // the soe window [steps]
     void reset() { hist.reset(); }
     T step(const Gains<T>& g, const T (&c)[kMaxHistory], T e, T ed, T qdd_nom, T dt) {
         const T x[2] = {e, ed};
-        hist.push(x);
         T sums[2];
-        hist.weighted_sum(c, sums);
+        if (use_soe) {
+            const bool first = hist.count == 0;
+            const double old[2] = {hist.delayed(H, 0), hist.delayed(H, 1)};  // before the push
+            const double held[2] = {hist.held(e), hist.held(ed)};
+            hist.push(x);
+            FPIC_SOE_STATE s[2];
+            soe.update(held, old, first, s);
+            sums[0] = T(s[0]);
+            sums[1] = T(s[1]);
+        } else {
+            hist.push(x);
+            hist.weighted_sum(c, sums);
+        }
         const T L = g.Lambda, lam = g.lam;
         const T e_term = e - L * dt * sums[0];
         const T ed_term = ed - L * dt * sums[1];

@@ -9,6 +9,7 @@
 // the steady ones.
 #include <cstddef>
 #include <cstdint>
+#include <new>
 
 #include "../core/controller.hpp"
 #include "platform.hpp"
@@ -73,10 +74,19 @@ void run(Ctl& ctl, const char* variant, const char* scalar, int block, int H) {
 }  // namespace
 
 namespace {
-fpic::Controller<float> g_f;
-fpic::Controller<double> g_d;
-fpic::FixedSumController<float> g_xf;
-fpic::FixedSumController<double> g_xd;
+// One controller at a time in one static pool (four 2000-slot controllers do not fit the
+// DUE's 96 KB the linker script allows).
+constexpr std::size_t kPoolSize = sizeof(fpic::Controller<double>) > sizeof(fpic::FixedSumController<double>)
+                                      ? sizeof(fpic::Controller<double>)
+                                      : sizeof(fpic::FixedSumController<double>);
+alignas(8) unsigned char g_pool[kPoolSize];
+
+template <typename Ctl, typename T>
+void run_fresh(const char* variant, const char* scalar, int block, int H) {
+    Ctl* ctl = new (g_pool) Ctl();
+    run<Ctl, T>(*ctl, variant, scalar, block, H);
+    ctl->~Ctl();
+}
 
 }  // namespace
 
@@ -85,10 +95,10 @@ int main() {
     const int configs[][2] = {
         {fpic::kBlockWSPD, 350}, {fpic::kBlockWSPD, 40}, {fpic::kBlockPID, 350}};
     for (const auto& c : configs) {
-        run<fpic::Controller<float>, float>(g_f, "reference", "float", c[0], c[1]);
-        run<fpic::Controller<double>, double>(g_d, "reference", "double", c[0], c[1]);
-        run<fpic::FixedSumController<float>, float>(g_xf, "fixed", "float", c[0], c[1]);
-        run<fpic::FixedSumController<double>, double>(g_xd, "fixed", "double", c[0], c[1]);
+        run_fresh<fpic::Controller<float>, float>("reference", "float", c[0], c[1]);
+        run_fresh<fpic::Controller<double>, double>("reference", "double", c[0], c[1]);
+        run_fresh<fpic::FixedSumController<float>, float>("fixed", "float", c[0], c[1]);
+        run_fresh<fpic::FixedSumController<double>, double>("fixed", "double", c[0], c[1]);
     }
     const std::uint32_t n = 1000000;
     timing::Line line;

@@ -41,6 +41,19 @@ int fpicx_create(const fpic_params* p) {
     return -1;
 }
 
+// The same with a kernel (capi::make_kernel); −2 on invalid parameters or kernel.
+int fpicx_create_kernel(const fpic_params* p, int kind, int n, const double* a, const double* b) {
+    static fpic::Kernel k;
+    if (!fpic::capi::make_kernel(kind, n, a, b, k)) return -2;
+    for (int h = 0; h < kPool; ++h) {
+        if (g_used[h]) continue;
+        if (!g_pool[h].configure(convert<Scalar>(*p), &k)) return -2;
+        g_used[h] = true;
+        return h;
+    }
+    return -1;
+}
+
 void fpicx_destroy(int h) {
     if (h >= 0 && h < kPool) g_used[h] = false;
 }
