@@ -51,6 +51,14 @@ from ._gains import (
     validate_gains,
 )
 from ._jit import ThrowUnderJitWarning, jit, simulation_errors
+from ._model_file import (
+    MODEL_SCHEMA_VERSION,
+    load_model,
+    make_model_record,
+    model_overrides,
+    save_model,
+    validate_model,
+)
 from ._json import atomic_open, check_output_path, to_json, write_json
 from ._kernel_soe import Soe, SoeState
 from ._kernel_taps import Taps, TapsParams, taps_from_logits, taps_logits, taps_roughness
@@ -186,6 +194,12 @@ __all__ = [
     "to_json",
     "utc_timestamp",
     "validate_gains",
+    "MODEL_SCHEMA_VERSION",
+    "load_model",
+    "make_model_record",
+    "model_overrides",
+    "save_model",
+    "validate_model",
     "write_json",
     "atomic_open",
     "check_output_path",

@@ -49,6 +49,19 @@ from ._identify import (
     simulate_log,
 )
 from ._logs import ExperimentLog, LogError, load_log, make_log, write_log
+from ._identify import (
+    Combination,
+    Identification,
+    PlantSpec,
+    Prediction,
+    fit_metrics,
+    identify,
+    motor_spec,
+    predict,
+    puma_spec,
+    simulate_log,
+)
+from ._logs import ExperimentLog, LogError, load_log, make_log, write_log
 from ._lsq import LevenbergMarquardt, LMInfo, LMState, least_squares
 from ._objective import Evaluation, Objective, Task, make_objective
 from ._plots import plot_loss_curves, plot_responses, plot_sweep
@@ -80,6 +93,21 @@ __all__ = [
     "LMState",
     "LevenbergMarquardt",
     "least_squares",
+    "Combination",
+    "ExperimentLog",
+    "Identification",
+    "LogError",
+    "PlantSpec",
+    "Prediction",
+    "fit_metrics",
+    "identify",
+    "load_log",
+    "make_log",
+    "motor_spec",
+    "predict",
+    "puma_spec",
+    "simulate_log",
+    "write_log",
     "Combination",
     "ExperimentLog",
     "Identification",

@@ -77,6 +77,9 @@ class LevenbergMarquardt:
             ``16·max_step``, and halves with every refused step.
         min_step: the trust region below which the method reports ``stalled``.
         cg_iters: conjugate-gradient iterations of the matrix-free solve.
+        jac: optional ``u (k,) -> J (m, k)``, the residuals' Jacobian computed by the caller
+            (e.g. from a known block structure: identification's segment states); used by
+            the dense solve, whatever ``jacobian`` says.
     """
 
     residuals: Callable
@@ -86,6 +89,7 @@ class LevenbergMarquardt:
     max_step: float = 1.0
     min_step: float = 1e-3
     cg_iters: int = 50
+    jac: Callable | None = None
 
     def __post_init__(self):
         if self.jacobian not in JACOBIANS:
@@ -111,7 +115,7 @@ class LevenbergMarquardt:
                        jnp.asarray(0, jnp.int32))
 
     def _dense(self, state):
-        J = jax.jacfwd(self.residuals)(state.u)
+        J = self.jac(state.u) if self.jac is not None else jax.jacfwd(self.residuals)(state.u)
         A = J.T @ J
         g = J.T @ state.r
         d = jnp.maximum(jnp.diag(A), 1e-12 * jnp.max(jnp.diag(A)) + 1e-300)
@@ -131,7 +135,8 @@ class LevenbergMarquardt:
         return delta, g, mu, JtJ
 
     def _use_dense(self, k: int) -> bool:
-        return self.jacobian == "dense" or (self.jacobian == "auto" and k <= DENSE_MAX_PARAMS)
+        return (self.jac is not None or self.jacobian == "dense"
+                or (self.jacobian == "auto" and k <= DENSE_MAX_PARAMS))
 
     def update(self, state: LMState) -> tuple[LMState, LMInfo]:
         """One damped Gauss–Newton step, accepted only if the true loss falls."""

@@ -1,0 +1,291 @@
+"""The model file: JSON schema ``"fpic-model/1"``, an identified plant (``fpic identify`` writes
+it; ``fpic simulate/tune/rig emulate --model`` read it). Validated like the gains record
+(:mod:`fpic_jax._gains`): stdlib only, every error names the field by its dotted path.
+
+======================  ===============================================  =================
+field                   meaning                                          when left out
+======================  ===============================================  =================
+``schema``              ``"fpic-model/1"`` (:data:`MODEL_SCHEMA_VERSION`)  required
+``plant``               ``"dc-motor"``, ``"puma3"`` or a user plant's     required
+                        name (non-empty string)
+``params``              object name -> finite number: the identified     required
+                        plant's parameters (for a registered plant:
+                        its ``PARAMS`` plant fields, each inside its
+                        valid interval; a missing one takes the
+                        registry's default)
+``std_errors``          object name -> standard error (≥ 0, same unit)   ``{}``
+                        of the ``fitted`` ones; null = undetermined
+``fitted``              names of ``params`` that were fitted              ``[]``
+``held``                object name -> why it was not fitted (held at    ``{}``
+                        its start, tied into another, unidentifiable)
+``correlation``         ``{"names": [...fitted], "matrix": k×k}``,       absent
+                        symmetric, unit diagonal, entries in [−1, 1]
+``combinations``        list of ``{"name", "text", "value",              ``[]``
+                        "std_error"}``: identifiable combinations
+``identifiability``     list of sentences: what the logs cannot tell     ``[]``
+                        apart, and what was held or tied
+``logs``                list of ``{"name", "sha256" (64 hex), "samples",  ``[]``
+                        "dt", "duration", "segments", "fit": metrics,
+                        "simulation": metrics}``; metrics are numbers
+                        or null (``nrmse_q``, ``vaf_q`` [%], ``nrmse_qd``,
+                        ``vaf_qd``, ``rms_q`` [rad])
+``fit``                 object: ``cost``, ``steps``, ``seconds``,         absent
+                        ``converged``, ``residual_std``,
+                        ``correlation_time``, ... (numbers, booleans,
+                        lists of names)
+``load``                the rig's load the logs were taken with          absent
+                        (``"none"``, ``"1"``, ``"2"``)
+``package_version``     fpic-jax version string                          absent
+``git_commit``          40-hex commit of the code that identified, or    absent
+                        null
+``timestamp``           ISO 8601 UTC time                                absent
+``notes``               free text                                        absent
+======================  ===============================================  =================
+
+Unknown top-level keys are an error (a typo does not pass silently); a key named twice is an
+error; NaN/inf are not JSON (null where a metric is not finite).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Mapping
+from typing import Any
+
+from ._json import to_json, write_json
+from ._provenance import COMMIT_PATTERN, git_commit, package_version, utc_timestamp
+from ._spec import LOAD_NAMES, PARAMS
+
+__all__ = ["MODEL_SCHEMA_VERSION", "load_model", "make_model_record", "model_overrides",
+           "save_model", "validate_model"]
+
+MODEL_SCHEMA_VERSION = "fpic-model/1"
+REQUIRED = ("schema", "plant", "params")
+OPTIONAL = ("std_errors", "fitted", "held", "correlation", "combinations", "identifiability",
+            "logs", "fit", "load", "package_version", "git_commit", "timestamp", "notes")
+_HEX64 = re.compile(r"^[0-9a-f]{64}$")
+_TIMESTAMP = re.compile(r"^\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}(\.\d+)?(Z|[+-]\d{2}:\d{2})$")
+_MAX_DEPTH = 32
+
+
+def _fail(field: str, msg: str):
+    raise ValueError(f"model file: {field} {msg}")
+
+
+def _number(field: str, x, *, null: bool = False) -> float | None:
+    if x is None and null:
+        return None
+    if not isinstance(x, (int, float)) or isinstance(x, bool):
+        _fail(field, f"must be a number; got {x!r}")
+    try:
+        v = float(x)
+    except OverflowError:
+        _fail(field, "is too large for a float")
+    if not math.isfinite(v):
+        _fail(field, f"must be finite; got {x!r}")
+    return v
+
+
+def _names(field: str, x) -> list[str]:
+    if not isinstance(x, list) or not all(isinstance(n, str) and n for n in x):
+        _fail(field, f"must be a list of names; got {x!r}")
+    if len(set(x)) != len(x):
+        _fail(field, "names a parameter twice")
+    return list(x)
+
+
+def _registered(plant: str) -> tuple[str, ...]:
+    return PARAMS.names("plant", plant)
+
+
+def validate_model(record: Any) -> dict:
+    """``record`` checked (``ValueError`` naming the field), with defaults filled in."""
+    if not isinstance(record, Mapping):
+        _fail("record", f"must be a JSON object; got {type(record).__name__}")
+    unknown = sorted(set(record) - set(REQUIRED) - set(OPTIONAL))
+    if unknown:
+        _fail(unknown[0], f"is not a field of {MODEL_SCHEMA_VERSION} (fields: "
+                          f"{', '.join(REQUIRED + OPTIONAL)})")
+    for k in REQUIRED:
+        if k not in record:
+            _fail(k, "is required")
+    if record["schema"] != MODEL_SCHEMA_VERSION:
+        _fail("schema", f"must be {MODEL_SCHEMA_VERSION!r}; got {record['schema']!r}")
+    plant = record["plant"]
+    if not (isinstance(plant, str) and plant):
+        _fail("plant", f"must be a non-empty string; got {plant!r}")
+    out = dict(record)
+    params = record["params"]
+    if not isinstance(params, Mapping) or not params:
+        _fail("params", "must be a non-empty object name -> number")
+    known = _registered(plant)
+    for name, value in params.items():
+        v = _number(f"params.{name}", value)
+        if known:
+            if name not in known:
+                _fail(f"params.{name}", f"is not a parameter of {plant} (its parameters: "
+                                        f"{', '.join(known)})")
+            p = PARAMS[name]
+            if not p.contains(v):
+                _fail(f"params.{name}", f"({p.label}) must be in {p.interval_text()}; got {v:g}")
+    out["params"] = dict(params)
+    fitted = _names("fitted", record.get("fitted", []))
+    for n in fitted:
+        if n not in params:
+            _fail("fitted", f"names {n!r}, which is not in params")
+    out["fitted"] = fitted
+    std = record.get("std_errors", {})
+    if not isinstance(std, Mapping):
+        _fail("std_errors", "must be an object name -> number")
+    for n, s in std.items():
+        if n not in fitted:
+            _fail(f"std_errors.{n}", "is given for a parameter that was not fitted")
+        v = _number(f"std_errors.{n}", s, null=True)
+        if v is not None and v < 0:
+            _fail(f"std_errors.{n}", f"must be ≥ 0; got {v:g}")
+    out["std_errors"] = dict(std)
+    held = record.get("held", {})
+    if not isinstance(held, Mapping) or not all(isinstance(v, str) for v in held.values()):
+        _fail("held", "must be an object name -> reason (text)")
+    both = sorted(set(held) & set(fitted))
+    if both:
+        _fail("held", f"names {both[0]!r}, which is also fitted")
+    out["held"] = dict(held)
+    if "correlation" in record:
+        c = record["correlation"]
+        if not isinstance(c, Mapping) or set(c) != {"names", "matrix"}:
+            _fail("correlation", "must be an object with names and matrix")
+        names = _names("correlation.names", c["names"])
+        if sorted(names) != sorted(fitted):
+            _fail("correlation.names", "must be the fitted names")
+        m = c["matrix"]
+        k = len(names)
+        if not (isinstance(m, list) and len(m) == k and all(isinstance(r, list) and len(r) == k
+                                                            for r in m)):
+            _fail("correlation.matrix", f"must be {k}×{k}")
+        for i in range(k):
+            for j in range(k):
+                v = _number(f"correlation.matrix[{i}][{j}]", m[i][j])
+                if not -1 - 1e-9 <= v <= 1 + 1e-9:
+                    _fail(f"correlation.matrix[{i}][{j}]", f"must be in [-1, 1]; got {v:g}")
+                if abs(v - float(m[j][i])) > 1e-9:
+                    _fail("correlation.matrix", "must be symmetric")
+            if abs(float(m[i][i]) - 1.0) > 1e-6:
+                _fail(f"correlation.matrix[{i}][{i}]", "must be 1")
+    combos = record.get("combinations", [])
+    if not isinstance(combos, list):
+        _fail("combinations", "must be a list")
+    for i, c in enumerate(combos):
+        f = f"combinations[{i}]"
+        if not isinstance(c, Mapping) or not {"name", "value"} <= set(c):
+            _fail(f, "must be an object with at least name and value")
+        if not (isinstance(c["name"], str) and c["name"]):
+            _fail(f"{f}.name", "must be a non-empty string")
+        _number(f"{f}.value", c["value"])
+        _number(f"{f}.std_error", c.get("std_error"), null=True)
+    out["combinations"] = list(combos)
+    stmts = record.get("identifiability", [])
+    if not isinstance(stmts, list) or not all(isinstance(s, str) for s in stmts):
+        _fail("identifiability", "must be a list of sentences")
+    out["identifiability"] = list(stmts)
+    logs = record.get("logs", [])
+    if not isinstance(logs, list):
+        _fail("logs", "must be a list")
+    for i, log in enumerate(logs):
+        f = f"logs[{i}]"
+        if not isinstance(log, Mapping) or "sha256" not in log:
+            _fail(f, "must be an object with at least sha256")
+        if not (isinstance(log["sha256"], str) and _HEX64.match(log["sha256"])):
+            _fail(f"{f}.sha256", "must be 64 lower-case hex digits")
+        for key in ("fit", "simulation"):
+            if key in log:
+                if not isinstance(log[key], Mapping):
+                    _fail(f"{f}.{key}", "must be an object metric -> number")
+                for m, v in log[key].items():
+                    _number(f"{f}.{key}.{m}", v, null=True)
+    out["logs"] = list(logs)
+    if "fit" in record and not isinstance(record["fit"], Mapping):
+        _fail("fit", "must be an object")
+    if "load" in record and record["load"] not in LOAD_NAMES:
+        _fail("load", f"must be one of {', '.join(LOAD_NAMES)}; got {record['load']!r}")
+    if "git_commit" in record and record["git_commit"] is not None and not (
+            isinstance(record["git_commit"], str) and COMMIT_PATTERN.match(record["git_commit"])):
+        _fail("git_commit", f"must be a 40-hex commit or null; got {record['git_commit']!r}")
+    if "timestamp" in record and not (isinstance(record["timestamp"], str)
+                                      and _TIMESTAMP.match(record["timestamp"])):
+        _fail("timestamp", f"must be ISO 8601 (2026-12-12T15:40:00Z); got "
+                           f"{record['timestamp']!r}")
+    for k in ("package_version", "notes"):
+        if k in record and not isinstance(record[k], str):
+            _fail(k, "must be a string")
+    return out
+
+
+def make_model_record(*, plant: str, params: Mapping[str, float], std_errors=None,
+                      fitted=(), held=None, correlation=None, combinations=(),
+                      identifiability=(), logs=(), fit=None, extras=None,
+                      notes: str = "") -> dict:
+    """A validated ``fpic-model/1`` record with the provenance (version, commit, time)."""
+    rec = {"schema": MODEL_SCHEMA_VERSION, "plant": plant,
+           "params": {k: float(v) for k, v in params.items()},
+           "std_errors": dict(std_errors or {}), "fitted": list(fitted),
+           "held": dict(held or {}), "combinations": list(combinations),
+           "identifiability": list(identifiability), "logs": list(logs)}
+    if correlation is not None:
+        rec["correlation"] = correlation
+    if fit is not None:
+        rec["fit"] = dict(fit)
+    for k, v in (extras or {}).items():
+        rec[k] = v
+    rec.update(package_version=package_version(), git_commit=git_commit(),
+               timestamp=utc_timestamp())
+    if notes:
+        rec["notes"] = notes
+    rec = to_json(rec)
+    return validate_model(rec)
+
+
+def _no_duplicates(pairs):
+    out = {}
+    for k, v in pairs:
+        if k in out:
+            raise ValueError(f"model file: key {k!r} appears twice in one object")
+        out[k] = v
+    return out
+
+
+def load_model(path: str) -> dict:
+    """Read and validate a model file (``ValueError`` naming the file and the field)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except OSError as exc:
+        raise ValueError(f"model file {path}: cannot be read ({exc.strerror or exc})") from exc
+    try:
+        record = json.loads(text, object_pairs_hook=_no_duplicates,
+                            parse_constant=lambda c: _fail("record", f"holds {c}: not JSON"))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"model file {path}: not JSON ({exc})") from exc
+    except RecursionError as exc:
+        raise ValueError(f"model file {path}: nested too deeply") from exc
+    try:
+        return validate_model(record)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+
+
+def save_model(path: str, record: Mapping) -> None:
+    """Validate ``record`` and write it atomically."""
+    write_json(path, validate_model(dict(record)))
+
+
+def model_overrides(record: Mapping, plant: str | None = None) -> dict[str, float]:
+    """The plant parameters of a (validated) record as ``{name: float}`` for
+    ``motor_scenario(**overrides)`` / ``--set``; ``ValueError`` if ``plant`` is given and the
+    record is for another."""
+    rec = validate_model(dict(record))
+    if plant is not None and rec["plant"] != plant:
+        raise ValueError(f"model file: identified for plant {rec['plant']!r}, not {plant!r}")
+    return {k: float(v) for k, v in rec["params"].items()}
