@@ -14,7 +14,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._kinematic import BlockInput, ramp_gains
+from ._kinematic import BlockInput, prepare_block, ramp_gains
 from ._params import LoopParams, as_dtype
 from ._parts import CONTRACTS, Block, Deformation, Model, Plant, Reference, Sensing, check_part
 from ._plant import PlantState, integrate
@@ -297,7 +297,7 @@ def rollout(loop: ClosedLoop, params: LoopParams, key=None, *, state=None, start
     """
     dtype = jnp.dtype(loop.dtype)
     params = as_dtype(params, dtype)
-    aux = loop.block.prepare(params.control, loop.dt, loop.h_max)
+    aux = prepare_block(loop.block, params, loop.dt, loop.h_max)
     xs = step_inputs(loop, params, key, start, None if state is None else loop.n_steps)
     carry = initial_state(loop, params) if state is None else state
     if loop.truncate > 0:

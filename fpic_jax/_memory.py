@@ -31,8 +31,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._kinematic import default_kernel_params, prepare_block
 from ._loop import RECORDED_FIELDS
-from ._params import ControlParams, SensingParams
+from ._params import ControlParams, LoopParams, SensingParams
 
 __all__ = ["MAX_STEPS", "MEMORY_FRACTION", "check_memory", "check_steps", "estimate_memory",
            "memory_limit", "require_memory"]
@@ -80,7 +81,9 @@ def _fixed_bytes(loop) -> int:
     def parts(control, sensing):
         state = (loop.block.init(n, h, dtype), loop.sensing.init(sensing, n, dtype),
                  loop.deformation.init(n, dtype))
-        return state, loop.block.prepare(control, loop.dt, h)
+        params = LoopParams(control, (), (), sensing, (), (), (),
+                            default_kernel_params(loop, control))
+        return state, prepare_block(loop.block, params, loop.dt, h)
 
     state, aux = jax.eval_shape(parts, ControlParams(), SensingParams())
     return 2 * _nbytes(state) + _nbytes(aux)

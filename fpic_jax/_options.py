@@ -41,6 +41,10 @@ def set_keys(plant: str | None = None) -> tuple[str, ...]:
 
 
 def _parse_number(p: Param, text: str):
+    if p.group == "loop" and p.kind == "enum":  # a static choice by name (kernel=soe)
+        if text not in p.choices:
+            raise ValueError(f"--set {p.name}={text}: must be one of {', '.join(p.choices)}")
+        return text
     try:
         value = float(text)
     except ValueError:
@@ -110,8 +114,10 @@ def _default_text(p: Param, plant: str) -> str:
     """The default of ``p`` on ``plant``: ``"25 (pid: 15)"``, ``"trajectory 45; setpoints 15"``."""
     if not _applies(p, plant):
         return "-"
-    if p.name == "h_max":
+    if p.name in ("h_max", "taps_M"):
         return "H"
+    if p.kind == "enum" and p.group == "loop":
+        return p.choices[int(p.default)]
     variants = {k.split("/", 1)[1]: v for k, v in p.defaults.items() if k.startswith(plant + "/")}
     base = p.defaults.get(plant, p.default)
     if base is None:

@@ -54,6 +54,8 @@ class LoopParams(NamedTuple):
         sensing: :class:`SensingParams`.
         reference: the nominal trajectory's parameter pytree.
         q0, qd0: initial state ``(n,)`` [rad, rad/s].
+        kernel: the weighted-sum kernel's traced parameters: ``()`` (exact, soe) or
+            :class:`TapsParams` ``(M,)`` logits (taps; ``fj.default_kernel_params``).
     """
 
     control: ControlParams
@@ -63,6 +65,7 @@ class LoopParams(NamedTuple):
     reference: Any
     q0: Any
     qd0: Any
+    kernel: Any = ()
 
 
 def as_dtype(tree, dtype):

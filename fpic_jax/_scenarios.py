@@ -13,7 +13,8 @@ import jax.numpy as jnp
 
 from ._dc_motor import dc_motor, motor_params
 from ._deformation import DEFORMATIONS
-from ._kinematic import BLOCKS
+from ._kernels import make_kernel
+from ._kinematic import BLOCKS, default_kernel_params, with_kernel
 from ._loop import ClosedLoop
 from ._memory import check_steps
 from ._model import Identity, InverseDynamics
@@ -100,6 +101,20 @@ def _h_max(h_max, H):
     return int(h_max) if h_max is not None else max(int(round(float(H))), 1)
 
 
+def with_kernel_choice(loop, params, kernel="exact", *, soe_K=None, soe_tol=None, taps_M=None):
+    """``(loop, params)`` with the block's weighted sum computed by ``kernel``: a name
+    (``"exact"``; ``"soe"`` with ``soe_K`` exponentials, default from ``soe_tol``; ``"taps"``
+    with ``taps_M`` taps, default H) or a kernel object (``fj.Soe(48)``). ``params.kernel``
+    becomes the kernel's default traced parameters (taps: the paper's logits)."""
+    if isinstance(kernel, str):
+        kernel = make_kernel(kernel, soe_K=soe_K, soe_tol=soe_tol, taps_M=taps_M,
+                             H=params.control.H)
+    elif soe_K is not None or soe_tol is not None or taps_M is not None:
+        raise ValueError("soe_K, soe_tol and taps_M apply to a kernel given by name")
+    loop = loop.replace(block=with_kernel(loop.block, kernel))
+    return loop, params._replace(kernel=default_kernel_params(loop, params.control))
+
+
 def puma_scenario(
     controller: str = "wspd",
     deformation: str = "rotation",
@@ -110,12 +125,17 @@ def puma_scenario(
     h_max: int | None = None,
     checkpoint: int = 0,
     dtype: str = "float64",
+    kernel="exact",
+    soe_K: int | None = None,
+    soe_tol: float | None = None,
+    taps_M: int | None = None,
     **overrides,
 ):
     """Section 5: the PUMA arm (exact Table I plant, approximate model), SPEC §4 trajectory.
 
     ``noise_sigma > 0`` switches to noisy sensing with the Eq. 35 filter (Fig. 8; pass a key to
-    :func:`simulate`). Returns ``(loop, params)``.
+    :func:`simulate`). ``kernel`` (``"exact"``, ``"soe"``, ``"taps"`` or a kernel object) computes
+    the block's weighted sum (see :func:`with_kernel_choice`). Returns ``(loop, params)``.
     """
     _check_choice("controller", controller, CONTROLLERS)
     _check_choice("deformation", deformation, DEFORMATION_NAMES)
@@ -142,7 +162,7 @@ def puma_scenario(
         checkpoint=checkpoint,
         dtype=dtype,
     )
-    return loop, params
+    return with_kernel_choice(loop, params, kernel, soe_K=soe_K, soe_tol=soe_tol, taps_M=taps_M)
 
 
 def motor_scenario(
@@ -157,6 +177,10 @@ def motor_scenario(
     h_max: int | None = None,
     checkpoint: int = 0,
     dtype: str = "float64",
+    kernel="exact",
+    soe_K: int | None = None,
+    soe_tol: float | None = None,
+    taps_M: int | None = None,
     **overrides,
 ):
     """Section 6: the DC motor rig (encoder + IIR sensing, PWM as q̈^Def), Load none/1/2.
@@ -164,7 +188,8 @@ def motor_scenario(
     ``experiment`` is ``"trajectory"`` (4π·cos(0.2πt), 45 s, starting on the trajectory at
     q(0) = 4π) or ``"setpoints"`` (45°, 90°, −90°, 5 s each, from q(0) = 0). δt defaults to the
     paper's cycle (1.5 ms PID, 4 ms otherwise); the plant is integrated at ``plant_dt`` (rounded
-    to a whole number of sub-steps). Returns ``(loop, params)``.
+    to a whole number of sub-steps). ``kernel``: as in :func:`puma_scenario`. Returns
+    ``(loop, params)``.
     """
     _check_choice("controller", controller, CONTROLLERS)
     _check_choice("deformation", deformation, DEFORMATION_NAMES)
@@ -206,4 +231,4 @@ def motor_scenario(
         checkpoint=checkpoint,
         dtype=dtype,
     )
-    return loop, params
+    return with_kernel_choice(loop, params, kernel, soe_K=soe_K, soe_tol=soe_tol, taps_M=taps_M)

@@ -21,7 +21,7 @@ from typing import Any
 from ._commands import COMMANDS, Command, available_commands, register
 from ._options import MAX_SEED, PROG, parse_sets, parse_window, set_keys, set_keys_help
 from ._provenance import package_version
-from ._spec import EXPERIMENTS, LOAD_NAMES, PARAMS, PLANTS
+from ._spec import EXPERIMENTS, KERNELS, LOAD_NAMES, PARAMS, PLANTS
 
 __all__ = ["COMMANDS", "Command", "PROG", "available_commands", "build_parser", "main",
            "parse_sets", "parse_window", "register", "set_keys"]
@@ -85,6 +85,14 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
         default="rotation",
         help="adaptive deformation: rotation (abstract rotations, Algorithm 1), linear "
         "(linear FPI, Eq. 31), none (qdd_def = qdd_des) (default: rotation)",
+    )
+    a(
+        "--kernel",
+        choices=KERNELS,
+        default=None,
+        help="weighted-sum kernel of ws/wspd/foctc: exact (ring buffer, O(H) a step), soe "
+        "(K exponential sums, O(K): --set soe_K=K or soe_tol=TOL), taps (free taps: --set "
+        "taps_M=M) (default: exact; same as --set kernel=...)",
     )
     a(
         "--load",
@@ -153,6 +161,10 @@ def _build_scenario(args, sets):
     from ._scenarios import motor_scenario, puma_scenario
 
     ctor = {k: sets.pop(k) for k in list(sets) if PARAMS[k].group == "loop"}
+    if getattr(args, "kernel", None) is not None:
+        if ctor.get("kernel", args.kernel) != args.kernel:
+            raise ValueError(f"--kernel {args.kernel} and --set kernel={ctor['kernel']} disagree")
+        ctor["kernel"] = args.kernel
     sigma = args.noise_sigma
     if sigma is not None and not (math.isfinite(sigma) and sigma >= 0):
         raise ValueError(f"--noise-sigma must be a finite number ≥ 0 rad; got {sigma:g}")
@@ -263,6 +275,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ._json import to_json, write_json
+    from ._kernels import kernel_label
+    from ._kinematic import block_kernel
     from ._run_metrics import default_window, run_metrics
     from ._simulate import simulate
     from ._status import SimulationError, describe, is_error
@@ -297,6 +311,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         "n": loop.n,
         "substeps": loop.substeps,
         "h_max": loop.h_max,
+        "kernel": kernel_label(block_kernel(loop.block)),
         "window": list(window) if window is not None else None,
         "status": status,
         "status_text": describe(status),

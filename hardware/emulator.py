@@ -426,6 +426,10 @@ class RigEmulator:
 
         values, name = self.table.as_dict(), messages.EXPERIMENTS[kind]
         try:
+            if name in fj.EXCITATIONS:  # open loop: no controller (the JAX plant and encoder)
+                from .rig_model import OpenLoopExperiment
+
+                return OpenLoopExperiment(values, name, duration, self.load, plant=self.plant)
             if self._firmware is not None:
                 return FirmwareExperiment(values, name, duration, self.load, self._firmware,
                                           plant=self.plant)
@@ -442,7 +446,8 @@ class RigEmulator:
     def _on_start(self, frame):
         kind, duration, decimation = messages.START.unpack(frame.payload)
         if kind >= len(messages.EXPERIMENTS):
-            raise ParamError("experiment", f"must be 0 (trajectory) or 1 (setpoints), got {kind}")
+            raise ParamError("experiment", f"must be 0 (trajectory), 1 (setpoints), 2 (chirp), "
+                                           f"3 (prbs) or 4 (steps), got {kind}")
         if not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):
             raise ParamError("duration", f"must be in (0, {MAX_DURATION:g}] s, got {duration:g}")
         if decimation < 1:

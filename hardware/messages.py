@@ -38,9 +38,62 @@ PAYLOAD_SIZES = {
     FrameType.STOP: 0,
     FrameType.ESTOP: 0,
     FrameType.HEARTBEAT: TOKEN.size,
+    FrameType.KERNEL: KERNEL.size,  # the header; then count values (kernel_payload_error)
+    FrameType.KERNEL_GET: KERNEL_GET.size,
 }
 
-EXPERIMENTS = fj.EXPERIMENTS  # wire index = position
+
+def kernel_value_size(kind: int) -> int:
+    """Bytes of one KERNEL value of wire kind ``kind`` (0 for paper and unknown kinds)."""
+    from .params_table import KERNEL_KINDS, VALUE_SIZES
+
+    return VALUE_SIZES[KERNEL_KINDS[kind]] if kind < len(KERNEL_KINDS) else 0
+
+
+def kernel_payload_error(payload: bytes) -> str | None:
+    """Why a KERNEL payload has the wrong length (the BAD_PAYLOAD message), or ``None``."""
+    if len(payload) < KERNEL.size:
+        return f"KERNEL payload must be at least {KERNEL.size} bytes, got {len(payload)}"
+    kind, _, _, count = KERNEL.unpack_from(payload)
+    size = KERNEL.size + count * kernel_value_size(kind)
+    if len(payload) != size:
+        return f"KERNEL payload must be {size} bytes, got {len(payload)}"
+    return None
+
+
+def kernel_chunk_values(payload: bytes) -> list[tuple]:
+    """The values of a (length-checked) KERNEL payload, as wire tuples."""
+    from .params_table import KERNEL_KINDS, VALUE_FORMATS
+
+    kind, _, _, count = KERNEL.unpack_from(payload)
+    if kind >= len(KERNEL_KINDS) or not VALUE_FORMATS[KERNEL_KINDS[kind]]:
+        return []
+    fmt = struct.Struct(VALUE_FORMATS[KERNEL_KINDS[kind]])
+    return [fmt.unpack_from(payload, KERNEL.size + i * fmt.size) for i in range(count)]
+
+
+def kernel_chunk(kernel, offset: int, count: int) -> bytes:
+    """A KERNEL payload (and KERNEL_GET's ACK data): ``count`` values of ``kernel`` (a
+    :class:`hardware.params_table.RigKernel`) from ``offset``."""
+    from .params_table import KERNEL_KINDS
+
+    head = KERNEL.pack(KERNEL_KINDS.index(kernel.kind), kernel.n, offset, count)
+    return head + kernel.pack_values(offset, count)
+
+
+def kernel_get_count(kernel, offset: int, max_payload: int) -> int:
+    """Values KERNEL_GET's ACK carries from ``offset`` (request byte + header + values within
+    ``max_payload``, at most 255)."""
+    from .params_table import VALUE_SIZES
+
+    size = VALUE_SIZES[kernel.kind]
+    if size == 0:
+        return 0
+    return min(kernel.n - offset, 255, (max_payload - 1 - KERNEL.size) // size)
+
+#: Every experiment the rig runs (closed loop, then the open-loop excitations of issue 15);
+#: wire index = position.
+EXPERIMENTS = fj.RIG_EXPERIMENTS
 
 
 class ErrorCode(enum.IntEnum):

@@ -330,3 +330,102 @@ class FirmwareExperiment:
     def close(self) -> None:
         """Give the controller back to the firmware core's pool."""
         self.controller.close()
+
+
+# -- open-loop identification experiments (chirp, prbs, steps) --------------------------------
+
+
+class _OpenLoopRecord(NamedTuple):
+    q_meas: Any  #: encoder reading [rad]
+    qd_meas: Any  #: filtered rate [rad/s]
+    qdd_meas: Any  #: filtered acceleration [rad/s²]
+    Q: Any  #: duty applied after the rig's limits
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _open_loop_chunk(loop, params, carry, start, u):
+    """``len(u)`` open-loop steps of the JAX plant from ``carry`` = (PlantState, sensing
+    state) at step ``start``: measure (the encoder chain) → the rig's limits on the generator's
+    duty ``u`` → integrate one δt. Returns ``(carry, _OpenLoopRecord)``."""
+    actuator = RigActuator()
+
+    def one(c, x):
+        plant, sens = c
+        i, ui = x
+        sens, m = loop.sensing.measure(params.sensing, sens, plant, None, i == 0, loop.dt)
+        Q = actuator.force(params.model, m.q, m.qd, jnp.broadcast_to(ui, m.q.shape))
+        plant = fj.integrate(loop.plant, params.plant, plant, Q, loop.dt, loop.substeps)
+        return (plant, sens), _OpenLoopRecord(m.q[0], m.qd[0], m.qdd_prev[0], Q[0])
+
+    i = start + jnp.arange(u.shape[0], dtype=jnp.int32)
+    return jax.lax.scan(one, carry, (i, u))
+
+
+class OpenLoopExperiment:
+    """An identification experiment on the emulated rig: the duty from the excitation
+    generator (:mod:`hardware.excitation`, the board's ``core/excitation.hpp``) through the
+    rig's limits, instead of the controller's; the JAX plant and encoder chain as in
+    :class:`Experiment` (the table's f_c, δt; the load and ``plant`` constants), starting at
+    rest at q = 0.
+
+    Telemetry as the board sends it: ``q_nom`` = 0 (no reference), ``e`` = −q, ``pwm`` the duty
+    applied, ``qdd_des`` = ``qdd_def`` = the generator's sample, ``qd``/``qdd`` the filtered
+    rates, ``angle`` = 0. Status: NONFINITE on a non-finite reading, DIVERGED when |q| exceeds
+    the core's 100 rad, and the rig's POS_LIMIT (|q| > pos_limit) ends the run: the
+    envelope that keeps an open-loop motor from running away.
+    """
+
+    def __init__(self, values: dict[str, float], experiment: str, duration: float, load: str,
+                 plant=None):
+        from .excitation import from_values
+
+        loop, params, self.limits = _scenario(values, "setpoints", duration, load, plant)
+        self.dt, self.n_steps = loop.dt, loop.n_steps
+        self.loop = loop
+        self.params = params
+        self.max_error = float(loop.max_error)
+        self.generator = from_values(experiment, values, self.n_steps)
+        n = loop.n
+        dtype = jnp.dtype(loop.dtype)
+        zero = jnp.zeros((n,), dtype)
+        self.carry = (fj.PlantState(zero, zero, zero),
+                      loop.sensing.init(params.sensing, n, dtype))
+        self.status = 0
+        self.i = 0
+
+    @property
+    def done(self) -> bool:
+        return self.i >= self.n_steps
+
+    def advance(self) -> list[Sample]:
+        """The next chunk of control steps as telemetry samples (fewer at the end)."""
+        count = min(CHUNK, self.n_steps - self.i)
+        u = self.generator.next(count)
+        padded = np.zeros(CHUNK)
+        padded[:count] = u
+        self.carry, rec = _open_loop_chunk(self.loop, self.params, self.carry,
+                                           jnp.asarray(self.i, jnp.int32), jnp.asarray(padded))
+        rows = zip(*(np.asarray(a)[:count].tolist() for a in rec), strict=True)
+        out = []
+        for k, (q, qd, qdd, Q) in enumerate(rows):
+            out.append(self._sample(self.i + k, float(u[k]), q, qd, qdd, Q))
+        self.i += count
+        return out
+
+    def _sample(self, step: int, u: float, q: float, qd: float, qdd: float, Q: float) -> Sample:
+        finite = all(math.isfinite(x) for x in (q, qd, qdd, Q))
+        self.status |= (0 if finite else int(fj.Status.NONFINITE)) | (
+            int(fj.Status.DIVERGED) if abs(q) > self.max_error else 0)
+        lim = self.limits
+        flags = self.status
+        if abs(u) > lim.pwm_limit:
+            flags |= Flag.PWM_LIMITED
+        if abs(qd) > lim.vel_limit:
+            flags |= Flag.VEL_LIMITED
+        if abs(q) > lim.pos_limit:
+            flags |= Flag.POS_LIMIT
+        t = float(step) * self.dt
+        return Sample(step, t, 0.0, q, -q, Q, u, u, qd, qdd, 0.0, int(flags))
+
+    def close(self) -> None:
+        """Nothing to free."""
