@@ -199,9 +199,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     _port_options(p)
     p.add_argument(
         "--experiment",
-        choices=fj.EXPERIMENTS,
+        choices=fj.RIG_EXPERIMENTS,
         required=True,
-        help="trajectory: 4π·cos(0.2πt); setpoints: 45°, 90°, -90°, 5 s each",
+        help="trajectory: 4π·cos(0.2πt); setpoints: 45°, 90°, -90°, 5 s each (closed loop, "
+        "the rig's gains); chirp, prbs, steps: open-loop PWM for identification (fpic "
+        "identify), amplitude exc_amp and band exc_f0..exc_f1 of the rig's table (or "
+        "--amplitude, --band), within its limits: |q| > pos_limit stops the run",
+    )
+    p.add_argument(
+        "--amplitude",
+        type=_bounded(0, 255, unit="PWM"),
+        default=None,
+        metavar="PWM",
+        help="open-loop experiments: set exc_amp first (committed, not saved; the duty is "
+        "clamped to pwm_limit anyway)",
+    )
+    p.add_argument(
+        "--band",
+        default=None,
+        metavar="F0:F1",
+        help="open-loop experiments: set exc_f0, exc_f1 [Hz] first (chirp sweep F0 to F1; "
+        "PRBS bits up to F1; steps held 1/(4·F0))",
     )
     p.add_argument(
         "--duration",
@@ -622,8 +640,16 @@ def cmd_run(args) -> int:
     if args.decimation < 1:
         raise ValueError("--decimation must be ≥ 1")
     window = parse_window(args.window)
+    excitation = _excitation_sets(args)  # exit 2 before touching the port
     t0 = time.monotonic()
     with _client(args) as c:
+        if excitation:
+            _apply_sets(c, excitation)
+        if args.experiment in fj.EXCITATIONS:
+            v = c.get()
+            print(f"open-loop {args.experiment}: amplitude {v['exc_amp']:g} PWM (clamped to "
+                  f"{v['pwm_limit']:g}), band {v['exc_f0']:g}-{v['exc_f1']:g} Hz, envelope "
+                  f"|q| ≤ pos_limit = {v['pos_limit']:g} rad")
         flags = run_experiment(
             c,
             args.experiment,
@@ -635,12 +661,57 @@ def cmd_run(args) -> int:
         gaps = c.gaps
     ended = flag_names(flags & ~Flag.END & ~Flag.SATURATED)
     print(f"wrote {args.csv} ({time.monotonic() - t0:.1f} s); experiment ended: {ended}")
-    print(format_metrics(metrics_from_csv(args.csv, args.experiment, window)))
+    if args.experiment in fj.EXCITATIONS:
+        print(format_excitation(read_csv(args.csv)))
+    else:
+        print(format_metrics(metrics_from_csv(args.csv, args.experiment, window)))
     if args.plot:
         plot_csv(args.csv, args.plot, f"rig {args.experiment}")
         print(f"wrote {args.plot}")
     faults = Flag.NONFINITE | Flag.DIVERGED | Flag.R_EXCEEDED | Flag.POS_LIMIT | Flag.WATCHDOG
     return 1 if flags & (faults | Flag.ESTOP) or _gaps_reported(gaps) else 0
+
+
+def _excitation_sets(args) -> dict[str, float]:
+    """``--amplitude`` and ``--band`` as rig table values (``ValueError`` naming them)."""
+    from .params_table import SCHEMA
+
+    items = []
+    if args.amplitude is not None:
+        items.append(f"exc_amp={args.amplitude!r}")
+    if args.band is not None:
+        f0, sep, f1 = args.band.partition(":")
+        if not sep:
+            raise ValueError(f"--band must be F0:F1 [Hz]; got {args.band!r}")
+        items += [f"exc_f0={f0}", f"exc_f1={f1}"]
+    if items and args.experiment not in fj.EXCITATIONS:
+        raise ValueError(f"--amplitude and --band are for the open-loop experiments "
+                         f"({', '.join(fj.EXCITATIONS)}), not {args.experiment}")
+    return parse_assignments(items, SCHEMA)
+
+
+def _apply_sets(client, values: dict[str, float]) -> None:
+    """Stage, commit and read back ``values`` (not saved), as ``fpic rig set`` does."""
+    from .gains import export
+    from .params_table import check_all
+
+    target = {**client.get(), **values}
+    check_all(client.schema, [target[p.name] for p in client.schema])
+    export(client, target, save=False)
+
+
+def format_excitation(d: dict) -> str:
+    """A summary of an open-loop run's telemetry: what identification gets from it."""
+    import numpy as np
+
+    from fpic_jax import format_table
+
+    q, u = d["q"], d["pwm"]
+    row = {"samples": len(q), "duration [s]": float(d["t"][-1] - d["t"][0]),
+           "PWM rms": float(np.sqrt(np.mean(u**2))), "PWM max": float(np.max(np.abs(u))),
+           "|q| max [rad]": float(np.max(np.abs(q))),
+           "q range [rad]": float(np.max(q) - np.min(q))}
+    return "open-loop excitation (for fpic identify)\n" + format_table({"shaft": row})
 
 
 def _gaps_reported(gaps) -> bool:

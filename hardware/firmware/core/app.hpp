@@ -21,6 +21,7 @@
 #include <cstring>
 
 #include "controller.hpp"
+#include "excitation.hpp"
 #include "frames.hpp"
 #include "hal.hpp"
 #include "limits.hpp"
@@ -40,7 +41,14 @@ constexpr std::size_t kTelemetryReserve = 512;  // room kept free for replies an
 constexpr std::size_t kRxPerPoll = 512;         // bytes read per poll() at most
 static_assert(kBuffer <= kMaxHistory, "the table's largest H must fit the controller's history");
 
-enum Experiment : std::uint8_t { kTrajectory = 0, kSetpoints = 1, kExperiments = 2 };
+// The wire's experiments (fpic_jax.RIG_EXPERIMENTS): closed loop, then the open-loop
+// excitations chirp, prbs, steps (kFirstExcitation + ExcitationKind).
+enum Experiment : std::uint8_t {
+    kTrajectory = 0,
+    kSetpoints = 1,
+    kFirstExcitation = 2,
+    kExperiments = 5
+};
 
 // The nominal trajectory at t [s]: position, velocity, acceleration (fpic_jax._reference).
 template <typename T>
@@ -71,7 +79,7 @@ public:
     // Boot: everything reset, the stored set loaded when valid for this schema (else the
     // defaults), the boot HELLO (seq 0) queued.
     void begin() {
-        table_ = ParamTable();
+        table_.reset();   // (not a fresh ParamTable: that would be a 17 KB temporary)
         reader_.reset();  // (not a fresh FrameReader: that would be a 2 KB temporary)
         tx_head_ = tx_len_ = 0;
         cache_len_ = 0;
@@ -112,6 +120,10 @@ public:
             end(kFlagWatchdog);
             return;
         }
+        if (experiment_ >= kFirstExcitation) {
+            open_loop_tick();
+            return;
+        }
         const std::uint32_t i = step_;
         const double t = double(i) * dt_;
         const Reference<T> r = reference<T>(experiment_, t);
@@ -137,23 +149,7 @@ public:
         s.qdd = float(o.qdd_meas);
         s.angle = float(o.angle);
         s.flags = std::uint16_t(status_ | limit_flags(limits_, o.q_meas, o.qd_meas, o.qdd_def));
-        last_ = s;
-        have_last_ = true;
-        ++step_;
-        const std::uint16_t fault = s.flags & kFaults;
-        if (fault) {
-            end(fault);
-            return;
-        }
-        board_.pwm_write(float(u));
-        if (i + 1 == n_steps_) {
-            end(0);  // the final sample goes out with END
-            return;
-        }
-        if (i % decimation_ == 0) {
-            if (tx_free() >= kTelemetryReserve) send_telemetry(s);
-            else ++tx_dropped_;  // the link is behind: telemetry is best effort
-        }
+        finish_tick(s, u);
     }
 
     bool running() const { return running_; }
@@ -226,7 +222,19 @@ private:
         }
         const int size = request_payload(f.type);
         if (size < 0 || f.type == kHeartbeat) return unknown_type(f, err);
-        if (f.payload_len != std::size_t(size)) {
+        if (f.type == kKernel) {  // the header, then count values of the kind's size
+            std::size_t want = kKernelHeader;
+            if (f.payload_len >= kKernelHeader)
+                want += std::size_t(f.payload[5]) * kernel_value_size(f.payload[0]);
+            if (f.payload_len != want) {
+                err.code = kErrBadPayload;
+                err.msg.add("KERNEL payload must be ");
+                if (f.payload_len < kKernelHeader) err.msg.add("at least ");
+                err.msg.add_int(static_cast<long long>(want)).add(" bytes, got ");
+                err.msg.add_int(static_cast<long long>(f.payload_len));
+                return kErrorFrame;
+            }
+        } else if (f.payload_len != std::size_t(size)) {
             err.code = kErrBadPayload;
             err.msg.add(frame_type_name(f.type)).add(" payload must be ").add_int(size);
             err.msg.add(" bytes, got ").add_int(static_cast<long long>(f.payload_len));
@@ -257,6 +265,44 @@ private:
                 w.put(kCommit);
                 put_hash(w);
                 return kAck;
+            case kKernel: {  // one chunk, counted as one staged value
+                std::uint16_t received = 0;
+                const std::uint16_t n = get_u16(f.payload + 1);
+                if (!table_.stage_kernel(f.payload[0], n, get_u16(f.payload + 3), f.payload[5],
+                                         f.payload + kKernelHeader, &received, err))
+                    return kErrorFrame;
+                staged_ = std::uint16_t(staged_ + 1);
+                w.put(kKernel);
+                w.put(f.payload[0]);
+                w.u16(n);
+                w.u16(received);
+                return kAck;
+            }
+            case kKernelGet: {  // a chunk of the applied kernel from the offset
+                const Kernel& k = table_.kernel();
+                const std::uint16_t offset = get_u16(f.payload);
+                if (offset > k.n) {
+                    err.code = kErrBadParam;
+                    err.index = kNoParam;
+                    err.msg.add("kernel offset ").add_int(offset).add(" beyond n = ").add_int(k.n);
+                    return kErrorFrame;
+                }
+                const std::size_t size = kernel_value_size(k.kind);
+                std::size_t count = 0;
+                if (size) {
+                    count = std::size_t(k.n - offset);
+                    const std::size_t room = (kMaxPayload - 1 - kKernelHeader) / size;
+                    if (count > 255) count = 255;
+                    if (count > room) count = room;
+                }
+                w.put(kKernelGet);
+                w.put(k.kind);
+                w.u16(k.n);
+                w.u16(offset);
+                w.put(std::uint8_t(count));
+                encode_kernel(w, k, offset, count);
+                return kAck;
+            }
             case kGet:
                 w.put(kGet);
                 w.put(std::uint8_t(kParamCount));
@@ -268,7 +314,8 @@ private:
                 return kAck;
             case kSave: {
                 std::uint32_t gen = 0;
-                if (storage_.save(table_.schema_hash_bytes(), table_.applied(), &gen) != kStoreOk)
+                if (storage_.save(table_.schema_hash_bytes(), table_.applied(), table_.kernel(),
+                                  &gen) != kStoreOk)
                     return fail(err, kErrStorage, "cannot write the parameter storage (flash)");
                 storage_state_ = kStorageOk;
                 w.put(kSave);
@@ -286,7 +333,7 @@ private:
                 if (!detail::same_bytes(s.schema_hash, table_.schema_hash_bytes(), kHashSize))
                     return fail(err, kErrStorage,
                                 "the stored set was written for another parameter schema");
-                if (!table_.replace(s.values, err)) return kErrorFrame;
+                if (!table_.replace(s.values, s.kernel, err)) return kErrorFrame;
                 staged_ = 0;
                 storage_state_ = kStorageOk;
                 w.put(kLoad);
@@ -361,7 +408,7 @@ private:
         if (!detail::same_bytes(s.schema_hash, table_.schema_hash_bytes(), kHashSize))
             return kStorageOtherSchema;
         Error ignored;
-        return table_.replace(s.values, ignored) ? kStorageOk : kStorageCorrupt;
+        return table_.replace(s.values, s.kernel, ignored) ? kStorageOk : kStorageCorrupt;
     }
 
     void hello_payload(Writer& w) {
@@ -390,7 +437,8 @@ private:
         err.code = kErrBadParam;
         err.index = kNoParam;
         if (kind >= kExperiments) {
-            err.msg.add("experiment must be 0 (trajectory) or 1 (setpoints), got ").add_int(kind);
+            err.msg.add("experiment must be 0 (trajectory), 1 (setpoints), 2 (chirp), 3 (prbs) ");
+            err.msg.add("or 4 (steps), got ").add_int(kind);
             return false;
         }
         if (!(is_finite(duration) && duration > 0 && duration <= kMaxDuration)) {
@@ -412,6 +460,33 @@ private:
             err.msg.add(" s is shorter than one control period dt = ").add_g(dt).add(" s");
             return false;
         }
+        if (kind >= kFirstExcitation) {  // open loop: the encoder chain and the generator only
+            ctrl_.sensing.configure(T(table_[kP_f_c]), T(dt), T(kResolution));
+            excitation_.configure(std::uint8_t(kind - kFirstExcitation), table_[kP_exc_amp],
+                                  table_[kP_exc_f0], table_[kP_exc_f1], dt, std::uint32_t(n));
+        } else if (!configure_controller(err)) {
+            return false;
+        }
+        limits_ = {T(table_[kP_pwm_limit]), T(table_[kP_vel_limit]), T(table_[kP_pos_limit])};
+        experiment_ = kind;
+        n_steps_ = std::uint32_t(n);
+        decimation_ = decimation;
+        dt_ = dt;
+        step_ = 0;
+        status_ = 0;
+        have_last_ = false;
+        // The shaft is where the experiment starts (homed): q(0) = q^N(0), in whole counts
+        // (open loop: where it is, q = 0).
+        count0_ = board_.encoder_count();
+        q0_counts_ = kind == kTrajectory ? 2 * kCountsPerRev : 0;  // 4π
+        watchdog_.timeout_us = std::uint32_t(table_[kP_watchdog_ms]) * 1000u;
+        watchdog_.feed(board_.micros());
+        running_ = true;
+        return true;
+    }
+
+    // The controller of a closed-loop experiment from the applied table (false: err says why).
+    bool configure_controller(Error& err) {
         ControllerParams<T> p{};
         const int controller = int(table_[kP_controller]);
         const int deformation = int(table_[kP_deformation]);
@@ -434,25 +509,64 @@ private:
 #undef FPIC_COPY_REAL
         p.resolution = T(kResolution);
         p.pwm_limit = T(kPwmFullScale);  // SATURATED at the bridge's range (table's: limits_)
-        if (!ctrl_.configure(p)) {
+        if (!ctrl_.configure(p, &table_.kernel())) {
             err.msg.add("experiment cannot start: the controller refused the applied set");
             return false;
         }
-        limits_ = {T(table_[kP_pwm_limit]), T(table_[kP_vel_limit]), T(table_[kP_pos_limit])};
-        experiment_ = kind;
-        n_steps_ = std::uint32_t(n);
-        decimation_ = decimation;
-        dt_ = dt;
-        step_ = 0;
-        status_ = 0;
-        have_last_ = false;
-        // The shaft is where the experiment starts (homed): q(0) = q^N(0), in whole counts.
-        count0_ = board_.encoder_count();
-        q0_counts_ = kind == kTrajectory ? 2 * kCountsPerRev : 0;  // 4π
-        watchdog_.timeout_us = std::uint32_t(table_[kP_watchdog_ms]) * 1000u;
-        watchdog_.feed(board_.micros());
-        running_ = true;
         return true;
+    }
+
+    // One control period of an open-loop experiment (rig_model.OpenLoopExperiment): the
+    // encoder chain measures, the generator's duty goes through the rig's limits. Status:
+    // NONFINITE on a non-finite reading, DIVERGED beyond 100 rad; POS_LIMIT (|q| > pos_limit)
+    // ends the run like every fault.
+    void open_loop_tick() {
+        const std::uint32_t i = step_;
+        const std::int32_t count = board_.encoder_count() - count0_;
+        const Measurement<T> m = ctrl_.sensing.measure_count(count, i == 0, T(dt_));
+        const double x = excitation_.next();
+        const T u = limit_pwm(limits_, m.q, m.qd, T(x));
+        std::uint16_t core = 0;
+        if (!(std::isfinite(m.q) && std::isfinite(m.qd) && std::isfinite(m.qdd_prev)))
+            core |= kNonfinite;
+        if (std::fabs(m.q) > T(kMaxError)) core |= kFlagDiverged;
+        status_ |= core;
+        Sample s;
+        s.step = i;
+        s.t = float(double(i) * dt_);
+        s.q_nom = 0.0f;
+        s.q = float(m.q);
+        s.e = float(-m.q);
+        s.pwm = float(u);
+        s.qdd_des = float(x);
+        s.qdd_def = float(x);
+        s.qd = float(m.qd);
+        s.qdd = float(m.qdd_prev);
+        s.angle = 0.0f;
+        s.flags = std::uint16_t(status_ | limit_flags(limits_, m.q, m.qd, T(x)));
+        finish_tick(s, u);
+    }
+
+    // The end of every control period: the sample kept, a fault or the last step ends the
+    // run, else the duty applied and the sample sent (every decimation-th step).
+    void finish_tick(const Sample& s, T u) {
+        last_ = s;
+        have_last_ = true;
+        ++step_;
+        const std::uint16_t fault = s.flags & kFaults;
+        if (fault) {
+            end(fault);
+            return;
+        }
+        board_.pwm_write(float(u));
+        if (s.step + 1 == n_steps_) {
+            end(0);  // the final sample goes out with END
+            return;
+        }
+        if (s.step % decimation_ == 0) {
+            if (tx_free() >= kTelemetryReserve) send_telemetry(s);
+            else ++tx_dropped_;  // the link is behind: telemetry is best effort
+        }
     }
 
     // Motor off; the last sample goes out with END and the reason (step 0 at rest when no
@@ -512,6 +626,7 @@ private:
     ParamTable table_;
     FrameReader reader_;
     Ctl ctrl_;
+    Excitation excitation_;
     RigLimits<T> limits_{};
     Watchdog watchdog_;
     Sample last_{};
