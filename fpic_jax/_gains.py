@@ -80,10 +80,12 @@ import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numpy as np
+
 from . import _provenance
 from ._json import to_json, write_json
 from ._provenance import COMMIT_PATTERN, git_commit, utc_timestamp
-from ._spec import CONTROLLERS, DEFORMATIONS, EXPERIMENTS, PARAMS
+from ._spec import CONTROLLERS, DEFORMATIONS, EXPERIMENTS, PARAMS, PLANT_JOINTS
 
 GAINS_SCHEMA_VERSION = "fpic-gains/1"
 
@@ -148,7 +150,15 @@ def _check_positive(field, x):
 
 def _check_ranges(field, values, names):
     for name in names:
-        v, p = _finite(values[name]), PARAMS[name]
+        x, p = values[name], PARAMS[name]
+        if p.per_joint and isinstance(x, list) and x:  # one value per joint
+            for j, xj in enumerate(x):
+                v = _finite(xj)
+                if v is None or not p.contains(v):
+                    _fail(f"{field}.{name}[{j}]", f"must be a finite number in "
+                                                  f"{p.interval_text()}; got {_shown(xj)}")
+            continue
+        v = _finite(x)
         if v is None or not p.contains(v):
             what = "an integer" if p.kind == "integer" else "a finite number"
             _fail(f"{field}.{name}",
@@ -241,7 +251,16 @@ def complete_gains(record: Mapping[str, Any]) -> dict[str, Any]:
     out["H"] = out["params"]["H"]
     sensing = record.get("sensing", {})
     _check_known("sensing", sensing, "sensing", "SensingParams")
-    _check_provenance(record, PARAMS.names("control") + tuple(sensing))
+    per_joint = tuple(p.name for p in PARAMS.group("control") if p.per_joint)
+    n = PLANT_JOINTS.get(plant)
+    for name in per_joint:
+        x = out["params"].get(name)
+        if isinstance(x, list) and n is not None and len(x) != n:
+            _fail(f"params.{name}", f"must be one number or a list of {n} (one per joint of "
+                                    f"{plant}); got {len(x)}")
+    tuned_names = PARAMS.names("control") + tuple(sensing) + tuple(
+        f"{name}@{j}" for name in per_joint for j in range(n or 0))
+    _check_provenance(record, tuned_names)
     return out
 
 
@@ -350,6 +369,9 @@ def make_gains_record(
     p = to_json(params)
     if not isinstance(p, dict):
         raise ValueError("gains record: params must be a ControlParams or a mapping")
+    for k, v in p.items():  # a per-joint gain of a one-joint plant is that one number
+        if isinstance(v, list) and len(v) == 1:
+            p[k] = v[0]
     H = p.get("H")
     if _is_number(H) and math.isfinite(H) and H == round(H):
         p["H"] = int(round(H))
@@ -427,4 +449,5 @@ def control_params_from_gains(record: Mapping[str, Any]):
     fields it leaves out from the scenario's defaults."""
     from ._params import ControlParams
 
-    return ControlParams(**{k: float(v) for k, v in complete_gains(record)["params"].items()})
+    return ControlParams(**{k: np.asarray(v, dtype=np.float64) if isinstance(v, list) else float(v)
+                            for k, v in complete_gains(record)["params"].items()})

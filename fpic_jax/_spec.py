@@ -41,6 +41,8 @@ CONTROLLERS = ("pid", "ws", "wspd", "foctc")
 DEFORMATIONS = ("rotation", "linear", "none")
 #: The paper's plants.
 PLANTS = ("puma3", "dc-motor")
+#: Joints of each built-in plant (the length of a per-joint gain).
+PLANT_JOINTS = {"puma3": 3, "dc-motor": 1}
 #: The motor rig's experiments (Table IV's trajectory, Table III's set-points).
 EXPERIMENTS = ("trajectory", "setpoints")
 #: The rig's open-loop identification experiments (PWM from the excitation generator).
@@ -87,6 +89,8 @@ class Param:
         firmware: whether the firmware controller's law reads it (``ControllerParams`` of
             ``core/controller.hpp``, generated).
         choices: the names (enum) or values (choice).
+        per_joint: a gain the law applies joint by joint, so it may be a vector ``(n,)`` (one
+            value per joint; tuned as ``Lambda@0``, ``Lambda@1``, ...) as well as a scalar.
     """
 
     name: str
@@ -110,6 +114,7 @@ class Param:
     rig_choices: tuple = ()
     firmware: bool = False
     choices: tuple = ()
+    per_joint: bool = False
 
     @property
     def integer(self) -> bool:
@@ -256,9 +261,9 @@ PARAMS = Registry(
               True, kind="integer"),
         # -- control (ControlParams) --------------------------------------------------------
         _ctl("Lambda", "Λ", "1/s", "error decay rate", 12.0, 12.0, 25.0, (0.5, 500.0),
-             defaults={"dc-motor/pid": 15.0}, rig_index=4, firmware=True),
+             defaults={"dc-motor/pid": 15.0}, rig_index=4, firmware=True, per_joint=True),
         _ctl("lam", "λ", "1/s", "derivative decay rate", 25.0, 25.0, 95.0, (0.5, 2000.0),
-             rig_index=5, firmware=True),
+             rig_index=5, firmware=True, per_joint=True),
         _ctl("p", "p", "1", "forgetting sharpness", 2.0, 2.0, 1.0, (0.0, 4.0), lo_inc=True,
              rig_index=6, firmware=True),
         _ctl("eps", "ε", "1", "Eq. 34 weight offset", 0.1, 0.1, 0.1, (1e-3, 10.0),
@@ -278,7 +283,7 @@ PARAMS = Registry(
         _ctl("ramp_steps", "S^max", "steps", "gain ramp length (0 = off)", 0.0, 0.0, 0.0,
              (0.0, 5000.0), lo_inc=True, rig_index=13, firmware=True),
         _ctl("Lambda2", "Λ₂", "1/s", "FO-CTC derivative gain", 12.0, 12.0, 15.0, (0.5, 500.0),
-             rig_index=14),
+             rig_index=14, per_joint=True),
         _ctl("fo_alpha", "α_FO", "1", "FO-CTC fractional order", 0.8, 0.8, 0.8, (0.0, 1.0),
              lo_inc=True, hi=1.0, hi_inc=True, rig_index=15),
         # -- sensing (SensingParams) --------------------------------------------------------

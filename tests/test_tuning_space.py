@@ -69,6 +69,9 @@ def test_start_on_a_bound_is_moved_inside():
         (["lam"], {"lam": (100.0, 10.0)}, "need lo < hi"),
         (["lambda_a"], {"lambda_a": (0.1, 2.0)}, "valid range"),
         (["lam"], {"Lambda": (1.0, 2.0)}, "not tuned"),
+        (["p@0"], None, "only Lambda, lam, Lambda2 may be tuned per joint"),
+        (["Lambda@x"], None, "the joint after '@' must be an index"),
+        (["Lambda", "Lambda@1"], None, "both as one gain and per joint"),
     ],
 )
 def test_bad_selection(names, bounds, match):
@@ -81,3 +84,33 @@ def test_parse_bounds():
         "Lambda": (1.0, 200.0), "p": (0.0, math.inf)}
     with pytest.raises(ValueError, match="NAME=LO:HI"):
         tuning.parse_bounds(["Lambda=1"])
+
+
+def test_per_joint_gains_set_one_entry_each():
+    names = tuning.expand_joints(["Lambda@*", "p", "lam@2"], 3)
+    assert names == ("Lambda@0", "Lambda@1", "Lambda@2", "p", "lam@2")
+    space = tuning.param_space(names, {"Lambda@1": (2.0, 50.0)}).for_joints(3)
+    assert space.joints == 3 and space.lo[1] == 2.0 and space.lo[0] == tuning.DEFAULT_BOUNDS[
+        "Lambda"][0]
+    knobs = tuning.Knobs(fj.PUMA_CONTROL, fj.SensingParams())
+    x0 = space.initial(knobs)
+    np.testing.assert_array_equal(x0, [12.0, 12.0, 12.0, 2.0, 25.0])
+    c = space.apply(knobs, np.array([10.0, 20.0, 30.0, 1.5, 40.0])).control
+    np.testing.assert_array_equal(c.Lambda, [10.0, 20.0, 30.0])
+    np.testing.assert_array_equal(c.lam, [25.0, 25.0, 40.0])  # the joints not tuned keep theirs
+    assert float(c.p) == 1.5
+    assert space.gains(np.array([10.0, 20.0, 30.0, 1.5, 40.0]), knobs)["lam"] == [25.0, 25.0,
+                                                                                 40.0]
+    with pytest.raises(ValueError, match="joint 2 does not exist"):
+        space.for_joints(2)
+
+
+def test_per_joint_gains_in_a_gains_record():
+    rec = {"controller": "wspd", "plant": "puma3", "params": {"Lambda": [10.0, 20.0, 30.0]},
+           "tuned": ["Lambda@0", "Lambda@1", "Lambda@2"]}
+    fj.validate_gains(rec)
+    np.testing.assert_array_equal(fj.control_params_from_gains(rec).Lambda, [10.0, 20.0, 30.0])
+    with pytest.raises(ValueError, match=r"params.Lambda must be one number or a list of 3"):
+        fj.validate_gains({**rec, "params": {"Lambda": [10.0, 20.0]}})
+    with pytest.raises(ValueError, match=r"params.Lambda\[1\] must be a finite number in"):
+        fj.validate_gains({**rec, "params": {"Lambda": [10.0, -1.0, 3.0]}})

@@ -49,25 +49,21 @@ from ._identify import (
     simulate_log,
 )
 from ._logs import ExperimentLog, LogError, load_log, make_log, write_log
-from ._identify import (
-    Combination,
-    Identification,
-    PlantSpec,
-    Prediction,
-    fit_metrics,
-    identify,
-    motor_spec,
-    predict,
-    puma_spec,
-    simulate_log,
-)
-from ._logs import ExperimentLog, LogError, load_log, make_log, write_log
 from ._lsq import LevenbergMarquardt, LMInfo, LMState, least_squares
 from ._objective import Evaluation, Objective, Task, make_objective
 from ._plots import plot_loss_curves, plot_responses, plot_sweep
 from ._scenarios import ScenarioSet, motor_scenarios, puma_scenarios
 from ._smoothing import BLENDS, SmoothedGradient, Smoothing, smoothed_gradient
-from ._space import DEFAULT_BOUNDS, Knobs, ParamSpace, param_space, parse_bounds, replace_knobs
+from ._space import (
+    DEFAULT_BOUNDS,
+    PER_JOINT,
+    Knobs,
+    ParamSpace,
+    expand_joints,
+    param_space,
+    parse_bounds,
+    replace_knobs,
+)
 from ._sweep import (
     SWEEPABLE,
     SweepResult,
@@ -88,26 +84,13 @@ __all__ = [
     "Smoothing",
     "smoothed_gradient",
     "DEFAULT_BOUNDS",
+    "PER_JOINT",
+    "expand_joints",
     "Knobs",
     "LMInfo",
     "LMState",
     "LevenbergMarquardt",
     "least_squares",
-    "Combination",
-    "ExperimentLog",
-    "Identification",
-    "LogError",
-    "PlantSpec",
-    "Prediction",
-    "fit_metrics",
-    "identify",
-    "load_log",
-    "make_log",
-    "motor_spec",
-    "predict",
-    "puma_spec",
-    "simulate_log",
-    "write_log",
     "Combination",
     "ExperimentLog",
     "Identification",

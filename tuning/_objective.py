@@ -272,6 +272,10 @@ def make_objective(space: ParamSpace, tasks, *, normalize: bool = True, values0=
             if not np.isfinite(w):
                 raise ValueError(f"weight of {name} must be finite; got {w!r}")
         check_aggregation(t.aggregation, t.temperature, t.alpha)
+    joints = {t.scenarios.loop.plant.n for t in tasks}
+    if len(joints) > 1:
+        raise ValueError(f"the tasks' plants have different joint counts {sorted(joints)}")
+    space = space.for_joints(joints.pop())
     contexts = tuple(term_context(t.scenarios, t.options) for t in tasks)
     for t, c in zip(tasks, contexts, strict=True):
         for name in t.weights:

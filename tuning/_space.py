@@ -36,6 +36,29 @@ SENSING_TUNABLE = tuple(p.name for p in fj.PARAMS.tunable() if p.group == "sensi
 #: The hard validity limits (the registry's intervals) that tuning bounds must respect.
 VALID = {p.name: (p.lo, p.hi) for p in fj.PARAMS.tunable()}
 KINDS = ("log", "sigmoid", "logsigmoid", "identity")
+#: Gains that may differ per joint (registry ``per_joint``): tuned as ``Lambda@0``, ``Lambda@1``.
+PER_JOINT = tuple(p.name for p in fj.PARAMS.tunable() if p.per_joint)
+
+
+def split_joint(name: str) -> tuple[str, int | None]:
+    """``"Lambda@2"`` -> ``("Lambda", 2)``; ``"Lambda"`` -> ``("Lambda", None)``."""
+    base, sep, j = name.partition("@")
+    if not sep:
+        return name, None
+    if base not in PER_JOINT:
+        raise ValueError(f"{name!r}: only {', '.join(PER_JOINT)} may be tuned per joint")
+    if not (j.isdigit() and str(int(j)) == j):
+        raise ValueError(f"{name!r}: the joint after '@' must be an index 0, 1, ...")
+    return base, int(j)
+
+
+def expand_joints(names: Sequence[str], n: int) -> tuple[str, ...]:
+    """``"Lambda@*"`` -> ``("Lambda@0", ..., "Lambda@{n-1}")``; other names unchanged."""
+    out = []
+    for name in names:
+        base, sep, j = name.partition("@")
+        out.extend(f"{base}@{i}" for i in range(n)) if sep and j == "*" else out.append(name)
+    return tuple(out)
 
 
 class Knobs(NamedTuple):
@@ -57,6 +80,12 @@ def _part(knobs: Knobs, name: str):
     return knobs.sensing if name in SENSING_TUNABLE else knobs.control
 
 
+def _initial_value(knobs: Knobs, name: str, joints: int) -> float:
+    base, j = split_joint(name)
+    x = np.asarray(getattr(_part(knobs, base), base), dtype=np.float64)
+    return float(x if j is None else np.broadcast_to(x, (joints,))[j])
+
+
 def _default_kind(lo: float, hi: float) -> str:
     if math.isinf(lo) and math.isinf(hi):
         return "identity"
@@ -72,7 +101,8 @@ class ParamSpace:
     """Tuned parameter names, intervals and bijections (static, hashable).
 
     Attributes:
-        names: tuned ``ControlParams`` fields, in the order of ``u``.
+        names: tuned ``ControlParams`` fields, in the order of ``u`` (``Lambda@j``: joint j's
+            entry of a per-joint gain).
         lo, hi: interval ends per name (open; ``hi`` may be ``inf``).
         kinds: bijection per name (see module docstring).
     """
@@ -81,6 +111,8 @@ class ParamSpace:
     lo: tuple[float, ...]
     hi: tuple[float, ...]
     kinds: tuple[str, ...]
+    #: joints of the plant when a name is per joint (``Lambda@j``), else 0
+    joints: int = 0
 
     @property
     def size(self) -> int:
@@ -139,12 +171,45 @@ class ParamSpace:
         return {n: float(v[j]) for j, n in enumerate(self.names)}
 
     def apply(self, knobs: Knobs, values) -> Knobs:
-        """``knobs`` with the tuned fields replaced by ``values`` ``(k,)`` (may be traced)."""
-        return replace_knobs(knobs, {n: values[j] for j, n in enumerate(self.names)})
+        """``knobs`` with the tuned fields replaced by ``values`` ``(k,)`` (may be traced); a
+        per-joint name sets one entry of its gain, made a ``(joints,)`` vector."""
+        updates, vectors = {}, {}
+        for i, name in enumerate(self.names):
+            base, j = split_joint(name)
+            if j is None:
+                updates[name] = values[i]
+                continue
+            if base not in vectors:
+                vectors[base] = jnp.broadcast_to(
+                    jnp.asarray(getattr(_part(knobs, base), base), jnp.result_type(values)),
+                    (self.joints,))
+            vectors[base] = vectors[base].at[j].set(values[i])
+        return replace_knobs(knobs, {**updates, **vectors})
 
     def initial(self, knobs: Knobs) -> np.ndarray:
         """The current values ``(k,)`` of the tuned fields in ``knobs``."""
-        return np.array([float(np.asarray(getattr(_part(knobs, n), n))) for n in self.names])
+        return np.array([_initial_value(knobs, n, self.joints) for n in self.names])
+
+    def for_joints(self, n: int) -> ParamSpace:
+        """This space on a plant of ``n`` joints (``ValueError`` for a joint index ≥ n)."""
+        for name in self.names:
+            j = split_joint(name)[1]
+            if j is not None and j >= n:
+                raise ValueError(f"{name!r}: joint {j} does not exist (the plant has {n}: "
+                                 f"0..{n - 1})")
+        has = any(split_joint(name)[1] is not None for name in self.names)
+        return dataclasses.replace(self, joints=n if has else 0)
+
+    def gains(self, values, knobs: Knobs) -> dict[str, float | list[float]]:
+        """The tuned values for a gains record: ``{name: float}``, a per-joint gain as the full
+        ``(joints,)`` list (joints not tuned keep their value in ``knobs``)."""
+        applied = self.apply(knobs, jnp.asarray(values, jnp.float64))
+        out: dict[str, float | list[float]] = {}
+        for name in self.names:
+            base, j = split_joint(name)
+            x = np.asarray(getattr(_part(applied, base), base))
+            out[base] = float(x) if j is None else [float(v) for v in x]
+        return out
 
     def initial_u(self, values, margin: float = 0.01) -> tuple[np.ndarray, tuple[str, ...]]:
         """``u`` for starting values ``(k,)``, moving any on (or beyond) a bound inside.
@@ -184,7 +249,8 @@ def param_space(
 
     Args:
         names: non-empty, distinct real ``ControlParams`` fields or ``f_c``, ``Lambda_f`` (sensing)
-            (``H`` is an integer: sweep it).
+            (``H`` is an integer: sweep it); ``Lambda@j`` is joint j's entry of a per-joint gain
+            (:data:`PER_JOINT`; :func:`make_objective` sets the plant's joint count).
         bounds: optional ``{name: (lo, hi)}`` overriding :data:`DEFAULT_BOUNDS` (``lo < hi``,
             inside the field's valid range; ``hi`` may be ``inf``).
         kinds: optional ``{name: kind}`` choosing the bijection (default: ``logsigmoid`` for
@@ -198,17 +264,22 @@ def param_space(
         raise ValueError("no parameters to tune: name at least one of " + ", ".join(VALID))
     if len(set(names)) != len(names):
         raise ValueError(f"parameter names must be distinct; got {', '.join(names)}")
-    for name in names:
+    for name in (split_joint(n)[0] for n in names):
         if name in INTEGER_FIELDS:
             raise ValueError(f"{name} is an integer (memory length): sweep it, do not tune it")
         if name not in VALID:
             raise ValueError(f"unknown parameter {name!r}; tunable: {', '.join(VALID)}")
+    bases = {split_joint(n)[0] for n in names}
+    for base in bases & set(names):
+        if any(split_joint(n) != (base, None) and split_joint(n)[0] == base for n in names):
+            raise ValueError(f"{base} is tuned both as one gain and per joint: name one form")
     for name in list(bounds) + list(kinds):
-        if name not in names:
+        if name not in names and name not in bases:
             raise ValueError(f"bounds/kinds given for {name!r}, which is not tuned ({names})")
     lo_, hi_, kind_ = [], [], []
-    for name in names:
-        lo, hi = (float(b) for b in bounds.get(name, DEFAULT_BOUNDS[name]))
+    for full in names:  # a per-joint name takes its own bounds, else its gain's
+        name = split_joint(full)[0]
+        lo, hi = (float(b) for b in bounds.get(full, bounds.get(name, DEFAULT_BOUNDS[name])))
         vlo, vhi = VALID[name]
         if math.isnan(lo) or math.isnan(hi) or not lo < hi:
             raise ValueError(f"bounds of {name}: need lo < hi; got ({lo:g}, {hi:g})")
@@ -216,7 +287,7 @@ def param_space(
             raise ValueError(
                 f"bounds of {name} ({lo:g}, {hi:g}) leave its valid range [{vlo:g}, {vhi:g}]"
             )
-        kind = kinds.get(name) or _default_kind(lo, hi)
+        kind = kinds.get(full) or kinds.get(name) or _default_kind(lo, hi)
         if kind not in KINDS:
             raise ValueError(f"kind of {name} must be one of {', '.join(KINDS)}; got {kind!r}")
         if kind == "logsigmoid" and not (lo > 0 and math.isfinite(hi)):

@@ -296,9 +296,11 @@ def _tune_blackbox(objective, method, u0, moved, popsize, sigma0, seed, budget, 
                  on_step=on_step, **kw)
     if bar is not None:
         bar.close()
-    best_u = run.best_u if run.best_u is not None else u0
+    best_u, best_loss = run.best_u, float(run.best_loss)
+    if best_u is None or not best_loss <= initial_loss:  # never worse than the start
+        best_u, best_loss = u0, initial_loss
     values = objective.space.as_dict(objective.space.to_values(best_u))
-    return TuneResult(values, np.asarray(best_u), float(run.best_loss), initial_loss,
+    return TuneResult(values, np.asarray(best_u), best_loss, initial_loss,
                       run.history, method, None, run.failed, compile_time, None, moved)
 
 
