@@ -28,6 +28,14 @@ import jax as _jax
 if _os.environ.get("FPIC_JAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
 
+from ._batch import (
+    HOST_DEVICES_ENV,
+    batch_mesh,
+    map_batch,
+    split_varying,
+    use_host_devices,
+)
+from ._batch import apply_host_devices_env as _apply_host_devices_env
 from ._commands import Command
 from ._commands import register as register_command
 from ._dc_motor import LOADS, DCMotor, MotorParams, dc_motor, motor_params, spring_torque
@@ -151,7 +159,14 @@ from ._weights import forgetting_weights, fractional_weights
 
 __version__ = "0.1.0"
 
+_apply_host_devices_env()  # FPIC_JAX_HOST_DEVICES=N (opt-in): N CPU devices, before JAX starts
+
 __all__ = [
+    "HOST_DEVICES_ENV",
+    "batch_mesh",
+    "map_batch",
+    "split_varying",
+    "use_host_devices",
     # kernels of the weighted sums (issue 12)
     "KERNEL_NAMES",
     "SOE_TOL",

@@ -55,9 +55,25 @@ class ThirdOrderState(NamedTuple):
     qdd: Any
 
 
+class ThirdOrder(NamedTuple):
+    """Coefficients of Eq. 35b, ``q⃛ = k3·(q_obs − q) − k2·q̇ − k1·q̈`` (per-run constants)."""
+
+    k3: Any  #: Λ_f³ [1/s³]
+    k2: Any  #: 3Λ_f² [1/s²]
+    k1: Any  #: 3Λ_f [1/s]
+
+
+def third_order_coeffs(Lambda_f) -> ThirdOrder:
+    """The Eq. 35 filter's coefficients at the pole ``Λ_f`` [1/s] (computed once per run)."""
+    return ThirdOrder(Lambda_f**3, 3.0 * Lambda_f**2, 3.0 * Lambda_f)
+
+
 def third_order_step(Lambda_f, s: ThirdOrderState, q_obs, dt) -> ThirdOrderState:
-    """Eq. 35b, Euler-integrated once: q⃛ → q̈^s → q̇^s → q^s (each update uses the new value)."""
-    jerk = Lambda_f**3 * (q_obs - s.q) - 3.0 * Lambda_f**2 * s.qd - 3.0 * Lambda_f * s.qdd
+    """Eq. 35b, Euler-integrated once: q⃛ → q̈^s → q̇^s → q^s (each update uses the new value).
+
+    ``Lambda_f``: the pole [1/s], or its :func:`third_order_coeffs` (the same values)."""
+    c = Lambda_f if isinstance(Lambda_f, ThirdOrder) else third_order_coeffs(Lambda_f)
+    jerk = c.k3 * (q_obs - s.q) - c.k2 * s.qd - c.k1 * s.qdd
     qdd = s.qdd + dt * jerk
     qd = s.qd + dt * qdd
     return ThirdOrderState(s.q + dt * qd, qd, qdd)

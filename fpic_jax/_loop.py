@@ -19,6 +19,7 @@ from ._params import LoopParams, as_dtype
 from ._parts import CONTRACTS, Block, Deformation, Model, Plant, Reference, Sensing, check_part
 from ._plant import PlantState, integrate
 from ._reference import sample
+from ._sensing import measure, prepare_sensing
 from ._status import ERROR_MASK, Status
 
 
@@ -182,16 +183,20 @@ RECORDED_FIELDS = (
 )
 
 
-def step(loop: ClosedLoop, params: LoopParams, aux, carry: LoopState, x: StepInputs):
+def step(
+    loop: ClosedLoop, params: LoopParams, aux, carry: LoopState, x: StepInputs, sensing_aux=None
+):
     """One control step: measure → kinematic block → deformation → model → plant.
 
     Pure: ``(carry, inputs) -> (carry, record)``; the record is one flat vector (one write per
     step) unpacked by :func:`rollout`. From the first error flag on, the records are NaN and
-    ``status``/``status_step`` say why and where.
+    ``status``/``status_step`` say why and where. ``aux``: the block's per-run constants;
+    ``sensing_aux``: the sensing's (``prepare_sensing``; None = computed here, every step).
     """
     first = x.i == 0
-    sens_state, meas = loop.sensing.measure(
-        params.sensing, carry.sensing, carry.plant, x.noise, first, loop.dt
+    sens_state, meas = measure(
+        loop.sensing, params.sensing, sensing_aux, carry.sensing, carry.plant, x.noise, first,
+        loop.dt,
     )
     e_meas = x.q_nom - meas.q
     gains = ramp_gains(params.control, x.i)
@@ -298,11 +303,12 @@ def rollout(loop: ClosedLoop, params: LoopParams, key=None, *, state=None, start
     dtype = jnp.dtype(loop.dtype)
     params = as_dtype(params, dtype)
     aux = prepare_block(loop.block, params, loop.dt, loop.h_max)
+    sens = prepare_sensing(loop.sensing, params.sensing, loop.dt)  # once per run
     xs = step_inputs(loop, params, key, start, None if state is None else loop.n_steps)
     carry = initial_state(loop, params) if state is None else state
     if loop.truncate > 0:
-        f = lambda c, x: step(loop, params, aux, _cut_gradient(c, x.i, loop.truncate), x)
+        f = lambda c, x: step(loop, params, aux, _cut_gradient(c, x.i, loop.truncate), x, sens)
     else:
-        f = lambda c, x: step(loop, params, aux, c, x)
+        f = lambda c, x: step(loop, params, aux, c, x, sens)
     carry, records = _scan(f, carry, xs, loop.n_steps, loop.checkpoint)
     return Rollout(unpack_records(records, xs, loop.n), carry.status, carry.status_step, carry)

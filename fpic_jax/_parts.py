@@ -93,7 +93,13 @@ class Model(Protocol):
 
 @runtime_checkable
 class Sensing(Protocol):
-    """What the controller measures of the plant each step (params: ``SensingParams``)."""
+    """What the controller measures of the plant each step (params: ``SensingParams``).
+
+    Optional: ``prepare(params, dt) -> aux``, per-run constants (filter coefficients) computed
+    once outside the scan, as a :class:`Block`'s; a part that defines it is called as
+    ``measure(params, state, plant_state, noise, first, dt, aux)``. Without it, ``measure``
+    takes the six arguments below.
+    """
 
     name: str
     needs_noise: bool  #: whether ``measure`` consumes a standard-normal ``(n,)`` sample per step

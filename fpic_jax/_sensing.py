@@ -3,7 +3,10 @@
 A sensing scheme is a static object with ``needs_noise`` (whether it consumes a standard-normal
 ``(n,)`` sample per step), ``init(params, n, dtype) -> state``,
 ``measure(params, state, plant_state, noise, first, dt) -> (state, Measurement)`` and, optionally,
-``validate(params, loop, batch_dims=0)`` (contract: :class:`fpic_jax.Sensing`).
+``validate(params, loop, batch_dims=0)`` (contract: :class:`fpic_jax.Sensing`) and
+``prepare(params, dt) -> aux``: per-run constants (filter coefficients) computed once outside the
+scan; a part that defines it receives them as ``measure(..., dt, aux)`` (see
+:func:`prepare_sensing`, :func:`measure`).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from ._filters import (
     biquad_rest,
     biquad_step,
     butterworth_lowpass,
+    third_order_coeffs,
     third_order_spectral_radius,
     third_order_step,
 )
@@ -34,6 +38,22 @@ class Measurement(NamedTuple):
     q: Any
     qd: Any
     qdd_prev: Any
+
+
+def prepare_sensing(sensing, params, dt):
+    """``sensing.prepare(params, dt)`` (its per-run constants), or None if it has no ``prepare``."""
+    prepare = getattr(sensing, "prepare", None)
+    return None if prepare is None else prepare(params, dt)
+
+
+def measure(sensing, params, aux, state, plant_state, noise, first, dt):
+    """``sensing.measure`` with the constants of :func:`prepare_sensing` (``aux``) if it takes
+    them: a part without ``prepare`` is called with its six arguments, as before."""
+    if getattr(sensing, "prepare", None) is None:
+        return sensing.measure(params, state, plant_state, noise, first, dt)
+    if aux is None:  # a caller that did not prepare (e.g. a hand-written step loop)
+        aux = sensing.prepare(params, dt)
+    return sensing.measure(params, state, plant_state, noise, first, dt, aux)
 
 
 def _start_if_first(first, start, state):
@@ -79,10 +99,15 @@ class NoisySensing:
                     f"(spectral radius {rho:.3f} ≥ 1): lower Lambda_f or dt"
                 )
 
-    def measure(self, params, state, plant_state, noise, first, dt):
+    def prepare(self, params, dt):
+        """The Eq. 35 coefficients Λ_f³, 3Λ_f², 3Λ_f (once per run)."""
+        return third_order_coeffs(params.Lambda_f)
+
+    def measure(self, params, state, plant_state, noise, first, dt, aux=None):
+        coeffs = self.prepare(params, dt) if aux is None else aux
         q_obs = plant_state.q + params.sigma * noise
         start = ThirdOrderState(q_obs, jnp.zeros_like(q_obs), jnp.zeros_like(q_obs))
-        state = third_order_step(params.Lambda_f, _start_if_first(first, start, state), q_obs, dt)
+        state = third_order_step(coeffs, _start_if_first(first, start, state), q_obs, dt)
         return state, Measurement(state.q, state.qd, state.qdd)
 
 
@@ -152,10 +177,14 @@ class EncoderSensing:
                 f"at dt = {dt:g} s; got {np.max(f):g}"
             )
 
-    def measure(self, params, state, plant_state, noise, first, dt):
+    def prepare(self, params, dt):
+        """The IIR's biquad coefficients at ``f_c`` (one ``tan`` per run, not per step)."""
+        return encoder_lowpass(params, dt)
+
+    def measure(self, params, state, plant_state, noise, first, dt, aux=None):
         q_now = quantise(plant_state.q, params.resolution, params.dither)
         q, readings = _delayed(q_now, state.readings, getattr(params, "delay", 0.0), first)
-        coeffs = encoder_lowpass(params, dt)
+        coeffs = self.prepare(params, dt) if aux is None else aux
         q_prev = jnp.where(first, q, state.q_prev)
         qd_raw = (q - q_prev) / dt
         qd_raw_prev = jnp.where(first, qd_raw, state.qd_raw_prev)

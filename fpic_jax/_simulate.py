@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
 import numpy as np
 
+from ._batch import map_batch, split_varying
 from ._jit import Translating, check_on_host
 from ._loop import ClosedLoop, Rollout, rollout
 from ._memory import check_memory
@@ -75,23 +77,42 @@ def simulate(
 
 
 def simulate_batch(
-    loop: ClosedLoop, params: LoopParams, keys=None, *, check: bool = True
+    loop: ClosedLoop,
+    params: LoopParams,
+    keys=None,
+    *,
+    check: bool = True,
+    devices=None,
+    chunk: int = 0,
 ) -> Rollout:
-    """``vmap`` of the rollout over a leading batch axis of ``params`` (and ``keys``).
+    """``vmap`` of the rollout over a leading batch axis of ``params`` (and ``keys``), sharded
+    over every local device (:func:`fpic_jax.map_batch`; see :func:`fpic_jax.use_host_devices`
+    to give each CPU core a device).
 
-    Every leaf of ``params`` must carry the batch axis (use :func:`fpic_jax.stack_params`). Never
-    raises on a bad run: each element keeps its own ``status``.
+    Every leaf of ``params`` must carry the batch axis (use :func:`fpic_jax.stack_params`); the
+    leaves equal across the batch are broadcast, not vmapped (:func:`fpic_jax.split_varying`),
+    so their per-run constants are computed once. Never raises on a bad run: each element keeps
+    its own ``status``. ``devices``/``chunk``: as :func:`fpic_jax.map_batch`.
     """
     if check:
         validate(loop, params, batch_dims=1)
         check_memory(loop, batch=np.shape(jax.tree_util.tree_leaves(params)[0])[0])
-    key_axis = None if keys is None else 0
-    return _batch_jit(loop, params, keys, key_axis)
+    shared, axes = split_varying(params)
+    return map_batch(
+        _BatchRollout(loop), (shared, keys), (axes, None if keys is None else 0),
+        devices=devices, chunk=chunk,
+    )
 
 
-@functools.partial(jax.jit, static_argnums=(0, 3))
-def _batch_jit(loop, params, keys, key_axis):
-    return jax.vmap(lambda p, k: rollout(loop, p, k), in_axes=(0, key_axis))(params, keys)
+@dataclasses.dataclass(frozen=True)
+class _BatchRollout:
+    """One element of :func:`simulate_batch` (hashable: ``map_batch`` caches its compile)."""
+
+    loop: ClosedLoop
+
+    def __call__(self, element):
+        params, key = element
+        return rollout(self.loop, params, key)
 
 
 def stack_params(items) -> LoopParams:
