@@ -65,6 +65,15 @@ from ._model_file import (
     make_model_record,
     model_overrides,
     save_model,
+    spring_ratio,
+    validate_model,
+)
+from ._model_file import (
+    MODEL_SCHEMA_VERSION,
+    load_model,
+    make_model_record,
+    model_overrides,
+    save_model,
     validate_model,
 )
 from ._json import atomic_open, check_output_path, to_json, write_json
@@ -210,6 +219,13 @@ __all__ = [
     "to_json",
     "utc_timestamp",
     "validate_gains",
+    "MODEL_SCHEMA_VERSION",
+    "load_model",
+    "make_model_record",
+    "model_overrides",
+    "save_model",
+    "spring_ratio",
+    "validate_model",
     "MODEL_SCHEMA_VERSION",
     "load_model",
     "make_model_record",

@@ -59,7 +59,7 @@ from ._provenance import COMMIT_PATTERN, git_commit, package_version, utc_timest
 from ._spec import LOAD_NAMES, PARAMS
 
 __all__ = ["MODEL_SCHEMA_VERSION", "load_model", "make_model_record", "model_overrides",
-           "save_model", "validate_model"]
+           "save_model", "spring_ratio", "validate_model"]
 
 MODEL_SCHEMA_VERSION = "fpic-model/1"
 REQUIRED = ("schema", "plant", "params")
@@ -281,11 +281,33 @@ def save_model(path: str, record: Mapping) -> None:
     write_json(path, validate_model(dict(record)))
 
 
-def model_overrides(record: Mapping, plant: str | None = None) -> dict[str, float]:
-    """The plant parameters of a (validated) record as ``{name: float}`` for
-    ``motor_scenario(**overrides)`` / ``--set``; ``ValueError`` if ``plant`` is given and the
-    record is for another."""
+def spring_ratio(record: Mapping) -> float:
+    """dc-motor: the identified spring constant over the nominal one of the load it was
+    identified with (1 when the logs had no spring): applied to another load's nominal
+    constant, it assumes both springs (and the torque anchor) err alike."""
+    from ._dc_motor import LOADS
+
+    load = record.get("load")
+    nominal = LOADS.get(str(load), 0.0) if load is not None else 0.0
+    d_s = float(record["params"].get("D_s", 0.0))
+    return d_s / nominal if nominal > 0 and d_s > 0 else 1.0
+
+
+def model_overrides(record: Mapping, plant: str | None = None,
+                    load: str | None = None) -> dict[str, float]:
+    """The plant parameters of a record as ``{name: float}`` for ``motor_scenario(**overrides)``
+    / ``--set``; ``ValueError`` if ``plant`` is given and the record is for another.
+
+    ``load`` (dc-motor): the load to simulate. When it differs from the record's, ``D_s`` is
+    that load's nominal spring constant times :func:`spring_ratio` (0 for ``"none"``)."""
     rec = validate_model(dict(record))
     if plant is not None and rec["plant"] != plant:
         raise ValueError(f"model file: identified for plant {rec['plant']!r}, not {plant!r}")
-    return {k: float(v) for k, v in rec["params"].items()}
+    out = {k: float(v) for k, v in rec["params"].items()}
+    if rec["plant"] == "dc-motor" and load is not None and str(load) != str(rec.get("load")):
+        from ._dc_motor import LOADS
+
+        if str(load) not in LOADS:
+            raise ValueError(f"load must be one of {', '.join(LOADS)}; got {load!r}")
+        out["D_s"] = LOADS[str(load)] * spring_ratio(rec)
+    return out

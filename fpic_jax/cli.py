@@ -133,6 +133,13 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
         "are listed below",
     )
     a(
+        "--model",
+        default=None,
+        metavar="MODEL.json",
+        help="an identified plant (fpic-model/1, from fpic identify): its parameters replace "
+        "the plant's defaults (--set still wins)",
+    )
+    a(
         "--window",
         default=None,
         metavar="T0:T1",
@@ -282,6 +289,12 @@ def run_simulate(args: argparse.Namespace) -> int:
     from ._status import SimulationError, describe, is_error
 
     sets = parse_sets(args.sets, args.plant)
+    if getattr(args, "model", None):
+        from ._model_file import load_model, model_overrides
+
+        model = model_overrides(load_model(args.model), args.plant,
+                                args.load or "none" if args.plant == "dc-motor" else None)
+        sets = {**model, **sets}
     given = dict(sets)
     window = parse_window(args.window)
     loop, params = _build_scenario(args, sets)

@@ -181,9 +181,9 @@ def motor_spec(load: str = "none", **overrides) -> PlantSpec:
 
 def puma_spec(start=None) -> PlantSpec:
     """The PUMA arm (:data:`fpic_jax.puma3`), started from ``start`` (default: Table I's
-    approximate model); fits ``Theta1, L2, L3, m2, m3`` with gravity known. Inputs: the joint
-    torques [N·m]."""
-    params = fj.PUMA_APPROX if start is None else start
+    approximate model with g = 9.81 m/s², gravity being known); fits ``Theta1, L2, L3, m2, m3``.
+    Inputs: the joint torques [N·m]."""
+    params = fj.PUMA_APPROX._replace(g=fj.PUMA_EXACT.g) if start is None else start
     return PlantSpec(fj.puma3, params, "puma3", default_fit=("Theta1", "L2", "L3", "m2", "m3"),
                      fix_priority=("g", "Theta1"), held={"g": "gravity (known)"})
 
@@ -406,6 +406,8 @@ class Identification:
             from the log's first fitted state}``.
         fit: ``{"cost", "steps", "seconds", "converged", "residual_std", "correlation_time",
             "at_bounds"}``.
+        traces: per log ``{"t", "q", "q_fit", "q_sim"}`` arrays (N, n): measured, the fit
+            (re-anchored per segment) and the free run (plots).
     """
 
     spec: PlantSpec
@@ -421,6 +423,7 @@ class Identification:
     statements: list
     logs: list
     fit: dict
+    traces: list = dataclasses.field(default_factory=list)
 
     def overrides(self) -> dict:
         """Every plant parameter as ``{name: float}`` (``motor_scenario(**overrides)``)."""
@@ -472,7 +475,8 @@ def _analyse(prob: _Problem, u, J=None):
 
 
 def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, bar):
-    # the heavy functions are compiled (once per problem); the 𝑘×𝑘 algebra runs eagerly
+    # the heavy functions are compiled once per problem (shared with the analysis); the small
+    # (k + 2n·S)² algebra of a step runs eagerly
     lm = LevenbergMarquardt(prob.residuals_jit, jac=prob.jacobian_jit, mu0=1e-3, max_step=2.0,
                             min_step=1e-10)
     state = lm.init(jnp.asarray(u0))
@@ -618,7 +622,8 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
                         abs(math.log(fitted_vals[i]) - prob.hi[i])) < 1e-3]
     combos = _combinations(spec, prob, th, cov_log)
     Xs = [np.asarray(x) for x in prob.split(jnp.asarray(u))[1]]
-    log_info = [_log_report(prob, P, Xs, i) for i in range(len(logs))]
+    reports = [_log_report(prob, P, Xs, i) for i in range(len(logs))]
+    log_info = [r[0] for r in reports]
     seconds = time.perf_counter() - t0
     fit_info = {"cost": float(state.loss), "steps": total_steps, "seconds": seconds,
                 "converged": bool(converged), "residual_std": float(math.sqrt(s2)),
@@ -626,7 +631,8 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
                 "segment": float(segment), "max_rel_std": float(max_rel_std)}
     statements = _statements(spec, fit, held, directions, combos, at_bounds, tau)
     return Identification(spec, jax.tree_util.tree_map(float, P), tuple(fit), values, std, rel,
-                          corr, held, combos, directions, statements, log_info, fit_info)
+                          corr, held, combos, directions, statements, log_info, fit_info,
+                          [r[1] for r in reports])
 
 
 def _drop_invisible(spec, logs, data, fit, params0, box, values, held, directions,
@@ -678,9 +684,11 @@ def _log_report(prob: _Problem, P, Xs, i: int) -> dict:
     q = np.asarray(q)
     q_fit = np.concatenate([q[s, :m] for s, m in enumerate(d.lengths)], axis=0)
     free = predict_params(prob.spec, P, log, x0=Xs[i][0])
-    return {"name": log.name, "sha256": log.sha256, "samples": log.n_samples, "dt": log.dt,
+    info = {"name": log.name, "sha256": log.sha256, "samples": log.n_samples, "dt": log.dt,
             "duration": log.duration, "segments": int(len(d.lengths)),
             "fit": fit_metrics(log, q_fit), "simulation": free.metrics}
+    return info, {"t": log.t, "q": log.q, "q_fit": q_fit, "q_sim": free.q,
+                  "starts": log.t[d.starts]}
 
 
 def _statements(spec, fit, held, directions, combos, at_bounds, tau) -> list:

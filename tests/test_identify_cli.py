@@ -1,0 +1,84 @@
+"""``fpic identify`` end to end on a short simulated chirp log, and its refusals (exit 2)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import fpic_jax as fj
+import tuning
+from fpic_jax.cli import main
+
+DT = 4e-3
+
+
+@pytest.fixture(scope="module")
+def chirp_csv(tmp_path_factory):
+    spec = tuning.motor_spec(load="1")
+    P = spec.params
+    truth = P._replace(J=P.J * 1.3, tau_c=P.tau_c * 1.5, tau_s=P.tau_s * 0.9, D_s=P.D_s * 1.2)
+    t = np.arange(int(4.0 / DT)) * DT
+    u = 150 * np.sin(2 * np.pi * (0.3 * t + 0.4 * t * t))
+    path = tmp_path_factory.mktemp("logs") / "chirp.csv"
+    tuning.write_log(str(path), tuning.simulate_log(spec, u, DT, params=truth))
+    return path, truth
+
+
+class _Ran(Exception):
+    pass
+
+
+def test_identify_writes_a_model_and_the_table(chirp_csv, tmp_path, capsys, monkeypatch):
+    path, truth = chirp_csv
+    out, png = tmp_path / "model.json", tmp_path / "fit.png"
+    argv = ["identify", str(path), "--load", "1", "--out", str(out), "--plot", str(png),
+            "--no-progress", "--segment", "1"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    for needle in ("std err", "correlation", "τ_s/(J+θ_w)", "NRMSE q", "tau_s held"):
+        assert needle in text
+    record = fj.load_model(str(out))
+    assert record["plant"] == "dc-motor" and record["load"] == "1"
+    assert set(record["fitted"]) == {"J", "omega0", "tau_c", "D_s"}
+    ratio = record["params"]["tau_s"] / (record["params"]["J"] + record["params"]["theta_w"])
+    assert ratio == pytest.approx(truth.tau_s / (truth.J + truth.theta_w), rel=0.03)
+    assert png.stat().st_size > 10_000
+    # the identified model drives fpic simulate (--model), and --set still wins over it
+    seen = {}
+
+    def fake_simulate(loop, params, *a, **k):
+        seen["plant"] = params.plant
+        raise _Ran
+
+    monkeypatch.setattr("fpic_jax._simulate.simulate", fake_simulate)
+    with pytest.raises(_Ran):
+        main(["simulate", "--plant", "dc-motor", "--model", str(out), "--load", "1",
+              "--set", "tau_c=0.04"])
+    assert float(seen["plant"].J) == pytest.approx(record["params"]["J"])
+    assert float(seen["plant"].D_s) == pytest.approx(record["params"]["D_s"])
+    assert float(seen["plant"].tau_c) == 0.04
+    with pytest.raises(_Ran):  # another load: its nominal spring times the identified ratio
+        main(["simulate", "--plant", "dc-motor", "--model", str(out), "--load", "2"])
+    ratio = record["params"]["D_s"] / fj.LOADS["1"]
+    assert float(seen["plant"].D_s) == pytest.approx(fj.LOADS["2"] * ratio)
+
+
+def test_refusals_before_any_fit(chirp_csv, tmp_path, capsys):
+    path, _ = chirp_csv
+    out = tmp_path / "m.json"
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,q\n0,0\n")
+    assert main(["identify", str(bad), "--out", str(out)]) == 2
+    assert "missing column" in capsys.readouterr().err
+    assert main(["identify", str(path), "--out", str(tmp_path / "no" / "m.json")]) == 2
+    assert main(["identify", str(path), "--out", str(out), "--params", "J,nope"]) == 2
+    assert main(["identify", str(path), "--out", str(out), "--segment", "-1"]) == 2
+    assert not out.exists()
+    # a model for another plant is refused by the simulate command
+    record = json.loads(json.dumps({"schema": "fpic-model/1", "plant": "puma3",
+                                    "params": {"m2": 10.0}}))
+    fj.save_model(str(out), record)
+    assert main(["simulate", "--plant", "dc-motor", "--model", str(out)]) == 2
+    assert "not 'dc-motor'" in capsys.readouterr().err
