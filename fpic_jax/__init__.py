@@ -68,14 +68,6 @@ from ._model_file import (
     spring_ratio,
     validate_model,
 )
-from ._model_file import (
-    MODEL_SCHEMA_VERSION,
-    load_model,
-    make_model_record,
-    model_overrides,
-    save_model,
-    validate_model,
-)
 from ._json import atomic_open, check_output_path, to_json, write_json
 from ._kernel_soe import Soe, SoeState
 from ._kernel_taps import Taps, TapsParams, taps_from_logits, taps_logits, taps_roughness
@@ -225,12 +217,6 @@ __all__ = [
     "model_overrides",
     "save_model",
     "spring_ratio",
-    "validate_model",
-    "MODEL_SCHEMA_VERSION",
-    "load_model",
-    "make_model_record",
-    "model_overrides",
-    "save_model",
     "validate_model",
     "write_json",
     "atomic_open",
