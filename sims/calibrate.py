@@ -1,0 +1,459 @@
+"""The paper's rig, calibrated as far as its tables allow (issue 15; docs/calibration.md).
+
+Fits the rig model's free parameters so that, with the paper's gains, simulated Table III
+(set-points: settling time t_s and overshoot σ% per set-point, PID and WSPD without
+deformation) and Table IV (trajectory: e_max, μ_e, σ_e, PID and WSPD with and without the
+rotation, three loads) come as close as possible to the published rows. The residuals are log
+ratios ``log((ours + floor)/(paper + floor))`` (a floor per metric: half an encoder count for
+the errors, 20 ms for t_s, 1 % for σ%; e_ss is left out: the paper's are ±1–6 counts of either
+sign, below what a model of its quantisation can be asked to match).
+
+Free parameters: the plant's constants (``J``, ``tau_s``, ``omega0``, ``tau_c``), the encoder
+chain's cut-off ``f_c`` and the deformation's output limit ``qdd_max`` (which the paper does not
+give: our default 255 = the PWM full scale), continuous, in log space; and the sensing path's
+structure (``iir_order`` 1 or 2, ``delay`` 0–2 steps), discrete. Every candidate of every
+structure runs in one vmapped batch per loop (the structure options are traced registry values),
+so a search is a few compiles. Search: a stratified random start over the box × every structure,
+then CMA-ES (``tuning.cmaes``' engine, the ``cma`` package) in the continuous parameters of the
+best structures. Only the public fpic_jax API is used.
+
+``python -m sims.calibrate --out DIR`` writes ``calibration.json`` (the fit, the residual table,
+the sensitivities) and ``table_iv_calibrated.md``/``table_iii_calibrated.md``; ``--quick`` is
+a smoke run (short horizons, a few candidates) for the tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import pathlib
+import sys
+import time
+
+import jax.numpy as jnp
+import numpy as np
+
+import fpic_jax as fj
+
+from . import paper, rig_reference
+from .scenarios import SETPOINT_GAINS, gains_label
+
+#: The continuous free parameters and their search box (log-uniform).
+BOUNDS: dict[str, tuple[float, float]] = {
+    "J": (0.005, 0.15),
+    "tau_s": (2.0, 12.0),
+    "omega0": (6.0, 20.0),
+    "tau_c": (0.003, 1.0),
+    "f_c": (6.0, 45.0),
+    "qdd_max": (200.0, 3000.0),
+}
+FREE = tuple(BOUNDS)
+#: The discrete structure choices (registry sensing parameters iir_order and delay).
+STRUCTURES: tuple[tuple[int, int], ...] = tuple((o, d) for o in (2, 1) for d in (0, 1, 2))
+LOADS = ("none", "1", "2")
+CONTROLLERS = ("pid", "wspd")
+DEFORMATIONS = ("rotation", "none")
+IV_KEYS = ("e_max", "mu_e", "sigma_e")
+#: Floors of the log ratios (metric -> floor).
+FLOORS = {"e": 0.5 * paper.ENCODER_RESOLUTION, "t_s": 0.02, "sigma": 1.0}
+#: Residual of a failed run (an error status): e^4 ≈ 55 × off.
+FAILED = 4.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Horizon:
+    """Run lengths [s]: trajectory horizon and metrics window; set-point hold (Table III)."""
+
+    T: float = 20.0
+    window: tuple[float, float] = (10.0, 20.0)
+    hold: float = 5.0
+
+    @classmethod
+    def paper(cls) -> Horizon:
+        return cls(45.0, fj.PAPER_TRACKING_WINDOW, 5.0)
+
+    @classmethod
+    def quick(cls) -> Horizon:
+        return cls(6.0, (3.0, 6.0), 2.0)
+
+
+def nominal() -> dict[str, float]:
+    """Today's rig model: the registry's defaults of the free parameters and structure."""
+    plant = fj.MotorParams()
+    out = {k: float(getattr(plant, k)) for k in ("J", "tau_s", "omega0", "tau_c")}
+    out["f_c"] = float(fj.SensingParams().f_c)
+    out["qdd_max"] = float(fj.MOTOR_CONTROL.qdd_max)
+    out["iir_order"], out["delay"] = 2.0, 0.0
+    return out
+
+
+def _loop(controller: str, deformation: str, h: Horizon):
+    T = max(h.T, 3 * h.hold)
+    loop, p = fj.motor_scenario(controller, deformation, T=T)
+    return loop.replace(reference=rig_reference.RIG_REFERENCE), p
+
+
+def _variant(p, cand: dict, load: str, reference, q0, gains=None):
+    plant = {k: cand[k] for k in ("J", "tau_s", "omega0", "tau_c")}
+    sens = {k: cand[k] for k in ("f_c", "iir_order", "delay")}
+    ctrl = {"qdd_max": cand["qdd_max"], **(gains or {})}
+    base = p._replace(plant=fj.motor_params(load), reference=reference, q0=q0)
+    out = fj.with_overrides(base, **plant, **sens, **ctrl)
+    as_arr = lambda t: t._replace(**{k: jnp.asarray(getattr(t, k), jnp.float64)  # noqa: E731
+                                     for k in t._fields})
+    return out._replace(control=as_arr(out.control), sensing=as_arr(out.sensing),
+                        plant=as_arr(out.plant))
+
+
+def _run(loop, params: list, chunk: int = 64):
+    """``(e, q, q_nom, t, status)`` numpy arrays of a batch, simulated in chunks."""
+    es, qs, qn, st = [], [], [], []
+    for i in range(0, len(params), chunk):
+        part = params[i:i + chunk]
+        out = fj.simulate_batch(loop, fj.stack_params(part))
+        tr = out.trajectory
+        es.append(np.asarray(tr.e)[:, :, 0])
+        qs.append(np.asarray(tr.q)[:, :, 0])
+        qn.append(np.asarray(tr.q_nom)[:, :, 0])
+        st.append(np.asarray(out.status))
+        t = np.asarray(tr.t)[0]
+    return np.concatenate(es), np.concatenate(qs), np.concatenate(qn), t, np.concatenate(st)
+
+
+def _tracking(e, t, window):
+    w = (t >= window[0]) & (t <= window[1])
+    a = np.abs(e[:, w])
+    return {"e_max": a.max(1), "mu_e": a.mean(1), "sigma_e": a.std(1)}
+
+
+def _setpoint_metrics(e, q, q_nom, t, dt, hold):
+    """t_s and σ% per set-point ``(B, 3)`` of the first 3·hold seconds (fj.run_metrics)."""
+    rows = t < 3 * hold
+    ts, os_ = [], []
+    for k in range(e.shape[0]):
+        tr = fj.Trajectory(t=t[rows], q_nom=q_nom[k, rows, None], q=q[k, rows, None],
+                           qd=None, e=e[k, rows, None], e_meas=e[k, rows, None], qd_meas=None,
+                           qdd_meas=None, Q=np.zeros((rows.sum(), 1)), qdd_des=None,
+                           qdd_def=None, qdd=None, angle=np.zeros(rows.sum()))
+        sp = fj.run_metrics(tr, dt, None, setpoints=True).setpoints
+        ts.append(np.asarray(sp.t_s, float)[:3])
+        os_.append(np.asarray(sp.overshoot_pct, float)[:3])
+    return np.asarray(ts), np.asarray(os_)
+
+
+def simulate_tables(cands: list[dict], h: Horizon, progress=None) -> list[dict]:
+    """Table IV and Table III metrics of each candidate (a dict of FREE + iir_order, delay).
+
+    Returns per candidate ``{"iv": {(c, d, load): {e_max, mu_e, sigma_e, ok}},
+    "iii": {label: {"t_s": (3,), "sigma": (3,), "ok"}}}``.
+    """
+    out = [{"iv": {}, "iii": {}} for _ in cands]
+    for c in CONTROLLERS:
+        for d in DEFORMATIONS:
+            loop, p = _loop(c, d, h)
+            cos = rig_reference.cosine(hold=h.hold)
+            q0 = jnp.full((1,), 4 * math.pi)
+            params = [_variant(p, x, load, cos, q0) for x in cands for load in LOADS]
+            sp_gains = SETPOINT_GAINS[c] if d == "none" else []
+            spr = rig_reference.setpoints(h.hold)
+            params += [_variant(p, x, "none", spr, jnp.zeros(1), g) for x in cands
+                       for g in sp_gains]
+            e, q, qn, t, st = _run(loop, params)
+            n_iv = len(cands) * len(LOADS)
+            m = _tracking(e[:n_iv], t, h.window)
+            ok = ~np.asarray(fj.is_error(st), bool)
+            for i in range(len(cands)):
+                for j, load in enumerate(LOADS):
+                    k = i * len(LOADS) + j
+                    out[i]["iv"][(c, d, load)] = {**{key: float(m[key][k]) for key in IV_KEYS},
+                                                  "ok": bool(ok[k])}
+            if sp_gains:
+                ts, os_ = _setpoint_metrics(e[n_iv:], q[n_iv:], qn[n_iv:], t, loop.dt, h.hold)
+                for i in range(len(cands)):
+                    for j, g in enumerate(sp_gains):
+                        k = i * len(sp_gains) + j
+                        out[i]["iii"][gains_label(c, g)] = {
+                            "t_s": ts[k], "sigma": os_[k], "ok": bool(ok[n_iv + k])}
+            if progress:
+                progress(f"{c}/{d}")
+    return out
+
+
+def residuals(tables: dict, iii_weight: float = 0.5) -> np.ndarray:
+    """The log-ratio residual vector of one candidate's tables (Table IV, then Table III)."""
+    r = []
+    for (c, load), (with_, without) in paper.TABLE_IV.items():
+        for d, row in (("rotation", with_), ("none", without)):
+            m = tables["iv"][(c, d, load)]
+            for key, pv in zip(IV_KEYS, row, strict=True):
+                f = FLOORS["e"]
+                r.append(math.log((m[key] + f) / (pv + f)) if m["ok"] else FAILED)
+    for label, rows in paper.TABLE_III.items():
+        m = tables["iii"][label]
+        for j, (ts, _ess, sigma) in enumerate(rows):
+            for key, pv in (("t_s", ts), ("sigma", sigma)):
+                f, x = FLOORS[key], float(m[key][j])
+                good = m["ok"] and math.isfinite(x)
+                r.append(iii_weight * math.log((x + f) / (pv + f)) if good else FAILED)
+    return np.asarray(r)
+
+
+def cost(tables: dict) -> float:
+    """½‖r‖² / len(r): the mean squared log ratio (0 = every figure the paper's)."""
+    r = residuals(tables)
+    return float(0.5 * np.mean(r**2))
+
+
+def _to_u(x: dict) -> np.ndarray:
+    return np.array([(math.log(x[k]) - math.log(BOUNDS[k][0]))
+                     / (math.log(BOUNDS[k][1]) - math.log(BOUNDS[k][0])) for k in FREE])
+
+
+def _from_u(u, structure) -> dict:
+    u = np.clip(np.asarray(u, float), 0.0, 1.0)
+    x = {k: float(math.exp(math.log(lo) + ui * (math.log(hi) - math.log(lo))))
+         for ui, (k, (lo, hi)) in zip(u, BOUNDS.items(), strict=True)}
+    x["iir_order"], x["delay"] = float(structure[0]), float(structure[1])
+    return x
+
+
+def _say(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def search(h: Horizon, n_random: int, generations: int, popsize: int, top: int, seed: int = 0,
+           say=_say):
+    """Random start over the box × STRUCTURES, then CMA-ES per best structure.
+
+    Returns ``(best candidate, its cost, history list)``."""
+    rng = np.random.default_rng(seed)
+    history = []
+    start = nominal()
+    # stratified (Latin hypercube) samples of u, the nominal point first
+    U = (rng.permuted(np.tile(np.arange(n_random), (len(FREE), 1)), axis=1).T
+         + rng.random((n_random, len(FREE)))) / n_random
+    U = np.concatenate([_to_u(start)[None].clip(0, 1), U])
+    cands = [_from_u(u, s) for s in STRUCTURES for u in U]
+    t0 = time.perf_counter()
+    costs = [cost(tb) for tb in simulate_tables(cands, h)]
+    say(f"random start: {len(cands)} candidates in {time.perf_counter() - t0:.0f} s")
+    for x, c in zip(cands, costs, strict=True):
+        history.append({"stage": "random", **x, "cost": c})
+    per_structure = {}
+    for x, c in zip(cands, costs, strict=True):
+        s = (int(x["iir_order"]), int(x["delay"]))
+        if s not in per_structure or c < per_structure[s][1]:
+            per_structure[s] = (x, c)
+    for s, (_x, c) in sorted(per_structure.items(), key=lambda kv: kv[1][1]):
+        say(f"  structure iir_order={s[0]} delay={s[1]}: best random cost {c:.4f}")
+    best_x, best_c = min(per_structure.values(), key=lambda v: v[1])
+    if generations <= 0:
+        return best_x, best_c, history, per_structure
+    import cma
+
+    for s, (x, _c) in sorted(per_structure.items(), key=lambda kv: kv[1][1])[:top]:
+        es = cma.CMAEvolutionStrategy(_to_u(x), 0.15, {"popsize": popsize, "seed": seed + 1,
+                                                       "verbose": -9, "bounds": [0, 1]})
+        for g in range(generations):
+            X = es.ask()
+            cs = [cost(tb) for tb in simulate_tables([_from_u(u, s) for u in X], h)]
+            es.tell(X, cs)
+            k = int(np.argmin(cs))
+            if cs[k] < per_structure[s][1]:
+                per_structure[s] = (_from_u(X[k], s), cs[k])
+            history.append({"stage": f"cmaes {s}", "generation": g, "cost": float(min(cs))})
+            say(f"  cma-es iir_order={s[0]} delay={s[1]} gen {g + 1}/{generations}: "
+                f"best {per_structure[s][1]:.4f}")
+        if per_structure[s][1] < best_c:
+            best_x, best_c = per_structure[s]
+    return best_x, best_c, history, per_structure
+
+
+def sensitivity(x: dict, h: Horizon, rel: float = 0.05) -> dict:
+    """Which parameters the tables pin down: the Jacobian of the residuals in log parameters
+    (central differences, ±``rel``), its singular values and each parameter's share of them.
+
+    Returns ``{"jacobian": (m, k), "singular_values", "directions" (k, k rows = right singular
+    vectors), "se_log": the 1-σ log-parameter uncertainty of a Gauss–Newton fit with the
+    residual variance, "names"}``."""
+    names = list(FREE)
+    cands = []
+    for k in names:
+        for sgn in (1, -1):
+            y = dict(x)
+            y[k] = x[k] * math.exp(sgn * rel)
+            cands.append(y)
+    tabs = simulate_tables([x] + cands, h)
+    r0 = residuals(tabs[0])
+    J = np.stack([(residuals(tabs[1 + 2 * i]) - residuals(tabs[2 + 2 * i])) / (2 * rel)
+                  for i in range(len(names))], axis=1)
+    _, s, vt = np.linalg.svd(J, full_matrices=False)
+    dof = max(1, len(r0) - len(names))
+    s2 = float(r0 @ r0) / dof
+    cov = s2 * np.linalg.pinv(J.T @ J)
+    return {"names": names, "jacobian": J, "singular_values": s, "directions": vt,
+            "se_log": np.sqrt(np.maximum(np.diag(cov), 0.0)), "residual_variance": s2}
+
+
+def ablations(x: dict, h: Horizon) -> list[dict]:
+    """Which choice closes the gap: each of the calibrated values put back to today's model
+    alone, and each added alone to today's model; cost and WSPD + rotation μ_e (Load 1) of
+    each (search horizon)."""
+    start = nominal()
+    groups = {"qdd_max": ("qdd_max",), "iir_order": ("iir_order",), "f_c": ("f_c",),
+              "plant (J, tau_s, omega0, tau_c)": ("J", "tau_s", "omega0", "tau_c")}
+    cands = [("calibrated", dict(x)), ("today's model", dict(start))]
+    for label, keys in groups.items():
+        cands.append((f"calibrated, {label} as today", {**x, **{k: start[k] for k in keys}}))
+    for label, keys in groups.items():
+        cands.append((f"today's, {label} as calibrated", {**start, **{k: x[k] for k in keys}}))
+    tabs = simulate_tables([c for _, c in cands], h)
+    rows = []
+    for (label, _c), tb in zip(cands, tabs, strict=True):
+        w, p_ = tb["iv"][("wspd", "rotation", "1")], tb["iv"][("pid", "rotation", "1")]
+        rows.append({"model": label, "cost": cost(tb), "WSPD+rot μ_e L1": w["mu_e"],
+                     "WSPD+rot e_max L1": w["e_max"], "PID+rot μ_e L1": p_["mu_e"],
+                     "WSPD none μ_e L1": tb["iv"][("wspd", "none", "1")]["mu_e"]})
+    return rows
+
+
+def calibrated_scenarios(x: dict, quick: bool = False):
+    """The reproduction's motor-rig scenarios (Tables III-IV and our ablations) on the
+    calibrated model: every variant gets the calibrated values, but a variant's own swept
+    value (its ``sweep``, e.g. ``f_c = 60 Hz``) is kept."""
+    from .scenarios import Horizons, Variant, motor_scenarios
+
+    h = Horizons.quick() if quick else Horizons.full()
+    out = []
+    for sc in motor_scenarios(h):
+        variants = []
+        for v in sc.variants:
+            p = v.params
+            keep = {v.sweep} if v.sweep in x else set()
+            plant = {k: x[k] for k in ("J", "tau_s", "omega0", "tau_c") if k not in keep}
+            other = {k: x[k] for k in ("f_c", "iir_order", "delay", "qdd_max") if k not in keep}
+            variants.append(Variant(v.label, fj.with_overrides(p, **plant, **other), v.sweep,
+                                    v.value, v.seed, v.expect_ok))
+        out.append(dataclasses.replace(sc, variants=tuple(variants)))
+    return out, h
+
+
+def rig_claims(x: dict, quick: bool = False, progress: bool = False) -> list:
+    """The reproduction's rig verdicts (claims ``rig-*`` of sims/claims.py) on the
+    calibrated model."""
+    from . import claims as claims_mod
+    from .measures import all_measures
+    from .runner import run_all
+
+    scenarios, h = calibrated_scenarios(x, quick)
+    results = run_all(scenarios, workers=2, progress=progress)
+    M = all_measures(results, h.puma_steady)
+    out = []
+    for check in claims_mod.CHECKS:
+        try:
+            c = check(M)
+        except KeyError:  # a claim on the PUMA arm's scenarios
+            continue
+        if c.id.startswith("rig-"):
+            out.append(c)
+    return out
+
+
+def residual_tables(tables: dict) -> tuple[list[dict], list[dict]]:
+    """Table IV and Table III rows: ours (calibrated) beside the paper's."""
+    iv = []
+    for (c, load), (with_, without) in paper.TABLE_IV.items():
+        row = {"controller": c.upper(), "load": paper.LOAD_NAMES[load]}
+        for d, tag, pv in (("rotation", "with", with_), ("none", "without", without)):
+            m = tables["iv"][(c, d, load)]
+            for key, v in zip(IV_KEYS, pv, strict=True):
+                row[f"{key} {tag} (calibrated)"] = m[key] if m["ok"] else float("nan")
+                row[f"{key} {tag} (paper)"] = v
+        iv.append(row)
+    iii = []
+    for label, rows in paper.TABLE_III.items():
+        m = tables["iii"][label]
+        row = {"controller": label}
+        for j, name in enumerate(("45°", "90°", "−90°")):
+            row[f"{name} t_s (calibrated)"] = float(m["t_s"][j])
+            row[f"{name} t_s (paper)"] = rows[j][0]
+            row[f"{name} σ% (calibrated)"] = float(m["sigma"][j])
+            row[f"{name} σ% (paper)"] = rows[j][2]
+        iii.append(row)
+    return iv, iii
+
+
+def main(argv=None) -> int:
+    from .tables import markdown
+
+    ap = argparse.ArgumentParser(prog="python -m sims.calibrate", description=__doc__.split(
+        "\n\n")[0])
+    ap.add_argument("--out", default="docs/reproduction/calibration", help="output directory")
+    ap.add_argument("--quick", action="store_true", help="smoke run (short, few candidates)")
+    ap.add_argument("--random", type=int, default=8, help="random candidates per structure")
+    ap.add_argument("--generations", type=int, default=8, help="CMA-ES generations")
+    ap.add_argument("--popsize", type=int, default=8, help="CMA-ES population")
+    ap.add_argument("--top", type=int, default=2, help="structures refined by CMA-ES")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-claims", action="store_true", help="skip the rig verdicts' rerun")
+    ap.add_argument("--from-json", default=None, metavar="FILE",
+                    help="skip the search: take the calibrated point of a calibration.json")
+    args = ap.parse_args(argv)
+    out = pathlib.Path(args.out)
+    fj.check_output_path(str(out), directory=True)
+    h = Horizon.quick() if args.quick else Horizon()
+    t0 = time.perf_counter()
+    if args.from_json:
+        import json
+
+        prev = json.loads(pathlib.Path(args.from_json).read_text(encoding="utf-8"))
+        best, best_cost, history = prev["calibrated"], prev["cost"]["calibrated"], []
+        per_structure = {tuple(int(v) for v in (r["best"]["iir_order"], r["best"]["delay"])):
+                         (r["best"], r["cost"]) for r in prev["structures"].values()}
+    else:
+        best, best_cost, history, per_structure = search(h, args.random, args.generations,
+                                                         args.popsize, args.top, args.seed)
+    _say(f"search done in {time.perf_counter() - t0:.0f} s: cost {best_cost:.4f}")
+    final_h = Horizon.quick() if args.quick else Horizon.paper()
+    start = nominal()
+    tabs = simulate_tables([start, best], final_h)
+    sens = sensitivity(best, h)
+    iv, iii = residual_tables(tabs[1])
+    iv0, iii0 = residual_tables(tabs[0])
+    result = {
+        "horizon_search": dataclasses.asdict(h),
+        "horizon_report": dataclasses.asdict(final_h),
+        "nominal": start,
+        "calibrated": best,
+        "cost": {"nominal": cost(tabs[0]), "calibrated": cost(tabs[1])},
+        "structures": {f"iir_order={s[0]} delay={s[1]}": {"cost": c, "best": x}
+                       for s, (x, c) in per_structure.items()},
+        "sensitivity": {"names": sens["names"],
+                        "singular_values": sens["singular_values"],
+                        "directions": sens["directions"],
+                        "se_log": sens["se_log"]},
+        "table_iv": iv, "table_iii": iii,
+        "table_iv_nominal": iv0, "table_iii_nominal": iii0,
+        "search_seconds": time.perf_counter() - t0,
+        "history": history,
+    }
+    _say("ablations ...")
+    result["ablations"] = ablations(best, h)
+    if not args.no_claims:
+        _say("the rig's verdicts on the calibrated model ...")
+        result["claims"] = [dataclasses.asdict(c) for c in rig_claims(best, args.quick)]
+    out.mkdir(parents=True, exist_ok=True)
+    fj.write_json(str(out / "calibration.json"), result)
+    (out / "ablations.md").write_text(markdown(result["ablations"]), encoding="utf-8")
+    (out / "table_iv_calibrated.md").write_text(markdown(iv), encoding="utf-8")
+    (out / "table_iii_calibrated.md").write_text(markdown(iii), encoding="utf-8")
+    _say(f"calibrated: {best}")
+    _say(f"cost nominal {result['cost']['nominal']:.4f} -> calibrated "
+         f"{result['cost']['calibrated']:.4f}")
+    _say(markdown(iv))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
