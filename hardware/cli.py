@@ -140,6 +140,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(fpic rig export), not here",
     )
     p.add_argument(
+        "--model",
+        default=None,
+        metavar="MODEL.json",
+        help="an identified plant (fpic-model/1, from fpic identify): the emulated motor's "
+        "constants (--set still wins; another --load: its nominal spring times the "
+        "identified ratio)",
+    )
+    p.add_argument(
         "--storage",
         default=DEFAULT_STORAGE,
         help=f"file emulating the board's EEPROM (default: {DEFAULT_STORAGE})",
@@ -314,10 +322,14 @@ def _plant_sets(items) -> dict[str, float]:
 def cmd_emulate(args) -> int:
     from .emulator import RigEmulator, check_plant_constants
 
-    plant = check_plant_constants(_plant_sets(args.sets))
+    plant = _plant_sets(args.sets)
+    if args.model:
+        model = fj.model_overrides(fj.load_model(args.model), "dc-motor", args.load)
+        plant = {**model, **plant}
+    plant = check_plant_constants(plant)
     if args.controller == "qemu":
         if plant:
-            raise ValueError("--set does not apply to --controller qemu (its motor model is "
+            raise ValueError("--set/--model do not apply to --controller qemu (its motor model is "
                              "compiled into the image)")
         return _emulate_qemu(args)
     try:

@@ -82,3 +82,43 @@ def test_refusals_before_any_fit(chirp_csv, tmp_path, capsys):
     fj.save_model(str(out), record)
     assert main(["simulate", "--plant", "dc-motor", "--model", str(out)]) == 2
     assert "not 'dc-motor'" in capsys.readouterr().err
+
+
+def _model_file(tmp_path):
+    record = fj.make_model_record(plant="dc-motor", params={"J": 0.03, "D_s": 1611.0 * 1.5},
+                                  fitted=["J", "D_s"], extras={"load": "1"})
+    path = tmp_path / "model.json"
+    fj.save_model(str(path), record)
+    return str(path)
+
+
+def test_tune_model_sets_every_load(tmp_path):
+    """fpic tune --model: the model's constants on every load, each spring scaled alike."""
+    import argparse
+
+    from tuning.cli import TUNE, _scenario_sets
+
+    parser = argparse.ArgumentParser()
+    TUNE.add_arguments(parser)
+    args = parser.parse_args(["--model", _model_file(tmp_path), "--loads", "none,1,2",
+                              "--T", "1", "--out", str(tmp_path / "g.json")])
+    (s,) = _scenario_sets(args, ("trajectory",)).values()
+    np.testing.assert_allclose(np.asarray(s.params.plant.J), 0.03)
+    np.testing.assert_allclose(np.asarray(s.params.plant.D_s),
+                               [0.0, 1.5 * fj.LOADS["1"], 1.5 * fj.LOADS["2"]])
+
+
+def test_rig_emulate_model(tmp_path, monkeypatch):
+    """fpic rig emulate --model: the emulated motor gets the model's constants (--set wins)."""
+    seen = {}
+
+    class FakeEmulator:
+        def __init__(self, *a, plant=None, **k):
+            seen.update(plant)
+            raise RuntimeError("not started in this test")
+
+    monkeypatch.setattr("hardware.emulator.RigEmulator", FakeEmulator)
+    assert main(["rig", "emulate", "--model", _model_file(tmp_path), "--load", "2",
+                 "--set", "tau_c=0.04", "--storage", str(tmp_path / "s.bin")]) == 1
+    assert seen["J"] == 0.03 and seen["tau_c"] == 0.04
+    assert seen["D_s"] == pytest.approx(1.5 * fj.LOADS["2"])

@@ -7,6 +7,7 @@ Declared in :mod:`tuning.commands` (entry points); exit statuses as for every ``
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import math
 import os
@@ -102,6 +103,10 @@ def _add_scenario_arguments(a, *, multi_experiment: bool):
     a("--noise-seeds", default="0", metavar="S1,S2", help="puma3: noise seeds (default: 0)")
     a("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
       help="starting/frozen parameter or loop key (dt, h_max, ...), as in 'fpic simulate'")
+    a("--model", default=None, metavar="MODEL.json",
+      help="an identified plant (fpic-model/1, from fpic identify): its parameters replace the "
+           "plant's defaults (--set still wins; each load's spring: its nominal constant times "
+           "the identified ratio)")
     a("--seed", type=int, default=0, help="seed of model-mismatch draws and random methods")
     a("--no-progress", action="store_true", help="no progress bar")
 
@@ -111,6 +116,14 @@ def _scenario_sets(args, experiments):
     from ._scenarios import motor_scenarios, puma_scenarios
 
     sets = parse_sets(args.sets, args.plant)
+    springs = 1.0
+    if getattr(args, "model", None):
+        record = fj.load_model(args.model)
+        model = fj.model_overrides(record, args.plant)
+        if args.plant == "dc-motor":  # the spring constant is the load's: scaled per load below
+            model.pop("D_s", None)
+            springs = 1.0 if "D_s" in sets else fj.spring_ratio(record)
+        sets = {**model, **sets}
     window = parse_window(args.window)
     _seeds(str(args.seed), "--seed")
     if args.T is not None and not (math.isfinite(args.T) and args.T > 0):
@@ -139,6 +152,10 @@ def _scenario_sets(args, experiments):
             motor_scenarios, args.controller, args.deformation, loads=loads, experiment=e,
             T=T if e == "trajectory" else None, window=window if e == "trajectory" else None,
             mismatch_spread=args.mismatch_spread, seed=args.seed, **sets), args.mismatch_draws)
+        if springs != 1.0:
+            p = out[e].params
+            out[e] = dataclasses.replace(out[e], params=p._replace(
+                plant=p.plant._replace(D_s=p.plant.D_s * springs)))
     return out
 
 
