@@ -1,7 +1,9 @@
 """Black-box baselines on the same objective: random search and CMA-ES (the ``cma`` package).
 
 Both see only a batch loss ``f(U (P, k)) -> (P,)`` (one vmapped, jitted evaluation per
-population); a non-finite loss (a failed run) is ranked worst, never accepted as best.
+population); a non-finite loss (a failed run) is ranked worst, never accepted as best. Both
+save their whole state (the ``cma`` strategy or the generator, the run record, numpy's global
+RNG, the step) to the current checkpointer (:mod:`tuning._checkpoint`) and resume from it.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from . import _checkpoint as ckpt
 from ._space import ParamSpace
 
 #: Loss given to a failed candidate (ranked worst by CMA-ES; never the best).
@@ -68,14 +71,31 @@ def random_search(batch_loss: Callable, space: ParamSpace, u0, *, popsize: int, 
     run = BlackBoxRun()
     U = np.concatenate([np.asarray(u0)[None], sample_uniform(space, u0, popsize - 1, rng)])
     step = 0
+    check, saved = ckpt.current(), ckpt.current().restore("random")
+    if saved is not None:  # U: the next population (None: drawn after the budget check)
+        rng, run, step, U, clock = (saved["rng"], saved["run"], saved["step"], saved["U"],
+                                    _offset(clock, saved["time"]))
+        if U is None:
+            if not budget(step, clock()):
+                return run
+            U = sample_uniform(space, u0, popsize, rng)
+    snap = lambda: {"rng": rng, "run": run, "step": step, "U": U, "time": clock()}
     while True:
         run.record(U, batch_loss(U), clock())
         if on_step:
             on_step(run)
         step += 1
         if not budget(step, clock()):
+            check.save("random", step, lambda: {**snap(), "U": None}, force=True)
             return run
         U = sample_uniform(space, u0, popsize, rng)
+        check.save("random", step, snap)
+
+
+def _offset(clock: Callable, t0: float) -> Callable:
+    """``clock`` continued from ``t0`` s (a resumed run's time goes on from the checkpoint's)."""
+    c0 = clock()
+    return lambda: clock() - c0 + t0
 
 
 def cmaes(batch_loss: Callable, space: ParamSpace, u0, *, popsize: int, budget: Callable,
@@ -94,6 +114,16 @@ def cmaes(batch_loss: Callable, space: ParamSpace, u0, *, popsize: int, budget: 
     es = cma.CMAEvolutionStrategy(x0, sigma0, opts)
     run = BlackBoxRun()
     step = 0
+    check, saved = ckpt.current(), ckpt.current().restore("cmaes")
+    if saved is not None:  # the strategy samples from numpy's global RNG: restored too
+        es, run, step, clock = saved["es"], saved["run"], saved["step"], _offset(clock,
+                                                                                 saved["time"])
+        np.random.set_state(saved["np_random"])
+    snap = lambda: {"es": es, "run": run, "step": step, "np_random": np.random.get_state(),
+                    "time": clock()}
+    stopped = lambda: es.stop().get("tolfun") or es.stop().get("tolx")
+    if saved is not None and saved["end"] and (stopped() or not budget(step, clock())):
+        return run
     while True:
         X = np.asarray(es.ask())
         U = X[:, : u0.size]
@@ -103,5 +133,7 @@ def cmaes(batch_loss: Callable, space: ParamSpace, u0, *, popsize: int, budget: 
         if on_step:
             on_step(run)
         step += 1
-        if not budget(step, clock()) or es.stop().get("tolfun") or es.stop().get("tolx"):
+        if not budget(step, clock()) or stopped():
+            check.save("cmaes", step, lambda: {**snap(), "end": True}, force=True)
             return run
+        check.save("cmaes", step, lambda: {**snap(), "end": False})

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import functools
 import os
 import pickle
 import signal
@@ -140,8 +141,8 @@ def current() -> Checkpointer | _Null:
 
 @contextlib.contextmanager
 def using(checkpointer: Checkpointer | None, stop: StopFlag | None = None):
-    """Make ``checkpointer`` (and ``stop``) the current ones inside the block."""
-    t1 = _current.set(checkpointer if checkpointer is not None else NULL)
+    """Make ``checkpointer`` (and ``stop``) the current ones inside the block (None: keep)."""
+    t1 = _current.set(checkpointer if checkpointer is not None else _current.get())
     t2 = _stop.set(stop if stop is not None else _stop.get())
     try:
         yield
@@ -170,6 +171,31 @@ class StopFlag:
 def stop_flag() -> StopFlag | None:
     """The stop flag of the running command (None outside :func:`interruptible`)."""
     return _stop.get()
+
+
+def stopped() -> bool:
+    """Whether a stop request has ended a loop of the running command."""
+    s = _stop.get()
+    return s is not None and s.stopped
+
+
+def resumable(tune_fn: Callable) -> Callable:
+    """Give ``tune_fn`` a keyword ``checkpointer`` (made current while it runs) and mark its
+    result ``partial=True`` when a stop request ended it early."""
+
+    @functools.wraps(tune_fn)
+    def wrapper(*args, checkpointer: Checkpointer | None = None, **kwargs):
+        with using(checkpointer):
+            result = tune_fn(*args, **kwargs)
+        return result._replace(partial=True) if stopped() else result
+
+    wrapper.__doc__ = (wrapper.__doc__ or "") + (
+        "\n    ``checkpointer``: a :class:`tuning.Checkpointer` the tuner saves its whole state to"
+        "\n    (parameters, optimiser state, RNG, best so far, history) and, made with"
+        "\n    ``resume=True``, continues from: with a step budget the result equals an"
+        "\n    uninterrupted run's. Under :func:`tuning.interruptible` a Ctrl-C ends the run at"
+        "\n    the next step with the best so far, ``partial=True``.\n")
+    return wrapper
 
 
 def should_stop() -> bool:
@@ -243,3 +269,15 @@ def from_args(args, command: str) -> Checkpointer | None:
     every_s, every_steps = parse_every(args.checkpoint_every)
     return Checkpointer(args.checkpoint, key=args_key(args, command), every_s=every_s,
                         every_steps=every_steps, resume=args.resume)
+
+
+def run_command(args, command: str, fn: Callable) -> Callable:
+    """``fn`` to call inside :func:`interruptible` with the checkpointer of ``args``
+    (:func:`from_args`) current: ``run_command(args, "tune", tune)(objective, ...)``."""
+
+    @functools.wraps(fn)
+    def call(*a, **kw):
+        with interruptible(), using(from_args(args, command)):
+            return fn(*a, **kw)
+
+    return call

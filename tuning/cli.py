@@ -233,6 +233,9 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
       help="constraint overshoot ≤ PCT %% (penalty term overshoot_excess; default: 0.5)")
     a("--out", default="gains.json", metavar="FILE.json", help="gains file (default: gains.json)")
     a("--no-plots", action="store_true", help="skip the PNGs")
+    from ._distributed import add_arguments as add_run_arguments
+
+    add_run_arguments(a)
 
 
 def _metrics_table(ev, sets):
@@ -326,13 +329,22 @@ def run_tune(args: argparse.Namespace) -> int:
     options = TermOptions(overshoot_limit=args.overshoot_limit)
     if args.T is None and args.plant == "dc-motor":
         args.T = 20.0
+    from . import _checkpoint as ckpt
+    from . import _distributed as dist
+
+    dist.check_arguments(args)
+    fj.check_output_path(args.out, "--out")  # and the PNGs next to it
+    dist.join(args)  # one of several processes: joined before any JAX computation
 
     sets = _scenario_sets(args, experiments)
     _check_tune_memory(args, sets, len(space.names))
     tasks = [Task(s, weights[e], args.aggregation, args.temperature, args.alpha, options)
              for e, s in sets.items()]
     objective = make_objective(space, tasks)
-    result = tune(
+    launched = dist.launch_if_asked(args)
+    if launched is not None:
+        return launched
+    result = ckpt.run_command(args, "tune", tune)(  # Ctrl-C: the best so far, partial
         objective, method=args.method, steps=args.steps, time_budget=args.time_budget,
         learning_rate=args.lr, clip_norm=args.clip or None, mode=args.grad_mode,
         fd_check=args.fd_check, popsize=args.popsize, seed=args.seed,
@@ -377,6 +389,10 @@ def run_tune(args: argparse.Namespace) -> int:
         objective=objective.describe(), metrics_before=to_json(mb), metrics_after=to_json(ma),
         method=args.method, notes=notes,
     )
+    if result.partial:  # stopped by Ctrl-C: the best so far
+        record.update(partial=True, step=len(result.history["loss"]))
+    if not dist.is_primary():  # process 0 writes and reports
+        return 130 if result.partial else 0
     save_gains(args.out, record)
     rows = {}
     for k in mb:
@@ -387,6 +403,12 @@ def run_tune(args: argparse.Namespace) -> int:
     print(f"tuned {', '.join(f'{n} = {v:.6g}' for n, v in result.values.items())}")
     print(f"objective {float(loss0):.6g} -> {float(loss1):.6g}   ({notes})")
     print(format_table(rows))
+    if result.partial:
+        print(f"{PROG}: interrupted at step {record['step']}: wrote the best so far to "
+              f"{args.out} (\"partial\": true)" + (
+                  f"; --resume continues from {args.checkpoint}" if args.checkpoint else ""),
+              file=sys.stderr)
+        return 130
     if not args.no_plots:
         stem = os.path.splitext(args.out)[0]
         plot_loss_curves(stem + "_loss.png", {args.method: result.history})
@@ -440,6 +462,9 @@ def _add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     a("--out", default="sweep.npz", metavar="FILE.npz", help="results (default: sweep.npz)")
     a("--csv", default=None, metavar="FILE.csv", help="CSV (default: <out>.csv)")
     a("--plot", default=None, metavar="FILE.png", help="plot (default: none)")
+    from ._distributed import add_arguments as add_run_arguments
+
+    add_run_arguments(a)
 
 
 def run_sweep(args: argparse.Namespace) -> int:
@@ -470,6 +495,15 @@ def run_sweep(args: argparse.Namespace) -> int:
         raise ValueError(f"--chunk must be ≥ 1; got {args.chunk}")
     if not str(args.out).endswith(".npz"):
         raise ValueError(f"--out must name a .npz file; got {args.out!r}")
+    from . import _checkpoint as ckpt
+    from . import _distributed as dist
+
+    dist.check_arguments(args)
+    csv_path = args.csv or os.path.splitext(args.out)[0] + ".csv"
+    for path, opt in ((args.out, "--out"), (csv_path, "--csv"), (args.plot, "--plot")):
+        if path:
+            fj.check_output_path(path, opt)
+    dist.join(args)  # one of several processes: joined before any JAX computation
     if args.grid:
         axes = dict(parse_grid(g) for g in args.grid)
         if len(axes) != len(args.grid):
@@ -486,13 +520,28 @@ def run_sweep(args: argparse.Namespace) -> int:
     else:
         names, points = random_points(bounds, args.random, args.seed)
         axis_values = None
-    print(f"sweep {len(points)} points x {s.size} scenarios on {len(jax.devices())} device(s) "
-          f"({jax.devices()[0].platform})", file=sys.stderr)
-    res = sweep(s, names, points, axes=axis_values, chunk=args.chunk,
-                progress=not args.no_progress)
+    launched = dist.launch_if_asked(args)
+    if launched is not None:
+        return launched
+    primary = dist.is_primary()
+    if primary:
+        print(f"sweep {len(points)} points x {s.size} scenarios on {len(jax.devices())} "
+              f"device(s) ({jax.devices()[0].platform}, {dist.process_count()} process(es))",
+              file=sys.stderr)
+    with ckpt.interruptible(), ckpt.using(ckpt.from_args(args, "sweep")):
+        res = sweep(s, names, points, axes=axis_values, chunk=args.chunk,
+                    progress=not args.no_progress)
+    if not primary:  # process 0 writes and reports
+        return 130 if res.partial else 0
     save_npz(args.out, res)
-    csv_path = args.csv or os.path.splitext(args.out)[0] + ".csv"
     save_csv(csv_path, res)
+    if res.partial:
+        print(f"{PROG}: interrupted: wrote the {len(res.points)} of {res.total} points done "
+              f"(partial) to {args.out}, {csv_path}" + (
+                  f"; --resume continues from {args.checkpoint}" if args.checkpoint else ""),
+              file=sys.stderr)
+        return 130
+    points = res.points
     failed = is_error(res.status)
     z = res.reduced(args.metric, args.reduce)
     print(f"{failed.any(axis=1).sum()} of {len(points)} points failed on some scenario")
