@@ -2,7 +2,7 @@
 random search at equal wall time.
 
     python bench/bench_tuning.py headline --steps 60 --out bench/out/headline.json
-    python bench/bench_tuning.py compare --budget 90 --out bench/out/compare.json
+    python bench/bench_tuning.py compare --budgets 10,40,120 --out bench/out/compare.json
 
 ``headline`` tunes Λ, λ, p, λ_a of WSPD + abstract rotation on the rig, robustly (smooth max)
 over no load / Load 1 / Load 2, on a 20 s trajectory (window 10-20 s: one period after the
@@ -132,40 +132,91 @@ def headline(args):
     plot_loss_curves(os.path.splitext(args.out)[0] + "_loss.png", {args.method: res.history})
 
 
+def _method_spec(item: str, popsize: int) -> tuple[str, str, int]:
+    """``"cmaes:16"`` -> (label, method, popsize); a bare name takes ``--popsize``."""
+    name, _, pop = item.partition(":")
+    if name not in tuning.METHODS:
+        raise SystemExit(f"--methods: unknown method {name!r}; valid: {', '.join(tuning.METHODS)}")
+    return item, name, int(pop) if pop else popsize
+
+
+def _heldout(names, limit: float, draws: int):
+    """One compiled evaluator of held-out scenarios (45 s, window 10-45 s, every load and
+    ``draws`` unseen mismatch draws per load, seed 1): ``values -> {scenario: metrics}``."""
+    space = tuning.param_space(names)
+    opts = tuning.TermOptions(overshoot_limit=limit)
+    tr = tuning.motor_scenarios(T=45.0, mismatch_draws=draws, seed=1)
+    obj = tuning.make_objective(space, [tuning.Task(tr, {"mu_e": 1.0}, options=opts)],
+                                normalize=False)
+    f = jax.jit(obj.evaluate_values)
+
+    def evaluate(values):
+        _, ev = f(np.array([values[n] for n in names]))
+        return {lab: {k: float(np.asarray(v)[b]) for k, v in ev.metrics[0].items()}
+                for b, lab in enumerate(tr.labels)}
+
+    return evaluate
+
+
+def _best_at(history, budget: float) -> float:
+    """Best-so-far cost at ``budget`` s after compilation (inf before the first evaluation)."""
+    best = [b for t, b in zip(history["time"], history["best_loss"], strict=True) if t <= budget]
+    return float(best[-1]) if best else float("inf")
+
+
 def compare(args):
-    """Each method × seed at one wall-time budget on one objective: best cost at the end and
-    the time it first reaches CMA-ES's median final cost; median and spread over the seeds."""
-    obj = _objective(tuple(args.params.split(",")), args.T_train, False, args.limit,
+    """Each method × seed on one objective, run for the largest budget; the best-so-far cost at
+    every budget (10/40/120 s after compilation by default, compile time apart), the time each
+    first reaches CMA-ES's median, and every tuned set on held-out loads and unseen
+    model-mismatch draws (worst μ_e, e_max ratio to the paper's gains), median and spread."""
+    names = tuple(args.params.split(","))
+    obj = _objective(names, args.T_train, False, args.limit,
                      bounds=tuning.parse_bounds(args.bounds), dither=args.dither)
-    methods = tuple(args.methods.split(","))
-    runs = {m: [] for m in methods}
-    for method in methods:
+    budgets = sorted(float(b) for b in args.budgets.split(","))
+    specs = [_method_spec(m, args.popsize) for m in args.methods.split(",")]
+    heldout = _heldout(names, args.limit, args.heldout_draws)
+    paper = heldout({n: PAPER[n] for n in names})
+    runs = {label: [] for label, _, _ in specs}
+    for label, method, pop in specs:
         for seed in range(args.seeds):
-            r = tuning.tune(obj, method=method, steps=None, time_budget=args.budget,
-                            learning_rate=args.lr, popsize=args.popsize, seed=seed,
+            r = tuning.tune(obj, method=method, steps=None, time_budget=budgets[-1],
+                            learning_rate=args.lr, popsize=pop, seed=seed,
                             starts=args.starts if method == "lm" else 1,
                             progress=not args.no_progress)
-            runs[method].append(r)
-            print(f"{method} seed {seed}: best {r.loss:.5g} after {r.history['time'][-1]:.1f} s, "
-                  f"{r.history['evals'][-1]} evals (compile {r.compile_time:.1f} s)", flush=True)
-    ref = float(np.median([r.loss for r in runs["cmaes"]])) if "cmaes" in runs else None
+            held = heldout(r.values)
+            worst = max(held[k][m] / paper[k][m] for k in held for m in ("mu_e", "e_max"))
+            runs[label].append((r, worst))
+            print(f"{label} seed {seed}: best {r.loss:.5g} after {r.history['time'][-1]:.1f} s, "
+                  f"{r.history['evals'][-1]} evals (compile {r.compile_time:.1f} s); held-out "
+                  f"worst ratio to the paper {worst:.3f}", flush=True)
+    ref = {b: float(np.median([_best_at(r.history, b) for r, _ in runs["cmaes"]]))
+           for b in budgets} if "cmaes" in runs else {}
     summary = {}
-    for m, rs in runs.items():
-        final = np.array([r.loss for r in rs])
+    for label, rs in runs.items():
+        at = {b: np.array([_best_at(r.history, b) for r, _ in rs]) for b in budgets}
+        held = np.array([w for _, w in rs])
+        goal = ref.get(budgets[-1] if len(budgets) < 2 else budgets[1])
         reach = [next((t for t, b in zip(r.history["time"], r.history["best_loss"], strict=True)
-                       if ref is not None and b <= ref), None) for r in rs]
-        summary[m] = {"final_median": float(np.median(final)), "final_min": float(final.min()),
-                      "final_max": float(final.max()), "compile_s": [r.compile_time for r in rs],
-                      "reaches_cmaes_median_at_s": reach}
-        print(f"{m:8s} final median {np.median(final):.5g} [{final.min():.5g}, {final.max():.5g}]"
-              f" reaches CMA-ES's median {ref if ref is None else format(ref, '.5g')} at "
-              f"{reach} s", flush=True)
-    _save(args.out, {"summary": summary, "settings": vars(args),
+                       if goal is not None and b <= goal), None) for r, _ in rs]
+        summary[label] = {
+            "cost_at": {f"{b:g}s": {"median": float(np.median(v)), "min": float(v.min()),
+                                    "max": float(v.max())} for b, v in at.items()},
+            "heldout_worst_ratio": {"median": float(np.median(held)), "min": float(held.min()),
+                                    "max": float(held.max())},
+            "compile_s": [r.compile_time for r, _ in rs],
+            "reaches_cmaes_median_at_s": reach, "cmaes_median_reached": goal,
+        }
+        line = "  ".join(f"{b:g}s {np.median(v):.4g} [{v.min():.4g}, {v.max():.4g}]"
+                         for b, v in at.items())
+        print(f"{label:10s} {line}  held-out {np.median(held):.3f}  reaches CMA-ES's "
+              f"{'' if goal is None else format(goal, '.4g')} at {reach} s", flush=True)
+    _save(args.out, {"summary": summary, "settings": vars(args), "paper_heldout": paper,
                      "runs": {m: [{"values": r.values, "loss": r.loss, "history": r.history,
-                                   "compile_s": r.compile_time} for r in rs]
-                              for m, rs in runs.items()}})
+                                   "compile_s": r.compile_time, "heldout_worst_ratio": w}
+                                  for r, w in rs] for m, rs in runs.items()}})
     plot_loss_curves(os.path.splitext(args.out)[0] + ".png",
-                     {f"{m} (seed 0)": rs[0].history for m, rs in runs.items()})
+                     {f"{m} (seed {i})": r.history for m, rs in runs.items()
+                      for i, (r, _) in enumerate(rs)})
 
 
 def _save(path, obj):
@@ -185,10 +236,16 @@ def main(argv=None):
                    help="also evaluate on this many model-mismatch draws per load (unseen)")
     h.add_argument("--gains-out", default=None, help="write the tuned set as fpic-gains/1")
     c = sub.add_parser("compare")
-    c.add_argument("--budget", type=float, default=90.0, help="wall seconds per method")
+    c.add_argument("--budgets", default="10,40,120",
+                   help="wall seconds after compilation at which the best cost is read; each run "
+                        "lasts the largest (default: 10,40,120)")
+    c.add_argument("--heldout-draws", type=int, default=3,
+                   help="unseen model-mismatch draws per load of the held-out check (default: 3)")
     c.add_argument("--popsize", type=int, default=8)
-    c.add_argument("--methods", default="adam,lm,hybrid,cmaes,random",
-                   help="comma-separated tuning methods (default: adam,lm,hybrid,cmaes,random)")
+    c.add_argument("--methods", default="adam,lm,hybrid,cmaes,cmaes:16,random",
+                   help="comma-separated tuning methods, NAME or NAME:POPSIZE (default: "
+                        "adam,lm,hybrid,cmaes,cmaes:16,random; add sep-cmaes for many "
+                        "parameters)")
     c.add_argument("--seeds", type=int, default=5, help="seeds per method (default: 5)")
     c.add_argument("--starts", type=int, default=8, help="starts of lm's multi-start batch")
     c.add_argument("--dither", type=int, default=0,
@@ -208,6 +265,9 @@ def main(argv=None):
                        help="tuning interval of a parameter (repeatable)")
         q.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
+    # one compilation per objective across the many runs: the persistent cache serves repeats
+    jax.config.update("jax_compilation_cache_dir", os.path.join("bench", "out", "jax_cache"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     headline(args) if args.cmd == "headline" else compare(args)
 
 

@@ -100,14 +100,17 @@ def _offset(clock: Callable, t0: float) -> Callable:
 
 def cmaes(batch_loss: Callable, space: ParamSpace, u0, *, popsize: int, budget: Callable,
           seed: int = 0, sigma0: float = 1.0, clock: Callable,
-          on_step: Callable | None = None) -> BlackBoxRun:
-    """CMA-ES (``cma.CMAEvolutionStrategy``) from ``u0`` with step size ``sigma0`` in ``u``."""
+          on_step: Callable | None = None, diagonal: bool = False) -> BlackBoxRun:
+    """CMA-ES (``cma.CMAEvolutionStrategy``) from ``u0`` with step size ``sigma0`` in ``u``;
+    ``diagonal``: sep-CMA-ES (a diagonal covariance, O(k) per sample: for many parameters)."""
     try:
         import cma
     except ImportError as exc:  # pragma: no cover - a declared dependency
         raise ImportError("method 'cmaes' needs the cma package: pip install cma") from exc
     u0 = np.asarray(u0, dtype=np.float64)
     opts: dict[str, Any] = {"popsize": int(popsize), "seed": int(seed) + 1, "verbose": -9}
+    if diagonal:
+        opts["CMA_diagonal"] = True
     if u0.size == 1:  # cma needs ≥ 2 dimensions: pad with a dummy coordinate
         opts["popsize"] = max(int(popsize), 2)
     x0 = u0 if u0.size > 1 else np.concatenate([u0, [0.0]])

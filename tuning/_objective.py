@@ -65,6 +65,21 @@ class Evaluation(NamedTuple):
     costs: tuple[Any, ...]  #: (B,) weighted per-scenario cost of each task
 
 
+def _taps_second_differences(knobs) -> jax.Array:
+    """Second differences ``θ_{ℓ+1} − 2θ_ℓ + θ_{ℓ−1}`` of a free kernel's logits ``(M − 2,)``
+    over the taps in use (``ℓ + 1 < min(H, M)``): ``fj.taps_roughness`` as residuals."""
+    theta = knobs.kernel.logits
+    d2 = theta[2:] - 2.0 * theta[1:-1] + theta[:-2]
+    ell = jnp.arange(2, theta.shape[-1], dtype=jnp.result_type(float))
+    return jnp.where(ell < knobs.control.H, d2, 0.0)
+
+
+#: Parameter regularisers ``knobs -> residuals r``; the loss adds ``w·‖r‖²`` (and
+#: :meth:`Objective.residuals` appends ``√(2w)·r``, so that ½‖·‖² is the same).
+#: ``taps_roughness``: the free kernel's smoothness (``fj.taps_roughness``).
+REGULARIZERS = {"taps_roughness": _taps_second_differences}
+
+
 def _weighted_term(name, value, scale, task):
     """A term's share of the per-scenario cost before its weight: normalised by its start value
     ``scale``, a penalty as it is, a relative constraint ``relu(x/x0 - limit)^2``."""
@@ -87,6 +102,8 @@ class Objective:
     #: per task ``{term: (B,)}`` residual scales (:meth:`with_residual_scales`), or None
     residual_scales: tuple[dict[str, np.ndarray], ...] | None = None
     shared: dict = dataclasses.field(default_factory=dict)  #: compiled functions, reused
+    #: ``{name: weight}`` of parameter regularisers (:data:`REGULARIZERS`), added to the loss
+    regularization: Mapping[str, float] = dataclasses.field(default_factory=dict)
 
     @property
     def normalized(self) -> bool:
@@ -144,6 +161,10 @@ class Objective:
                                       alpha=task.alpha)
             for lst, x in zip(ev, (terms, metrics, status, cost), strict=True):
                 lst.append(x)
+        if self.regularization:
+            knobs = self.space.apply(self.base_knobs[0], values)
+            for name, w in self.regularization.items():
+                total = total + w * jnp.sum(REGULARIZERS[name](knobs) ** 2)
         return total, Evaluation(*(tuple(x) for x in ev))
 
     def _raw_residuals(self, values):
@@ -200,6 +221,10 @@ class Objective:
                 else:
                     r = res[name] * jnp.asarray(sc[name])[:, None]
                 parts.append(jnp.ravel(jnp.where(failed, jnp.nan, r)))
+        if self.regularization:
+            knobs = self.space.apply(self.base_knobs[0], self.space.to_values(u))
+            for name, w in self.regularization.items():
+                parts.append(np.sqrt(2.0 * w) * jnp.ravel(REGULARIZERS[name](knobs)))
         return jnp.concatenate(parts)
 
     def jit_evaluate_values(self, values):
@@ -251,11 +276,14 @@ def _check_sensing_bounds(space: ParamSpace, scenarios: ScenarioSet, knobs) -> N
             ) from None
 
 
-def make_objective(space: ParamSpace, tasks, *, normalize: bool = True, values0=None) -> Objective:
+def make_objective(space: ParamSpace, tasks, *, normalize: bool = True, values0=None,
+                   regularization: Mapping[str, float] | None = None) -> Objective:
     """Check the tasks, build their contexts and (``normalize``) the per-scenario scales.
 
     Scales are the terms' values at ``values0`` ``(k,)`` (default: the tasks' current values of
-    the tuned parameters, e.g. the paper's gains), per scenario. Raises
+    the tuned parameters, e.g. the paper's gains), per scenario. ``regularization``
+    ``{name: weight}`` adds parameter regularisers (:data:`REGULARIZERS`, e.g.
+    ``{"taps_roughness": 1e-3}`` for a free kernel), not normalised. Raises
     ``ValueError`` on an unknown term, a bad aggregation, an empty task list, or initial
     parameters that fail (a bad status or a non-finite term) on some scenario.
     """
@@ -284,7 +312,15 @@ def make_objective(space: ParamSpace, tasks, *, normalize: bool = True, values0=
     knobs = tuple(t.scenarios.knobs for t in tasks)
     for t, k in zip(tasks, knobs, strict=True):
         _check_sensing_bounds(space, t.scenarios, k)
-    obj = Objective(space, tasks, contexts, None, knobs)
+    regularization = dict(regularization or {})
+    for name, w in regularization.items():
+        if name not in REGULARIZERS:
+            raise ValueError(f"unknown regulariser {name!r}; valid: {', '.join(REGULARIZERS)}")
+        if not (np.isfinite(w) and w >= 0):
+            raise ValueError(f"weight of {name} must be a finite number ≥ 0; got {w!r}")
+        if name == "taps_roughness" and not space.taps:
+            raise ValueError("taps_roughness regularises a free kernel: tune its logits (taps@j)")
+    obj = Objective(space, tasks, contexts, None, knobs, regularization=regularization)
     if values0 is None:
         values0 = space.initial(knobs[0])
     if not normalize:

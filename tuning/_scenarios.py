@@ -54,9 +54,10 @@ class ScenarioSet:
 
     @property
     def knobs(self) -> Knobs:
-        """The (unbatched) controller and sensing parameters of the first element."""
+        """The (unbatched) controller, sensing and kernel parameters of the first element."""
         first = lambda a: np.asarray(a)[0]  # noqa: E731
-        return Knobs(*jax.tree_util.tree_map(first, (self.params.control, self.params.sensing)))
+        p = self.params
+        return Knobs(*jax.tree_util.tree_map(first, (p.control, p.sensing, p.kernel)))
 
     def with_loop(self, **changes) -> ScenarioSet:
         return dataclasses.replace(self, loop=self.loop.replace(**changes))
@@ -74,7 +75,8 @@ class ScenarioSet:
 
         def one(p, k):
             if knobs is not None:
-                p = p._replace(control=knobs.control, sensing=knobs.sensing)
+                p = p._replace(control=knobs.control, sensing=knobs.sensing,
+                               kernel=p.kernel if knobs.kernel is None else knobs.kernel)
             return fj.rollout(self.loop, p, k)
 
         return jax.vmap(one, in_axes=(0, None if self.keys is None else 0))(

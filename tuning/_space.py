@@ -18,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -40,32 +40,49 @@ KINDS = ("log", "sigmoid", "logsigmoid", "identity")
 PER_JOINT = tuple(p.name for p in fj.PARAMS.tunable() if p.per_joint)
 
 
+#: The free kernel's logits (a ``taps(M)`` kernel): tuned as ``taps@0`` ... ``taps@{M-1}``.
+TAPS = "taps"
+
+
 def split_joint(name: str) -> tuple[str, int | None]:
-    """``"Lambda@2"`` -> ``("Lambda", 2)``; ``"Lambda"`` -> ``("Lambda", None)``."""
+    """``"Lambda@2"`` -> ``("Lambda", 2)``; ``"Lambda"`` -> ``("Lambda", None)``; ``"taps@5"``
+    -> ``("taps", 5)`` (logit 5 of a free kernel)."""
     base, sep, j = name.partition("@")
     if not sep:
         return name, None
-    if base not in PER_JOINT:
-        raise ValueError(f"{name!r}: only {', '.join(PER_JOINT)} may be tuned per joint")
+    if base not in PER_JOINT and base != TAPS:
+        raise ValueError(f"{name!r}: only {', '.join(PER_JOINT)} may be tuned per joint (and "
+                         f"{TAPS}@j, a free kernel's logits)")
     if not (j.isdigit() and str(int(j)) == j):
         raise ValueError(f"{name!r}: the joint after '@' must be an index 0, 1, ...")
     return base, int(j)
 
 
-def expand_joints(names: Sequence[str], n: int) -> tuple[str, ...]:
-    """``"Lambda@*"`` -> ``("Lambda@0", ..., "Lambda@{n-1}")``; other names unchanged."""
+def expand_joints(names: Sequence[str], n: int, taps: int | None = None) -> tuple[str, ...]:
+    """``"Lambda@*"`` -> ``("Lambda@0", ..., "Lambda@{n-1}")``, ``"taps@*"`` -> the ``taps``
+    logits ``("taps@0", ...)`` (``ValueError`` without a ``taps(M)`` kernel); others unchanged."""
     out = []
     for name in names:
         base, sep, j = name.partition("@")
-        out.extend(f"{base}@{i}" for i in range(n)) if sep and j == "*" else out.append(name)
+        if not (sep and j == "*"):
+            out.append(name)
+        elif base == TAPS:
+            if not taps:
+                raise ValueError("taps@* tunes a free kernel's logits: select the kernel with "
+                                 "--set kernel=taps (and taps_M=M)")
+            out.extend(f"{TAPS}@{i}" for i in range(taps))
+        else:
+            out.extend(f"{base}@{i}" for i in range(n))
     return tuple(out)
 
 
 class Knobs(NamedTuple):
-    """What a tuner may turn: the controller's parameters and the sensing's (unbatched)."""
+    """What a tuner may turn: the controller's parameters, the sensing's and the kernel's traced
+    parameters (``fj.TapsParams`` of a ``taps(M)`` kernel, else None), unbatched."""
 
     control: ControlParams
     sensing: SensingParams
+    kernel: Any = None
 
 
 def replace_knobs(knobs: Knobs, updates: Mapping) -> Knobs:
@@ -80,8 +97,17 @@ def _part(knobs: Knobs, name: str):
     return knobs.sensing if name in SENSING_TUNABLE else knobs.control
 
 
+def _logits(knobs: Knobs, name: str):
+    if knobs.kernel is None or not hasattr(knobs.kernel, "logits"):
+        raise ValueError(f"{name!r} tunes a free kernel's logits, but the loop's kernel has none: "
+                         "select kernel='taps' (fj.Taps(M))")
+    return knobs.kernel.logits
+
+
 def _initial_value(knobs: Knobs, name: str, joints: int) -> float:
     base, j = split_joint(name)
+    if base == TAPS:
+        return float(np.asarray(_logits(knobs, name))[j])
     x = np.asarray(getattr(_part(knobs, base), base), dtype=np.float64)
     return float(x if j is None else np.broadcast_to(x, (joints,))[j])
 
@@ -173,18 +199,24 @@ class ParamSpace:
     def apply(self, knobs: Knobs, values) -> Knobs:
         """``knobs`` with the tuned fields replaced by ``values`` ``(k,)`` (may be traced); a
         per-joint name sets one entry of its gain, made a ``(joints,)`` vector."""
-        updates, vectors = {}, {}
+        updates, vectors, logits = {}, {}, None
         for i, name in enumerate(self.names):
             base, j = split_joint(name)
             if j is None:
                 updates[name] = values[i]
+                continue
+            if base == TAPS:
+                if logits is None:
+                    logits = jnp.asarray(_logits(knobs, name), jnp.result_type(values))
+                logits = logits.at[j].set(values[i])
                 continue
             if base not in vectors:
                 vectors[base] = jnp.broadcast_to(
                     jnp.asarray(getattr(_part(knobs, base), base), jnp.result_type(values)),
                     (self.joints,))
             vectors[base] = vectors[base].at[j].set(values[i])
-        return replace_knobs(knobs, {**updates, **vectors})
+        out = replace_knobs(knobs, {**updates, **vectors})
+        return out if logits is None else out._replace(kernel=knobs.kernel._replace(logits=logits))
 
     def initial(self, knobs: Knobs) -> np.ndarray:
         """The current values ``(k,)`` of the tuned fields in ``knobs``."""
@@ -193,11 +225,12 @@ class ParamSpace:
     def for_joints(self, n: int) -> ParamSpace:
         """This space on a plant of ``n`` joints (``ValueError`` for a joint index ≥ n)."""
         for name in self.names:
-            j = split_joint(name)[1]
-            if j is not None and j >= n:
+            base, j = split_joint(name)
+            if j is not None and j >= n and base != TAPS:
                 raise ValueError(f"{name!r}: joint {j} does not exist (the plant has {n}: "
                                  f"0..{n - 1})")
-        has = any(split_joint(name)[1] is not None for name in self.names)
+        has = any(split_joint(name)[1] is not None and split_joint(name)[0] != TAPS
+                  for name in self.names)
         return dataclasses.replace(self, joints=n if has else 0)
 
     def gains(self, values, knobs: Knobs) -> dict[str, float | list[float]]:
@@ -207,9 +240,16 @@ class ParamSpace:
         out: dict[str, float | list[float]] = {}
         for name in self.names:
             base, j = split_joint(name)
+            if base == TAPS:  # the kernel goes in the record's own field (see kernel_taps)
+                continue
             x = np.asarray(getattr(_part(applied, base), base))
             out[base] = float(x) if j is None else [float(v) for v in x]
         return out
+
+    @property
+    def taps(self) -> tuple[int, ...]:
+        """Indices of the free kernel's logits this space tunes (``taps@j``)."""
+        return tuple(j for n in self.names for b, j in [split_joint(n)] if b == TAPS)
 
     def initial_u(self, values, margin: float = 0.01) -> tuple[np.ndarray, tuple[str, ...]]:
         """``u`` for starting values ``(k,)``, moving any on (or beyond) a bound inside.
@@ -265,6 +305,8 @@ def param_space(
     if len(set(names)) != len(names):
         raise ValueError(f"parameter names must be distinct; got {', '.join(names)}")
     for name in (split_joint(n)[0] for n in names):
+        if name == TAPS:
+            continue
         if name in INTEGER_FIELDS:
             raise ValueError(f"{name} is an integer (memory length): sweep it, do not tune it")
         if name not in VALID:
@@ -279,8 +321,10 @@ def param_space(
     lo_, hi_, kind_ = [], [], []
     for full in names:  # a per-joint name takes its own bounds, else its gain's
         name = split_joint(full)[0]
-        lo, hi = (float(b) for b in bounds.get(full, bounds.get(name, DEFAULT_BOUNDS[name])))
-        vlo, vhi = VALID[name]
+        free = (-math.inf, math.inf)  # a logit: any real number
+        lo, hi = (float(b) for b in bounds.get(full, bounds.get(
+            name, free if name == TAPS else DEFAULT_BOUNDS[name])))
+        vlo, vhi = free if name == TAPS else VALID[name]
         if math.isnan(lo) or math.isnan(hi) or not lo < hi:
             raise ValueError(f"bounds of {name}: need lo < hi; got ({lo:g}, {hi:g})")
         if lo < vlo or hi > vhi:

@@ -23,7 +23,7 @@ from ._lsq import JACOBIANS, LevenbergMarquardt, check_start
 from ._objective import Objective
 from ._smoothing import Smoothing
 
-METHODS = ("adam", "sgd", "lm", "hybrid", "cmaes", "random")
+METHODS = ("adam", "sgd", "lm", "hybrid", "cmaes", "sep-cmaes", "random")
 #: Share of the budget the global phase (CMA-ES) of ``method="hybrid"`` takes.
 HYBRID_GLOBAL_SHARE = 0.3
 #: Reverse mode checkpoints loops longer than this many steps (``checkpoint="auto"``).
@@ -114,7 +114,7 @@ def tune(
             (Levenberg–Marquardt on the objective's residuals, steps accepted only when the true
             loss falls: :mod:`tuning._lsq`), "hybrid" (CMA-ES for a share
             :data:`HYBRID_GLOBAL_SHARE` of the budget, then "lm" from its best point),
-            "cmaes", "random".
+            "cmaes", "sep-cmaes" (diagonal covariance, for many parameters), "random".
         steps: gradient steps or populations (≥ 1); time_budget: wall seconds (either stops).
         learning_rate: of adam/sgd in the unconstrained coordinates.
         clip_norm: ``optax.clip_by_global_norm`` threshold (None = off).
@@ -284,14 +284,14 @@ def _tune_blackbox(objective, method, u0, moved, popsize, sigma0, seed, budget, 
             )
             bar.update(1)
 
-    if method == "cmaes":
+    if method in ("cmaes", "sep-cmaes"):
         import cma  # noqa: F401  (imported before the clock starts)
 
     start = time.perf_counter()
     clock = lambda: time.perf_counter() - start
     f = lambda U: np.asarray(compiled(jnp.asarray(U)))
-    search = cmaes if method == "cmaes" else random_search
-    kw = {"sigma0": sigma0} if method == "cmaes" else {}
+    search = random_search if method == "random" else cmaes
+    kw = {} if method == "random" else {"sigma0": sigma0, "diagonal": method == "sep-cmaes"}
     run = search(f, objective.space, u0, popsize=popsize, budget=budget, seed=seed, clock=clock,
                  on_step=on_step, **kw)
     if bar is not None:
