@@ -288,6 +288,23 @@ class _Problem:
         s = jax.nn.sigmoid(th)
         return (self.hi - self.lo) * s * (1 - s)
 
+    def logp_np(self, th) -> np.ndarray:
+        return self.lo + (self.hi - self.lo) / (1.0 + np.exp(-np.asarray(th, float)))
+
+    def dlogp_np(self, th) -> np.ndarray:
+        s = 1.0 / (1.0 + np.exp(-np.asarray(th, float)))
+        return (self.hi - self.lo) * s * (1 - s)
+
+    def params_np(self, th):
+        vals = np.exp(self.logp_np(th))
+        return self.start._replace(**{n: float(vals[i]) for i, n in enumerate(self.fit)})
+
+    def split_residuals(self, r: np.ndarray) -> list[np.ndarray]:
+        """The residual vector as per-log blocks ``(S, L, n)``."""
+        sizes = [d.y.size for d in self.data]
+        parts = np.split(np.asarray(r), np.cumsum(sizes)[:-1])
+        return [p.reshape(d.y.shape) for p, d in zip(parts, self.data, strict=True)]
+
     def theta_of(self, values: Mapping[str, float]) -> np.ndarray:
         z = (np.log([values[n] for n in self.fit]) - self.lo) / (self.hi - self.lo)
         z = np.clip(z, 1e-6, 1 - 1e-6)
@@ -469,21 +486,22 @@ def _analyse(prob: _Problem, u, J=None):
     r = np.asarray(prob.residuals_jit(jnp.asarray(u)))
     J = np.asarray(prob.jacobian_jit(jnp.asarray(u))) if J is None else J
     th = np.asarray(u[: prob.k])
-    Jp = J[:, : prob.k] / np.asarray(prob.dlogp(jnp.asarray(th)))[None, :]
+    Jp = J[:, : prob.k] / prob.dlogp_np(th)[None, :]
     Jperp = profile_out(Jp, J[:, prob.k:])
     return r, Jperp
 
 
 def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, bar):
-    # the heavy functions are compiled once per problem (shared with the analysis); the small
-    # (k + 2n·S)² algebra of a step runs eagerly
-    lm = LevenbergMarquardt(prob.residuals_jit, jac=prob.jacobian_jit, mu0=1e-3, max_step=2.0,
-                            min_step=1e-10)
+    # one compiled update (the residuals and the structured Jacobian inlined); the state's
+    # leaves strongly typed so that it is traced once
+    lm = LevenbergMarquardt(prob.residuals_jit, jac=prob.jacobian_jit, mu0=1e-3,
+                            max_step=2.0, min_step=1e-10)
     state = lm.init(jnp.asarray(u0))
+    state = jax.tree_util.tree_map(lambda x: jnp.array(x, dtype=jnp.asarray(x).dtype), state)
     if not np.all(np.isfinite(np.asarray(state.r))):
         raise ValueError("identify: the simulation is not finite at the start values; check "
                          "the start parameters and the logs' units")
-    update = lm.update
+    update = jax.jit(lm.update)
     steps, converged, small = 0, False, 0
     loss = float(state.loss)
     while steps < max_steps:
@@ -493,13 +511,11 @@ def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, bar):
         if bar is not None:
             bar.update(1)
             bar.set_postfix(cost=f"{new:.6g}")
-        if bool(info.accepted):
-            small = small + 1 if (loss - new) <= tol * max(loss, 1e-300) else 0
-        elif bool(info.stalled) or int(state.n_rejected) > 60:
-            converged = True
-            break
+        # converged: three steps in a row (accepted or refused) that lower the cost by less
+        # than tol (relative), or a trust region below min_step
+        small = small + 1 if (loss - new) <= tol * max(loss, 1e-300) else 0
         loss = new
-        if small >= 2:
+        if small >= 3 or bool(info.stalled):
             converged = True
             break
     return state, steps, converged
@@ -508,7 +524,7 @@ def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, bar):
 def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
              fit: Sequence[str] | None = None, start: Mapping[str, float] | None = None,
              bounds: Mapping[str, tuple[float, float]] | None = None, segment: float = 2.0,
-             noise: float | None = None, max_steps: int = 60, tol: float = 1e-9,
+             noise: float | None = None, max_steps: int = 60, tol: float = 1e-8,
              max_rel_std: float = 0.5, progress: bool = False) -> Identification:
     """Fit ``spec``'s parameters ``fit`` (default ``spec.default_fit``) to ``logs``.
 
@@ -582,14 +598,12 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
             r, Jperp = _analyse(prob, u)
             dof = max(1, int(sum(d.mask.sum() for d in data)) * prob.n - u.size)
             s2 = float(r @ r) / dof
-            res = [np.asarray(b).reshape(d.y.shape)[d.mask[..., 0] > 0].ravel()
-                   for b, d in zip(prob.residual_blocks(jnp.asarray(u[:prob.k]),
-                                                        prob.split(jnp.asarray(u))[1]), data,
-                                   strict=True)]
+            blocks = prob.split_residuals(r)
+            res = [b[d.mask[..., 0] > 0].ravel() for b, d in zip(blocks, data, strict=True)]
             tau = correlation_time(res)
             scale = math.sqrt(s2 * tau)
             th = u[: prob.k]
-            fitted_vals = np.exp(np.asarray(prob.logp(jnp.asarray(th))))
+            fitted_vals = np.exp(prob.logp_np(th))
             weak = weak_directions(Jperp, fit, fitted_vals, sigma=scale, max_rel_std=max_rel_std)
             if not weak:
                 break
@@ -613,7 +627,7 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
     cov_log = np.linalg.pinv(F) * s2 * tau
     std_log = np.sqrt(np.maximum(np.diag(cov_log), 0.0))
     corr = cov_log / np.outer(std_log, std_log) if np.all(std_log > 0) else np.eye(len(fit))
-    P = prob.params(jnp.asarray(th))
+    P = prob.params_np(th)
     values = {n: float(fitted_vals[i]) for i, n in enumerate(fit)}
     std = {n: float(fitted_vals[i] * std_log[i]) for i, n in enumerate(fit)}
     rel = {n: float(std_log[i]) for i, n in enumerate(fit)}
@@ -621,8 +635,8 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
                  if min(abs(math.log(fitted_vals[i]) - prob.lo[i]),
                         abs(math.log(fitted_vals[i]) - prob.hi[i])) < 1e-3]
     combos = _combinations(spec, prob, th, cov_log)
-    Xs = [np.asarray(x) for x in prob.split(jnp.asarray(u))[1]]
-    reports = [_log_report(prob, P, Xs, i) for i in range(len(logs))]
+    Xs = [np.asarray(x) for x in prob.split(np.asarray(u))[1]]
+    reports = [_log_report(prob, P, Xs, blocks, i) for i in range(len(logs))]
     log_info = [r[0] for r in reports]
     seconds = time.perf_counter() - t0
     fit_info = {"cost": float(state.loss), "steps": total_steps, "seconds": seconds,
@@ -663,25 +677,32 @@ def _drop_invisible(spec, logs, data, fit, params0, box, values, held, direction
 
 
 def _combinations(spec: PlantSpec, prob: _Problem, th, cov_log) -> list:
+    """Each of ``spec.combinations`` with its standard error (delta method in log space);
+    those that do not depend on a fitted parameter (or are 0) are left out."""
+    if not spec.combinations:
+        return []
+    logp = prob.logp_np(th)
+
+    def values(lp):
+        P = prob.start._replace(**{n: jnp.exp(lp[i]) for i, n in enumerate(prob.fit)})
+        return jnp.stack([jnp.asarray(c.fn(P), jnp.float64) for c in spec.combinations])
+
+    vals = np.asarray(jax.jit(values)(logp))
+    grads = np.asarray(jax.jit(jax.jacfwd(values))(logp))
     out = []
-    logp = np.asarray(prob.logp(jnp.asarray(th)))
-    for c in spec.combinations:
-        def f(lp, c=c):
-            P = prob.start._replace(**{n: jnp.exp(lp[i]) for i, n in enumerate(prob.fit)})
-            return c.fn(P)
-        value = float(f(jnp.asarray(logp)))
-        g = np.asarray(jax.grad(f)(jnp.asarray(logp)))
+    for c, value, g in zip(spec.combinations, vals, grads, strict=True):
         if value == 0.0 or not np.any(g != 0):
             continue
-        out.append({"name": c.name, "text": c.text, "value": value,
+        out.append({"name": c.name, "text": c.text, "value": float(value),
                     "std_error": float(math.sqrt(max(float(g @ cov_log @ g), 0.0)))})
     return out
 
 
-def _log_report(prob: _Problem, P, Xs, i: int) -> dict:
+def _log_report(prob: _Problem, P, Xs, blocks, i: int) -> tuple[dict, dict]:
+    """Log ``i``'s metrics (the fit, from its residual blocks ``(S, L, n)``, and one free run)
+    and its traces for plots."""
     log, d = prob.logs[i], prob.data[i]
-    q, _ = prob.simulate(P, jnp.asarray(Xs[i]), i)
-    q = np.asarray(q)
+    q = d.y + blocks[i] * d.sigma  # the fit's positions where the mask is 1
     q_fit = np.concatenate([q[s, :m] for s, m in enumerate(d.lengths)], axis=0)
     free = predict_params(prob.spec, P, log, x0=Xs[i][0])
     info = {"name": log.name, "sha256": log.sha256, "samples": log.n_samples, "dt": log.dt,
