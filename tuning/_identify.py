@@ -130,7 +130,19 @@ class PlantSpec:
 
     @property
     def names(self) -> tuple[str, ...]:
-        return tuple(self.params._fields)
+        return tuple(self.params) if isinstance(self.params, Mapping) else tuple(
+            self.params._fields)
+
+
+def _replace(params, values: Mapping):
+    """``params`` (a NamedTuple or a dict of scalars) with ``values`` replaced."""
+    if isinstance(params, Mapping):
+        return {**params, **values}
+    return params._replace(**values)
+
+
+def _get(params, name: str):
+    return params[name] if isinstance(params, Mapping) else getattr(params, name)
 
 
 def _inertia(P):
@@ -297,7 +309,7 @@ class _Problem:
 
     def params_np(self, th):
         vals = np.exp(self.logp_np(th))
-        return self.start._replace(**{n: float(vals[i]) for i, n in enumerate(self.fit)})
+        return _replace(self.start, {n: float(vals[i]) for i, n in enumerate(self.fit)})
 
     def split_residuals(self, r: np.ndarray) -> list[np.ndarray]:
         """The residual vector as per-log blocks ``(S, L, n)``."""
@@ -312,7 +324,7 @@ class _Problem:
 
     def params(self, th):
         vals = jnp.exp(self.logp(th))
-        return self.start._replace(**{n: vals[i] for i, n in enumerate(self.fit)})
+        return _replace(self.start, {n: vals[i] for i, n in enumerate(self.fit)})
 
     def split(self, u):
         th = u[: self.k]
@@ -444,7 +456,9 @@ class Identification:
 
     def overrides(self) -> dict:
         """Every plant parameter as ``{name: float}`` (``motor_scenario(**overrides)``)."""
-        return {k: float(v) for k, v in self.params._asdict().items()}
+        items = self.params.items() if isinstance(self.params, Mapping) else \
+            self.params._asdict().items()
+        return {k: float(v) for k, v in items}
 
     def model_record(self, notes: str = "") -> dict:
         """The ``fpic-model/1`` record (:func:`fpic_jax.make_model_record`)."""
@@ -462,7 +476,7 @@ class Identification:
 def _bounds(spec: PlantSpec, fit, start, bounds):
     out = {}
     for name in fit:
-        p0 = float(getattr(start, name))
+        p0 = float(_get(start, name))
         if not (math.isfinite(p0) and p0 > 0):
             raise ValueError(f"{name} = {p0!r} cannot be fitted in log space: give a start "
                              "value > 0")
@@ -567,7 +581,11 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
                          f"the {spec.name} plant has {', '.join(spec.names)}")
     if len(set(fit)) != len(fit):
         raise ValueError(f"fit names a parameter twice: {', '.join(fit)}")
-    params0 = spec.params._replace(**{k: float(v) for k, v in (start or {}).items()})
+    bad = [k for k in (start or {}) if k not in spec.names]
+    if bad:
+        raise ValueError(f"start: unknown parameter {bad[0]!r}; the {spec.name} plant has "
+                         f"{', '.join(spec.names)}")
+    params0 = _replace(spec.params, {k: float(v) for k, v in (start or {}).items()})
     box = _bounds(spec, fit, params0, bounds)
     t0 = time.perf_counter()
     data = [_prepare(log, segment, spec.plant_dt, noise) for log in logs]
@@ -576,7 +594,7 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
         if name not in fit and name not in held:
             held[name] = "not fitted (held at its start value)"
     directions: list[Direction] = []
-    values = {n: float(getattr(params0, n)) for n in fit}
+    values = {n: float(_get(params0, n)) for n in fit}
     bar = None
     if progress:
         import sys
@@ -684,7 +702,7 @@ def _combinations(spec: PlantSpec, prob: _Problem, th, cov_log) -> list:
     logp = prob.logp_np(th)
 
     def values(lp):
-        P = prob.start._replace(**{n: jnp.exp(lp[i]) for i, n in enumerate(prob.fit)})
+        P = _replace(prob.start, {n: jnp.exp(lp[i]) for i, n in enumerate(prob.fit)})
         return jnp.stack([jnp.asarray(c.fn(P), jnp.float64) for c in spec.combinations])
 
     vals = np.asarray(jax.jit(values)(logp))
