@@ -378,6 +378,46 @@ class RigClient:
     def table_hash(self) -> bytes:
         return self.request(FrameType.HASH)
 
+    def set_kernel(self, kernel) -> None:
+        """Stage the WSPD sum's kernel (a :class:`~.params_table.RigKernel`) in KERNEL chunks,
+        applied with the staged values by :meth:`commit` (each chunk counts as one staged
+        value). Checked here first, as the rig checks it (values, K/M limits)."""
+        from .params_table import KERNEL_KINDS, ParamTable, kernel_chunks
+
+        probe = ParamTable(self.schema)
+        for offset, count in kernel_chunks(kernel, self.hello.max_payload):
+            vals = kernel.values()[offset : offset + count]
+            probe.stage_kernel(KERNEL_KINDS.index(kernel.kind), kernel.n, offset, vals)
+        for offset, count in kernel_chunks(kernel, self.hello.max_payload):
+            payload = messages.kernel_chunk(kernel, offset, count)
+            ack = self.request(FrameType.KERNEL, payload)
+            if ack != messages.KERNEL_ACK.pack(KERNEL_KINDS.index(kernel.kind), kernel.n,
+                                               offset + count):
+                raise RigError("the rig acknowledged a KERNEL chunk with other counts")
+            self._staged = (self._staged + 1) & 0xFFFF
+
+    def get_kernel(self):
+        """The applied kernel (a :class:`~.params_table.RigKernel`), read in chunks."""
+        from .params_table import KERNEL_KINDS, RigKernel
+
+        values, offset, kind, n = [], 0, None, None
+        while True:
+            data = self.request(FrameType.KERNEL_GET, messages.KERNEL_GET.pack(offset))
+            if len(data) < messages.KERNEL.size:
+                raise RigError(f"malformed KERNEL_GET reply ({len(data)} bytes)")
+            k, total, at, count = messages.KERNEL.unpack_from(data)
+            if k >= len(KERNEL_KINDS) or at != offset or (kind is not None and
+                                                          (k, total) != (kind, n)):
+                raise RigError("malformed KERNEL_GET reply (kind, n or offset)")
+            kind, n = k, total
+            chunk = messages.kernel_chunk_values(data)
+            if len(chunk) != count or (count == 0 and offset < n):
+                raise RigError("malformed KERNEL_GET reply (values)")
+            values += chunk
+            offset += count
+            if offset >= n:
+                return RigKernel.make(KERNEL_KINDS[kind], values)
+
     def save(self) -> int:
         """Persist the applied set; returns the storage generation."""
         return messages.STORED.unpack(self._acting(FrameType.SAVE, b"", 5 * self.timeout))[0]

@@ -149,7 +149,7 @@ class RigEmulator:
             elif stored.schema_hash != self._hash:
                 state = StorageState.OTHER_SCHEMA
             else:
-                self.table.replace(stored.values)
+                self.table.replace(stored.values, stored.kernel)
                 state = StorageState.OK
         except (StorageError, ParamError):
             state = StorageState.CORRUPT
@@ -334,6 +334,8 @@ class RigEmulator:
             T.START: self._on_start,
             T.STOP: self._on_stop,
             T.ESTOP: self._on_estop,
+            T.KERNEL: self._on_kernel,
+            T.KERNEL_GET: self._on_kernel_get,
         }
         handler = handlers.get(frame.type)
         if handler is None:
@@ -343,7 +345,11 @@ class RigEmulator:
                 f"frame type {frames.type_name(frame.type)} is not a request",
             )
         size = messages.PAYLOAD_SIZES[frame.type]
-        if len(frame.payload) != size:
+        if frame.type == FrameType.KERNEL:
+            why = messages.kernel_payload_error(frame.payload)
+            if why:
+                return self._error(frame, ErrorCode.BAD_PAYLOAD, why)
+        elif len(frame.payload) != size:
             return self._error(
                 frame,
                 ErrorCode.BAD_PAYLOAD,
@@ -388,9 +394,30 @@ class RigEmulator:
         refused = self._session_error(frame, *messages.COMMIT.unpack(frame.payload))
         if refused:
             return refused
-        self.table.commit()
+        try:
+            self.table.commit()
+        except ParamError as exc:  # every check at COMMIT is a cross-check (the kernel's too)
+            return self._error(frame, ErrorCode.CROSS_CHECK, str(exc), exc.index)
         self._staged = 0
         return FrameType.ACK, messages.ack(frame.type, self.table.hash())
+
+    def _on_kernel(self, frame):
+        """Stage one chunk of a kernel (counted as one staged value: COMMIT applies it with
+        the SETs of the session, or nothing)."""
+        kind, n, offset, _ = messages.KERNEL.unpack_from(frame.payload)
+        received = self.table.stage_kernel(kind, n, offset,
+                                           messages.kernel_chunk_values(frame.payload))
+        self._staged = (self._staged + 1) & 0xFFFF
+        return FrameType.ACK, messages.ack(frame.type, messages.KERNEL_ACK.pack(kind, n, received))
+
+    def _on_kernel_get(self, frame):
+        """A chunk of the applied kernel from the requested offset."""
+        (offset,) = messages.KERNEL_GET.unpack(frame.payload)
+        kernel = self.table.kernel
+        if offset > kernel.n:
+            raise ParamError("kernel", f"offset {offset} beyond n = {kernel.n}")
+        count = messages.kernel_get_count(kernel, offset, frames.MAX_PAYLOAD)
+        return FrameType.ACK, messages.ack(frame.type, messages.kernel_chunk(kernel, offset, count))
 
     def _on_get(self, frame):
         values = self.table.applied
@@ -401,7 +428,7 @@ class RigEmulator:
         return FrameType.ACK, messages.ack(frame.type, self.table.hash())
 
     def _on_save(self, frame):
-        generation = self.storage.save(self._hash, self.table.applied)
+        generation = self.storage.save(self._hash, self.table.applied, self.table.kernel)
         self.storage_state = StorageState.OK
         return FrameType.ACK, messages.ack(
             frame.type, messages.STORED.pack(generation, self.table.hash())
@@ -413,7 +440,7 @@ class RigEmulator:
             raise StorageError("nothing valid is stored (SAVE first)")
         if stored.schema_hash != self._hash:
             raise StorageError("the stored set was written for another parameter schema")
-        self.table.replace(stored.values)
+        self.table.replace(stored.values, stored.kernel)
         self._staged, self.storage_state = 0, StorageState.OK
         return FrameType.ACK, messages.ack(
             frame.type, messages.STORED.pack(stored.generation, self.table.hash())
@@ -430,10 +457,11 @@ class RigEmulator:
                 from .rig_model import OpenLoopExperiment
 
                 return OpenLoopExperiment(values, name, duration, self.load, plant=self.plant)
+            kernel = self.table.kernel  # the WSPD sum's (protocol 3)
             if self._firmware is not None:
                 return FirmwareExperiment(values, name, duration, self.load, self._firmware,
-                                          plant=self.plant)
-            return Experiment(values, name, duration, self.load, plant=self.plant)
+                                          plant=self.plant, kernel=kernel)
+            return Experiment(values, name, duration, self.load, plant=self.plant, kernel=kernel)
         except UnsupportedParameter as exc:
             try:
                 index = index_of(self.schema, exc.name)

@@ -14,7 +14,7 @@ from typing import NamedTuple
 from . import cobs
 from .crc import crc16
 
-PROTOCOL_VERSION = 2  # 2: sessions, run tokens, storage state in HELLO (PROTOCOL.md)
+PROTOCOL_VERSION = 3  # 2: sessions, run tokens, storage state in HELLO; 3: kernels (PROTOCOL.md)
 DELIMITER = b"\x00"
 HEADER = struct.Struct("<BHB")
 CRC = struct.Struct("<H")
@@ -38,6 +38,8 @@ class FrameType(enum.IntEnum):
     START = 0x08
     STOP = 0x09
     ESTOP = 0x0A
+    KERNEL = 0x0C  #: protocol 3: stage a chunk of the weighted sum's kernel
+    KERNEL_GET = 0x0D  #: protocol 3: read a chunk of the applied kernel
     TELEMETRY = 0x10
     HEARTBEAT = 0x11
     ACK = 0x20

@@ -10,7 +10,7 @@ import fpic_jax as fj
 
 from .frames import FrameType
 
-FIRMWARE_VERSION = (1, 1, 0)
+FIRMWARE_VERSION = (1, 2, 0)
 
 #: fw major, minor, patch, protocol, schema hash, max payload, buffer, session, storage state
 HELLO = struct.Struct("<BBBB8sHHHB")
@@ -22,6 +22,11 @@ START = struct.Struct("<BfH")  # experiment, duration [s], decimation
 TOKEN = struct.Struct("<H")  # START's ACK: the run token; HEARTBEAT: the same
 ERROR = struct.Struct("<BBB")  # code, request type, parameter index (0xFF: none)
 TELEMETRY = struct.Struct("<I10fH")
+#: KERNEL request and KERNEL_GET's ACK: kind, n (K or M), offset, count, then count values
+#: (soe: rate f64, weight f64; taps: f32). KERNEL's ACK: kind, n, values received.
+KERNEL = struct.Struct("<BHHB")
+KERNEL_ACK = struct.Struct("<BHH")
+KERNEL_GET = struct.Struct("<H")  # offset
 NO_PARAM = 0xFF
 MAX_MESSAGE = 200
 

@@ -92,12 +92,45 @@ def _run_chunk(loop, params, state, start):
     return out.state, Telemetry(**joint, status=_statuses(loop, params, state, out, start))
 
 
+def kernel_taps(kernel, H: int) -> np.ndarray:
+    """The rig kernel's ``(H,)`` normalised taps C_ℓ (a :class:`~.params_table.RigKernel`;
+    soe: Σ_k w_k r_k^ℓ / Z, as core/kernel.hpp defines it; the paper kernel: Eq. 34)."""
+    if kernel.kind == "soe":
+        ell = np.arange(H)[:, None]
+        c = (np.asarray(kernel.weights) * np.asarray(kernel.rates) ** ell).sum(axis=1)
+    elif kernel.kind == "taps":
+        c = np.zeros(H)
+        c[: kernel.n] = kernel.taps
+    else:
+        raise ValueError("the paper kernel has no taps here: fpic_jax computes them")
+    return c / c.sum()
+
+
+def _with_rig_kernel(loop, params, kernel, H: int):
+    """The JAX loop with the rig's kernel: the block's weighted sum as H free taps
+    (fpic_jax's ``taps(M)`` kernel, M = H, logits log C_ℓ): the same kernel as the board's soe
+    or taps set, summed exactly (the JAX side needs no fit)."""
+    if kernel.kind == "paper":
+        return loop, params
+    if not all(hasattr(fj, name) for name in ("Taps", "TapsParams", "with_kernel_choice")):
+        raise ValueError(
+            f"the JAX controller cannot run the {kernel.kind} kernel (fpic_jax has no taps "
+            "kernel in this build): run the firmware controller (--controller firmware)"
+        )
+    c = kernel_taps(kernel, H)
+    with np.errstate(divide="ignore"):
+        logits = jnp.asarray(np.log(c))
+    loop, params = fj.with_kernel_choice(loop, params, fj.Taps(H))
+    return loop, params._replace(kernel=fj.TapsParams(logits))
+
+
 def _scenario(values: dict[str, float], experiment: str, duration: float, load: str,
-              plant=None):
+              plant=None, kernel=None):
     """The rig's closed loop from the applied table: ``(loop, params, limits)``, validated.
 
     ``plant``: the emulated motor's physical constants that differ from the defaults
-    (``{"J": 0.026}``; MotorParams fields)."""
+    (``{"J": 0.026}``; MotorParams fields). ``kernel``: the rig's kernel (a
+    :class:`~.params_table.RigKernel`; default the paper's)."""
     controller = CONTROLLERS[int(values["controller"])]
     deformation = DEFORMATIONS[int(values["deformation"])]
     gains = {k: float(values[k]) for k in CORE_PARAMS}
@@ -112,6 +145,8 @@ def _scenario(values: dict[str, float], experiment: str, duration: float, load: 
         **gains,
         **dict(plant or {}),
     )
+    if kernel is not None and controller == "wspd":
+        loop, params = _with_rig_kernel(loop, params, kernel, int(values["H"]))
     loop = loop.replace(model=RigActuator())
     limits = RigLimits(*(float(values[k]) for k in RigLimits._fields))
     params = params._replace(model=limits)
@@ -152,8 +187,9 @@ class Experiment:
     """
 
     def __init__(self, values: dict[str, float], experiment: str, duration: float, load: str,
-                 plant=None):
-        loop, self.params, self.limits = _scenario(values, experiment, duration, load, plant)
+                 plant=None, kernel=None):
+        loop, self.params, self.limits = _scenario(values, experiment, duration, load, plant,
+                                                   kernel)
         self.dt = loop.dt
         self.n_steps = loop.n_steps
         self.loop = loop.replace(n_steps=CHUNK)
@@ -252,7 +288,7 @@ class FirmwareExperiment:
 
     def __init__(
         self, values: dict[str, float], experiment: str, duration: float, load: str, lib=None,
-        plant=None,
+        plant=None, kernel=None,
     ):
         from .firmware.bindings import FirmwareController, params_from_values
 
@@ -267,7 +303,7 @@ class FirmwareExperiment:
         self.q = float(self.params.q0[0])
         self.qd = float(self.params.qd0[0])
         self.status = 0
-        self.controller = FirmwareController(values, self.resolution, lib)
+        self.controller = FirmwareController(values, self.resolution, lib, kernel=kernel)
         self.i = 0
 
     @property

@@ -149,7 +149,7 @@ class App:
         self.lib.fpic_app_set_time(self.h, us)
 
     def flash(self) -> bytes:
-        buf = ctypes.create_string_buffer(1024)
+        buf = ctypes.create_string_buffer(4 * slot_size(N))
         n = self.lib.fpic_app_flash(self.h, buf, len(buf))
         return buf.raw[:n]
 
@@ -375,6 +375,66 @@ def _commit(staged, session=0):
     return struct.pack("<HH", session, staged)
 
 
+def _kernel(kind, n, offset, values=(), count=None):
+    """A KERNEL payload: kind (0 paper, 1 soe, 2 taps), n, offset, then the values (soe:
+    (rate, weight) pairs as f64, taps as f32); ``count`` overrides the header's count."""
+    fmt = {1: "<dd", 2: "<f"}.get(kind, "")
+    data = b"".join(struct.pack(fmt, *(v if isinstance(v, tuple) else (v,))) for v in values)
+    return struct.pack("<BHHB", kind, n, offset, len(values) if count is None else count) + data
+
+
+def _kernel_script():
+    """KERNEL and KERNEL_GET (protocol 3) in a session of their own: bad lengths, kinds, n,
+    offsets and values; a soe set staged in two chunks and committed with it, read back,
+    hashed, saved; taps beyond H and the board's cycle refused at COMMIT; LOAD of the saved
+    kernel; back to the paper kernel."""
+    H = SCHEMA[index_of(SCHEMA, "H")].default
+    taps300 = [1.0 - 0.0033 * k for k in range(300)]
+    return [
+        (59, T.HELLO, b""),  # session 5
+        (60, T.KERNEL, b"\x01\x03"),  # shorter than the header
+        (61, T.KERNEL, _kernel(1, 3, 0, [(0.9, 1.0)], count=2)),  # a value missing
+        (62, T.KERNEL, _kernel(7, 0, 0)),  # no such kind
+        (63, T.KERNEL, _kernel(0, 2, 0)),  # the paper kernel has no values
+        (64, T.KERNEL, _kernel(1, 40, 0, [(0.9, 1.0)])),  # K > 32
+        (65, T.KERNEL, _kernel(1, 3, 0, [(0.9, 1.0), (1.5, 1.0)])),  # a rate > 1
+        (66, T.KERNEL, _kernel(1, 3, 0, [(0.9, 1.0), (0.99, 2.0)])),  # staged 1
+        (67, T.KERNEL, _kernel(1, 3, 1, [(0.5, 1.0)])),  # not the next offset
+        (68, T.COMMIT, _commit(1, 5)),  # incomplete: CROSS_CHECK
+        (69, T.KERNEL, _kernel(1, 3, 2, [(0.5, 1.0), (0.5, 1.0)])),  # passes n
+        (70, T.KERNEL, _kernel(1, 3, 2, [(1.0, math.nan)])),  # a weight not finite
+        (71, T.KERNEL, _kernel(1, 3, 2, [(1.0, 0.5)])),  # staged 2
+        (72, T.COMMIT, _commit(2, 5)),
+        (73, T.KERNEL_GET, struct.pack("<H", 0)),
+        (74, T.KERNEL_GET, struct.pack("<H", 4)),  # beyond n
+        (75, T.KERNEL_GET, b""),
+        (76, T.HASH, b""),
+        (77, T.SAVE, b""),
+        (78, T.KERNEL, _kernel(2, 5, 0, [1.0, 2.0, 0.0, -1.0, 1.0])),  # a negative tap
+        (79, T.KERNEL, _kernel(2, int(H) + 50, 0, [1.0] * 200)),
+        (80, T.KERNEL, _kernel(2, int(H) + 50, 200, [0.5] * int(H - 150))),
+        (81, T.COMMIT, _commit(2, 5)),  # M > H: CROSS_CHECK
+        (82, T.KERNEL, _kernel(2, 300, 0, taps300[:254])),
+        (83, T.KERNEL, _kernel(2, 300, 254, taps300[254:])),
+        (84, T.COMMIT, _commit(4, 5)),
+        (85, T.KERNEL_GET, struct.pack("<H", 0)),
+        (86, T.KERNEL_GET, struct.pack("<H", 254)),
+        (87, T.SET, _set(index_of(SCHEMA, "dt"), 0.001)),
+        (88, T.KERNEL, _kernel(1, 32, 0, [(0.5 + 0.01 * k, 1.0) for k in range(32)])),
+        (89, T.COMMIT, _commit(2, 5)),  # the board's cycle: CROSS_CHECK naming the limit
+        (90, T.KERNEL, _kernel(2, 3, 0, [0.0, 0.0, 0.0])),
+        (91, T.COMMIT, _commit(3, 5)),  # taps summing to 0
+        (92, T.LOAD, b""),  # the saved soe set
+        (93, T.KERNEL_GET, struct.pack("<H", 0)),
+        (94, T.HASH, b""),
+        (95, T.HELLO, b""),  # session 6
+        (96, T.KERNEL, _kernel(0, 0, 0)),
+        (97, T.COMMIT, _commit(1, 6)),
+        (98, T.KERNEL_GET, struct.pack("<H", 0)),
+        (99, T.HASH, b""),
+    ]
+
+
 def _session_script():
     """(seq, type, payload[, version]) of a scripted host session (no valid START: that would
     compile the emulator's JAX loop; experiments are checked on the C++ side below)."""
@@ -422,7 +482,7 @@ def _session_script():
         (38, 0xFF, b"abc"),
         (39, T.GET, b"", 1),  # another protocol version (the old one)
         (40, T.START, b"\x00"),
-        (41, T.START, struct.pack("<BfH", 2, 10.0, 1)),
+        (41, T.START, struct.pack("<BfH", 9, 10.0, 1)),  # no such experiment
         (42, T.START, struct.pack("<BfH", 0, 0.0, 1)),
         (43, T.START, struct.pack("<BfH", 0, math.nan, 1)),
         (44, T.START, struct.pack("<BfH", 1, 4000.0, 1)),
@@ -446,6 +506,7 @@ def _session_script():
         (57, T.HEARTBEAT, b"\x01"),  # the wrong length: ignored too
         (58, T.ESTOP, b"\x00"),  # BAD_PAYLOAD (and the motor off, were it running)
     ]
+    s += _kernel_script()
     s += [(100 + k, t, p) for k, (t, p, _) in enumerate(_bad_payloads())]
     return s
 
@@ -636,7 +697,9 @@ def test_cut_at_every_byte_of_a_save(both, tmp_path):
     good = path.read_bytes()
     third = _valid_set(Lambda=32.0)
     size = slot_size(N)
-    for k in range(size):
+    used = 20 + 8 * N + 3 + 4  # head, values, the paper kernel (kind, n), CRC: then 0xFF
+    for k in [*range(used), used, used + 1, size - 1]:
+        done = k >= used  # a cut in the 0xFF padding: the new slot is whole already
         with App(lib, good) as app:
             assert app.applied() == second
             app.request(1, T.SET, _set(index_of(SCHEMA, "Lambda"), 32.0))
@@ -646,15 +709,15 @@ def test_cut_at_every_byte_of_a_save(both, tmp_path):
             assert r.type == T.ERROR and r.payload[0] == ErrorCode.STORAGE, k
             cut = app.flash()
             (r,) = app.request(4, T.LOAD)
-            assert r.type == T.ACK and messages.STORED.unpack(r.payload[1:])[0] == 1, k
-            assert app.applied() == second, k
+            assert r.type == T.ACK and messages.STORED.unpack(r.payload[1:])[0] == 1 + done, k
+            assert app.applied() == (third if done else second), k
         path.write_bytes(good)  # the same cut on the Python side: the same bytes
         store.write_limit = k
         with pytest.raises(OSError):
             store.save(h, third)
         assert path.read_bytes() == cut, k
         with App(lib, cut) as app:  # and a reboot on the cut image takes the last good set
-            assert app.applied() == second, k
+            assert app.applied() == (third if done else second), k
     with App(lib, good) as app:
         app.request(1, T.SET, _set(index_of(SCHEMA, "Lambda"), 32.0))
         app.request(2, T.COMMIT, _commit(1))
@@ -665,23 +728,24 @@ def test_cut_at_every_byte_of_a_save(both, tmp_path):
 
 
 def test_page_aligned_slots(lib):
-    """A board with 256-byte flash pages puts slot 1 at 256: a save never touches the other
-    slot's page; the slots themselves are the emulator's."""
+    """A board with 256-byte flash pages puts slot 1 at the next whole page (the DUE: 33 pages
+    a slot): a save never touches the other slot's pages; the slots are the emulator's."""
     size = slot_size(N)
-    with App(lib, b"\xff" * 512, stride=256) as app:
+    stride = -(-size // 256) * 256
+    with App(lib, b"\xff" * (2 * stride), stride=stride) as app:
         for seq, lam in ((1, 50.0), (4, 60.0), (7, 70.0)):
             app.request(seq, T.SET, _set(index_of(SCHEMA, "lam"), lam))
             app.request(seq + 1, T.COMMIT, _commit(1))
             app.request(seq + 2, T.SAVE)
         image = app.flash()
-    assert image[size:256] == b"\xff" * (256 - size)
-    assert image[256 + size :] == b"\xff" * (len(image) - 256 - size)
-    s0, s1 = unpack_slot(image[:size]), unpack_slot(image[256 : 256 + size])
+    assert image[size:stride] == b"\xff" * (stride - size)
+    assert image[stride + size :] == b"\xff" * (len(image) - stride - size)
+    s0, s1 = unpack_slot(image[:size]), unpack_slot(image[stride : stride + size])
     assert (s0.generation, s1.generation) == (2, 1)
     assert s0.values == _valid_set(lam=70.0) and s1.values == _valid_set(lam=60.0)
-    with App(lib, image, stride=256) as app:
+    with App(lib, image, stride=stride) as app:
         assert app.applied() == _valid_set(lam=70.0)
-    with App(lib, b"\xff" * 200, stride=256) as app:  # too small for the stride: STORAGE
+    with App(lib, b"\xff" * 200, stride=stride) as app:  # too small for the stride: STORAGE
         (r,) = app.request(1, T.SAVE)
         assert r.type == T.ERROR and r.payload[0] == ErrorCode.STORAGE
 

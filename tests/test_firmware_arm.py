@@ -17,7 +17,7 @@ from hardware.firmware.build import ARM_CXX, CORE, build_arm_object, translation
 EM_ARM = 40
 # Undefined symbols an object may have: soft-float helpers, libm, memcpy/memset.
 ALLOWED = re.compile(
-    r"__aeabi_\w+|memcpy|memset|(asin|exp|log|nearbyint|sin|cos|sqrt|tan|tanh|fabs|round)f?"
+    r"__aeabi_\w+|memcpy|memset|(asin|exp|expm1|floor|log|log1p|nearbyint|sin|cos|sqrt|tan|tanh|fabs|round)f?"
 )
 # What a heap or exceptions would pull in.
 FORBIDDEN = re.compile(r"malloc|calloc|realloc|free|_Zn[wa]\w*|_Zd[la]\w*|__cxa_\w+|_Unwind\w*")

@@ -20,6 +20,7 @@ from hardware.params_table import (
     SCHEMA,
     ParamError,
     ParamTable,
+    RigKernel,
     decode_schema,
     encode_schema,
     index_of,
@@ -53,33 +54,43 @@ def test_crc_matches_definition(data):
     assert crc16(data) == _crc_bitwise(data)
 
 
-# Golden frames of protocol 2: bytes on the wire, written out by hand-checked construction (the
-# CRC by _crc_bitwise's definition).
+# Golden frames of protocol 2 (the framing is unchanged in 3: these carry version 2): bytes on
+# the wire, written out by hand-checked construction (the CRC by _crc_bitwise's definition).
 GOLDEN = [
     # GET, seq 5: body 02 05 00 04, CRC 0xC2DC (LE DC C2) -> COBS 03 02 05 | 04 04 DC C2 | 00
-    (Frame(5, T.GET), "0302050404dcc200"),
+    (Frame(5, T.GET, version=2), "0302050404dcc200"),
     # SET Lambda (index 4) = 30.0, seq 0x1234
-    (Frame(0x1234, T.SET, struct.pack("<Bd", 4, 30.0)), "0602341202040101010101053e405b2f00"),
+    (
+        Frame(0x1234, T.SET, struct.pack("<Bd", 4, 30.0), version=2),
+        "0602341202040101010101053e405b2f00",
+    ),
     # SET H (index 3) = 0.0, seq 7: zeros everywhere in the payload
-    (Frame(7, T.SET, struct.pack("<Bd", 3, 0.0)), "03020703020301010101010101034f5900"),
+    (
+        Frame(7, T.SET, struct.pack("<Bd", 3, 0.0), version=2),
+        "03020703020301010101010101034f5900",
+    ),
     # ERROR BAD_PARAM to a SET of H, seq 0x1234
     (
-        Frame(0x1234, T.ERROR, bytes([4, 2, 3]) + b"H must be in [1, 350] steps, got 400"),
+        Frame(0x1234, T.ERROR, bytes([4, 2, 3]) + b"H must be in [1, 350] steps, got 400",
+              version=2),
         "2e0234122104020348206d75737420626520696e205b312c203335305d2073746570732c20676f7420"
         "3430302da400",
     ),
     # ACK of COMMIT with a table hash, seq 9
     (
-        Frame(9, T.ACK, bytes([3]) + bytes.fromhex("f94bd37bb1fe17ff")),
+        Frame(9, T.ACK, bytes([3]) + bytes.fromhex("f94bd37bb1fe17ff"), version=2),
         "0302090d2003f94bd37bb1fe17ff164c00",
     ),
     # START trajectory, 45 s, decimation 10, seq 2
-    (Frame(2, T.START, struct.pack("<BfH", 0, 45.0, 10)), "030202020801010434420a03f2ce00"),
+    (
+        Frame(2, T.START, struct.pack("<BfH", 0, 45.0, 10), version=2),
+        "030202020801010434420a03f2ce00",
+    ),
     # COMMIT of session 1 with 2 staged values, seq 12: body 02 0C 00 03 01 00 02 00
-    (Frame(12, T.COMMIT, struct.pack("<HH", 1, 2)), "03020c030301020203f71200"),
+    (Frame(12, T.COMMIT, struct.pack("<HH", 1, 2), version=2), "03020c030301020203f71200"),
     # ACK of START with run token 7, seq 3; the HEARTBEAT carrying it, seq 4
-    (Frame(3, T.ACK, bytes([8]) + struct.pack("<H", 7)), "0302030420080703b55800"),
-    (Frame(4, T.HEARTBEAT, struct.pack("<H", 7)), "0302040311070392e100"),
+    (Frame(3, T.ACK, bytes([8]) + struct.pack("<H", 7), version=2), "0302030420080703b55800"),
+    (Frame(4, T.HEARTBEAT, struct.pack("<H", 7), version=2), "0302040311070392e100"),
 ]
 
 
@@ -305,17 +316,20 @@ def test_cut_at_every_byte_of_a_save(tmp_path):
     store.save(h, second)  # both slots hold a set now; the next save overwrites `first`'s
     good = path.read_bytes()
     third = tuple(float(i) + 0.25 for i in range(n))
-    size = len(pack_slot(0, h, third))
-    for k in range(size):
+    kernel = RigKernel("soe", (0.9, 0.99, 1.0), (1.0, 2.0, 0.5))  # kept with the values
+    used = len(pack_slot(0, h, third, kernel).rstrip(b"\xff"))  # then 0xFF (erased flash)
+    for k in range(used + 4):
         path.write_bytes(good)
         store.write_limit = k
         with pytest.raises(OSError):
-            store.save(h, third)
+            store.save(h, third, kernel)
         loaded = store.load()
-        assert loaded is not None and loaded.values == second, k
+        want = (third, kernel) if k >= used else (second, RigKernel())
+        assert loaded is not None and (loaded.values, loaded.kernel) == want, k
     path.write_bytes(good)
-    store.save(h, third)
+    store.save(h, third, kernel)
     assert store.load().values == third and store.load().generation == 2
+    assert store.load().kernel == kernel
 
 
 def test_blank_and_corrupt_storage(tmp_path):

@@ -105,7 +105,25 @@ def declare_controller_abi(lib: ctypes.CDLL, prefix: str = "fpic") -> ctypes.CDL
     step.restype = i
     step_count.argtypes = [i, ctypes.c_int32, d, d, d, i, ctypes.POINTER(Output)]
     step_count.restype = i
+    create_kernel = getattr(lib, f"{prefix}_create_kernel")
+    create_kernel.argtypes = [ctypes.POINTER(Params), i, i, ctypes.POINTER(d),
+                              ctypes.POINTER(d)]
+    create_kernel.restype = i
     return lib
+
+
+def kernel_arrays(kernel) -> tuple[int, int, ctypes.Array, ctypes.Array]:
+    """``(kind, n, a, b)`` of ``{prefix}_create_kernel`` for a rig kernel
+    (:class:`hardware.params_table.RigKernel`, or ``None``: the paper's)."""
+    from ..params_table import KERNEL_KINDS
+
+    if kernel is None or kernel.kind == "paper":
+        return 0, 0, (ctypes.c_double * 1)(), (ctypes.c_double * 1)()
+    a = kernel.rates if kernel.kind == "soe" else kernel.taps
+    b = kernel.weights if kernel.kind == "soe" else ()
+    n = len(a)
+    return (KERNEL_KINDS.index(kernel.kind), n, (ctypes.c_double * max(n, 1))(*a),
+            (ctypes.c_double * max(len(b), 1))(*b))
 
 
 def load_library(out_dir=None, variant: str = "double") -> ctypes.CDLL:
@@ -186,13 +204,17 @@ class FirmwareController:
         values: the rig's parameter values by name (``ParamTable.as_dict()``).
         resolution: encoder quantum [rad] (counts × resolution = position).
         lib: a loaded library (default: :func:`load_library`).
+        kernel: the WSPD sum's kernel (a :class:`hardware.params_table.RigKernel`; default
+            the paper's forgetting weights of p, ε, H).
     """
 
-    def __init__(self, values: dict[str, float], resolution: float, lib=None):
+    def __init__(self, values: dict[str, float], resolution: float, lib=None, kernel=None):
         self.params = params_from_values(values, resolution)
         self.lib = load_library() if lib is None else lib
         self.prefix = prefix = getattr(self.lib, "fpic_prefix", "fpic")
-        self._create = getattr(self.lib, f"{prefix}_create")
+        kind, n, a, b = self._kernel = kernel_arrays(kernel)
+        create_kernel = getattr(self.lib, f"{prefix}_create_kernel")
+        self._create = lambda p: create_kernel(p, kind, n, a, b)
         self._destroy_fn = getattr(self.lib, f"{prefix}_destroy")
         self._step_count = getattr(self.lib, f"{prefix}_step_count")
         self.out = Output()

@@ -43,6 +43,7 @@ namespace {
 constexpr int kPool = 8;
 fpic::Controller<Scalar> g_pool[kPool];
 bool g_used[kPool];
+fpic::Kernel g_kernel;  // fpic_create_kernel's (namespace scope: no static guard)
 using fpic::capi::convert;
 using fpic::capi::copy_out;
 }  // namespace
@@ -65,7 +66,7 @@ int fpic_create(const fpic_params* p) {
 // The same with a kernel (capi::make_kernel: kind 0 paper, 1 soe with rates a and weights b,
 // 2 taps a; n terms): -1 on invalid parameters or kernel.
 int fpic_create_kernel(const fpic_params* p, int kind, int n, const double* a, const double* b) {
-    static fpic::Kernel k;
+    fpic::Kernel& k = g_kernel;
     if (!fpic::capi::make_kernel(kind, n, a, b, k)) return -1;
     for (int h = 0; h < kPool; ++h) {
         if (g_used[h]) continue;
@@ -277,7 +278,7 @@ void fpic_schema_hash(unsigned char out[8]) { fpic::schema_hash(out); }
 void fpic_values_hash(const double* values, unsigned char out[8]) {
     unsigned char h[8];
     fpic::schema_hash(h);
-    fpic::values_hash(h, values, fpic::kParamCount, out);
+    fpic::values_hash(h, values, fpic::kParamCount, fpic::kPaperKernel, out);
 }
 
 // ParamTable.stage on a fresh table: 0 when accepted, else the ERROR code, *index and the
@@ -312,7 +313,7 @@ void fpic_bts7960_split(double duty, unsigned full_scale, unsigned* rpwm, unsign
 // The firmware on a host "board": serial and flash in RAM, the clock and encoder set by the
 // caller. A static pool (no heap).
 struct HostBoard {
-    static constexpr size_t kRx = 4096, kTx = 16384, kFlash = 1024;
+    static constexpr size_t kRx = 4096, kTx = 16384, kFlash = 2 * fpic::kSlotSize + 1024;
     std::int32_t count = 0;
     float pwm = 0.0f;
     std::uint32_t now_us = 0;
@@ -372,7 +373,7 @@ static bool g_app_used[kApps];
 
 static bool app_valid(int h) { return h >= 0 && h < kApps && g_app_used[h]; }
 
-// A firmware instance booted on `flash` (n bytes, the two slots; nullptr: 2 × 192 blank 0xFF
+// A firmware instance booted on `flash` (n bytes, the two slots; nullptr: 2 × kSlotSize blank 0xFF
 // bytes) at time 0, slot 1 at `stride` (0: right after slot 0, the emulator's file layout):
 // returns a handle ≥ 0 (-1 when n or the stride is too large, -2 when the pool is full). The
 // boot HELLO is waiting in its output.

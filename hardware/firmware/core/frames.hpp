@@ -12,7 +12,7 @@
 
 namespace fpic {
 
-constexpr std::uint8_t kProtocolVersion = 2;  // 2: sessions, run tokens, storage state
+constexpr std::uint8_t kProtocolVersion = 3;  // 2: sessions, run tokens, storage state; 3: kernels
 constexpr std::uint8_t kDelimiter = 0x00;
 constexpr std::size_t kHeaderSize = 4;  // version, seq (2), type
 constexpr std::size_t kCrcSize = 2;

@@ -24,12 +24,17 @@ constexpr std::size_t kMaxSoe = 32;             // K ≤ kMaxSoe
 constexpr std::size_t kMaxTaps = kMaxHistory;   // M ≤ H ≤ kMaxHistory
 
 // A kernel as the host describes it (the wire's values: f64 rates and weights, f32 taps).
+// (The accessors r, w, tap are shared with storage.hpp's KernelView, a kernel read in place.)
 struct Kernel {
     std::uint8_t kind = kKernelPaper;
     std::uint16_t n = 0;  // K (soe), M (taps), 0 (paper: p, ε, H of the table)
     double rate[kMaxSoe];
     double weight[kMaxSoe];
     float taps[kMaxTaps];
+
+    double r(std::size_t i) const { return rate[i]; }
+    double w(std::size_t i) const { return weight[i]; }
+    float tap(std::size_t i) const { return taps[i]; }
 };
 
 // K exactly windowed sums of exponentials of W signals; state in S.

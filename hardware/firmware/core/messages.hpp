@@ -19,6 +19,8 @@ enum FrameTypeCode : std::uint8_t {
     kStart = 0x08,
     kStop = 0x09,
     kEstop = 0x0A,
+    kKernel = 0x0C,     // protocol 3: a chunk of the weighted sum's kernel, staged
+    kKernelGet = 0x0D,  // protocol 3: a chunk of the applied kernel
     kTelemetry = 0x10,
     kHeartbeat = 0x11,
     kAck = 0x20,
@@ -38,6 +40,8 @@ inline const char* frame_type_name(std::uint8_t t) {
         case kStart: return "START";
         case kStop: return "STOP";
         case kEstop: return "ESTOP";
+        case kKernel: return "KERNEL";
+        case kKernelGet: return "KERNEL_GET";
         case kTelemetry: return "TELEMETRY";
         case kHeartbeat: return "HEARTBEAT";
         case kAck: return "ACK";
@@ -46,13 +50,15 @@ inline const char* frame_type_name(std::uint8_t t) {
     }
 }
 
-constexpr std::uint8_t kFirmwareVersion[3] = {1, 1, 0};
+constexpr std::uint8_t kFirmwareVersion[3] = {1, 2, 0};
 // fw major, minor, patch, protocol, hash 8s, max payload u16, buffer u16, session u16, storage u8
 constexpr std::size_t kHelloHeader = 19;
 constexpr std::size_t kSetPayload = 9;      // index u8, value f64
 constexpr std::size_t kCommitPayload = 4;   // session u16, values staged u16
 constexpr std::size_t kStartPayload = 7;    // experiment u8, duration f32 [s], decimation u16
 constexpr std::size_t kTokenPayload = 2;    // START's ACK and HEARTBEAT: the run token u16
+constexpr std::size_t kKernelHeader = 6;    // KERNEL: kind u8, n u16, offset u16, count u8
+constexpr std::size_t kKernelGetPayload = 2;  // KERNEL_GET: offset u16
 
 // The exact payload length of a request (messages.PAYLOAD_SIZES); -1: not a request.
 inline int request_payload(std::uint8_t t) {
@@ -63,6 +69,8 @@ inline int request_payload(std::uint8_t t) {
         case kCommit: return int(kCommitPayload);
         case kStart: return int(kStartPayload);
         case kHeartbeat: return int(kTokenPayload);
+        case kKernel: return int(kKernelHeader);  // the header; its count values follow
+        case kKernelGet: return int(kKernelGetPayload);
         default: return -1;
     }
 }

@@ -10,6 +10,8 @@
 #include <cstring>
 
 #include "digest.hpp"
+#include "kernel.hpp"
+#include "messages.hpp"
 #include "params_generated.hpp"
 #include "text.hpp"
 
@@ -136,20 +138,6 @@ inline bool cross_check(const double* v, Error& err) {
     return true;
 }
 
-// check_all(): every value, then the cross-checks.
-inline bool check_all(const double* v, Error& err) {
-    for (std::size_t i = 0; i < kParamCount; ++i) {
-        Text reason;
-        if (!check_param(kSchema[i], v[i], reason)) {
-            err.code = kErrBadParam;
-            err.index = std::uint8_t(i);
-            err.msg.add(kSchema[i].name).add(' ').add(reason.s);
-            return false;
-        }
-    }
-    return cross_check(v, err);
-}
-
 // encode_schema(): the schema's wire bytes, one at a time into sink.put(byte).
 template <typename Sink>
 void encode_schema(Sink& sink) {
@@ -204,16 +192,65 @@ inline std::size_t schema_size() {
 
 constexpr std::size_t kHashSize = 8;
 
-// schema_hash(): the first 8 bytes of SHA-256 of the schema's wire bytes.
+namespace detail {
+template <typename Sink>
+void put_f64(Sink& sink, double x) {
+    std::uint8_t b[8];
+    std::memcpy(b, &x, 8);
+    for (int i = 0; i < 8; ++i) sink.put(b[i]);
+}
+template <typename Sink>
+void put_u16(Sink& sink, std::uint16_t v) {
+    sink.put(std::uint8_t(v & 0xFF));
+    sink.put(std::uint8_t(v >> 8));
+}
+}  // namespace detail
+
+// The kernel format and the board's cost model (params_table.KERNEL_SPEC): hashed with the
+// schema, not sent.
+template <typename Sink>
+void encode_kernel_spec(Sink& sink) {
+    detail::put_u16(sink, std::uint16_t(kMaxSoe));
+    detail::put_u16(sink, std::uint16_t(kMaxTaps));
+    const double c[6] = {kTickBase, kTickPerTap, kTickPerTerm, kCyclesPerInstruction, kCpuHz,
+                         kTickBudget};
+    for (double x : c) detail::put_f64(sink, x);
+}
+
+// A kernel's values (RigKernel.pack_values: soe rate/weight f64, taps f32), count from offset.
+template <typename Sink, typename K>
+void encode_kernel(Sink& sink, const K& k, std::size_t offset = 0,
+                   std::size_t count = std::size_t(-1)) {
+    for (std::size_t i = offset; i < k.n && i - offset < count; ++i) {
+        if (k.kind == kKernelSoe) {
+            detail::put_f64(sink, k.r(i));
+            detail::put_f64(sink, k.w(i));
+        } else if (k.kind == kKernelTaps) {
+            const float t = k.tap(i);
+            std::uint8_t b[4];
+            std::memcpy(b, &t, 4);
+            for (int j = 0; j < 4; ++j) sink.put(b[j]);
+        }
+    }
+}
+
+// Bytes of one wire value of a kind (0: paper, unknown).
+inline std::size_t kernel_value_size(std::uint8_t kind) {
+    return kind == kKernelSoe ? 16 : kind == kKernelTaps ? 4 : 0;
+}
+
+// schema_hash(): the first 8 bytes of SHA-256 of the schema's wire bytes and the kernel spec.
 inline void schema_hash(std::uint8_t out[kHashSize]) {
     Sha256 h;
     encode_schema(h);
+    encode_kernel_spec(h);
     h.finish(out, kHashSize);
 }
 
-// values_hash(): SHA-256(schema hash ‖ values as f64 LE)[:8].
-inline void values_hash(const std::uint8_t shash[kHashSize], const double* v, std::size_t n,
-                        std::uint8_t out[kHashSize]) {
+// values_hash(): SHA-256(schema hash ‖ values as f64 LE ‖ kernel kind u8, n u16, values)[:8].
+template <typename K>
+void values_hash(const std::uint8_t shash[kHashSize], const double* v, std::size_t n,
+                 const K& kernel, std::uint8_t out[kHashSize]) {
     Sha256 h;
     h.update(shash, kHashSize);
     for (std::size_t i = 0; i < n; ++i) {
@@ -221,15 +258,109 @@ inline void values_hash(const std::uint8_t shash[kHashSize], const double* v, st
         std::memcpy(b, &v[i], 8);
         h.update(b, 8);
     }
+    h.put(kernel.kind);
+    detail::put_u16(h, kernel.n);
+    encode_kernel(h, kernel);  // (values_hash takes the applied Kernel)
     h.finish(out, kHashSize);
 }
 
-// ParamTable: applied and staged values. stage() writes the staging copy; commit() makes it the
-// applied set in one copy, after the cross-checks, or leaves everything as it was.
+// The paper kernel (no values), as a constant view (Kernel's accessors; no static guard).
+struct PaperKernel {
+    std::uint8_t kind = kKernelPaper;
+    std::uint16_t n = 0;
+    double r(std::size_t) const { return 0.0; }
+    double w(std::size_t) const { return 0.0; }
+    float tap(std::size_t) const { return 0.0f; }
+};
+constexpr PaperKernel kPaperKernel{};
+
+// check_kernel(): the kernel against the set it is applied with (params_table.check_kernel):
+// taps M ≤ H, a normalisable kernel, and the board's cycle (WSPD only). Fills err (CROSS_CHECK
+// for the limits named "kernel/…", BAD_PARAM otherwise) and returns false.
+template <typename K>
+bool check_kernel(const double* v, const K& k, Error& err) {
+    const std::size_t H = std::size_t(v[kP_H]);
+    const double dt = v[kP_dt];
+    if (k.kind == kKernelTaps) {
+        if (k.n > H) {
+            err.code = kErrCrossCheck;
+            err.index = kP_H;
+            err.msg.add("kernel/H taps M = ").add_int(k.n).add(" exceed H = ");
+            err.msg.add_int(static_cast<long long>(H));
+            return false;
+        }
+        double sum = 0.0;
+        for (std::size_t i = 0; i < k.n; ++i) sum += double(k.tap(i));
+        if (!(sum > 0.0)) {
+            err.code = kErrBadParam;
+            err.index = kNoParam;
+            err.msg.add("kernel taps sum to 0 (no normalisable kernel)");
+            return false;
+        }
+    }
+    if (k.kind == kKernelSoe) {
+        double Z = 0.0;
+        for (std::size_t i = 0; i < k.n; ++i) {
+            const double r = k.r(i), d = r - 1.0;
+            const double G = r == 1.0 ? double(H) : std::expm1(std::log1p(d) * double(H)) / d;
+            Z += k.w(i) * G;
+        }
+        if (!(Z > 0.0)) {
+            err.code = kErrBadParam;
+            err.index = kNoParam;
+            err.msg.add("kernel soe weights give Z = \xCE\xA3 w_k G_k \xE2\x89\xA4 0 ");  // Σ, ≤
+            err.msg.add("(no normalisable kernel)");
+            return false;
+        }
+    }
+    const bool wspd = int(v[kP_controller]) == 2;
+    const double tick = tick_seconds(k.kind, k.n, H);
+    const double limit = kTickBudget * dt;
+    if (wspd && tick > limit) {
+        err.code = kErrCrossCheck;
+        err.index = kP_dt;
+        err.msg.add("kernel/dt the WSPD tick with ");
+        if (k.kind == kKernelSoe) err.msg.add("soe K = ").add_int(k.n);
+        else if (k.kind == kKernelTaps) err.msg.add("taps M = ").add_int(k.n);
+        else err.msg.add("the paper kernel (H = ").add_int(static_cast<long long>(H)).add(')');
+        err.msg.add(" takes ").add_int(static_cast<long long>(tick * 1e6 + 0.5));
+        err.msg.add(" \xC2\xB5s (cost model, 84 MHz), over ");  // µ
+        err.msg.add_int(static_cast<long long>(kTickBudget * 100 + 0.5)).add(" % of dt = ");
+        err.msg.add_int(static_cast<long long>(limit * 1e6 + 0.5));
+        err.msg.add(" \xC2\xB5s: the board would miss its cycle");
+        return false;
+    }
+    return true;
+}
+
+// check_all(): every value, then the cross-checks (the kernel's with them).
+template <typename K = PaperKernel>
+bool check_all(const double* v, Error& err, const K& kernel = kPaperKernel) {
+    for (std::size_t i = 0; i < kParamCount; ++i) {
+        Text reason;
+        if (!check_param(kSchema[i], v[i], reason)) {
+            err.code = kErrBadParam;
+            err.index = std::uint8_t(i);
+            err.msg.add(kSchema[i].name).add(' ').add(reason.s);
+            return false;
+        }
+    }
+    return cross_check(v, err) && check_kernel(v, kernel, err);
+}
+
+// ParamTable: applied and staged values and kernel. stage() and stage_kernel() write the staging
+// copy; commit() makes it the applied set in one copy, after the cross-checks, or leaves
+// everything as it was. ≈ 17 KB (two kernels of 2000 f32 taps): never a temporary (reset()).
 class ParamTable {
 public:
-    ParamTable() {
+    ParamTable() { reset(); }
+
+    void reset() {
         for (std::size_t i = 0; i < kParamCount; ++i) applied_[i] = staged_[i] = kSchema[i].def;
+        kernel_.kind = kKernelPaper;
+        kernel_.n = 0;
+        kernel_staged_ = false;
+        received_ = 0;
         schema_hash(shash_);
     }
 
@@ -252,33 +383,165 @@ public:
         return true;
     }
 
-    void discard() { std::memcpy(staged_, applied_, sizeof applied_); }
+    // One KERNEL chunk (params_table.ParamTable.stage_kernel): count values from `values`
+    // (the payload after its header) at offset of a kind/n kernel; *received: the values
+    // staged so far. BAD_PARAM (nothing staged) on a bad kind, n, offset or value.
+    bool stage_kernel(std::uint8_t kind, std::uint16_t n, std::uint16_t offset,
+                      std::uint8_t count, const std::uint8_t* values, std::uint16_t* received,
+                      Error& err) {
+        err.code = kErrBadParam;
+        err.index = kNoParam;
+        static const char* const names[3] = {"paper", "soe", "taps"};
+        if (kind > kKernelTaps) {
+            err.msg.add("kernel kind must be 0 (paper), 1 (soe) or 2 (taps), got ").add_int(kind);
+            return false;
+        }
+        if (kind == kKernelPaper) {
+            count = 0;
+            if (n != 0 || offset != 0) {
+                err.msg.add("kernel paper takes no values, got n = ").add_int(n);
+                return false;
+            }
+        } else {
+            const std::size_t limit = kind == kKernelSoe ? kMaxSoe : kMaxTaps;
+            if (n < 1 || n > limit) {
+                err.msg.add("kernel ").add(names[kind]).add(kind == kKernelSoe ? " K" : " M");
+                err.msg.add(" must be in [1, ").add_int(static_cast<long long>(limit));
+                err.msg.add("], got ").add_int(n);
+                return false;
+            }
+        }
+        if (offset > 0) {
+            const bool same = kernel_staged_ && staging_.kind == kind && staging_.n == n;
+            const std::uint16_t expected = same ? received_ : 0;
+            if (offset != expected) {
+                err.msg.add("kernel chunk at offset ").add_int(offset);
+                err.msg.add(" does not continue the staged ").add(names[kind]);
+                err.msg.add(" kernel of n = ").add_int(n).add(" (next offset ");
+                err.msg.add_int(expected).add(')');
+                return false;
+            }
+        }
+        if (std::size_t(offset) + count > n) {
+            err.msg.add("kernel chunk of ").add_int(count).add(" values at offset ");
+            err.msg.add_int(offset).add(" passes n = ").add_int(n);
+            return false;
+        }
+        const std::size_t size = kernel_value_size(kind);
+        for (std::size_t i = 0; i < count; ++i) {
+            const std::uint8_t* p = values + i * size;
+            const long long at = static_cast<long long>(offset + i);
+            if (kind == kKernelSoe) {
+                const double r = get_f64(p), w = get_f64(p + 8);
+                if (!(r > 0.0 && r <= 1.0)) {
+                    err.msg.add("kernel rate[").add_int(at).add("] must be in (0, 1], got ");
+                    err.msg.add_g(r);
+                    return false;
+                }
+                if (!detail::finite(w)) {
+                    err.msg.add("kernel weight[").add_int(at).add("] must be finite, got ");
+                    err.msg.add_g(w);
+                    return false;
+                }
+            } else {
+                const double t = double(get_f32(p));
+                if (!(detail::finite(t) && t >= 0.0)) {
+                    err.msg.add("kernel tap[").add_int(at);
+                    err.msg.add("] must be finite and \xE2\x89\xA5 0, got ").add_g(t);  // ≥
+                    return false;
+                }
+            }
+        }
+        if (offset == 0) {
+            staging_.kind = kind;
+            staging_.n = n;
+            received_ = 0;
+            kernel_staged_ = true;
+        }
+        for (std::size_t i = 0; i < count; ++i) {
+            const std::uint8_t* p = values + i * size;
+            if (kind == kKernelSoe) {
+                staging_.rate[received_] = get_f64(p);
+                staging_.weight[received_] = get_f64(p + 8);
+            } else {
+                staging_.taps[received_] = get_f32(p);
+            }
+            ++received_;
+        }
+        *received = received_;
+        return true;
+    }
+
+    void discard() {
+        std::memcpy(staged_, applied_, sizeof applied_);
+        kernel_staged_ = false;
+    }
 
     bool commit(Error& err) {
         if (!cross_check(staged_, err)) return false;
+        if (kernel_staged_ && received_ != staging_.n) {
+            static const char* const names[3] = {"paper", "soe", "taps"};
+            err.code = kErrCrossCheck;
+            err.index = kNoParam;
+            err.msg.add("kernel incomplete: ").add_int(received_).add(" of ");
+            err.msg.add_int(staging_.n).add(' ').add(names[staging_.kind]);
+            err.msg.add(" values staged");
+            return false;
+        }
+        const Kernel& k = kernel_staged_ ? staging_ : kernel_;
+        if (!check_kernel(staged_, k, err)) {
+            err.code = kErrCrossCheck;  // every check at COMMIT is a cross-check
+            return false;
+        }
         std::memcpy(applied_, staged_, sizeof applied_);
+        if (kernel_staged_) copy_kernel(staging_, kernel_);
+        kernel_staged_ = false;
         return true;
     }
 
-    // A complete set (LOAD, boot), validated like a commit; on failure nothing changes.
-    bool replace(const double* values, Error& err) {
-        if (!check_all(values, err)) return false;
+    // A complete set and kernel (LOAD, boot: a Kernel or storage.hpp's KernelView), validated
+    // like a commit; on failure nothing changes.
+    template <typename K>
+    bool replace(const double* values, const K& kernel, Error& err) {
+        if (!check_all(values, err, kernel)) return false;
         std::memcpy(applied_, values, sizeof applied_);
         std::memcpy(staged_, values, sizeof staged_);
+        copy_kernel(kernel, kernel_);
+        kernel_staged_ = false;
         return true;
     }
+    bool replace(const double* values, Error& err) { return replace(values, kPaperKernel, err); }
 
     const double* applied() const { return applied_; }
     const double* staged() const { return staged_; }
     double operator[](std::size_t i) const { return applied_[i]; }
+    const Kernel& kernel() const { return kernel_; }
     const std::uint8_t* schema_hash_bytes() const { return shash_; }
     void hash(std::uint8_t out[kHashSize]) const {
-        values_hash(shash_, applied_, kParamCount, out);
+        values_hash(shash_, applied_, kParamCount, kernel_, out);
     }
 
 private:
+    template <typename K>
+    static void copy_kernel(const K& from, Kernel& to) {
+        to.kind = from.kind;
+        to.n = from.n;
+        for (std::size_t i = 0; i < from.n; ++i) {
+            if (from.kind == kKernelSoe) {
+                to.rate[i] = from.r(i);
+                to.weight[i] = from.w(i);
+            } else if (from.kind == kKernelTaps) {
+                to.taps[i] = from.tap(i);
+            }
+        }
+    }
+
     double applied_[kParamCount];
     double staged_[kParamCount];
+    Kernel kernel_;   // applied
+    Kernel staging_;  // staged (kernel_staged_), or LOAD's scratch
+    bool kernel_staged_ = false;
+    std::uint16_t received_ = 0;
     std::uint8_t shash_[kHashSize];
 };
 

@@ -5,9 +5,9 @@
 // lost edges at any speed the motor reaches; building with -DFPIC_ENCODER_ISR instead decodes
 // in pin-change interrupts (attachInterrupt on both phases), for boards wired to other pins.
 // PWM: analogWrite (8 bit, 1 kHz) on pins 6/7. Serial: SerialUSB (the native USB port).
-// Flash: the last two 256-byte pages of bank 1 (EFC1), one per storage slot
-// (flash_slot_stride() = 256), each erased and written whole through the ROM's IAP
-// (efc_perform_command, command EWP), so saving one slot never touches the other's page.
+// Flash: the last 2 × kSlotPages 256-byte pages of bank 1 (EFC1), kSlotPages per storage slot
+// (flash_slot_stride() = kSlotPages × 256), each erased and written whole through the ROM's IAP
+// (efc_perform_command, command EWP), so saving one slot never touches the other's pages.
 // Tick: TC1 channel 0 (TC3 interrupt) latches the encoder count at each period and counts the
 // periods; the loop serves them. A failed assert() (libsam's PWM driver) stops the motor and
 // halts (__assert_func at the end: keeps newlib's stdio and malloc out of the image).
@@ -25,8 +25,9 @@ namespace {
 constexpr uint32_t kPageSize = IFLASH1_PAGE_SIZE;  // 256 B
 constexpr uint32_t kPagesInBank = IFLASH1_SIZE / IFLASH1_PAGE_SIZE;
 constexpr uint32_t kSlots = 2;
-constexpr uint32_t kFirstPage = kPagesInBank - kSlots;  // the last two pages of bank 1
-static_assert(fpic::kSlotSize <= kPageSize, "a storage slot must fit in one flash page");
+// Whole pages per slot (33 for firmware 1.2's 8 195-byte slot, room for 2000 f32 taps).
+constexpr uint32_t kSlotPages = (fpic::kSlotSize + kPageSize - 1) / kPageSize;
+constexpr uint32_t kFirstPage = kPagesInBank - kSlots * kSlotPages;  // the end of bank 1
 
 inline uint32_t page_address(uint32_t page) { return IFLASH1_ADDR + page * kPageSize; }
 
@@ -58,7 +59,8 @@ void Board::begin() {
 #endif
     SerialUSB.begin(0);  // the baud rate means nothing on the native port
     // Clear the lock bits of the two storage pages (a no-op when unlocked, the default).
-    for (uint32_t k = 0; k < kSlots; ++k) efc_perform_command(EFC1, EFC_FCMD_CLB, kFirstPage + k);
+    for (uint32_t k = 0; k < kSlots * kSlotPages; ++k)
+        efc_perform_command(EFC1, EFC_FCMD_CLB, kFirstPage + k);
     set_bridge(true);
 }
 
@@ -99,9 +101,10 @@ size_t Board::serial_write(const uint8_t* buf, size_t n) {
     return SerialUSB.write(buf, n < size_t(room) ? n : size_t(room));
 }
 
-size_t Board::flash_size() { return kSlots * kPageSize; }
+size_t Board::flash_size() { return kSlots * kSlotPages * kPageSize; }
 
-size_t Board::flash_slot_stride() { return kPageSize; }  // slot k in page kFirstPage + k
+// slot k from page kFirstPage + k × kSlotPages
+size_t Board::flash_slot_stride() { return kSlotPages * kPageSize; }
 
 bool Board::flash_read(size_t offset, uint8_t* buf, size_t n) {
     if (offset > flash_size() || n > flash_size() - offset) return false;

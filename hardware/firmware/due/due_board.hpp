@@ -36,8 +36,8 @@ public:
     uint32_t micros();
     size_t serial_read(uint8_t* buf, size_t cap);
     size_t serial_write(const uint8_t* buf, size_t n);
-    size_t flash_size();         // two 256-byte flash pages
-    size_t flash_slot_stride();  // 256: one page per storage slot
+    size_t flash_size();         // two slots of whole 256-byte flash pages
+    size_t flash_slot_stride();  // the pages of one storage slot
     bool flash_read(size_t offset, uint8_t* buf, size_t n);
     bool flash_write(size_t offset, const uint8_t* buf, size_t n);
 

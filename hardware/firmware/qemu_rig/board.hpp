@@ -10,7 +10,8 @@
 //   the watchdog judges the host's heartbeats in wall time, as the Python emulator does in its
 //   virtual-time (fast) mode, while the experiment itself runs in virtual time (a tick per loop
 //   turn, not per dt of the clock).
-// - flash: 512 bytes of RAM (erased to 0xFF at boot; lost when qemu exits).
+// - flash: the two storage slots in RAM (2 × fpic::kSlotSize; erased to 0xFF at boot; lost when
+//   qemu exits).
 // - encoder and bridge: the plant (plant.hpp). pwm_write() latches the duty the app computed
 //   (already through the rig's output stage, core/limits.hpp limit_pwm: the C++ twin of
 //   rig_model.rig_output_stage); advance() integrates one control period with it;
@@ -132,7 +133,7 @@ private:
     std::uint32_t last_timer_ = 0;
     std::uint64_t ticks_ = 0;
     fpic::FrameReader sniff_;
-    std::uint8_t flash_[512];
+    std::uint8_t flash_[2 * fpic::kSlotSize];  // the two storage slots
 };
 
 }  // namespace qemu_rig

@@ -19,6 +19,7 @@ namespace {
 constexpr int kPool = 4;
 fpic::FixedSumController<Scalar> g_pool[kPool];
 bool g_used[kPool];
+fpic::Kernel g_kernel;  // fpicx_create_kernel's (namespace scope: no static guard)
 
 using fpic::capi::convert;
 using fpic::capi::copy_out;
@@ -43,7 +44,7 @@ int fpicx_create(const fpic_params* p) {
 
 // The same with a kernel (capi::make_kernel); −2 on invalid parameters or kernel.
 int fpicx_create_kernel(const fpic_params* p, int kind, int n, const double* a, const double* b) {
-    static fpic::Kernel k;
+    fpic::Kernel& k = g_kernel;
     if (!fpic::capi::make_kernel(kind, n, a, b, k)) return -2;
     for (int h = 0; h < kPool; ++h) {
         if (g_used[h]) continue;
