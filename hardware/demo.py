@@ -5,6 +5,13 @@ budget, the tuning package's gradient tuner), start the emulated rig on a pseudo
 this process, run the paper's trajectory experiment on the rig's factory gains (the paper's),
 export the tuned gains over the serial link (validate, stage, commit, read back, save), run it
 again, and write the CSVs, plots, the gains file and a before/after summary.
+
+``fpic demo --identify`` closes the sim-to-real loop instead (issue 15): on an emulated rig whose
+true constants differ from the defaults (:data:`TRUE_SCALES`: J ×1.3, τ_c ×1.5, τ_s ×0.9,
+D_s ×1.2), excite it (an open-loop chirp and the closed-loop trajectory on the factory gains),
+identify the plant from those logs (``tuning.identify``), tune on the identified model, on the
+nominal model and, as the reference, on the true one, export each gain set and run it on the
+true rig: a table of μ_e and e_max of the three, the model file and the logs.
 """
 
 from __future__ import annotations
@@ -63,7 +70,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "in double) or firmware-due (the DUE sketch's float build with the integer weighted "
         "sum), built with g++: the runs exercise the code that would run on the board",
     )
+    a(
+        "--identify",
+        action="store_true",
+        help="sim-to-real: excite an emulated rig whose true constants differ from the "
+        "defaults (J x1.3, tau_c x1.5, tau_s x0.9, D_s x1.2), identify its plant from the "
+        "logs, tune on the identified, the nominal and the true model, run the three gain sets "
+        "on the true rig and compare",
+    )
+    a(
+        "--chirp",
+        type=float,
+        default=20.0,
+        help="--identify: length of the open-loop chirp log [s] (default: 20)",
+    )
     a("--no-progress", action="store_true", help="no progress bars")
+
+
+#: --identify: the emulated rig's true constants, as factors of the defaults (of the load's D_s).
+TRUE_SCALES = {"J": 1.3, "tau_c": 1.5, "tau_s": 0.9, "D_s": 1.2}
+#: --identify: encoder grid phases per tuning scenario (tuning.motor_scenarios dither_draws).
+IDENTIFY_DITHER = 2
+#: --identify: the chirp's amplitude [PWM] and band [Hz].
+CHIRP = {"exc_amp": 100.0, "exc_f0": 0.2, "exc_f1": 6.0}
+
+
+def true_plant(load: str) -> dict[str, float]:
+    """The emulated rig's true constants: :data:`TRUE_SCALES` times the defaults of ``load``."""
+    nominal = fj.motor_params(load)
+    return {k: float(getattr(nominal, k)) * f for k, f in TRUE_SCALES.items()
+            if float(getattr(nominal, k)) > 0}
 
 
 def _say(msg: str) -> None:
@@ -75,9 +111,12 @@ def _say(msg: str) -> None:
 TUNED = ("Lambda", "lam", "f_c")
 
 
-def tune_gains(load: str, steps: int, budget: float, horizon: float, progress: bool):
-    """``(values, note, before, after)``: tuned Λ, λ, f_c on the rig model, or None on
-    fallback.
+def tune_gains(load: str, steps: int, budget: float | None, horizon: float, progress: bool,
+               plant=None, method: str = "adam", dither: int = 0):
+    """``(values, note, before, after)``: tuned Λ, λ, f_c on the rig model (its plant
+    constants ``plant``, MotorParams fields, where given), or None on fallback. ``method``:
+    the tuner (``"cmaes"``: ``steps`` populations of 8, seed 0, deterministic when ``budget``
+    is None); ``dither``: encoder grid phases per scenario (a smoother objective).
 
     Only a bad setting (``ValueError``) or a tuned set whose run fails (``SimulationError``)
     falls back, with a warning on stderr; any other error is a bug and propagates.
@@ -87,22 +126,24 @@ def tune_gains(load: str, steps: int, budget: float, horizon: float, progress: b
 
     try:
         space = tuning.param_space(TUNED)
-        scen = tuning.motor_scenarios("wspd", "rotation", loads=(load,), T=horizon, h_max=350)
+        scen = tuning.motor_scenarios("wspd", "rotation", loads=(load,), T=horizon, h_max=350,
+                                      dither_draws=dither, **dict(plant or {}))
         obj = tuning.make_objective(space, [tuning.Task(scen, {"mu_e": 1.0, "e_max": 1.0})])
         res = tuning.tune(
             obj,
-            method="adam",
+            method=method,
             steps=steps,
             time_budget=budget,
             learning_rate=0.1,
             progress=progress,
+            seed=0,
         )
     except (ValueError, SimulationError) as exc:
         note = f"tuning failed ({type(exc).__name__}: {exc})"
         print(f"{PROG}: warning: {note}", file=sys.stderr)
         return None, note, None, None
     note = (
-        f"tuned {', '.join(TUNED)} with adam: {len(res.history['loss'])} steps, objective "
+        f"tuned {', '.join(TUNED)} with {method}: {len(res.history['loss'])} steps, objective "
         f"(mu_e + e_max, normalised) {res.initial_loss:.4g} -> {res.loss:.4g}, "
         f"compile {res.compile_time:.0f} s"
     )
@@ -175,6 +216,8 @@ def _compare_plot(before_csv, after_csv, out, title):
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.identify:
+        return run_identify(args)
     from fpic_jax import format_table, to_json
 
     from .cli import metrics_from_csv, plot_csv, run_experiment
@@ -282,3 +325,132 @@ def run(args: argparse.Namespace) -> int:
         f"compare.png, summary.json ({time.monotonic() - t_start:.0f} s)"
     )
     return 0
+
+
+def _check_numbers(args, names) -> None:
+    for name in names:
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"--{name.replace('_', '-')} must be > 0; got {v:g}")
+
+
+def run_identify(args: argparse.Namespace) -> int:
+    """``fpic demo --identify``: excite → identify → tune (identified, nominal, true) → export
+    → run on the true rig; the table of μ_e, e_max of the three."""
+    import tuning
+    from fpic_jax import format_table, save_model
+
+    from .cli import _apply_sets, metrics_from_csv, run_experiment
+    from .client import RigClient, RigError
+    from .emulator import RigEmulator
+    from .gains import export, plan
+
+    _check_numbers(args, ("steps", "budget", "tune_horizon", "duration", "chirp"))
+    t_start = time.monotonic()
+    os.makedirs(args.out, exist_ok=True)
+    path = lambda name: os.path.join(args.out, name)  # noqa: E731
+    progress = not args.no_progress
+    truth = true_plant(args.load)
+    storage = path("rig-storage.bin")
+    if os.path.exists(storage):
+        os.remove(storage)
+    emu = RigEmulator(storage, load=args.load, controller=args.controller, plant=truth)
+    rows, model = {}, None
+    try:
+        port = emu.start()
+        _say(f"[1/5] emulated rig on {port}, load {args.load}, true constants "
+             + ", ".join(f"{k} = {v:.4g} (x{TRUE_SCALES[k]:g})" for k, v in truth.items()))
+        with RigClient(port, timeout=2.0) as c:
+            factory = c.get()
+            _say(f"[2/5] excitation: open-loop chirp {args.chirp:g} s ({CHIRP['exc_amp']:g} PWM,"
+                 f" {CHIRP['exc_f0']:g}-{CHIRP['exc_f1']:g} Hz), then the trajectory "
+                 f"{args.duration:g} s on the factory gains ...")
+            _apply_sets(c, CHIRP)
+            run_experiment(c, "chirp", args.chirp, path("id-chirp.csv"), progress=progress)
+            run_experiment(c, "trajectory", args.duration, path("id-trajectory.csv"),
+                           progress=progress)
+            logs = [tuning.load_log(path(f"id-{k}.csv"), u_limit=255.0)
+                    for k in ("chirp", "trajectory")]
+            _say("[3/5] identifying the plant from the two logs (position and PWM only) ...")
+            result = tuning.identify(logs, tuning.motor_spec(load=args.load), progress=progress)
+            model = result.model_record(notes=f"fpic demo --identify, load {args.load}")
+            save_model(path("model.json"), model)
+            _say(_identification_table(result, truth, args.load))
+            models = {"nominal model": {}, "identified model": result.overrides(),
+                      "true model": truth}
+            gains = {}
+            for k, (label, plant) in enumerate(models.items()):
+                if args.no_tune:  # a smoke run: the paper's gains stand for each tuning
+                    gains[label] = {}
+                    continue
+                _say(f"[4/5] tuning on the {label} ({k + 1}/3) ...")
+                # CMA-ES, same seed and populations for each model, no wall-clock budget: the
+                # three tunings differ only by their model (Adam's path through the quantised
+                # loss is chaotic: 15 steps end anywhere along it)
+                values, note, _, _ = tune_gains(args.load, args.steps, None, args.tune_horizon,
+                                                progress, plant=plant, method="cmaes",
+                                                dither=IDENTIFY_DITHER)
+                gains[label] = values or {}
+                _say(f"      {note}")
+            _say(f"[5/5] each gain set exported to the true rig and run ({args.duration:g} s "
+                 "trajectory) ...")
+            runs = {"factory (paper's gains)": None, **gains}
+            for label, values in runs.items():
+                if values is None:
+                    target = factory
+                else:
+                    record = _gains_record(values, args.load, args.tune_horizon, label, None,
+                                           None)
+                    target, _ = plan(record, c.get(), c.schema)
+                export(c, target, save=False)
+                csv = path(f"run-{label.split()[0]}.csv")
+                run_experiment(c, "trajectory", args.duration, csv, progress=progress)
+                m = metrics_from_csv(csv, "trajectory")
+                rows[f"tuned on the {label}" if values is not None else label] = {
+                    "mu_e [rad]": float(m["mu_e"][0]), "e_max [rad]": float(m["e_max"][0]),
+                    **({k: float(values[k]) for k in TUNED if k in values} if values else {})}
+    except RigError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        emu.close()
+    if emu.error is not None:
+        print(f"{PROG}: the emulated rig failed: {emu.error!r}", file=sys.stderr)
+        return 1
+    ref = rows["tuned on the true model"]
+    for r in rows.values():
+        r["mu_e / true's"] = r["mu_e [rad]"] / ref["mu_e [rad]"]
+        r["e_max / true's"] = r["e_max [rad]"] / ref["e_max [rad]"]
+    ident, nom = rows["tuned on the identified model"], rows["tuned on the nominal model"]
+    verdict = {
+        "identified within 5 % of true (mu_e, e_max)": bool(
+            abs(ident["mu_e / true's"] - 1) <= 0.05 and abs(ident["e_max / true's"] - 1) <= 0.05),
+        "identified better than nominal (mu_e, e_max)": bool(
+            ident["mu_e [rad]"] < nom["mu_e [rad]"] and ident["e_max [rad]"] < nom["e_max [rad]"]),
+    }
+    summary = {"load": args.load, "true_plant": truth, "true_scales": TRUE_SCALES,
+               "identified": model["params"] if model else None, "runs": rows,
+               "verdict": verdict, "seconds": time.monotonic() - t_start}
+    fj.write_json(path("summary.json"), summary)
+    print(f"\nthe true rig (load {args.load}), trajectory 4π·cos(0.2πt), {args.duration:g} s: "
+          "Table IV metrics")
+    print(format_table(rows))
+    for k, v in verdict.items():
+        print(f"  {k}: {'yes' if v else 'no'}")
+    print(f"\nwrote {args.out}/: id-chirp.csv, id-trajectory.csv, model.json, run-*.csv, "
+          f"summary.json ({time.monotonic() - t_start:.0f} s)")
+    return 0
+
+
+def _identification_table(result, truth: dict, load: str) -> str:
+    """The identified combinations beside the true rig's (what the logs determine)."""
+    from fpic_jax import format_table
+
+    true_params = fj.motor_params(load)._replace(**truth)
+    rows = {}
+    for combo in result.combinations:
+        spec = next(c for c in result.spec.combinations if c.name == combo["name"])
+        true_value = float(spec.fn(true_params)) if hasattr(spec, "fn") else float("nan")
+        rows[combo["name"]] = {"identified": combo["value"], "± std": combo["std_error"],
+                               "true": true_value, "ratio": combo["value"] / true_value}
+    return "      identified (the combinations the logs determine):\n" + format_table(rows)

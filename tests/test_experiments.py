@@ -122,8 +122,9 @@ def _emulated(kind, duration, load, plant=None, **changes):
     out = []
     while not exp.done:
         out += exp.advance()
-        if out[-1].flags & messages.FAULTS:
-            break
+        faults = [k for k, s in enumerate(out) if s.flags & messages.FAULTS]
+        if faults:  # the rig ends the run at the first fault (the emulator's _run)
+            return out[: faults[0] + 1]
     return out
 
 
@@ -188,10 +189,9 @@ def test_open_loop_replays_on_the_firmware_app(lib, name):
         assert float(np.max(np.abs(a - b))) <= 1e-6 * scale, field
     pwm = np.array([s.pwm for s in want])
     assert np.max(np.abs(pwm)) <= values["pwm_limit"]
-    assert np.array_equal([s.qdd_des for s in want],
-                          np.float32(Excitation(kind, values["exc_amp"], values["exc_f0"],
-                                                values["exc_f1"], 0.004,
-                                                round(duration / 0.004)).next(len(want))))
+    gen = Excitation(kind, values["exc_amp"], values["exc_f0"], values["exc_f1"], 0.004,
+                     round(duration / 0.004))
+    assert np.array_equal([s.qdd_des for s in want], gen.next(len(want)))  # the generator's
 
 
 def test_every_plant_constant_sets_the_emulated_rig():
