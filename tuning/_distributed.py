@@ -11,10 +11,11 @@ Three ways to start a run on several processes (hosts or GPUs):
 * ``--distributed`` under SLURM or Open MPI (``srun``/``mpirun``): ``jax.distributed.initialize()``
   without arguments detects the cluster.
 
-Every process computes the same points (or the same population) from the same arguments; the
-batch is sharded over a 1-D mesh of all processes' devices, each process evaluates its shard and
-the results are gathered (``process_allgather``) so every process holds the whole. Only process
-0 writes files and prints. A process that dies is detected by the coordination service's
+Every process computes the same points (or the same population) from the same arguments; each
+evaluates its block of the batch (on its own devices) and the results are gathered
+(``process_allgather``) so every process holds the whole; a block runs the very program a
+single process runs, so a sweep's results are bit for bit those of one process. Only process 0
+writes files and prints. A process that dies is detected by the coordination service's
 heartbeat (``FPIC_HEARTBEAT_TIMEOUT`` seconds, default 30): the others stop with JAX's error
 naming the task, and under the launcher they are stopped at once.
 """
@@ -36,6 +37,8 @@ ENV_COORDINATOR = "FPIC_COORDINATOR"
 ENV_NUM_PROCESSES = "FPIC_NUM_PROCESSES"
 ENV_PROCESS_ID = "FPIC_PROCESS_ID"
 ENV_HEARTBEAT = "FPIC_HEARTBEAT_TIMEOUT"
+#: "all": the launcher shows every worker's stdout (default: process 0's only).
+ENV_WORKER_OUTPUT = "FPIC_WORKER_OUTPUT"
 #: Seconds a process may miss heartbeats before the others treat it as dead.
 HEARTBEAT_TIMEOUT = 30
 #: Seconds the processes wait for each other at start-up.
@@ -152,65 +155,60 @@ def broadcast_bytes(data: bytes | None) -> bytes:
 
 
 def batch_evaluator(fn: Callable, example, devices=None) -> Callable:
-    """A host function ``f(X (P, ...)) -> outputs`` (numpy pytrees, the leading axis P) of the
-    jitted batch function ``fn``, compiled once for the shape of ``example``.
+    """A host function ``f(X (P, ...)) -> outputs`` (numpy pytrees, leading axis P) of the
+    batch function ``fn``, compiled once for the shape of ``example``.
 
-    One process: ``jax.jit(fn)`` compiled for ``example``. Several (or ``devices`` given): the
-    batch is padded to a multiple of the device count, sharded over a 1-D mesh of ``devices``
-    (default: every process's), each process evaluating its shard, and gathered back whole.
+    Several processes: each evaluates its block of ``ceil(P / processes)`` rows (the last ones
+    padded with copies of the last row) and the outputs are gathered, so every process holds
+    them all. A block runs the same program as one process would run on those rows, so results
+    are bit for bit those of a one-process run made of blocks of that size (a sweep's
+    ``chunk``). Within a process, the block is sharded over its devices (``devices``: these
+    devices, e.g. several GPUs; default its local devices, one: plain ``jax.jit``).
     """
     import jax
     import jax.numpy as jnp
 
     example = np.asarray(example)
-    if devices is None and process_count() == 1:
-        compiled = jax.jit(fn).lower(jnp.asarray(example)).compile()
-        return lambda X: jax.tree_util.tree_map(np.asarray, compiled(jnp.asarray(X)))
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+    P, n_proc = example.shape[0], process_count()
+    me = process_index()
+    if devices is not None:
+        devices = [d for d in devices if d.process_index == jax.process_index()]
+        if not devices:
+            raise ValueError("devices must hold at least one JAX device of this process")
+    local = list(devices) if devices is not None else list(jax.local_devices())
+    block = int(math.ceil(P / n_proc))
+    block = int(math.ceil(block / len(local)) * len(local))
+    shape = (block, *example.shape[1:])
+    if devices is None and len(local) == 1:
+        compiled = jax.jit(fn).lower(jax.ShapeDtypeStruct(shape, example.dtype)).compile()
+        put = jnp.asarray
+    else:
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-    devices = list(jax.devices() if devices is None else devices)
-    if not devices:
-        raise ValueError("devices must hold at least one JAX device")
-    mesh = Mesh(np.array(devices), ("points",))
-    sharding = NamedSharding(mesh, PartitionSpec("points"))
-    P = example.shape[0]
-    padded = int(math.ceil(P / len(devices)) * len(devices))
-    shape = (padded, *example.shape[1:])
-    run = jax.jit(fn, in_shardings=sharding, out_shardings=sharding)
-    spec = jax.ShapeDtypeStruct(shape, example.dtype, sharding=sharding)
-    compiled = run.lower(spec).compile()
+        sharding = NamedSharding(Mesh(np.array(local), ("points",)), PartitionSpec("points"))
+        run = jax.jit(fn, in_shardings=sharding, out_shardings=sharding)
+        compiled = run.lower(jax.ShapeDtypeStruct(shape, example.dtype,
+                                                  sharding=sharding)).compile()
+        put = lambda x: jax.device_put(x, sharding)
 
     def evaluate(X):
         X = np.asarray(X, dtype=example.dtype)
         n = X.shape[0]
         if n != P:
             raise ValueError(f"batch of {n}; this evaluator was compiled for {P}")
-        if padded > n:  # copies of the last row: valid values, dropped below
-            X = np.concatenate([X, np.repeat(X[-1:], padded - n, axis=0)])
-        x = global_array(X, sharding)
-        return jax.tree_util.tree_map(lambda a: to_host(a)[:n], compiled(x))
+        total = block * n_proc
+        if total > n:  # copies of the last row: valid values, dropped below
+            X = np.concatenate([X, np.repeat(X[-1:], total - n, axis=0)])
+        out = jax.tree_util.tree_map(np.asarray, compiled(put(X[me * block:(me + 1) * block])))
+        if n_proc > 1:
+            from jax.experimental import multihost_utils
 
-    evaluate.devices = len(devices)  # type: ignore[attr-defined]
+            out = jax.tree_util.tree_map(
+                np.asarray, multihost_utils.process_allgather(out, tiled=True))
+        return jax.tree_util.tree_map(lambda a: a[:n], out)
+
+    evaluate.block = block  # type: ignore[attr-defined]
     return evaluate
-
-
-def global_array(block: np.ndarray, sharding):
-    """``block`` as one array sharded over the mesh; each process supplies only its addressable
-    shards (every process holds the same ``block``)."""
-    import jax
-
-    return jax.make_array_from_callback(block.shape, sharding, lambda idx: block[idx])
-
-
-def to_host(a) -> np.ndarray:
-    """The whole of a sharded result on this host (gathered across processes)."""
-    import jax
-
-    if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
-
-        return np.asarray(multihost_utils.process_allgather(a, tiled=True))
-    return np.asarray(a)
 
 
 # ------------------------------------------------------------------------------------------
@@ -254,7 +252,8 @@ def launch(command: Sequence[str], processes: int, *, prog: str = "fpic",
     """Run ``command`` (an argv list) as ``processes`` workers joined by ``jax.distributed`` on
     127.0.0.1 (a free port); returns the exit status.
 
-    Worker 0's output is shown; the others' stdout is dropped (their stderr kept). When a
+    Worker 0's output is shown; the others' stdout is dropped (their stderr kept; all of it
+    with ``FPIC_WORKER_OUTPUT=all``). When a
     worker fails (a non-zero status or a signal) the others are stopped (SIGTERM, then SIGKILL
     after ``grace`` s) and an error naming the worker is printed; the status is the failed
     worker's (1 if it was killed). SIGINT/SIGTERM to the launcher go to every worker once (each
@@ -276,7 +275,8 @@ def launch(command: Sequence[str], processes: int, *, prog: str = "fpic",
     try:
         for i in range(processes):
             env = dict(base, **{ENV_PROCESS_ID: str(i)})
-            out = subprocess.DEVNULL if (quiet_workers and i > 0) else None
+            quiet = quiet_workers and os.environ.get(ENV_WORKER_OUTPUT) != "all"
+            out = subprocess.DEVNULL if (quiet and i > 0) else None
             # a session of their own: a terminal's Ctrl-C reaches them once, through forward()
             workers.append(subprocess.Popen(list(command), env=env, stdout=out,
                                             start_new_session=True))

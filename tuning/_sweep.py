@@ -2,12 +2,13 @@
 
 Every point runs every scenario of a :class:`ScenarioSet`; each (point, scenario) keeps its own
 status, so a diverging corner is reported and the rest kept. Points are processed in chunks of a
-fixed size (one compilation, bounded memory); each chunk is padded to a multiple of the device
-count and sharded over a 1-D ``jax.sharding.Mesh`` (axis ``"points"``) with ``NamedSharding``:
-the same code runs on one CPU, several GPUs, or several processes / hosts under
-``jax.distributed`` (:mod:`tuning._distributed`; every process gets the whole result, process 0
-writes it). Completed chunks are checkpointed (:mod:`tuning._checkpoint`) and a stop request
-(Ctrl-C) ends the sweep after the running chunk with a result marked ``partial``.
+fixed size per process (one compilation, bounded memory); each is padded to a multiple of the
+process's device count and sharded over a 1-D ``jax.sharding.Mesh`` (axis ``"points"``) with
+``NamedSharding``: the same code runs on one CPU, several GPUs, or several processes / hosts
+under ``jax.distributed`` (:mod:`tuning._distributed`: each process runs its chunk, every
+process gets the whole result, process 0 writes it). Completed chunks are checkpointed
+(:mod:`tuning._checkpoint`) and a stop request (Ctrl-C) ends the sweep after the running chunk
+with a result marked ``partial``.
 """
 
 from __future__ import annotations
@@ -207,9 +208,12 @@ def sweep(
 ) -> SweepResult:
     """Run every scenario at every point ``(P, k)`` of parameters ``names``.
 
-    ``chunk`` points per compiled call (rounded up to a multiple of the device count); the batch
-    is sharded over ``devices`` (default: all). Controller parameters are checked first
-    (``ValueError`` naming the first bad one); H > the loop's buffer raises the buffer to max H.
+    ``chunk`` points per compiled call of each process (rounded up to a multiple of its device
+    count), sharded over its ``devices`` (default: all); several processes
+    (:mod:`tuning._distributed`) each run a chunk per call, the same program on the same
+    blocks of points as one process: the result is bit for bit the same. Controller parameters
+    are checked first (``ValueError`` naming the first bad one); H > the loop's buffer raises
+    the buffer to max H.
     ``checkpointer`` (default: the current one, :func:`tuning._checkpoint.using`) keeps the
     completed chunks and, made with ``resume=True``, skips those it holds. A stop request
     (:func:`tuning._checkpoint.interruptible`) ends it after the running chunk: the result holds
@@ -235,9 +239,14 @@ def sweep(
             fj.validate_sensing(base.sensing._replace(**{n: points[:, j]}), scenarios.loop.sensing,
                              scenarios.loop.dt)
     ctx = term_context(scenarios, options)
-    devices = list(jax.devices() if devices is None else devices)
+    me = jax.process_index()
+    devices = [d for d in (jax.devices() if devices is None else devices)
+               if d.process_index == me]  # this process's: each process runs its own block
+    if not devices:
+        raise ValueError("devices must hold at least one JAX device of this process")
     n_dev = len(devices)
     chunk = int(math.ceil(min(chunk, points.shape[0]) / n_dev) * n_dev)  # never pad beyond P
+    call = chunk * dist.process_count()  # points per call, over all processes
 
     def one(point):
         out = scenarios.rollout(replace_knobs(base, {n: point[j] for j, n in enumerate(names)}))
@@ -246,7 +255,7 @@ def sweep(
         )
         return metrics, out.status, out.status_step
 
-    run = dist.batch_evaluator(jax.vmap(one), points[:chunk], devices)
+    run = dist.batch_evaluator(jax.vmap(one), np.zeros((call, len(names))), devices)
     P = points.shape[0]
     check = checkpointer if checkpointer is not None else ckpt.current()
     tag = _fingerprint(names, points, chunk, scenarios)
@@ -263,14 +272,14 @@ def sweep(
 
         bar = tqdm(total=P, initial=done, desc="sweep", file=sys.stderr, dynamic_ncols=True)
     stopped = False
-    for s in range(done, P, chunk):
+    for s in range(done, P, call):
         if ckpt.should_stop():
             stopped = True
             break
-        block = points[s : s + chunk]
+        block = points[s : s + call]
         n_real = block.shape[0]
-        if n_real < chunk:  # pad with copies of the last point (valid values, dropped below)
-            block = np.concatenate([block, np.repeat(block[-1:], chunk - n_real, axis=0)])
+        if n_real < call:  # pad with copies of the last point (valid values, dropped below)
+            block = np.concatenate([block, np.repeat(block[-1:], call - n_real, axis=0)])
         out = jax.tree_util.tree_map(lambda a, n_real=n_real: np.asarray(a)[:n_real], run(block))
         pieces.append(out)
         done = s + n_real

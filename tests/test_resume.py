@@ -1,0 +1,155 @@
+"""Resumable tuners and sweeps (issue 14): a run stopped at step k and resumed from its
+checkpoint ends exactly where an uninterrupted run ends; a checkpoint of another run is refused.
+The kill -9 case runs the real command in a subprocess."""
+
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import tuning
+from sims import cache
+from tuning._blackbox import cmaes, random_search
+from tuning._checkpoint import Checkpointer, StopFlag, interruptible, parse_every, using
+
+
+@pytest.fixture(scope="module")
+def objective(tmp_path_factory):
+    # each tune() call compiles its own closures: the persistent cache makes the repeats loads
+    previous = cache.enable(tmp_path_factory.mktemp("xla"))
+    s = tuning.motor_scenarios(loads=("1",), T=0.1)
+    space = tuning.param_space(("Lambda",))
+    yield tuning.make_objective(space, [tuning.Task(s, {"mu_e": 1.0, "e_max": 1.0})])
+    cache.restore(previous)
+
+
+#: method: (options, the budget checks before the stop request). The hybrid is stopped in its
+#: least-squares phase (its global phase then comes from the checkpoint); the CMA-ES and random
+#: search loops are checked on a cheap numpy loss below.
+CASES = {
+    "adam": ({}, 2),
+    "hybrid": ({"popsize": 4}, 4),
+}
+
+
+class StopAfter(StopFlag):
+    """A stop request that arrives at the loops' (n+1)-th budget check (as a Ctrl-C would)."""
+
+    def __init__(self, n):
+        self.n = n
+        super().__init__()
+
+    @property
+    def requested(self):
+        self.n -= 1
+        return self.n < 0
+
+    @requested.setter
+    def requested(self, value):
+        pass
+
+
+@pytest.mark.parametrize("method", list(CASES))
+def test_a_resumed_tuner_ends_as_an_uninterrupted_one(objective, method, tmp_path):
+    options, stop = CASES[method]
+    kw = dict(method=method, steps=8, progress=False, seed=3, **options)
+    ref = tuning.tune(objective, **kw)
+    path = str(tmp_path / "ck.pkl")
+    with using(None, stop=StopAfter(stop)):
+        part = tuning.tune(objective, checkpointer=Checkpointer(path, every_s=None,
+                                                                every_steps=1), **kw)
+    assert part.partial and len(part.history["loss"]) < len(ref.history["loss"])
+    assert np.isfinite(part.loss) and part.loss >= ref.loss  # the best so far
+    again = tuning.tune(objective, checkpointer=Checkpointer(path, every_s=3600, resume=True),
+                        **kw)
+    assert not again.partial
+    assert again.values == ref.values and again.loss == ref.loss
+    assert again.history["best_loss"] == ref.history["best_loss"]
+    assert again.history["evals"] == ref.history["evals"]
+
+
+@pytest.mark.parametrize("search", [cmaes, random_search])
+def test_black_box_searches_resume_bit_for_bit(search, tmp_path):
+    space = tuning.param_space(("Lambda", "lam", "p"))
+    u0 = np.zeros(3)
+    loss = lambda U: np.sum((np.asarray(U) - 0.3) ** 2, axis=1) + np.sin(7 * U[:, 0])
+    clock = lambda: 0.0
+    run = lambda steps, **kw: search(loss, space, u0, popsize=5, seed=4, clock=clock,
+                                     budget=lambda s, now: s < steps, **kw)
+    ref = run(12)
+    path = str(tmp_path / "ck.pkl")
+    with using(Checkpointer(path, every_s=None, every_steps=1)):
+        run(5)  # stopped at 5 (as by Ctrl-C or a kill after its 5th checkpoint)
+    np.random.seed(99)  # another user of numpy's global RNG in between
+    with using(Checkpointer(path, every_s=None, every_steps=1, resume=True)):
+        again = run(12)
+        done = run(12)  # a finished run resumed: nothing more
+    assert again.history["best_loss"] == ref.history["best_loss"]
+    assert again.history["loss"] == ref.history["loss"]
+    np.testing.assert_array_equal(again.best_u, ref.best_u)
+    assert done.evals == ref.evals
+
+
+def test_checkpoint_of_another_run_and_bad_values_are_refused(tmp_path):
+    path = str(tmp_path / "ck.pkl")
+    Checkpointer(path, key={"method": "cmaes"}).save("x", 1, lambda: 1, force=True)
+    with pytest.raises(ValueError, match="from another run: method was 'cmaes', now 'adam'"):
+        Checkpointer(path, key={"method": "adam"}, resume=True)
+    with pytest.raises(ValueError, match="no checkpoint"):
+        Checkpointer(str(tmp_path / "none.pkl"), resume=True)
+    (tmp_path / "junk.pkl").write_bytes(b"not a pickle")
+    with pytest.raises(ValueError, match="not a readable checkpoint"):
+        Checkpointer(str(tmp_path / "junk.pkl"), resume=True)
+    with pytest.raises(ValueError, match="does not exist"):
+        Checkpointer(str(tmp_path / "no" / "ck.pkl"))
+    assert parse_every("30") == (30.0, None) and parse_every("5steps") == (None, 5)
+    with pytest.raises(ValueError, match="--checkpoint-every"):
+        parse_every("-1")
+
+
+def test_first_sigint_requests_a_stop_second_interrupts():
+    with interruptible() as flag:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+        assert flag.requested
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+
+
+def _sweep_cmd(out, ck, extra=()):
+    return [sys.executable, "-m", "fpic_jax", "sweep", "--grid", "Lambda=5:80:40", "--T", "1",
+            "--loads", "none", "--chunk", "1", "--out", str(out), "--no-progress",
+            "--checkpoint", str(ck), "--checkpoint-every", "0", *extra]
+
+
+def test_a_sweep_killed_by_sigkill_resumes_to_the_same_result(tmp_path):
+    ck, out = tmp_path / "sweep.ck", tmp_path / "s.npz"
+    proc = subprocess.Popen(_sweep_cmd(out, ck), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while not ck.exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert ck.exists(), "the sweep wrote no checkpoint before it was killed"
+    with open(ck, "rb") as f:  # whole (atomic), and part of the work
+        done = pickle.load(f)["parts"]["sweep"]["done"]
+    assert 0 < done < 40 and not out.exists()
+    r = subprocess.run(_sweep_cmd(out, ck, ["--resume"]), capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    got = np.load(out)
+    s = tuning.motor_scenarios(loads=("none",), T=1.0)
+    names, points = tuning.grid_points({"Lambda": np.linspace(5, 80, 40)})
+    ref = tuning.sweep(s, names, points, chunk=1)
+    assert not bool(got["partial"]) and int(got["points_total"]) == 40
+    np.testing.assert_array_equal(got["points"], ref.points)
+    for k, v in ref.metrics.items():
+        np.testing.assert_array_equal(got[f"metric_{k}"], v)
+    np.testing.assert_array_equal(got["status"], ref.status)
