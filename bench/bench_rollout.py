@@ -2,7 +2,15 @@
 """Benchmark of the fpic-jax closed loop against plain NumPy and numba (same process, same scenario).
 
 Scenario: PUMA arm, WSPD (H = 200) + abstract rotation, δt = 1 ms, T = 10 s (10,000 steps),
-``loop, params = fpic_jax.puma_scenario("wspd", "rotation")``, float64.
+``loop, params = fpic_jax.puma_scenario("wspd", "rotation", kernel=k)``, float64, for each
+kernel k of the weighted sum: ``exact`` (the ring buffer, O(H) a step) and ``soe`` (K windowed
+sums of exponentials, O(K) a step; every figure with soe comes with its max |Δe| against exact
+in the same run). The NumPy and numba peers keep the exact O(H) sum.
+
+The host is split into one JAX device per core (``fpic_jax.use_host_devices``, before JAX
+starts; ``--host-devices N``): the batch is sharded over them (``fpic_jax.map_batch`` with
+``fpic_jax.split_varying``: only the leaves that vary are vmapped). A single rollout runs on
+one device, as before.
 
 Sections (each reports min / median over repeats, wall-clock, ``block_until_ready``):
 
@@ -13,17 +21,19 @@ Sections (each reports min / median over repeats, wall-clock, ``block_until_read
    horizon scaled linearly (``--numpy-T``; said so in the output).
 3. numba (``reference_numba.simulate_puma_numba``) after warm-up.
 4. Batch of B parameter sets (Λ∈[8,16], λ∈[15,40], p∈[1,3], λ_a∈[0.02,0.1], fixed seed):
-   JAX ``vmap`` of the rollout reduced to per-set mean/max |e| (equal work to numba's batch,
-   which also returns only metrics), ``fpic_jax.simulate_batch`` (full trajectories) and
+   JAX ``map_batch`` (sharded ``vmap``) of the rollout reduced to per-set mean/max |e| (equal
+   work to numba's batch, which also returns only metrics), per kernel; the exact kernel also on
+   one device (the unsharded ``vmap``); ``fpic_jax.simulate_batch`` (full trajectories) and
    ``simulate_puma_numba_batch`` (numba ``prange``); agreement of mean |e| per set.
 5. ``jax.value_and_grad`` of mean(e²) w.r.t. (Λ, λ, p, λ_a) vs the forward loss alone, with
-   ``loop.replace(checkpoint=K)``, K ∈ (0, 100, 1000); finite-difference check of the gradient.
+   ``loop.replace(checkpoint=K)``, K ∈ (0, 100, 1000), per kernel; finite-difference check.
 6. Compiled memory of the gradient (``memory_analysis().temp_size_in_bytes``) vs horizon
-   T = 2.5, 5, 10, 20 s, without checkpointing, with K = 100, 1000 and K = round(√N).
+   T = 2.5, 5, 10, 20 s, without checkpointing, with K = 100, 1000 and K = round(√N) (exact);
+   and per kernel vs the memory length H = 200, 2000 (T = 2.5 s, no checkpoint): bytes per step.
 
 Usage::
 
-    python bench/bench_rollout.py [--quick] [--batch 1024] [--json out.json]
+    python bench/bench_rollout.py [--quick] [--batch 1024] [--kernels exact,soe] [--json out.json]
 
 ``--quick``: T = 1 s, B = 64, fewer repeats, K ∈ (0, 100), memory sweep T = 0.5, 1 s, no
 ``simulate``/``simulate_batch`` timings. Its run time is dominated by XLA/numba compilation
@@ -33,6 +43,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -61,6 +72,17 @@ def _early_xla_flags(argv):
             os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
 
 
+def _early_host_devices(argv):
+    """``--host-devices N|auto`` (default auto: one per core), applied before JAX starts."""
+    val = "auto"
+    for j, a in enumerate(argv):
+        if a == "--host-devices" and j + 1 < len(argv):
+            val = argv[j + 1]
+        elif a.startswith("--host-devices="):
+            val = a.split("=", 1)[1]
+    return val
+
+
 _early_xla_flags(sys.argv[1:])
 
 import jax  # noqa: E402
@@ -69,6 +91,9 @@ import reference_numba  # noqa: E402
 import reference_numpy  # noqa: E402
 
 import fpic_jax  # noqa: E402  (switches float64 on)
+
+if __name__ == "__main__":  # before any JAX computation: one CPU device per core
+    fpic_jax.use_host_devices(_early_host_devices(sys.argv[1:]))
 
 # ----------------------------------------------------------------------------- helpers
 
@@ -140,6 +165,15 @@ def memory_stats(compiled):
         "peak_memory_in_bytes",
     )
     return {k: int(getattr(m, k)) for k in keys if hasattr(m, k)}
+
+
+def scenario(kernel="exact", **kw):
+    """The benchmark's scenario with the weighted sum computed by ``kernel``."""
+    return fpic_jax.puma_scenario("wspd", "rotation", kernel=kernel, **kw)
+
+
+def kernel_name(loop):
+    return fpic_jax.kernel_label(loop.block.kernel)
 
 
 # ----------------------------------------------------------------------------- sections
@@ -238,6 +272,30 @@ def bench_single(cfg, res):
         f"max|e32-e64| {rr['max_abs_dev_e']:.3e}; max|angle| f64 {rr['max_abs_angle_f64']:.3e}, "
         f"f32 {rr['max_abs_angle_f32']:.3e}; |e(R=1e3)-e(R=1e6)| f64 {rr['max_abs_dev_e_vs_R1e6_f64']:.3e}"
     )
+    # the other kernels of the weighted sum: speed, and max |Δe| against exact in this run
+    r["kernels"] = {
+        "exact": {"label": kernel_name(loop), "warm": warm, "first_call_s": first,
+                  "max_abs_dev_e_vs_exact": 0.0, "status": r["status"]}
+    }
+    for k in cfg.kernels:
+        if k == "exact":
+            continue
+        loop_k, params_k = scenario(k, T=cfg.T)
+        t0 = _now()
+        out_k = jax.block_until_ready(roll(loop_k, params_k))
+        first_k = _now() - t0
+        warm_k = timed(jax_call(roll, loop_k, params_k), cfg.rep_jax)
+        rk = r["kernels"][k] = {
+            "label": kernel_name(loop_k),
+            "warm": warm_k,
+            "first_call_s": first_k,
+            "status": status_text(out_k.status, out_k.status_step),
+            "max_abs_dev_e_vs_exact": nanmax_abs(np.asarray(out_k.trajectory.e) - e64),
+        }
+        log(
+            f"  rollout f64, kernel {rk['label']}: warm min {fmt_s(warm_k['min'])}, "
+            f"status {rk['status']}, max|e-e_exact| {rk['max_abs_dev_e_vs_exact']:.2e}"
+        )
     res["jax_single"] = r
     return e64, loop, params
 
@@ -318,40 +376,41 @@ def bench_batch(cfg, res, loop, params):
     la = rng.uniform(0.02, 0.1, B)
     N = loop.n_steps
 
-    # JAX: vmap over a batched ControlParams (leading axis on every field), metrics only.
+    # JAX: map_batch over the gain sets, metrics only. The control leaves are stacked (B,) and
+    # split_varying keeps batched only those that vary (Λ, λ, p, λ_a, Λ₂); the rest, and every
+    # plant/model/reference leaf, is shared (in_axes None). Sharded over every host device.
     base = params.control
-    ctrl_b = jax.tree_util.tree_map(lambda x: jnp.full((B,), x, dtype=jnp.float64), base)
-    ctrl_b = ctrl_b._replace(
-        Lambda=jnp.asarray(L),
-        lam=jnp.asarray(lam),
-        p=jnp.asarray(p),
-        lambda_a=jnp.asarray(la),
-        Lambda2=jnp.asarray(L),
-    )
+    ctrl_b = jax.tree_util.tree_map(lambda x: np.full((B,), float(x)), base)
+    ctrl_b = ctrl_b._replace(Lambda=L, lam=lam, p=p, lambda_a=la, Lambda2=L)
+    shared, axes = fpic_jax.split_varying(ctrl_b)
+    varied = [k for k, a in axes._asdict().items() if a == 0]
+    n_dev = len(jax.devices())
 
-    @jax.jit
-    def batch_metrics(ctrl):
-        def one(c):
-            out = fpic_jax.rollout(loop, params._replace(control=c))
-            ae = jnp.abs(out.trajectory.e)
-            return jnp.mean(ae), jnp.max(ae), out.status
+    def run_jax(kernel, devices=None, repeat=cfg.rep_batch):
+        loop_k, params_k = scenario(kernel, T=cfg.T)
+        fn = BatchMetrics(loop_k, params_k._replace(control=None))
+        call = lambda: fpic_jax.map_batch(fn, shared, axes, devices=devices, chunk=cfg.chunk)
+        t0 = _now()
+        out = jax.block_until_ready(call())
+        first = _now() - t0
+        warm = timed(lambda: jax.block_until_ready(call()), repeat)
+        mean_j, max_j, st_j = (np.asarray(x) for x in out)
+        n_used = n_dev if devices is None else len(devices)
+        log(
+            f"  jax map_batch ({kernel_name(loop_k)}, {n_used} device(s), vmapped {','.join(varied)}): "
+            f"first call {first:.2f} s, warm min {fmt_s(warm['min'])}, median {fmt_s(warm['median'])}"
+        )
+        return {"label": kernel_name(loop_k), "devices": n_used, "first_call_s": first,
+                "warm": warm}, (mean_j, max_j, st_j)
 
-        return jax.vmap(one)(ctrl)
-
-    # AOT: the compile time is measured directly (first - warm is swamped by run-time noise here).
-    t0 = _now()
-    lowered = batch_metrics.lower(ctrl_b)
-    t_lower = _now() - t0
-    t0 = _now()
-    batch_c = lowered.compile()
-    t_compile = _now() - t0
-    mean_j, max_j, st_j = jax.block_until_ready(batch_c(ctrl_b))
-    warm = timed(jax_call(batch_c, ctrl_b), cfg.rep_batch)
-    mean_j, max_j, st_j = (np.asarray(x) for x in (mean_j, max_j, st_j))
-    log(
-        f"  jax vmap (metrics): trace+lower {t_lower:.2f} s, compile {t_compile:.2f} s, warm min "
-        f"{fmt_s(warm['min'])}, median {fmt_s(warm['median'])}"
-    )
+    jax_runs, metrics = {}, {}
+    for k in cfg.kernels:
+        jax_runs[k], metrics[k] = run_jax(k)
+    if n_dev > 1 and not cfg.no_one_device:
+        jax_runs["exact_one_device"], _ = run_jax(
+            "exact", devices=jax.devices()[:1], repeat=max(1, cfg.rep_batch - 1)
+        )
+    mean_j, max_j, st_j = metrics["exact"]
 
     # numba parallel batch.
     t0 = _now()
@@ -379,7 +438,11 @@ def bench_batch(cfg, res, loop, params):
         "B": B,
         "n_steps": N,
         "seed": cfg.seed,
-        "jax_vmap_metrics": {"lower_s": t_lower, "compile_s": t_compile, "warm": warm},
+        "devices": n_dev,
+        "chunk": cfg.chunk,
+        "vmapped_leaves": varied,
+        "jax_vmap_metrics": jax_runs["exact"],
+        "jax_by_kernel": jax_runs,
         "numba_parallel": {"compile_s": ncomp, "run": tnb, "threads": _numba_threads()},
         "n_ok_jax": int(ok_j.sum()),
         "n_ok_numba": int(ok_n.sum()),
@@ -389,6 +452,14 @@ def bench_batch(cfg, res, loop, params):
         "mean_abs_e_range": [float(np.nanmin(mean_j)), float(np.nanmax(mean_j))],
     }
     r["agree_1e-8"] = bool(r["status_agree"] and r["mean_abs_e_max_rel_diff"] <= 1e-8)
+    for k, (mk, xk, sk) in metrics.items():  # every kernel against exact, per set
+        ok = both & ((sk & fpic_jax.ERROR_MASK) == 0)
+        jax_runs[k]["mean_abs_e_max_abs_diff_vs_exact"] = (
+            float(np.max(np.abs(mk[ok] - mean_j[ok]))) if ok.any() else float("nan")
+        )
+        jax_runs[k]["max_abs_e_max_abs_diff_vs_exact"] = (
+            float(np.max(np.abs(xk[ok] - max_j[ok]))) if ok.any() else float("nan")
+        )
     log(
         f"  agreement: ok sets jax {r['n_ok_jax']}/{B}, numba {r['n_ok_numba']}/{B}, "
         f"max rel diff of mean|e| {r['mean_abs_e_max_rel_diff']:.2e}, of max|e| "
@@ -436,6 +507,25 @@ def bench_batch(cfg, res, loop, params):
     res["batch"] = r
 
 
+@dataclasses.dataclass(frozen=True)
+class BatchMetrics:
+    """One gain set's mean and max |e| and status (hashable: map_batch caches its compile)."""
+
+    loop: object
+    rest: object  #: LoopParams without its control field (shared by every set)
+
+    def __hash__(self):
+        return hash(self.loop)
+
+    def __eq__(self, other):
+        return isinstance(other, BatchMetrics) and self.loop == other.loop and self.rest is other.rest
+
+    def __call__(self, control):
+        out = fpic_jax.rollout(self.loop, self.rest._replace(control=control))
+        ae = jnp.abs(out.trajectory.e)
+        return jnp.mean(ae), jnp.max(ae), out.status
+
+
 def _numba_threads():
     try:
         import numba
@@ -457,11 +547,12 @@ def _make_loss(loop, params):
 _GRAD_CACHE: dict = {}
 
 
-def compiled_grad(T, K):
+def compiled_grad(T, K, kernel="exact", H=None):
     """AOT-compiled value_and_grad of the loss for horizon T and checkpoint K (cached)."""
-    key = (float(T), int(K))
+    key = (float(T), int(K), kernel, H)
     if key not in _GRAD_CACHE:
-        loop, params = fpic_jax.puma_scenario("wspd", "rotation", T=T, checkpoint=K)
+        kw = {} if H is None else {"H": float(H)}
+        loop, params = scenario(kernel, T=T, checkpoint=K, **kw)
         g0 = _gains(params)
         lowered = jax.jit(jax.value_and_grad(_make_loss(loop, params))).lower(g0)
         t0 = _now()
@@ -477,10 +568,18 @@ def _gains(params):
 
 def bench_grad(cfg, res):
     log("== 5. value_and_grad vs forward ==")
-    loop0, params = fpic_jax.puma_scenario("wspd", "rotation", T=cfg.T)
+    res["grad"] = _grad_for(cfg, "exact")
+    for k in cfg.kernels:
+        if k != "exact":
+            res.setdefault("grad_kernels", {})[k] = _grad_for(cfg, k, res["grad"])
+
+
+def _grad_for(cfg, kernel, exact=None):
+    loop0, params = scenario(kernel, T=cfg.T)
+    label = kernel_name(loop0)
     g0 = _gains(params)
     N = loop0.n_steps
-    out = {"n_steps": N, "gains": ["Lambda", "lam", "p", "lambda_a"], "by_K": {}}
+    out = {"label": label, "n_steps": N, "gains": ["Lambda", "lam", "p", "lambda_a"], "by_K": {}}
     grads = {}
     fwd0 = None
     for K in cfg.Ks:
@@ -494,7 +593,7 @@ def bench_grad(cfg, res):
             tf = timed(jax_call(fwd, g0), cfg.rep_grad)
         else:  # --quick: the plain forward (K only matters in reverse mode) as the denominator
             fwd_comp, tf = float("nan"), fwd0
-        vg, vg_comp, _ = compiled_grad(cfg.T, K)
+        vg, vg_comp, _ = compiled_grad(cfg.T, K, kernel)
         val, grad = jax.block_until_ready(vg(g0))
         tg = timed(jax_call(vg, g0), cfg.rep_grad)
         if fwd0 is None:
@@ -518,9 +617,15 @@ def bench_grad(cfg, res):
             "grad_value": [float(x) for x in grad],
         }
         rK = out["by_K"][str(K)]
+        if exact is not None and str(K) in exact["by_K"]:
+            ge = np.asarray(exact["by_K"][str(K)]["grad_value"])
+            rK["grad_max_rel_diff_vs_exact"] = float(
+                np.max(np.abs(grads[K] - ge) / np.maximum(np.abs(ge), 1e-300))
+            )
         log(
-            f"  K={K:5d} ({eff}): forward min {fmt_s(tf['min'])}, grad min {fmt_s(tg['min'])}, "
-            f"ratio {rK['ratio_grad_over_forward_min']:.2f}  (compile fwd {fwd_comp:.1f} s, grad {vg_comp:.1f} s)"
+            f"  {label} K={K:5d} ({eff}): forward min {fmt_s(tf['min'])}, grad min "
+            f"{fmt_s(tg['min'])}, ratio {rK['ratio_grad_over_forward_min']:.2f}  "
+            f"(compile fwd {fwd_comp:.1f} s, grad {vg_comp:.1f} s)"
         )
         rK["forward_is_plain_scan"] = tf is fwd0
     ref = grads[cfg.Ks[0]]
@@ -540,10 +645,29 @@ def bench_grad(cfg, res):
     out["finite_difference"] = [float(x) for x in fd]
     out["fd_max_rel_diff"] = float(np.max(np.abs(fd - ref) / np.maximum(np.abs(ref), 1e-300)))
     log(
-        f"  grad = {np.array2string(ref, precision=4)}; FD rel diff {out['fd_max_rel_diff']:.1e}; "
-        f"across K {out['grad_max_rel_diff_across_K']:.1e}"
+        f"  {label}: grad = {np.array2string(ref, precision=4)}; FD rel diff "
+        f"{out['fd_max_rel_diff']:.1e}; across K {out['grad_max_rel_diff_across_K']:.1e}"
     )
-    res["grad"] = out
+    return out
+
+
+def bench_memory_H(cfg, res):
+    """Compiled temp memory of value_and_grad (no checkpoint) per step, at two memory lengths."""
+    log("== 7. compiled memory of value_and_grad vs memory length H ==")
+    rows = []
+    T = cfg.memH_T
+    N = int(round(T / 1e-3))
+    for k in cfg.kernels:
+        for H in cfg.mem_H:
+            comp, ctime, _ = compiled_grad(T, 0, k, H)
+            m = memory_stats(comp) or {}
+            label = kernel_name(scenario(k, T=T, H=float(H))[0])
+            rows.append({"kernel": k, "label": label, "H": H, "T": T, "n_steps": N,
+                         "compile_s": ctime, **m,
+                         "bytes_per_step": m.get("temp_size_in_bytes", 0) / N})
+            log(f"  {label:>8s} H={H:5d}: temp {fmt_bytes(m.get('temp_size_in_bytes'))} = "
+                f"{rows[-1]['bytes_per_step']:.0f} B/step (compile {ctime:.1f} s)")
+    res["memory_H"] = {"T": T, "rows": rows}
 
 
 def bench_memory(cfg, res):
@@ -628,6 +752,15 @@ def report(cfg, res):
             None,
             f"AOT: trace+lower {s['aot_lower_s']:.2f} s + compile {s['aot_compile_s']:.2f} s",
         )
+        for k, kr in s.get("kernels", {}).items():
+            if k == "exact":
+                continue
+            row(
+                f"JAX rollout f64, kernel {kr['label']} (warm)",
+                kr["warm"]["min"],
+                kr["warm"]["median"],
+                f"{kr['status']}; max|e - e_exact| = {kr['max_abs_dev_e_vs_exact']:.2g} rad",
+            )
         sim = s["simulate"]
         if sim:
             row(
@@ -668,13 +801,16 @@ def report(cfg, res):
         )
     b = res.get("batch")
     if b:
-        jv = b["jax_vmap_metrics"]
-        row(
-            f"JAX vmap batch B={b['B']} (mean/max|e| per set)",
-            jv["warm"]["min"],
-            jv["warm"]["median"],
-            f"trace+lower {jv['lower_s']:.2f} s, compile {jv['compile_s']:.2f} s (AOT)",
-        )
+        for jv in b["jax_by_kernel"].values():
+            extra = ""
+            if "mean_abs_e_max_abs_diff_vs_exact" in jv and jv["label"] != "exact":
+                extra = f"; max|d mean|e|| vs exact {jv['mean_abs_e_max_abs_diff_vs_exact']:.1e}"
+            row(
+                f"JAX batch B={b['B']}, {jv['label']}, {jv['devices']} dev (mean/max|e|)",
+                jv["warm"]["min"],
+                jv["warm"]["median"],
+                f"first call (incl. compile) {jv['first_call_s']:.2f} s{extra}",
+            )
         if "jax_simulate_batch" in b:
             sb = b["jax_simulate_batch"]
             row(
@@ -695,28 +831,40 @@ def report(cfg, res):
             f"{'':11s}  ok sets {b['n_ok_jax']}/{b['B']} jax, {b['n_ok_numba']}/{b['B']} numba; "
             f"{'PASS' if b['agree_1e-8'] else 'FAIL'} (<= 1e-8)"
         )
-    g = res.get("grad")
-    if g:
+    grads = [res["grad"]] if res.get("grad") else []
+    grads += list(res.get("grad_kernels", {}).values())
+    for g in grads:
+        lab = g.get("label", "exact")
         for K, r in g["by_K"].items():
             if K == next(iter(g["by_K"])) or cfg.forward_each_K:
                 row(
-                    f"forward loss, checkpoint K={K}",
+                    f"forward loss, {lab}, checkpoint K={K}",
                     r["forward"]["min"],
                     r["forward"]["median"],
                     r["scan"],
                 )
+            vs = ""
+            if "grad_max_rel_diff_vs_exact" in r:
+                vs = f"; grad vs exact rel {r['grad_max_rel_diff_vs_exact']:.1e}"
             row(
-                f"value_and_grad (4 gains), checkpoint K={K}",
+                f"value_and_grad (4 gains), {lab}, checkpoint K={K}",
                 r["grad"]["min"],
                 r["grad"]["median"],
                 f"grad/forward = {r['ratio_grad_over_forward_min']:.2f} (min), "
-                f"{r['ratio_grad_over_forward_median']:.2f} (median); compile {r['grad_compile_s']:.1f} s; {r['scan']}",
+                f"{r['ratio_grad_over_forward_median']:.2f} (median); compile {r['grad_compile_s']:.1f} s; {r['scan']}{vs}",
             )
         log(
-            f"{'  gradient check':52s}  FD rel diff {g['fd_max_rel_diff']:.1e}, across K "
+            f"{'  gradient check ' + lab:52s}  FD rel diff {g['fd_max_rel_diff']:.1e}, across K "
             f"{g['grad_max_rel_diff_across_K']:.1e}"
         )
     log("-" * W)
+    mh = res.get("memory_H")
+    if mh:
+        log(f"Compiled temp memory of value_and_grad per step vs H (T={mh['T']:g} s, no checkpoint):")
+        for rr in mh["rows"]:
+            log(f"  {rr['label']:>10s} H={rr['H']:5d}: {rr['bytes_per_step']:10.0f} B/step "
+                f"({fmt_bytes(rr.get('temp_size_in_bytes')).strip()})")
+        log("-" * W)
 
     m = res.get("memory")
     if m:
@@ -767,8 +915,8 @@ def report(cfg, res):
         rline(
             "JAX single (f64) vs numba (numba time / JAX time)",
             rat["jax_vs_numba"],
-            ">= 1x",
-            rat["jax_vs_numba"] >= 1,
+            ">= 2x",
+            rat["jax_vs_numba"] >= 2,
         )
     if "jax_f32_vs_f64" in rat:
         log(f"  {'JAX f32 speed-up over f64':58s} {rat['jax_f32_vs_f64']:8.2f}x")
@@ -786,10 +934,39 @@ def report(cfg, res):
                 ">= 3x",
                 rat["batch_simulate_batch_vs_numba"] >= 3,
             )
-        log(
-            f"  {'batch: JAX single-rollout time / vmap per-set time':58s} "
-            f"{rat['batch_per_set_vs_single']:8.2f}x   (> 1: vmap amortises)"
+        rline(
+            "batch: JAX single-rollout time / per-set time",
+            rat["batch_per_set_vs_single"],
+            ">= 2x",
+            rat["batch_per_set_vs_single"] >= 2,
         )
+    one = rat.get("batch_one_device")
+    if one:
+        log(f"  {'batch exact on ONE device: numba / JAX':58s} {one['batch_jax_vs_numba']:8.2f}x   "
+            f"(single / per-set {one['batch_per_set_vs_single']:.2f}x; sharding gains "
+            f"{one['sharding_speedup']:.2f}x)")
+    for k, d in rat.get("by_kernel", {}).items():
+        if k == "exact":
+            continue
+        lab = d["label"]
+        log(f"  kernel {lab}: max|e - e_exact| {d['max_abs_dev_e_vs_exact']:.2e} rad (single), "
+            f"max|d mean|e|| over the batch {d.get('batch_mean_abs_e_max_abs_diff_vs_exact', float('nan')):.2e}")
+        if "jax_vs_numpy" in d:
+            rline(f"  {lab}: JAX single vs NumPy", d["jax_vs_numpy"], "kept", d["jax_vs_numpy"] >= 100)
+        if "jax_vs_numba" in d:
+            rline(f"  {lab}: numba time / JAX time (single)", d["jax_vs_numba"], ">= 2x",
+                  d["jax_vs_numba"] >= 2)
+        if "batch_jax_vs_numba" in d:
+            rline(f"  {lab}: batch numba prange / JAX ({d['batch_devices']} dev)",
+                  d["batch_jax_vs_numba"], ">= 3x", d["batch_jax_vs_numba"] >= 3)
+            rline(f"  {lab}: JAX single / batch per-set time", d["batch_per_set_vs_single"],
+                  ">= 2x", d["batch_per_set_vs_single"] >= 2)
+    for k, byK in rat.get("grad_over_forward_by_kernel", {}).items():
+        for K, v in byK.items():
+            rline(f"  {k}: grad/forward, checkpoint K={K}", v, "<= 3x", v <= 3)
+    for k, v in rat.get("memory_per_step_H_ratio", {}).items():
+        hs = f"H={max(cfg.mem_H)} / H={min(cfg.mem_H)}"
+        log(f"  {k + ': grad memory per step, ' + hs:58s} {v:8.2f}x   (1 = independent of H)")
     for K, v in rat.get("grad_over_forward", {}).items():
         rline(f"grad/forward, checkpoint K={K}", v, "<= 3x", v <= 3)
     for lab, v in rat.get("memory_growth", {}).items():
@@ -823,10 +1000,44 @@ def compute_ratios(res):
             rat["batch_per_set_vs_single"] = s["warm"]["min"] / (
                 b["jax_vmap_metrics"]["warm"]["min"] / b["B"]
             )
+    for k, kr in (s or {}).get("kernels", {}).items():
+        t = kr["warm"]["min"]
+        d = rat.setdefault("by_kernel", {}).setdefault(k, {"label": kr["label"]})
+        d["max_abs_dev_e_vs_exact"] = kr["max_abs_dev_e_vs_exact"]
+        if "numpy" in res:
+            d["jax_vs_numpy"] = res["numpy"]["scaled_min"] / t
+        if "numba" in res:
+            d["jax_vs_numba"] = res["numba"]["run"]["min"] / t
+        jb = (b or {}).get("jax_by_kernel", {}).get(k)
+        if jb:
+            d["batch_jax_vs_numba"] = b["numba_parallel"]["run"]["min"] / jb["warm"]["min"]
+            d["batch_per_set_vs_single"] = t / (jb["warm"]["min"] / b["B"])
+            d["batch_devices"] = jb["devices"]
+            d["batch_mean_abs_e_max_abs_diff_vs_exact"] = jb.get(
+                "mean_abs_e_max_abs_diff_vs_exact", float("nan"))
+    one = (b or {}).get("jax_by_kernel", {}).get("exact_one_device")
+    if one and s:
+        rat["batch_one_device"] = {
+            "batch_jax_vs_numba": b["numba_parallel"]["run"]["min"] / one["warm"]["min"],
+            "batch_per_set_vs_single": s["warm"]["min"] / (one["warm"]["min"] / b["B"]),
+            "sharding_speedup": one["warm"]["min"] / b["jax_vmap_metrics"]["warm"]["min"],
+        }
     g = res.get("grad")
     if g:
         rat["grad_over_forward"] = {
             K: r["ratio_grad_over_forward_min"] for K, r in g["by_K"].items()
+        }
+    for k, gk in res.get("grad_kernels", {}).items():
+        rat.setdefault("grad_over_forward_by_kernel", {})[k] = {
+            K: r["ratio_grad_over_forward_min"] for K, r in gk["by_K"].items()
+        }
+    mh = res.get("memory_H")
+    if mh:
+        per = {}
+        for rr in mh["rows"]:
+            per.setdefault(rr["kernel"], {})[rr["H"]] = rr["bytes_per_step"]
+        rat["memory_per_step_H_ratio"] = {
+            k: v[max(v)] / max(v[min(v)], 1e-300) for k, v in per.items() if len(v) > 1
         }
     m = res.get("memory")
     if m:
@@ -853,11 +1064,33 @@ def parse(argv=None):
         help="run the NumPy loop on this horizon and scale linearly (default: the full T)",
     )
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--kernels",
+        default="exact,soe",
+        help="comma list of weighted-sum kernels to time (exact first; default exact,soe)",
+    )
+    ap.add_argument(
+        "--host-devices",
+        default="auto",
+        help="JAX CPU devices the batch is sharded over (default auto: one per core)",
+    )
+    ap.add_argument(
+        "--chunk",
+        type=int,
+        default=0,
+        help="gain sets per vmap on each device (lax.map chunks; 0 = all at once)",
+    )
+    ap.add_argument(
+        "--no-one-device",
+        action="store_true",
+        help="skip the unsharded (one-device) batch reference run",
+    )
     ap.add_argument("--json", default=None, help="write results to this JSON file")
     ap.add_argument(
         "--skip",
         default="",
-        help="comma list of sections to skip: numpy,numba,batch,grad,memory,simulate_batch",
+        help="comma list of sections to skip: numpy,numba,batch,grad,memory,memory_H,"
+        "simulate_batch",
     )
     ap.add_argument(
         "--xla-small-while",
@@ -875,6 +1108,12 @@ def parse(argv=None):
     )
     cfg = ap.parse_args(argv)
     cfg.skip = {s.strip() for s in cfg.skip.split(",") if s.strip()}
+    cfg.kernels = tuple(k.strip() for k in cfg.kernels.split(",") if k.strip())
+    if not cfg.kernels or cfg.kernels[0] != "exact":
+        cfg.kernels = ("exact",) + tuple(k for k in cfg.kernels if k != "exact")
+    for k in cfg.kernels:
+        if k not in fpic_jax.KERNEL_NAMES:
+            ap.error(f"--kernels: {k!r} is not one of {', '.join(fpic_jax.KERNEL_NAMES)}")
     if "simulate_batch" in cfg.skip:
         cfg.no_simulate_batch = True
     if cfg.quick:
@@ -886,6 +1125,7 @@ def parse(argv=None):
         cfg.forward_each_K = False
         cfg.mem_T = (0.5, 1.0)
         cfg.mem_K = ("0", "100")
+        cfg.mem_H, cfg.memH_T = (200, 1000), 0.5
         cfg.no_simulate_batch = True
         cfg.no_simulate = True
     else:
@@ -898,6 +1138,7 @@ def parse(argv=None):
         cfg.no_simulate = False
         cfg.mem_T = (2.5, 5.0, 10.0, 20.0)
         cfg.mem_K = ("0", "100", "1000", "sqrt")
+        cfg.mem_H, cfg.memH_T = (200, 2000), 2.5
     return cfg
 
 
@@ -931,7 +1172,10 @@ def main(argv=None):
             "Ks": list(cfg.Ks),
             "mem_T": list(cfg.mem_T),
             "mem_K": list(cfg.mem_K),
-            "scenario": "puma_scenario('wspd', 'rotation'), H=200, float64",
+            "scenario": "puma_scenario('wspd', 'rotation', kernel=k), H=200, float64",
+            "kernels": list(cfg.kernels),
+            "host_devices": len(jax.devices()),
+            "chunk": cfg.chunk,
         },
     }
     e_jax, loop, params = bench_single(cfg, res)
@@ -945,6 +1189,8 @@ def main(argv=None):
         bench_grad(cfg, res)
     if "memory" not in cfg.skip:
         bench_memory(cfg, res)
+    if "memory_H" not in cfg.skip:
+        bench_memory_H(cfg, res)
     res["env"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
     res["total_wall_s"] = _now() - t_start
     compute_ratios(res)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import os
+import warnings
 from typing import Any
 
 import jax
@@ -214,7 +215,16 @@ def map_batch(fn, tree, axes=0, *, devices=None, chunk: int = 0):
 
 
 def apply_host_devices_env() -> None:
-    """``use_host_devices`` from ``FPIC_JAX_HOST_DEVICES`` if it is set (at ``import fpic_jax``)."""
+    """``use_host_devices`` from ``FPIC_JAX_HOST_DEVICES`` if it is set (at ``import fpic_jax``).
+
+    A bad value is a ``ValueError``; a JAX that has already started with another device count
+    (fpic_jax imported after a JAX computation) gets a warning and keeps its devices."""
     value = os.environ.get(HOST_DEVICES_ENV, "").strip()
-    if value:
+    if not value:
+        return
+    try:
         use_host_devices(value)
+    except ValueError as err:
+        raise ValueError(f"{HOST_DEVICES_ENV}: {err}") from None
+    except RuntimeError as err:
+        warnings.warn(f"{HOST_DEVICES_ENV} ignored: {err}", RuntimeWarning, stacklevel=3)
