@@ -184,6 +184,8 @@ experiments. Writes the gains file (schema fpic-gains/1, see fpic_jax/_gains.py)
 curve <out>_loss.png and before/after responses <out>_response.png.
 
 terms: iae, ise, itae, mu_e, e_max (smooth), effort, chattering, saturation (penalty);
+chattering_rise, effort_rise (penalty relu(x/x0 - rise_limit)^2, x0 at the start: the PWM
+must not switch more, or the motor work harder, than with the starting gains);
 set-points: overshoot (soft), overshoot_excess (penalty (overshoot - limit)^2), settle (smooth
 time outside the 0.05 rad band)."""
 
@@ -200,10 +202,12 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     a = parser.add_argument
     _add_scenario_arguments(a, multi_experiment=True)
     a("--params", default="Lambda,lam,p,lambda_a", metavar="P1,P2",
-      help="parameters to tune, the others frozen (default: Lambda,lam,p,lambda_a)")
+      help="parameters to tune, the others frozen (default: Lambda,lam,p,lambda_a); a gain per "
+           "joint as Lambda@0,Lambda@1 or Lambda@* (every joint): Lambda, lam, Lambda2")
     a("--bounds", action="append", default=[], metavar="NAME=LO:HI",
       help="tuning interval of a parameter (repeatable; defaults in tuning.DEFAULT_BOUNDS)")
-    a("--method", choices=("adam", "sgd", "lm", "hybrid", "cmaes", "random"), default="adam",
+    a("--method", choices=("adam", "sgd", "lm", "hybrid", "cmaes", "sep-cmaes", "random"),
+      default="adam",
       help="optimiser: adam, sgd (gradient steps), lm (Levenberg-Marquardt on the objective's "
       "residuals, a step taken only when the true loss falls), hybrid (CMA-ES for 30%% of the "
       "budget, then lm), cmaes, random (default: adam)")
@@ -231,11 +235,40 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     a("--alpha", type=float, default=0.5, help="CVaR level α (default: 0.5)")
     a("--overshoot-limit", type=float, default=0.5, metavar="PCT",
       help="constraint overshoot ≤ PCT %% (penalty term overshoot_excess; default: 0.5)")
+    a("--smoothing", type=float, default=0.0, metavar="SIGMA",
+      help="adam/sgd: randomised smoothing, perturbation std in u (0 = off): each gradient is "
+           "the blend of first- and zeroth-order estimates of the smoothed loss; the log shows "
+           "their cosine and the blend weight")
+    a("--smoothing-samples", type=int, default=8, metavar="S",
+      help="antithetic pairs per smoothed gradient (2S evaluations; default: 8)")
+    a("--blend", choices=("inverse-variance", "first", "zeroth"), default="inverse-variance",
+      help="smoothed gradient: inverse-variance blend with a bias check (default), or one "
+           "estimator alone")
+    a("--regularize", action="append", default=[], metavar="NAME=W",
+      help="parameter regulariser added to the loss, e.g. taps_roughness=1e-3 (the free "
+           "kernel's second-difference smoothness, with --set kernel=taps --params ...,taps@*)")
+    a("--rise-limit", type=float, default=0.9, metavar="RATIO",
+      help="constraint of the *_rise terms: the term ≤ RATIO × its value at the start "
+           "(default: 0.9)")
     a("--out", default="gains.json", metavar="FILE.json", help="gains file (default: gains.json)")
     a("--no-plots", action="store_true", help="skip the PNGs")
     from ._distributed import add_arguments as add_run_arguments
 
     add_run_arguments(a)
+
+
+def _regularization(items) -> dict[str, float]:
+    """``["taps_roughness=1e-3"]`` -> ``{"taps_roughness": 0.001}`` (names checked later)."""
+    out = {}
+    for item in items:
+        name, sep, w = item.partition("=")
+        try:
+            out[name.strip()] = float(w) if sep else float("nan")
+        except ValueError:
+            out[name.strip()] = float("nan")
+        if not (math.isfinite(out[name.strip()]) and out[name.strip()] >= 0):
+            raise ValueError(f"--regularize expects NAME=WEIGHT (a number ≥ 0); got {item!r}")
+    return out
 
 
 def _metrics_table(ev, sets):
@@ -279,7 +312,7 @@ def _check_tune_memory(args, sets, k: int) -> None:
     (forward mode: the value and k tangents; reverse mode, checkpointed: about 2)."""
     from ._gradient import resolve_mode
 
-    if args.method in ("cmaes", "random"):
+    if args.method in ("cmaes", "sep-cmaes", "random"):
         copies, why = args.popsize, f"a population of {args.popsize}"
     elif args.method == "hybrid":
         copies, why = max(args.popsize, k + 1), f"a population of {args.popsize} or {k} tangents"
@@ -289,6 +322,9 @@ def _check_tune_memory(args, sets, k: int) -> None:
         copies, why = k + 1, f"the value and {k} forward-mode tangents"
     else:
         copies, why = 2, "reverse mode"
+    if getattr(args, "smoothing", 0) and args.method in ("adam", "sgd"):
+        points = 1 + 2 * args.smoothing_samples
+        copies, why = copies * points, f"{why}, at {points} smoothing points"
     need = sum(fj.estimate_memory(s.loop, batch=s.size * copies) for s in sets.values())
     runs = sum(s.size for s in sets.values())
     fj.require_memory(need, f"tuning over {runs} scenario run(s) x {copies} ({why})",
@@ -302,7 +338,7 @@ def run_tune(args: argparse.Namespace) -> int:
 
     from ._objective import Task, make_objective
     from ._plots import plot_loss_curves
-    from ._space import param_space, parse_bounds
+    from ._space import expand_joints, param_space, parse_bounds
     from ._terms import TermOptions
     from ._tune import tune
 
@@ -311,7 +347,9 @@ def run_tune(args: argparse.Namespace) -> int:
     if args.plant == "puma3" and args.experiments == "trajectory,setpoints":
         experiments = ("trajectory",)
     names = _csv(args.params, "--params")
-    space = param_space(names, parse_bounds(args.bounds))
+    if not any("taps@" in n for n in names):  # a free kernel's logits need the loop: below
+        param_space(expand_joints(names, fj.PLANT_JOINTS[args.plant]), parse_bounds(args.bounds))
+    regularization = _regularization(args.regularize)
     weights = {"trajectory": parse_weights(args.terms, "--terms"),
                "setpoints": parse_weights(args.setpoint_terms, "--setpoint-terms")}
     if args.steps < 1:
@@ -326,7 +364,16 @@ def run_tune(args: argparse.Namespace) -> int:
         raise ValueError(f"--popsize must be ≥ 2; got {args.popsize}")
     if not str(args.out).endswith(".json"):
         raise ValueError(f"--out must name a .json file; got {args.out!r}")
-    options = TermOptions(overshoot_limit=args.overshoot_limit)
+    if not (math.isfinite(args.rise_limit) and args.rise_limit > 0):
+        raise ValueError(f"--rise-limit must be a finite ratio > 0; got {args.rise_limit:g}")
+    options = TermOptions(overshoot_limit=args.overshoot_limit, rise_limit=args.rise_limit)
+    smoothing = None
+    if args.smoothing:
+        from ._smoothing import Smoothing
+
+        if args.method not in ("adam", "sgd"):
+            raise ValueError(f"--smoothing applies to --method adam or sgd, not {args.method}")
+        smoothing = Smoothing(args.smoothing, args.smoothing_samples, args.blend).check()
     if args.T is None and args.plant == "dc-motor":
         args.T = 20.0
     from . import _checkpoint as ckpt
@@ -337,10 +384,15 @@ def run_tune(args: argparse.Namespace) -> int:
     dist.join(args)  # one of several processes: joined before any JAX computation
 
     sets = _scenario_sets(args, experiments)
+    kernel = next(iter(sets.values())).loop.block.kernel if hasattr(
+        next(iter(sets.values())).loop.block, "kernel") else None
+    space = param_space(expand_joints(names, fj.PLANT_JOINTS[args.plant],
+                                      getattr(kernel, "M", None)), parse_bounds(args.bounds))
     _check_tune_memory(args, sets, len(space.names))
     tasks = [Task(s, weights[e], args.aggregation, args.temperature, args.alpha, options)
              for e, s in sets.items()]
-    objective = make_objective(space, tasks)
+    objective = make_objective(space, tasks, regularization=regularization)
+    space = objective.space  # with the plant's joint count (per-joint gains)
     launched = dist.launch_if_asked(args)
     if launched is not None:
         return launched
@@ -348,7 +400,7 @@ def run_tune(args: argparse.Namespace) -> int:
         objective, method=args.method, steps=args.steps, time_budget=args.time_budget,
         learning_rate=args.lr, clip_norm=args.clip or None, mode=args.grad_mode,
         fd_check=args.fd_check, popsize=args.popsize, seed=args.seed,
-        progress=not args.no_progress, starts=args.starts,
+        progress=not args.no_progress, starts=args.starts, smoothing=smoothing,
     )
 
     before = space.initial(objective.base_knobs[0])
@@ -384,7 +436,8 @@ def run_tune(args: argparse.Namespace) -> int:
     record = make_gains_record(
         controller=args.controller, deformation=args.deformation, plant=args.plant,
         loads=list(_csv(args.loads, "--loads")) if args.plant == "dc-motor" else [],
-        dt=first.loop.dt, params=knobs.control, sensing=knobs.sensing, tuned=list(space.names),
+        dt=first.loop.dt, params=knobs.control, sensing=knobs.sensing,
+        tuned=[n for n in space.names if not n.startswith("taps@")],
         scenario=scen,
         objective=objective.describe(), metrics_before=to_json(mb), metrics_after=to_json(ma),
         method=args.method, notes=notes,
