@@ -38,6 +38,7 @@ import dataclasses
 import math
 from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax.scipy.special import gammaln
 
@@ -150,7 +151,8 @@ class Soe:
                              f"got {self.K!r}")
 
     def init(self, h_max, n, dtype) -> SoeState:
-        return SoeState(ring_init(h_max, n, dtype), jnp.zeros((self.K, n), dtype))
+        # h_max + 1 slots: x_{i−H} (H ≤ h_max) is read after x_i is written, from another slot.
+        return SoeState(ring_init(h_max + 1, n, dtype), jnp.zeros((self.K, n), dtype))
 
     def terms(self, law):
         """``(rates, weights, Z)`` of the spec for ``law`` (weights unnormalised)."""
@@ -170,13 +172,13 @@ class Soe:
 
     def push_sum(self, aux: SoeAux, state: SoeState, x, i, first):
         """``(state, Σ_ℓ C_ℓ x_{i−ℓ})`` after step ``i``'s sample ``x`` ``(n,)``."""
-        ring = state.ring
-        h_max = ring.buf.shape[0]
+        # Write x_i, then read x_{i−H} from the updated ring (a true dependency: XLA updates
+        # the ring in place, no copy of it per step); before the start the history is x_0.
+        ring = ring_push(state.ring, x, i, first)
+        slots = ring.buf.shape[0]
         d = i - aux.H
-        # Read x_{i−H} before writing x_i (slot i mod h_max holds x_{i−h_max}); before the
-        # start the history is the first sample.
-        delayed = jnp.where(d < 0, ring.first, ring.buf[jnp.maximum(d, 0) % h_max])
-        ring = ring_push(ring, x, i, first)
+        row = jax.lax.dynamic_slice_in_dim(ring.buf, jnp.maximum(d, 0) % slots, 1, 0)[0]
+        delayed = jnp.where(d < 0, ring.first, row)
         x = x.astype(state.s.dtype)
         s = jnp.where(
             first,
