@@ -53,6 +53,12 @@ def test_held_parameters_and_anchor(fitted):
     assert math.isclose(P.tau_s / (P.J + P.theta_w), truth.tau_s / (truth.J + truth.theta_w),
                         rel_tol=1e-2)
     assert any("only" in s or "anchor" in s for s in result.statements)
+    # the estimates relative to the anchor: 1 % on tau_s moves tau_c and D_s by 1 %
+    sens = result.fit["held_sensitivity"]["tau_s"]
+    assert sens["tau_c"] == pytest.approx(1.0, abs=1e-3)
+    assert sens["D_s"] == pytest.approx(1.0, abs=1e-3)
+    assert any(s.startswith("relative to the held tau_s") for s in result.statements)
+    assert not any(s.startswith("relative to the held u_max") for s in result.statements)
 
 
 def test_fit_metrics_and_prediction(fitted):

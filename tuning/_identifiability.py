@@ -51,15 +51,16 @@ def describe_direction(names: Sequence[str], v: np.ndarray, values: Sequence[flo
     two, or the components themselves."""
     v = np.asarray(v, float)
     v = v / np.max(np.abs(v))
-    big = [i for i in range(len(v)) if abs(v[i]) >= 0.05]
+    big = [i for i in range(len(v)) if abs(v[i]) >= 0.005]
     comp = ", ".join(f"{v[i]:+.2f}·log {names[i]}" for i in big)
     lead = f"the logs cannot see a move along ({comp})"
     if len(big) == 1:
         return f"{lead}: {names[big[0]]} has no visible effect on these logs"
-    signs = {np.sign(v[i]) for i in big}
-    mags = np.array([abs(v[i]) for i in big])
-    if len(signs) == 1 and mags.min() > 0.8 * mags.max():
-        group = ", ".join(names[i] for i in big)
+    main = [i for i in big if abs(v[i]) >= 0.1]  # small components: second-order terms
+    signs = {np.sign(v[i]) for i in main}
+    mags = np.array([abs(v[i]) for i in main])
+    if len(main) > 2 and len(signs) == 1 and mags.min() > 0.8 * mags.max():
+        group = ", ".join(names[i] for i in main)
         return f"{lead}: {group} scale together; only their ratios are identifiable"
     if len(big) == 2:
         a, b = big
@@ -72,26 +73,65 @@ def describe_direction(names: Sequence[str], v: np.ndarray, values: Sequence[flo
                 return f"{lead}: only the product {names[a]}·{names[b]} is identifiable"
         elif abs(abs(v[a]) - abs(v[b])) < 0.2:
             return f"{lead}: only the ratio {names[a]}/{names[b]} is identifiable"
+        small, large = (a, b) if abs(v[a]) < abs(v[b]) else (b, a)
+        return (f"{lead}: a change of {names[large]} is undone by a {abs(v[small]):.2g}× "
+                f"change of {names[small]} (in log); only their combination is identifiable")
     return f"{lead}: only the combinations orthogonal to it are identifiable"
 
 
+def _sparse_basis(V: np.ndarray, names: Sequence[str], priority: Sequence[str]) -> np.ndarray:
+    """Rows spanning the same space as the rows of ``V`` (d, k), in reduced row echelon form
+    with pivots chosen in ``priority`` order (then by size): each basis vector has one
+    parameter to hold and as few others as possible (an SVD mixes degenerate directions)."""
+    A = np.array(V, float)
+    order = [names.index(n) for n in priority if n in names]
+    order += [j for j in np.argsort(-np.max(np.abs(A), axis=0)) if j not in order]
+    rows = []
+    for j in order:
+        if len(rows) == A.shape[0]:
+            break
+        free = [i for i in range(A.shape[0]) if i not in [r for r, _ in rows]]
+        if not free:
+            break
+        i = max(free, key=lambda i: abs(A[i, j]))
+        if abs(A[i, j]) < 1e-6 * np.max(np.abs(A)):
+            continue
+        A[i] = A[i] / A[i, j]
+        for other in range(A.shape[0]):
+            if other != i:
+                A[other] -= A[other, j] * A[i]
+        rows.append((i, j))
+    out = np.array([A[i] / np.linalg.norm(A[i]) for i, _ in rows])
+    return out if len(out) else np.zeros((0, len(names)))
+
+
 def weak_directions(Jperp: np.ndarray, names: Sequence[str], values: Sequence[float],
-                    sigma: float = 1.0, max_rel_std: float = 0.5) -> list[Direction]:
+                    sigma: float = 1.0, max_rel_std: float = 0.5,
+                    priority: Sequence[str] = ()) -> list[Direction]:
     """The directions of ``J⊥/σ`` (log parameters ``names`` at ``values``) whose standard error
-    exceeds ``max_rel_std`` or that are structurally invisible, weakest first."""
+    exceeds ``max_rel_std`` or that are structurally invisible, weakest first; several
+    structural ones are given as a sparse basis whose pivots follow ``priority``."""
+    names = list(names)
     if Jperp.shape[1] == 0:
         return []
     _, s, Vt = np.linalg.svd(Jperp / sigma, full_matrices=False)
     smax = float(s[0]) if s.size else 0.0
-    out = []
+    structural, weak = [], []
     for i in range(len(s) - 1, -1, -1):
-        structural = smax == 0.0 or s[i] < STRUCTURAL_RATIO * smax
+        is_structural = smax == 0.0 or s[i] < STRUCTURAL_RATIO * smax
         std = np.inf if s[i] == 0 else 1.0 / float(s[i])
-        if not (structural or std > max_rel_std):
+        if not (is_structural or std > max_rel_std):
             break
-        v = Vt[i]
-        out.append(Direction({n: float(c) for n, c in zip(names, v, strict=True)}, std,
-                             bool(structural), describe_direction(names, v, values)))
+        (structural if is_structural else weak).append((Vt[i], std))
+    out = []
+    if structural:
+        basis = _sparse_basis(np.array([v for v, _ in structural]), names, priority)
+        for v in basis:
+            out.append(Direction({n: float(c) for n, c in zip(names, v, strict=True)}, np.inf,
+                                 True, describe_direction(names, v, values)))
+    for v, std in weak:
+        out.append(Direction({n: float(c) for n, c in zip(names, v, strict=True)}, std, False,
+                             describe_direction(names, v, values)))
     return out
 
 

@@ -114,6 +114,9 @@ class PlantSpec:
         u_limit: the input's full scale (the logs are checked against it), or None.
         resolution: the encoder count [rad] the logs should show, or None.
         extras: other fields for the model file (``{"load": "1"}``).
+        known: held parameters known exactly (the PWM full scale, gravity): left out of the
+            "relative to a held parameter" statements (their sensitivities are still in
+            ``fit["held_sensitivity"]``).
     """
 
     plant: Any
@@ -127,6 +130,7 @@ class PlantSpec:
     u_limit: float | None = None
     resolution: float | None = None
     extras: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    known: tuple[str, ...] = ()
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -187,7 +191,7 @@ def motor_spec(load: str = "none", **overrides) -> PlantSpec:
                       "omega0", "D_s", "tau_c", "J"),
         held=held, combinations=combos, plant_dt=float(fj.PARAMS["plant_dt"].default),
         u_limit=float(params.u_max), resolution=float(fj.SensingParams().resolution),
-        extras={"load": str(load)},
+        extras={"load": str(load)}, known=("u_max",),
     )
 
 
@@ -197,7 +201,8 @@ def puma_spec(start=None) -> PlantSpec:
     Inputs: the joint torques [N·m]."""
     params = fj.PUMA_APPROX._replace(g=fj.PUMA_EXACT.g) if start is None else start
     return PlantSpec(fj.puma3, params, "puma3", default_fit=("Theta1", "L2", "L3", "m2", "m3"),
-                     fix_priority=("g", "Theta1"), held={"g": "gravity (known)"})
+                     fix_priority=("g", "Theta1"), held={"g": "gravity (known)"},
+                     known=("g",))
 
 
 # --------------------------------------------------------------------------- the problem
@@ -272,6 +277,83 @@ def _segment_sim(plant, P, x0, u, dt: float, substeps: int):
     return q, qd
 
 
+def _build_params(kind, names: tuple, values):
+    """A parameter pytree of ``kind`` (a NamedTuple class, or ``dict``) from ``values`` in
+    ``names`` order."""
+    items = {n: values[j] for j, n in enumerate(names)}
+    return items if kind is dict else kind(**items)
+
+
+@functools.lru_cache(maxsize=16)
+def _kernels(plant, kind, names: tuple, fit_idx: tuple, statics: tuple):
+    """The compiled residuals, Jacobian and Levenberg–Marquardt update of one problem
+    structure (plant, parameter names, fitted indices, each log's ``(dt, substeps)``); the
+    data, bounds and held values are arguments, so identifications of the same structure and
+    shapes share the compiles.
+
+    Arguments of each: ``u`` (k + Σ 2n·S) the unknowns, ``base`` (all names) every parameter's
+    value (the fitted ones replaced), ``lo``, ``hi`` (k,) the log bounds, ``data`` per log
+    ``(u (S, L, n), y (S, L, n), mask (S, L, 1), sigma)``.
+    """
+    k = len(fit_idx)
+    idx = jnp.asarray(fit_idx, jnp.int32) if k else None
+
+    def params(th, base, lo, hi):
+        logp = lo + (hi - lo) * jax.nn.sigmoid(th)
+        return _build_params(kind, names, base.at[idx].set(jnp.exp(logp)))
+
+    def split(u, data):
+        th, out, o = u[:k], [], k
+        for d in data:
+            S, _, n = d[0].shape
+            out.append(u[o:o + S * 2 * n].reshape(S, 2 * n))
+            o += S * 2 * n
+        return th, out
+
+    def sim(P, x0, us, i):
+        dt, sub = statics[i]
+        return _segment_sim(plant, P, x0, us, dt, sub)
+
+    def residuals(u, base, lo, hi, data):
+        th, Xs = split(u, data)
+        P = params(th, base, lo, hi)
+        out = []
+        for i, (us, y, mask, sigma) in enumerate(data):
+            q, _ = jax.vmap(lambda x0, v, i=i: sim(P, x0, v, i))(Xs[i], us)
+            out.append(((q - y) * mask / sigma).ravel())
+        return jnp.concatenate(out)
+
+    def jacobian(u, base, lo, hi, data):
+        """``(m, k + Σ 2n·S)``: one forward-mode pass per segment with ``k + 2n`` tangents (the
+        parameters and the segment's own state), so the state columns are block diagonal."""
+        th, Xs = split(u, data)
+        Jth, blocks = [], []
+        for i, (us, _, mask, sigma) in enumerate(data):
+            def f(t, x0, v, i=i):
+                return sim(params(t, base, lo, hi), x0, v, i)[0]
+
+            jt, jx = jax.vmap(jax.jacfwd(f, argnums=(0, 1)), in_axes=(None, 0, 0))(th, Xs[i], us)
+            w = (mask / sigma)[..., None]
+            S, L, n, r = jx.shape
+            Jth.append((jt * w).reshape(S * L * n, k))
+            blocks.append(jnp.einsum("slni,st->slnti", jx * w, jnp.eye(S)).reshape(S * L * n,
+                                                                                  S * r))
+        return jnp.concatenate([jnp.concatenate(Jth, axis=0),
+                                jax.scipy.linalg.block_diag(*blocks)], axis=1)
+
+    def update(state, base, lo, hi, data):
+        lm = _lm(lambda v: residuals(v, base, lo, hi, data),
+                 lambda v: jacobian(v, base, lo, hi, data))
+        return lm.update(state)
+
+    return jax.jit(residuals), jax.jit(jacobian), jax.jit(update)
+
+
+def _lm(residuals, jac) -> LevenbergMarquardt:
+    """The one least-squares implementation with identification's settings."""
+    return LevenbergMarquardt(residuals, jac=jac, mu0=1e-3, max_step=2.0, min_step=1e-10)
+
+
 class _Problem:
     """The least-squares problem of one fit: the fitted names, their bounds, the logs."""
 
@@ -288,18 +370,31 @@ class _Problem:
         self.lo, self.hi = np.array(lo), np.array(hi)
         self.sizes = [d.x0.size for d in data]
         self.offsets = np.cumsum([self.k] + self.sizes)[:-1]
-        # compiled once per problem, shared by the fit and the analysis
-        self.residuals_jit = jax.jit(self.residuals)
-        self.jacobian_jit = jax.jit(self.jacobian)
+        # every parameter's value, traced in the residuals (held-parameter sensitivities)
+        names = tuple(spec.names)
+        self.base0 = np.array([float(_get(start, n)) for n in names])
+        kind = dict if isinstance(start, Mapping) else type(start)
+        fit_idx = tuple(names.index(n) for n in self.fit)
+        statics = tuple((float(log.dt), int(d.substeps)) for log, d in zip(logs, data,
+                                                                            strict=True))
+        self._res, self._jac, self._update = _kernels(spec.plant, kind, names, fit_idx,
+                                                      statics)
+        self.args = (jnp.asarray(self.lo), jnp.asarray(self.hi),
+                     tuple((jnp.asarray(d.u), jnp.asarray(d.y), jnp.asarray(d.mask),
+                            jnp.asarray(d.sigma)) for d in data))
+
+    def residuals_jit(self, u, base=None):
+        """The compiled residuals at ``u``, the held parameters at ``base`` (all names, in
+        ``spec.names`` order; default: the start values)."""
+        return self._res(u, jnp.asarray(self.base0 if base is None else base), *self.args)
+
+    def jacobian_jit(self, u):
+        return self._jac(u, jnp.asarray(self.base0), *self.args)
+
+    def update(self, state):
+        return self._update(state, jnp.asarray(self.base0), *self.args)
 
     # parameter maps -------------------------------------------------------------------
-    def logp(self, th):
-        return self.lo + (self.hi - self.lo) * jax.nn.sigmoid(th)
-
-    def dlogp(self, th):
-        s = jax.nn.sigmoid(th)
-        return (self.hi - self.lo) * s * (1 - s)
-
     def logp_np(self, th) -> np.ndarray:
         return self.lo + (self.hi - self.lo) / (1.0 + np.exp(-np.asarray(th, float)))
 
@@ -322,10 +417,6 @@ class _Problem:
         z = np.clip(z, 1e-6, 1 - 1e-6)
         return np.log(z / (1 - z))
 
-    def params(self, th):
-        vals = jnp.exp(self.logp(th))
-        return _replace(self.start, {n: vals[i] for i, n in enumerate(self.fit)})
-
     def split(self, u):
         th = u[: self.k]
         Xs = [u[o:o + s].reshape(d.x0.shape) for o, s, d in
@@ -335,45 +426,6 @@ class _Problem:
     def u0(self, values, Xs=None) -> np.ndarray:
         Xs = Xs if Xs is not None else [d.x0 for d in self.data]
         return np.concatenate([self.theta_of(values)] + [x.ravel() for x in Xs])
-
-    # simulation -------------------------------------------------------------------------
-    def simulate(self, P, X, i: int):
-        d, log = self.data[i], self.logs[i]
-        sim = lambda x0, u: _segment_sim(self.spec.plant, P, x0, u, log.dt, d.substeps)
-        return jax.vmap(sim)(X, d.u)
-
-    def residual_blocks(self, th, Xs):
-        P = self.params(th)
-        out = []
-        for i, d in enumerate(self.data):
-            q, _ = self.simulate(P, Xs[i], i)
-            out.append(((q - d.y) * d.mask / d.sigma).ravel())
-        return out
-
-    def residuals(self, u):
-        th, Xs = self.split(u)
-        return jnp.concatenate(self.residual_blocks(th, Xs))
-
-    def jacobian(self, u):
-        """``(m, k + Σ 2n·S)``: one forward-mode pass per segment with ``k + 2n`` tangents (the
-        parameters and the segment's own state), so the state columns are block diagonal."""
-        th, Xs = self.split(u)
-        P_of = self.params
-        Jth, blocks = [], []
-        for i, d in enumerate(self.data):
-            log = self.logs[i]
-
-            def f(t, x0, us, dt=log.dt, sub=d.substeps):
-                return _segment_sim(self.spec.plant, P_of(t), x0, us, dt, sub)[0]
-
-            jt, jx = jax.vmap(jax.jacfwd(f, argnums=(0, 1)), in_axes=(None, 0, 0))(th, Xs[i], d.u)
-            w = (d.mask / d.sigma)[..., None]
-            S, L, n, r = jx.shape
-            Jth.append((jt * w).reshape(S * L * n, self.k))
-            blocks.append(jnp.einsum("slni,st->slnti", jx * w, jnp.eye(S)).reshape(S * L * n,
-                                                                                  S * r))
-        return jnp.concatenate([jnp.concatenate(Jth, axis=0),
-                                jax.scipy.linalg.block_diag(*blocks)], axis=1)
 
 
 # --------------------------------------------------------------------------- results
@@ -434,7 +486,7 @@ class Identification:
             "fit": metrics of the multiple-shooting fit, "simulation": metrics of one free run
             from the log's first fitted state}``.
         fit: ``{"cost", "steps", "seconds", "converged", "residual_std", "correlation_time",
-            "at_bounds"}``.
+            "at_bounds", "held_sensitivity": {held: {fitted: d log p̂/d log held}}}``.
         traces: per log ``{"t", "q", "q_fit", "q_sim"}`` arrays (N, n): measured, the fit
             (re-anchored per segment) and the free run (plots).
     """
@@ -502,20 +554,19 @@ def _analyse(prob: _Problem, u, J=None):
     th = np.asarray(u[: prob.k])
     Jp = J[:, : prob.k] / prob.dlogp_np(th)[None, :]
     Jperp = profile_out(Jp, J[:, prob.k:])
-    return r, Jperp
+    return r, Jperp, J[:, prob.k:]
 
 
 def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, bar):
-    # one compiled update (the residuals and the structured Jacobian inlined); the state's
-    # leaves strongly typed so that it is traced once
-    lm = LevenbergMarquardt(prob.residuals_jit, jac=prob.jacobian_jit, mu0=1e-3,
-                            max_step=2.0, min_step=1e-10)
+    # one compiled update (the residuals and the structured Jacobian inlined, shared by every
+    # problem of the same structure); the state's leaves strongly typed: traced once
+    lm = _lm(prob.residuals_jit, prob.jacobian_jit)
     state = lm.init(jnp.asarray(u0))
     state = jax.tree_util.tree_map(lambda x: jnp.array(x, dtype=jnp.asarray(x).dtype), state)
     if not np.all(np.isfinite(np.asarray(state.r))):
         raise ValueError("identify: the simulation is not finite at the start values; check "
                          "the start parameters and the logs' units")
-    update = jax.jit(lm.update)
+    update = prob.update
     steps, converged, small = 0, False, 0
     loss = float(state.loss)
     while steps < max_steps:
@@ -613,7 +664,7 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
             state, steps, converged = _run_lm(prob, prob.u0(values, Xs), max_steps, tol, bar)
             total_steps += steps
             u = np.asarray(state.u)
-            r, Jperp = _analyse(prob, u)
+            r, Jperp, Jx = _analyse(prob, u)
             dof = max(1, int(sum(d.mask.sum() for d in data)) * prob.n - u.size)
             s2 = float(r @ r) / dof
             blocks = prob.split_residuals(r)
@@ -622,7 +673,8 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
             scale = math.sqrt(s2 * tau)
             th = u[: prob.k]
             fitted_vals = np.exp(prob.logp_np(th))
-            weak = weak_directions(Jperp, fit, fitted_vals, sigma=scale, max_rel_std=max_rel_std)
+            weak = weak_directions(Jperp, fit, fitted_vals, sigma=scale, max_rel_std=max_rel_std,
+                                   priority=spec.fix_priority)
             if not weak:
                 break
             for d in weak[:1]:
@@ -653,6 +705,7 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
                  if min(abs(math.log(fitted_vals[i]) - prob.lo[i]),
                         abs(math.log(fitted_vals[i]) - prob.hi[i])) < 1e-3]
     combos = _combinations(spec, prob, th, cov_log)
+    sensitivity = _held_sensitivity(prob, u, Jperp, Jx)
     Xs = [np.asarray(x) for x in prob.split(np.asarray(u))[1]]
     reports = [_log_report(prob, P, Xs, blocks, i) for i in range(len(logs))]
     log_info = [r[0] for r in reports]
@@ -660,8 +713,10 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
     fit_info = {"cost": float(state.loss), "steps": total_steps, "seconds": seconds,
                 "converged": bool(converged), "residual_std": float(math.sqrt(s2)),
                 "correlation_time": float(tau), "at_bounds": at_bounds,
-                "segment": float(segment), "max_rel_std": float(max_rel_std)}
+                "segment": float(segment), "max_rel_std": float(max_rel_std),
+                "held_sensitivity": sensitivity}
     statements = _statements(spec, fit, held, directions, combos, at_bounds, tau)
+    statements += _relative_statements(spec, sensitivity)
     return Identification(spec, jax.tree_util.tree_map(float, P), tuple(fit), values, std, rel,
                           corr, held, combos, directions, statements, log_info, fit_info,
                           [r[1] for r in reports])
@@ -674,12 +729,12 @@ def _drop_invisible(spec, logs, data, fit, params0, box, values, held, direction
     returns the remaining ``fit`` and its problem (compiled, reused by the fit when nothing
     was held)."""
     prob = _Problem(spec, logs, data, fit, params0, box)
-    _, Jperp = _analyse(prob, prob.u0(values))
+    _, Jperp, _ = _analyse(prob, prob.u0(values))
     columns = list(fit)
     while columns:
         idx = [fit.index(n) for n in columns]
         weak = weak_directions(Jperp[:, idx], columns, [values[n] for n in columns], sigma=1.0,
-                               max_rel_std=max_rel_std)
+                               max_rel_std=max_rel_std, priority=spec.fix_priority)
         weak = [d for d in weak if d.structural or not structural_only]
         if not weak:
             if tuple(columns) != tuple(fit):
@@ -728,6 +783,50 @@ def _log_report(prob: _Problem, P, Xs, blocks, i: int) -> tuple[dict, dict]:
             "fit": fit_metrics(log, q_fit), "simulation": free.metrics}
     return info, {"t": log.t, "q": log.q, "q_fit": q_fit, "q_sim": free.q,
                   "starts": log.t[d.starts]}
+
+
+#: |d log p̂ / d log h| from which a fitted p̂ counts as determined *relative to* a held h.
+RELATIVE_TO = 0.5
+
+
+def _held_sensitivity(prob: _Problem, u, Jperp, Jx) -> dict:
+    """``{held: {fitted: d log p̂ / d log h}}``: how the estimates move with a held parameter's
+    value (central differences of the compiled residuals in log h, the states profiled out:
+    ``−(J⊥ᵀJ⊥)⁻¹ J⊥ᵀ J_h⊥``). Held parameters that are 0 or have no effect are left out."""
+    names = prob.spec.names
+    cols, held = [], []
+    u = jnp.asarray(u)
+    for j, name in enumerate(names):
+        v = prob.base0[j]
+        if name in prob.fit or not (math.isfinite(v) and v != 0.0):
+            continue
+        step = 1e-4
+        up, down = prob.base0.copy(), prob.base0.copy()
+        up[j], down[j] = v * math.exp(step), v * math.exp(-step)
+        col = (np.asarray(prob.residuals_jit(u, up)) - np.asarray(prob.residuals_jit(u, down)))
+        col = col / (2 * step)
+        if not np.all(np.isfinite(col)) or not np.any(col != 0):
+            continue
+        cols.append(col)
+        held.append(name)
+    if not cols:
+        return {}
+    Jh = profile_out(np.stack(cols, axis=1), Jx)
+    S = -np.linalg.pinv(Jperp.T @ Jperp) @ (Jperp.T @ Jh)
+    return {h: {p: float(S[i, j]) for i, p in enumerate(prob.fit)} for j, h in enumerate(held)}
+
+
+def _relative_statements(spec: PlantSpec, sensitivity: dict) -> list:
+    out = []
+    for h, row in sensitivity.items():
+        if h in spec.known:
+            continue
+        strong = {p: s for p, s in row.items() if abs(s) >= RELATIVE_TO}
+        if strong:
+            moves = ", ".join(f"{p} by {s:+.2f} %" for p, s in strong.items())
+            out.append(f"relative to the held {h} = {_get(spec.params, h):g}: a 1 % error in "
+                       f"it moves {moves} (these estimates are only as good as {h})")
+    return out
 
 
 def _statements(spec, fit, held, directions, combos, at_bounds, tau) -> list:
