@@ -63,6 +63,7 @@ field                   meaning                                          when le
 ``git_commit``          40-hex commit of the code that tuned, or null    absent
 ``timestamp``           ISO 8601 UTC time, e.g. ``"2026-12-12T15:40:00Z"``  absent
 ``notes``               free text                                        absent
+``partial``, ``step``    a tuning stopped early: true, and the step reached absent
 ======================  ===============================================  ======================
 
 Metrics are null where they are not finite (strict JSON has no NaN); a ``null`` in ``params`` is
@@ -93,10 +94,12 @@ AGGREGATIONS = ("mean", "smooth_max", "cvar", "max")
 REQUIRED = ("controller", "params")
 #: Structural fields a record may leave out: defaulted from the scenario.
 STRUCTURAL = ("schema", "deformation", "plant", "loads", "dt", "H")
+#: A tuning stopped early (Ctrl-C) writes its best so far with ``partial: true`` and the step.
+PARTIAL = ("partial", "step")
 #: Where the gains came from: optional, validated when present.
 PROVENANCE = ("tuned", "scenario", "objective", "metrics_before", "metrics_after", "method",
               "package_version", "git_commit", "timestamp")
-OPTIONAL = STRUCTURAL + ("sensing",) + PROVENANCE + ("notes",)
+OPTIONAL = STRUCTURAL + ("sensing",) + PROVENANCE + ("notes",) + PARTIAL
 #: The plant a record without ``plant`` is for: the rig.
 DEFAULT_PLANT = "dc-motor"
 _TIMESTAMP = re.compile(r"^\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}(\.\d+)?(Z|[+-]\d{2}:\d{2})$")
@@ -327,6 +330,12 @@ def _check_provenance(record, tunable) -> None:
                            f"{_shown(ts)}")
     if "notes" in record and not isinstance(record["notes"], str):
         _fail("notes", "must be a string")
+    if "partial" in record and not isinstance(record["partial"], bool):
+        _fail("partial", f"must be true or false; got {_shown(record['partial'])}")
+    step = record.get("step")
+    if "step" in record and not (isinstance(step, int) and not isinstance(step, bool)
+                                 and step >= 0):
+        _fail("step", f"must be an integer ≥ 0; got {_shown(step)}")
 
 
 def validate_gains(record: Mapping[str, Any]) -> None:

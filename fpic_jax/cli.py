@@ -263,11 +263,13 @@ def _print_report(info: dict[str, Any], metrics: dict[str, Any], stream) -> None
 def _write_npz(path: str, traj, status: int, status_step: int, config: str) -> None:
     import numpy as np
 
+    from ._json import atomic_open
+
     arrays = {
         k: np.asarray(getattr(traj, k))
         for k in ("t", "q_nom", "q", "e", "Q", "qdd_des", "qdd_def", "qdd", "angle", "e_meas", "qd")
     }
-    with open(path, "wb") as f:  # exactly this name (np.savez would append .npz to a str)
+    with atomic_open(path, "wb") as f:  # exactly this name (np.savez appends .npz to a str)
         np.savez(
             f,
             **arrays,
@@ -281,13 +283,16 @@ def run_simulate(args: argparse.Namespace) -> int:
     import jax
     import numpy as np
 
-    from ._json import to_json, write_json
+    from ._json import check_output_path, to_json, write_json
     from ._kernels import kernel_label
     from ._kinematic import block_kernel
     from ._run_metrics import default_window, run_metrics
     from ._simulate import simulate
     from ._status import SimulationError, describe, is_error
 
+    for path, option in ((args.out, "--out"), (args.json, "--json")):
+        if path:  # before any work: a missing folder is found now, not after the run
+            check_output_path(path, option)
     sets = parse_sets(args.sets, args.plant)
     if getattr(args, "model", None):
         from ._model_file import load_model, model_overrides

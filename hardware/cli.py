@@ -517,7 +517,7 @@ def write_csv_stream(samples, path: str, duration: float, progress: bool = True)
             bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]",
         )
     flags, shown = 0, 0.0
-    with open(path, "w", newline="", encoding="utf-8") as f:
+    with fj.atomic_open(path, "w", newline="", encoding="utf-8") as f:  # whole or absent
         w = csv.writer(f)
         w.writerow(CSV_COLUMNS)
         last_step = -1
@@ -653,6 +653,9 @@ def cmd_run(args) -> int:
         raise ValueError("--decimation must be ≥ 1")
     window = parse_window(args.window)
     excitation = _excitation_sets(args)  # exit 2 before touching the port
+    for path, option in ((args.csv, "--csv"), (args.plot, "--plot")):
+        if path:  # a missing folder is found now, not after the experiment
+            fj.check_output_path(path, option)
     t0 = time.monotonic()
     with _client(args) as c:
         if excitation:

@@ -4,20 +4,28 @@ Also ``python -m sims.reproduce``. Outputs under DIR: ``REPORT.md``; ``figures/*
 ``tables/*.csv`` and ``*.md``; ``results.json`` (every run's metrics), ``claims.json``;
 ``trajectories.npz`` (variant 0 of each scenario, arrays prefixed by the scenario name).
 Exit status 0, or 1 if a run that should have worked failed (the report is written anyway).
+
+The outputs are written into a temporary sibling folder (``.DIR.partial-*``) that replaces DIR
+only once everything is written: an interrupted run (Ctrl-C, a crash) leaves DIR as it was, and
+DIR never holds old and new results mixed (see :func:`staged_folder`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
+import os
 import pathlib
+import shutil
 import sys
+import tempfile
 import time
 
 import numpy as np
 
-from fpic_jax import to_json
+from fpic_jax import check_output_path, to_json
 
 from . import cache, figures, report, tables
 from . import claims as claims_mod
@@ -120,9 +128,37 @@ def write_npz(results, path: pathlib.Path) -> None:
         np.savez_compressed(f, **arrays)
 
 
+@contextlib.contextmanager
+def staged_folder(out: pathlib.Path):
+    """A new empty folder next to ``out`` to write into; when the block ends without an
+    exception it takes ``out``'s place (an old ``out`` is renamed aside, then removed), when it
+    raises (Ctrl-C included) it is removed and ``out`` is left as it was. Readers of ``out``
+    see the old results or the new ones, never a mixture (between the two renames ``out`` is
+    briefly absent; a crash there leaves the old results in ``.NAME.old-*``)."""
+    out = pathlib.Path(out)
+    parent = out.absolute().parent
+    stage = pathlib.Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=parent))
+    mask = os.umask(0o22)
+    os.umask(mask)
+    os.chmod(stage, 0o777 & ~mask)  # mkdtemp's 0700 would make the results private
+    try:
+        yield stage
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    old = None
+    if out.exists():
+        old = pathlib.Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=parent))
+        os.replace(out, old / out.name)
+    os.replace(stage, out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
 def reproduce(out: pathlib.Path, quick: bool = False, workers: int = 2,
               progress: bool = True) -> dict:
     """Run everything and write the outputs; returns ``{"claims", "measures", "failures", …}``."""
+    check_output_path(out, "--out", directory=True)  # before any work
     start = time.perf_counter()
     h = Horizons.quick() if quick else Horizons.full()
     scenario_list = all_scenarios(quick)
@@ -141,28 +177,30 @@ def reproduce(out: pathlib.Path, quick: bool = False, workers: int = 2,
     M = all_measures(results, h.puma_steady)
     claims = claims_mod.evaluate(M)
     stage("metrics")
-    out.mkdir(parents=True, exist_ok=True)
-    tables_md = write_tables(M, scenarios, out / "tables")
-    fig_names = write_figures(results, M, out / "figures")
-    stage("figures")
-    write_npz(results, out / "trajectories.npz")
-    failures = unexpected_failures(results)
-    seconds = time.perf_counter() - start
-    settings = {"quick": quick, "seconds": seconds, "puma_T": h.puma_T, "steady": h.puma_steady,
-                "motor_T": h.motor_T, "motor_window": h.motor_window, "hold": h.setpoint_hold,
-                "stage_seconds": stages,
-                "scenario_seconds": {n: r.seconds for n, r in results.items()},
-                "unexpected_failures": failures}
-    (out / "results.json").write_text(
-        json.dumps(to_json({"settings": settings, "measures": M}), indent=1, allow_nan=False),
-        encoding="utf-8")
-    (out / "claims.json").write_text(
-        json.dumps([dataclasses.asdict(c) for c in claims], indent=1, ensure_ascii=False),
-        encoding="utf-8")
-    text = report.render(M, claims, scenarios, settings, fig_names, tables_md)
-    if failures:
-        text += "\n## Unexpected failures\n\n" + "\n".join(f"- {f}" for f in failures) + "\n"
-    (out / "REPORT.md").write_text(text, encoding="utf-8")
+    with staged_folder(out) as folder:  # out is replaced only when everything is written
+        tables_md = write_tables(M, scenarios, folder / "tables")
+        fig_names = write_figures(results, M, folder / "figures")
+        stage("figures")
+        write_npz(results, folder / "trajectories.npz")
+        failures = unexpected_failures(results)
+        seconds = time.perf_counter() - start
+        settings = {"quick": quick, "seconds": seconds, "puma_T": h.puma_T,
+                    "steady": h.puma_steady, "motor_T": h.motor_T,
+                    "motor_window": h.motor_window, "hold": h.setpoint_hold,
+                    "stage_seconds": stages,
+                    "scenario_seconds": {n: r.seconds for n, r in results.items()},
+                    "unexpected_failures": failures}
+        (folder / "results.json").write_text(
+            json.dumps(to_json({"settings": settings, "measures": M}), indent=1,
+                       allow_nan=False), encoding="utf-8")
+        (folder / "claims.json").write_text(
+            json.dumps([dataclasses.asdict(c) for c in claims], indent=1, ensure_ascii=False),
+            encoding="utf-8")
+        text = report.render(M, claims, scenarios, settings, fig_names, tables_md)
+        if failures:
+            text += ("\n## Unexpected failures\n\n" + "\n".join(f"- {f}" for f in failures)
+                     + "\n")
+        (folder / "REPORT.md").write_text(text, encoding="utf-8")
     return {"claims": claims, "measures": M, "failures": failures, "seconds": seconds,
             "stages": stages,
             "figures": fig_names, "results": results}
@@ -172,6 +210,7 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ValueError(f"--workers must be ≥ 1; got {args.workers}")
     out = pathlib.Path(args.out)
+    check_output_path(out, "--out", directory=True)  # before any work
     if not args.no_cache:
         cache.enable(args.cache_dir)
     res = reproduce(out, quick=args.quick, workers=args.workers, progress=not args.no_progress)

@@ -16,6 +16,14 @@ def _plt():
     return plt
 
 
+def _save(fig, path: str) -> None:
+    """``fig`` as a PNG at ``path``, atomically (a temporary file, then a rename)."""
+    import fpic_jax as fj
+
+    with fj.atomic_open(path, "wb") as f:
+        fig.savefig(f, dpi=110, format="png")
+
+
 def _norm(values):
     from matplotlib.colors import LogNorm, Normalize
 
@@ -97,7 +105,7 @@ def plot_sweep(path: str, result, metric: str, reduce: str = "max") -> None:
                 im = _heat(ax, result.axes[0], result.axes[1], zf, result.names[0],
                            result.names[1], norm, title)
             fig.colorbar(im, ax=axs, label=label)
-    fig.savefig(path, dpi=110)
+    _save(fig, path)
     plt.close(fig)
 
 
@@ -121,7 +129,7 @@ def plot_loss_curves(path: str, histories: Mapping[str, Mapping[str, Sequence[fl
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    _save(fig, path)
     plt.close(fig)
 
 
@@ -143,5 +151,5 @@ def plot_responses(path: str, runs: Mapping[str, Mapping[str, tuple]], title: st
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    _save(fig, path)
     plt.close(fig)
