@@ -1077,8 +1077,9 @@ def parse(argv=None):
     ap.add_argument(
         "--chunk",
         type=int,
-        default=0,
-        help="gain sets per vmap on each device (lax.map chunks; 0 = all at once)",
+        default=None,
+        help="gain sets per vmap on each device (lax.map chunks; 0 = all at once; default: "
+        "fpic_jax.CPU_CHUNK on CPU)",
     )
     ap.add_argument(
         "--no-one-device",

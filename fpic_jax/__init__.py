@@ -29,6 +29,7 @@ if _os.environ.get("FPIC_JAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
 
 from ._batch import (
+    CPU_CHUNK,
     HOST_DEVICES_ENV,
     batch_mesh,
     map_batch,
@@ -163,6 +164,7 @@ __version__ = "0.1.0"
 _apply_host_devices_env()  # FPIC_JAX_HOST_DEVICES=N (opt-in): N CPU devices, before JAX starts
 
 __all__ = [
+    "CPU_CHUNK",
     "HOST_DEVICES_ENV",
     "batch_mesh",
     "map_batch",

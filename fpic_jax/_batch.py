@@ -28,6 +28,10 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 HOST_DEVICES_ENV = "FPIC_JAX_HOST_DEVICES"
 #: The name of the batch axis of :func:`batch_mesh`.
 BATCH_AXIS = "batch"
+#: Elements per ``vmap`` on a CPU device (``chunk=None``): a chunk's carried histories stay in
+#: the core's cache (measured on the PUMA WSPD batch, B = 1024: faster than all at once, see
+#: docs/choices.md "Batches on CPU"). Accelerators take the whole local batch at once.
+CPU_CHUNK = 128
 
 
 def _cpu_count() -> int:
@@ -162,7 +166,7 @@ def _sharded(b_leaves, s_leaves, *, spec: _Spec, mesh: Mesh | None):
     )(b_leaves, s_leaves)
 
 
-def map_batch(fn, tree, axes=0, *, devices=None, chunk: int = 0):
+def map_batch(fn, tree, axes=0, *, devices=None, chunk: int | None = None):
     """``jax.vmap(fn, in_axes=(axes,))(tree)``, the batch sharded over ``devices``.
 
     Args:
@@ -174,14 +178,17 @@ def map_batch(fn, tree, axes=0, *, devices=None, chunk: int = 0):
         devices: the devices to shard over (default: every local device; one device = a plain
             ``vmap``). The batch is padded to a multiple of their number with copies of its last
             element, whose results are dropped.
-        chunk: elements per ``vmap`` on each device (``lax.map(batch_size=chunk)``; 0 = all).
+        chunk: elements per ``vmap`` on each device (``lax.map(batch_size=chunk)``; 0 = all at
+            once; None = :data:`CPU_CHUNK` on CPU devices, all at once on accelerators).
 
     Returns:
         ``fn``'s outputs with a leading batch axis. The same values as the unsharded ``vmap``,
         bit for bit (each element runs the same program). Under an outer ``jit`` (traced
         leaves) it is a plain ``vmap`` of ``fn`` (the caller's jit decides the placement).
     """
-    if not (isinstance(chunk, (int, np.integer)) and chunk >= 0):
+    if chunk is not None and not (
+        isinstance(chunk, (int, np.integer)) and not isinstance(chunk, bool) and chunk >= 0
+    ):
         raise ValueError(f"chunk must be an integer ≥ 0 (0 = the whole batch); got {chunk!r}")
     leaves, treedef = jax.tree_util.tree_flatten(tree)
     if axes == 0:
@@ -194,12 +201,15 @@ def map_batch(fn, tree, axes=0, *, devices=None, chunk: int = 0):
     if not any(batched):
         raise ValueError("map_batch needs at least one leaf with the batch axis (axes 0)")
     B = _batch_size(leaves, batched)
+    mesh = None if any(_is_traced(x) for x in leaves) else batch_mesh(devices)
+    if chunk is None:
+        cpu = mesh is not None and all(d.platform == "cpu" for d in mesh.devices.flat)
+        chunk = CPU_CHUNK if cpu else 0
     spec = _Spec(fn, treedef, batched, int(chunk))
     b_leaves = [x for x, f in zip(leaves, batched, strict=True) if f]
     s_leaves = [x for x, f in zip(leaves, batched, strict=True) if not f]
-    if any(_is_traced(x) for x in leaves):
+    if mesh is None:
         return _local(spec, b_leaves, s_leaves)
-    mesh = batch_mesh(devices)
     n_dev = mesh.devices.size
     if n_dev == 1:
         return _sharded(b_leaves, s_leaves, spec=spec, mesh=None)

@@ -83,7 +83,7 @@ def simulate_batch(
     *,
     check: bool = True,
     devices=None,
-    chunk: int = 0,
+    chunk: int | None = None,
 ) -> Rollout:
     """``vmap`` of the rollout over a leading batch axis of ``params`` (and ``keys``), sharded
     over every local device (:func:`fpic_jax.map_batch`; see :func:`fpic_jax.use_host_devices`
