@@ -41,6 +41,14 @@ field                   meaning                                          when le
                         its interval (any subset). The rig export
                         applies those on the rig's table (``f_c``),
                         never the encoder quantum.
+``kernel``              the weighted sum's kernel on the rig (issue 12):  the paper's
+                        ``{"kind": "paper"}`` (Eq. 34 of p, ε, H);        (``paper``)
+                        ``{"kind": "soe", "rates": [r_k ∈ (0, 1]],
+                        "weights": [w_k finite]}`` (C_ℓ ∝ Σ w_k r_k^ℓ,
+                        ℓ < H) or ``{"kind": "soe", "K": K}`` (the
+                        host fits K terms to p, ε, H at export);
+                        ``{"kind": "taps", "taps": [C_ℓ ≥ 0]}`` (at most
+                        H, not all 0; normalised where applied)
 ``tuned``               names of the ``params`` (or ``sensing`` fields)  absent
                         that were tuned (the others were frozen)
 ``scenario``            object: ``experiments`` (list of                  absent
@@ -99,7 +107,11 @@ PARTIAL = ("partial", "step")
 #: Where the gains came from: optional, validated when present.
 PROVENANCE = ("tuned", "scenario", "objective", "metrics_before", "metrics_after", "method",
               "package_version", "git_commit", "timestamp")
-OPTIONAL = STRUCTURAL + ("sensing",) + PROVENANCE + ("notes",) + PARTIAL
+OPTIONAL = STRUCTURAL + ("sensing", "kernel") + PROVENANCE + ("notes",) + PARTIAL
+#: Kernel kinds of the optional ``kernel`` field (a record without it: "paper").
+GAINS_KERNEL_KINDS = ("paper", "soe", "taps")
+_KERNEL_KEYS = {"paper": ("kind",), "soe": ("kind", "K", "rates", "weights"),
+                "taps": ("kind", "taps")}
 #: The plant a record without ``plant`` is for: the rig.
 DEFAULT_PLANT = "dc-motor"
 _TIMESTAMP = re.compile(r"^\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}(\.\d+)?(Z|[+-]\d{2}:\d{2})$")
@@ -185,6 +197,53 @@ def _check_metrics(field, m):
                 _fail(f"{field}.{scen}.{k}", f"must be a finite number or null; got {_shown(v)}")
 
 
+def _check_number_list(field, x, ok, what):
+    if not isinstance(x, list) or not x:
+        _fail(field, f"must be a non-empty list of numbers; got {_shown(x)}")
+    for i, v in enumerate(x):
+        f = _finite(v)
+        if f is None or not ok(f):
+            _fail(f"{field}[{i}]", f"must be {what}; got {_shown(v)}")
+
+
+def _check_kernel(k, H: int) -> None:
+    """The optional ``kernel`` field (see the module's table); ``H``: the record's."""
+    if not isinstance(k, dict):
+        _fail("kernel", f"must be an object with a kind ({', '.join(GAINS_KERNEL_KINDS)})")
+    kind = k.get("kind")
+    if kind not in GAINS_KERNEL_KINDS:
+        _fail("kernel.kind", f"must be one of {', '.join(GAINS_KERNEL_KINDS)}; got {_shown(kind)}")
+    unknown = sorted(set(k) - set(_KERNEL_KEYS[kind]))
+    if unknown:
+        _fail(f"kernel.{unknown[0]}", f"is not a field of a {kind} kernel; valid: "
+                                      f"{', '.join(_KERNEL_KEYS[kind])}")
+    if kind == "soe":
+        if "K" in k:
+            if "rates" in k or "weights" in k:
+                _fail("kernel.K", "and rates/weights exclude each other (K: the host fits them)")
+            K = k["K"]
+            if not (_is_number(K) and K == int(K) and 1 <= K <= 1024):
+                _fail("kernel.K", f"must be an integer in [1, 1024]; got {_shown(K)}")
+            return
+        for name in ("rates", "weights"):
+            if name not in k:
+                _fail(f"kernel.{name}", "is missing (or give K)")
+        _check_number_list("kernel.rates", k["rates"], lambda r: 0.0 < r <= 1.0,
+                           "a number in (0, 1]")
+        _check_number_list("kernel.weights", k["weights"], lambda w: True, "a finite number")
+        if len(k["rates"]) != len(k["weights"]):
+            _fail("kernel.weights", f"must have one weight per rate ({len(k['rates'])}); got "
+                                    f"{len(k['weights'])}")
+    elif kind == "taps":
+        if "taps" not in k:
+            _fail("kernel.taps", "is missing")
+        _check_number_list("kernel.taps", k["taps"], lambda t: t >= 0.0, "a finite number ≥ 0")
+        if len(k["taps"]) > H:
+            _fail("kernel.taps", f"has {len(k['taps'])} taps, more than H = {H}")
+        if not sum(float(t) for t in k["taps"]) > 0.0:
+            _fail("kernel.taps", "must not all be 0")
+
+
 def _check_fields(record) -> None:
     if not isinstance(record, Mapping):
         raise ValueError(f"gains record must be a JSON object; got {type(record).__name__}")
@@ -251,6 +310,8 @@ def complete_gains(record: Mapping[str, Any]) -> dict[str, Any]:
     out.update(schema=GAINS_SCHEMA_VERSION, deformation=deformation, plant=plant, loads=loads,
                dt=_complete_dt(record, plant, controller),
                params=_complete_params(record, plant, controller))
+    if "kernel" in record:  # absent: the paper kernel (records before issue 12)
+        _check_kernel(record["kernel"], out["params"]["H"])
     out["H"] = out["params"]["H"]
     sensing = record.get("sensing", {})
     _check_known("sensing", sensing, "sensing", "SensingParams")
@@ -362,6 +423,7 @@ def make_gains_record(
     timestamp: str | None = None,
     notes: str | None = None,
     sensing: Mapping[str, Any] | None = None,
+    kernel: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Build and validate a ``"fpic-gains/1"`` record.
 
@@ -406,6 +468,8 @@ def make_gains_record(
     })
     if sensing is not None:
         record["sensing"] = to_json(sensing)
+    if kernel is not None:  # the weighted sum's kernel (the module's table); None: the paper's
+        record["kernel"] = to_json(kernel)
     if notes is not None:
         record["notes"] = notes
     validate_gains(record)

@@ -375,9 +375,10 @@ def cmd_info(args) -> int:
     return 0
 
 
-def gains_record(values: dict[str, float], port: str) -> dict:
-    """The gains record (``"fpic-gains/1"``) of a rig's applied table ``values``."""
-    from .gains import RIG_PLANT, RIG_SENSING
+def gains_record(values: dict[str, float], port: str, kernel=None) -> dict:
+    """The gains record (``"fpic-gains/1"``) of a rig's applied table ``values`` and kernel
+    (a ``RigKernel``; the paper's, or ``None``: no ``kernel`` field)."""
+    from .gains import RIG_PLANT, RIG_SENSING, kernel_record
     from .params_table import CONTROLLERS, DEFORMATIONS
 
     return fj.make_gains_record(
@@ -389,17 +390,20 @@ def gains_record(values: dict[str, float], port: str) -> dict:
         sensing={n: values[n] for n in RIG_SENSING if n in values},
         git_commit_sha=None,
         notes=f"read from the rig on {port}",
+        kernel=None if kernel is None or kernel.kind == "paper" else kernel_record(kernel),
     )
 
 
 def cmd_get(args) -> int:
     with _client(args) as c:
-        values = c.get()
+        values, kernel = c.get(), c.get_kernel()
         if args.json:
-            print(json.dumps(gains_record(values, args.port), indent=2, allow_nan=False))
+            print(json.dumps(gains_record(values, args.port, kernel), indent=2,
+                             allow_nan=False))
             return 0
         for p in c.schema:
             print(f"{p.name} = {p.show(values[p.name])}")
+        print(f"kernel = {kernel.describe()}")
     return 0
 
 
@@ -444,7 +448,8 @@ def cmd_set(args) -> int:
     with _client(args) as c:
         current = c.get()
         target = {**current, **values}
-        check_all(c.schema, [target[p.name] for p in c.schema])  # the cross-checks (R > q̈_max)
+        # the cross-checks (R > q̈_max) and the board's cycle with the rig's kernel
+        check_all(c.schema, [target[p.name] for p in c.schema], c.get_kernel())
         changes = [Change(n, current[n], v) for n, v in values.items() if current[n] != v]
         print(format_changes(changes, c.schema))
         gen = export(c, target, save=args.save)
@@ -482,16 +487,18 @@ def cmd_estop(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .gains import export, format_changes, load_record, plan
+    from .gains import export, format_changes, load_record, plan, plan_kernel
 
     record = load_record(args.gains)  # ValueError: exit 2, before touching the port
     with _client(args) as c:
-        target, changes = plan(record, c.get(), c.schema)
+        target, changes = plan(record, c.get(), c.schema)  # the kernel checked with it
+        kernel = plan_kernel(record, target)
         print(format_changes(changes, c.schema))
+        print(f"kernel: {c.get_kernel().describe()} -> {kernel.describe()}")
         if args.dry_run:
             print("dry run: nothing written")
             return 0
-        gen = export(c, target, save=not args.no_save)
+        gen = export(c, target, save=not args.no_save, kernel=kernel)
         saved = f", saved (generation {gen})" if gen is not None else ", not saved"
         print(
             f"exported {record['controller']} + {record['deformation']}: "
@@ -711,7 +718,7 @@ def _apply_sets(client, values: dict[str, float]) -> None:
     from .params_table import check_all
 
     target = {**client.get(), **values}
-    check_all(client.schema, [target[p.name] for p in client.schema])
+    check_all(client.schema, [target[p.name] for p in client.schema], client.get_kernel())
     export(client, target, save=False)
 
 

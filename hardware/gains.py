@@ -14,7 +14,7 @@ from typing import NamedTuple
 import fpic_jax as fj
 
 from .client import RigError
-from .params_table import CONTROLLERS, DEFORMATIONS, ParamError, check_all
+from .params_table import CONTROLLERS, DEFORMATIONS, ParamError, RigKernel, check_all
 
 RIG_PLANT = "dc-motor"
 #: Sensing fields a gains record may set on the rig: the sensing parameters in its table.
@@ -39,8 +39,54 @@ class Change(NamedTuple):
     new: float
 
 
+def soe_fit(p: float, eps: float, H: int, K: int) -> RigKernel:
+    """The soe kernel of K terms for the paper's (p, ε, H) (fpic_jax's ``Soe(K)`` rates and
+    weights, float64): what the host sends for a record's ``{"kind": "soe", "K": K}``."""
+    if not hasattr(fj, "Soe"):
+        raise ValueError("kernel soe with K needs fpic_jax's soe kernel (fpic_jax.Soe)")
+    r, w, _ = fj.Soe(int(K)).terms(fj.PowerLaw(float(p), float(eps), float(H)))
+    return RigKernel("soe", tuple(float(x) for x in r), tuple(float(x) for x in w))
+
+
+def plan_kernel(record: dict, target: dict[str, float]) -> RigKernel:
+    """The rig kernel of a (validated) record's ``kernel`` field for the table ``target`` (a
+    record without one: the paper's, as records before issue 12 meant)."""
+    k = record.get("kernel")
+    if k is None or k["kind"] == "paper":
+        return RigKernel()
+    if k["kind"] == "taps":
+        return RigKernel.make("taps", [(float(t),) for t in k["taps"]])
+    if "K" in k:
+        return soe_fit(target["p"], target["eps"], int(target["H"]), int(k["K"]))
+    return RigKernel("soe", tuple(float(r) for r in k["rates"]),
+                     tuple(float(w) for w in k["weights"]))
+
+
+def check_rig_kernel(schema, target: dict[str, float], kernel: RigKernel) -> None:
+    """The rig's checks of a kernel, on the host before anything is sent (the board's limits
+    K ≤ MAX_SOE, M ≤ MAX_TAPS, each value, and the COMMIT checks: taps M ≤ H, the cycle of
+    the board's cost model); ``ParamError`` naming the limit."""
+    from .params_table import KERNEL_KINDS, ParamTable, kernel_chunks
+
+    probe = ParamTable(schema)
+    for offset, count in kernel_chunks(kernel, 1024):
+        probe.stage_kernel(KERNEL_KINDS.index(kernel.kind), kernel.n, offset,
+                           kernel.values()[offset : offset + count])
+    check_all(schema, [target[p.name] for p in schema], kernel)
+
+
+def kernel_record(kernel: RigKernel) -> dict:
+    """The gains record's ``kernel`` field of a rig kernel."""
+    if kernel.kind == "soe":
+        return {"kind": "soe", "rates": list(kernel.rates), "weights": list(kernel.weights)}
+    if kernel.kind == "taps":
+        return {"kind": "taps", "taps": list(kernel.taps)}
+    return {"kind": "paper"}
+
+
 def plan(record: dict, current: dict[str, float], schema) -> tuple[dict[str, float], list[Change]]:
-    """The complete table to apply and what changes; ``ValueError`` listing every problem."""
+    """The complete table to apply and what changes; ``ValueError`` listing every problem
+    (the record's kernel, :func:`plan_kernel`, is checked with it: the board's cycle)."""
     fj.validate_gains(record)
     if record["plant"] != RIG_PLANT:
         raise ValueError(f"gains record: plant is {record['plant']!r}; the rig is {RIG_PLANT!r}")
@@ -62,7 +108,7 @@ def plan(record: dict, current: dict[str, float], schema) -> tuple[dict[str, flo
             problems.append(f"{name} {reason}")
     if not problems:
         try:
-            check_all(schema, [target[p.name] for p in schema])
+            check_rig_kernel(schema, target, plan_kernel(record, target))
         except ParamError as exc:
             problems.append(str(exc))
     if problems:
@@ -92,22 +138,30 @@ class ExportMismatch(RigError):
     """The read-back differs from what was sent."""
 
 
-def _apply(client, values: dict[str, float]) -> list[str]:
-    """Stage every value, commit (this session's whole set or nothing), read back; returns
-    the differences (``name: sent …, rig holds …``), empty when the rig holds ``values``."""
+def _apply(client, values: dict[str, float], kernel: RigKernel | None = None) -> list[str]:
+    """Stage every value (and ``kernel``, in chunks), commit (this session's whole set or
+    nothing), read back; returns the differences (``name: sent …, rig holds …``), empty when
+    the rig holds ``values`` (and ``kernel``)."""
     for p in client.schema:
         client.set(p.name, values[p.name])
+    if kernel is not None:
+        client.set_kernel(kernel)
     client.commit()
     back = client.get()
-    return [
+    wrong = [
         f"{n}: sent {values[n]!r}, rig holds {back[n]!r}" for n in values if back[n] != values[n]
     ]
+    if kernel is not None and (held := client.get_kernel()) != kernel:
+        wrong.append(f"kernel: sent {kernel.describe()}, rig holds {held.describe()}"
+                     + (" (other values)" if held.kind == kernel.kind else ""))
+    return wrong
 
 
-def _restore(client, previous: dict[str, float]) -> str:
-    """Put ``previous`` back after a failed export; says what the rig holds."""
+def _restore(client, previous: dict[str, float], kernel: RigKernel | None = None) -> str:
+    """Put ``previous`` (and ``kernel``) back after a failed export; says what the rig
+    holds."""
     try:
-        wrong = _apply(client, previous)
+        wrong = _apply(client, previous, kernel)
     except RigError as exc:
         return f"restoring the previous set failed ({exc}): check `fpic rig get`"
     if wrong:
@@ -115,12 +169,15 @@ def _restore(client, previous: dict[str, float]) -> str:
     return "restored the previous set: the rig holds it again (nothing saved)"
 
 
-def export(client, target: dict[str, float], *, save: bool = True) -> int | None:
-    """Stage every value, commit, read back and compare each, then save (returns generation).
-    A read-back that differs restores the set the rig held before (:class:`ExportMismatch`)."""
+def export(client, target: dict[str, float], *, save: bool = True,
+           kernel: RigKernel | None = None) -> int | None:
+    """Stage every value (and ``kernel``; ``None``: the rig's kernel unchanged), commit, read
+    back and compare each, then save (returns generation). A read-back that differs restores
+    the set the rig held before (:class:`ExportMismatch`)."""
     previous = client.get()
-    wrong = _apply(client, target)
+    previous_kernel = client.get_kernel() if kernel is not None else None
+    wrong = _apply(client, target, kernel)
     if wrong:
-        held = _restore(client, previous)
+        held = _restore(client, previous, previous_kernel)
         raise ExportMismatch(f"read-back differs from the export: {'; '.join(wrong)}; {held}")
     return client.save() if save else None

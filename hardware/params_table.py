@@ -336,7 +336,7 @@ class ParamTable:
 #: Kernel kinds, by wire index: the paper's forgetting weights of (p, ε, H) over the exact
 #: window, a sum of exponentials (K rates and weights, exactly windowed), free taps.
 KERNEL_KINDS = ("paper", "soe", "taps")
-MAX_SOE = 32  #: K ≤ MAX_SOE (kernel.hpp kMaxSoe)
+MAX_SOE = 64  #: K ≤ MAX_SOE (kernel.hpp kMaxSoe; fpic_jax.Soe defaults to 48)
 MAX_TAPS = 2000  #: M ≤ H ≤ MAX_TAPS (kernel.hpp kMaxTaps = the ring's kMaxHistory)
 #: The board's cost model (kernel.hpp; measured by bench/bench_firmware_timing.py): one WSPD
 #: tick takes TICK_BASE + TICK_PER_TAP × (H, or M taps) or TICK_BASE + TICK_PER_TERM × K
@@ -440,7 +440,10 @@ def _soe_normaliser(rates, weights, H: int) -> float:
     Z = 0.0
     for r, w in zip(rates, weights, strict=True):
         d = r - 1.0
-        G = float(H) if r == 1.0 else math.expm1(math.log1p(d) * float(H)) / d
+        if d == -1.0:  # r < 2^-53: log1p(-1) = -inf in C, expm1(-inf)/-1 = 1
+            G = 1.0
+        else:
+            G = float(H) if r == 1.0 else math.expm1(math.log1p(d) * float(H)) / d
         Z += w * G
     return Z
 

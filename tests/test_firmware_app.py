@@ -396,7 +396,7 @@ def _kernel_script():
         (61, T.KERNEL, _kernel(1, 3, 0, [(0.9, 1.0)], count=2)),  # a value missing
         (62, T.KERNEL, _kernel(7, 0, 0)),  # no such kind
         (63, T.KERNEL, _kernel(0, 2, 0)),  # the paper kernel has no values
-        (64, T.KERNEL, _kernel(1, 40, 0, [(0.9, 1.0)])),  # K > 32
+        (64, T.KERNEL, _kernel(1, 70, 0, [(0.9, 1.0)])),  # K > 64
         (65, T.KERNEL, _kernel(1, 3, 0, [(0.9, 1.0), (1.5, 1.0)])),  # a rate > 1
         (66, T.KERNEL, _kernel(1, 3, 0, [(0.9, 1.0), (0.99, 2.0)])),  # staged 1
         (67, T.KERNEL, _kernel(1, 3, 1, [(0.5, 1.0)])),  # not the next offset

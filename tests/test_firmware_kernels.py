@@ -28,7 +28,7 @@ pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++
 
 D, I, PD = ctypes.c_double, ctypes.c_int, ctypes.POINTER(ctypes.c_double)
 H_MAX = 2000
-K_MAX = 32
+K_MAX = 64
 
 
 def _declare(lib, prefix):
@@ -181,7 +181,7 @@ def test_paper_kernel_at_2000_matches_jax_weights(libs):
         (1, [0.0, 0.5], [1.0, 1.0], 100),  # rate 0
         (1, [1.5], [1.0], 100),  # rate > 1
         (1, [0.9, 0.5], [np.nan, 1.0], 100),  # weight not finite
-        (1, [0.9] * (K_MAX + 1), [1.0] * (K_MAX + 1), 100),  # K > 32
+        (1, [0.9] * (K_MAX + 1), [1.0] * (K_MAX + 1), 100),  # K > 64
         (1, [0.9, 0.5], [1.0, -10.0], 100),  # Z ≤ 0
         (2, [1.0, -0.5, 1.0], [], 100),  # a negative tap
         (2, [1.0] * 11, [], 10),  # M > H

@@ -20,7 +20,7 @@
 namespace fpic {
 
 enum KernelKind : std::uint8_t { kKernelPaper = 0, kKernelSoe = 1, kKernelTaps = 2 };
-constexpr std::size_t kMaxSoe = 32;             // K ≤ kMaxSoe
+constexpr std::size_t kMaxSoe = 64;             // K ≤ kMaxSoe (fpic_jax.Soe defaults to 48)
 constexpr std::size_t kMaxTaps = kMaxHistory;   // M ≤ H ≤ kMaxHistory
 
 // A kernel as the host describes it (the wire's values: f64 rates and weights, f32 taps).
@@ -90,7 +90,7 @@ struct SoeSum {
 // kTickPerTap × (weights summed: H for the paper kernel, M for taps) or kTickBase +
 // kTickPerTerm × K (soe), each rounded up from the measurement. A WSPD set is refused when
 // kCyclesPerInstruction × that exceeds kTickBudget × dt × kCpuHz: the tick must leave 40 % of
-// the period to the link and the rest of the loop (at δt = 4 ms: H ≤ 2000 or K ≤ 32 fit; at
+// the period to the link and the rest of the loop (at δt = 4 ms: H ≤ 2000 and K ≤ 64 fit; at
 // 1 ms: H ≤ 563 or K ≤ 8).
 constexpr double kTickBase = 19000.0;
 constexpr double kTickPerTap = 11.0;
