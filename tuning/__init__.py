@@ -12,7 +12,8 @@ Modules: ``_space`` (parameter selection, bijections), ``_scenarios`` (batched s
 ``_terms`` (cost terms, exact metrics), ``_aggregate`` (mean / smooth max / CVaR),
 ``_objective`` (tasks summed), ``_gradient`` (optax-style tuner, FD check), ``_blackbox``
 (random search, CMA-ES), ``_tune`` (one harness), ``_sweep`` (grids, chunked and sharded),
-``cli`` (``fpic tune`` / ``fpic sweep``).
+``_distributed`` (several processes: jax.distributed, the launcher), ``_checkpoint``
+(checkpoints, resume, Ctrl-C), ``cli`` (``fpic tune`` / ``fpic sweep``).
 """
 
 from fpic_jax import (  # the gains file format is the core's (re-exported for convenience)
@@ -26,6 +27,7 @@ from fpic_jax import (  # the gains file format is the core's (re-exported for c
 
 from ._aggregate import AGGREGATIONS, aggregate
 from ._blackbox import cmaes, random_search, sample_uniform
+from ._checkpoint import Checkpointer, StopFlag, interruptible
 from ._gradient import (
     MODES,
     GradientTuner,
@@ -78,6 +80,9 @@ from ._terms import PENALTIES, RISES, TERMS, TermOptions, term_context, true_met
 from ._tune import METHODS, TuneResult, tune
 
 __all__ = [
+    "Checkpointer",
+    "StopFlag",
+    "interruptible",
     "AGGREGATIONS",
     "BLENDS",
     "SmoothedGradient",

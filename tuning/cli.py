@@ -511,7 +511,8 @@ def _add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     a("--metric", default="mu_e", help="metric of the plot and the summary (default: mu_e)")
     a("--reduce", choices=("max", "mean"), default="max",
       help="over scenarios, for the plot and the summary (default: max, the worst case)")
-    a("--chunk", type=int, default=64, help="points per compiled call (default: 64)")
+    a("--chunk", type=int, default=64,
+      help="points per compiled call of each process (default: 64)")
     a("--out", default="sweep.npz", metavar="FILE.npz", help="results (default: sweep.npz)")
     a("--csv", default=None, metavar="FILE.csv", help="CSV (default: <out>.csv)")
     a("--plot", default=None, metavar="FILE.png", help="plot (default: none)")
