@@ -250,24 +250,35 @@ def search(h: Horizon, n_random: int, generations: int, popsize: int, top: int, 
     best_x, best_c = min(per_structure.values(), key=lambda v: v[1])
     if generations <= 0:
         return best_x, best_c, history, per_structure
-    import cma
-
-    for s, (x, _c) in sorted(per_structure.items(), key=lambda kv: kv[1][1])[:top]:
-        es = cma.CMAEvolutionStrategy(_to_u(x), 0.15, {"popsize": popsize, "seed": seed + 1,
-                                                       "verbose": -9, "bounds": [0, 1]})
-        for g in range(generations):
-            X = es.ask()
-            cs = [cost(tb) for tb in simulate_tables([_from_u(u, s) for u in X], h)]
-            es.tell(X, cs)
-            k = int(np.argmin(cs))
-            if cs[k] < per_structure[s][1]:
-                per_structure[s] = (_from_u(X[k], s), cs[k])
-            history.append({"stage": f"cmaes {s}", "generation": g, "cost": float(min(cs))})
-            say(f"  cma-es iir_order={s[0]} delay={s[1]} gen {g + 1}/{generations}: "
-                f"best {per_structure[s][1]:.4f}")
+    for s, (x, c) in sorted(per_structure.items(), key=lambda kv: kv[1][1])[:top]:
+        per_structure[s] = refine(x, c, h, generations, popsize, seed, history, say)
         if per_structure[s][1] < best_c:
             best_x, best_c = per_structure[s]
     return best_x, best_c, history, per_structure
+
+
+def refine(x: dict, c: float, h: Horizon, generations: int, popsize: int, seed: int = 0,
+           history=None, say=_say, sigma0: float = 0.15) -> tuple[dict, float]:
+    """CMA-ES (the ``cma`` package) in the continuous parameters from ``x`` (cost ``c``), its
+    structure fixed; returns the best ``(candidate, cost)``."""
+    import cma
+
+    s = (int(x["iir_order"]), int(x["delay"]))
+    best = (dict(x), float(c))
+    es = cma.CMAEvolutionStrategy(_to_u(x), sigma0, {"popsize": popsize, "seed": seed + 1,
+                                                     "verbose": -9, "bounds": [0, 1]})
+    for g in range(generations):
+        X = es.ask()
+        cs = [cost(tb) for tb in simulate_tables([_from_u(u, s) for u in X], h)]
+        es.tell(X, cs)
+        k = int(np.argmin(cs))
+        if cs[k] < best[1]:
+            best = (_from_u(X[k], s), float(cs[k]))
+        if history is not None:
+            history.append({"stage": f"cmaes {s}", "generation": g, "cost": float(min(cs))})
+        say(f"  cma-es iir_order={s[0]} delay={s[1]} gen {g + 1}/{generations}: "
+            f"best {best[1]:.4f}")
+    return best
 
 
 def sensitivity(x: dict, h: Horizon, rel: float = 0.05) -> dict:
@@ -399,6 +410,10 @@ def main(argv=None) -> int:
     ap.add_argument("--no-claims", action="store_true", help="skip the rig verdicts' rerun")
     ap.add_argument("--from-json", default=None, metavar="FILE",
                     help="skip the search: take the calibrated point of a calibration.json")
+    ap.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
+                    help="with --from-json: change the point taken (e.g. f_c=15)")
+    ap.add_argument("--refine", type=int, default=0, metavar="G",
+                    help="with --from-json: G CMA-ES generations from the point taken")
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out)
     fj.check_output_path(str(out), directory=True)
@@ -411,6 +426,20 @@ def main(argv=None) -> int:
         best, best_cost, history = prev["calibrated"], prev["cost"]["calibrated"], []
         per_structure = {tuple(int(v) for v in (r["best"]["iir_order"], r["best"]["delay"])):
                          (r["best"], r["cost"]) for r in prev["structures"].values()}
+        for item in args.start:
+            name, _, value = item.partition("=")
+            if name not in best:
+                raise ValueError(f"--start: {name!r} is not one of {', '.join(best)}")
+            best = {**best, name: float(value)}
+        if args.start or args.refine:
+            best_cost = cost(simulate_tables([best], h)[0])
+            _say(f"start {best}: cost {best_cost:.4f}")
+        if args.refine:
+            best, best_cost = refine(best, best_cost, h, args.refine, args.popsize, args.seed,
+                                     history)
+            s = (int(best["iir_order"]), int(best["delay"]))
+            if best_cost < per_structure.get(s, (None, math.inf))[1]:
+                per_structure[s] = (best, best_cost)
     else:
         best, best_cost, history, per_structure = search(h, args.random, args.generations,
                                                          args.popsize, args.top, args.seed)
