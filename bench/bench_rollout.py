@@ -112,6 +112,25 @@ def timed(fn, repeat):
     return {"min": min(ts), "median": statistics.median(ts), "all": ts}
 
 
+def timed_interleaved(fns, repeat):
+    """Time each of ``fns`` (a dict of callables) ``repeat`` times, one of each per round, so
+    every peer sees the same share of a machine that other work loads; {"min", "median", "all"}
+    per name, in seconds."""
+    ts = {k: [] for k in fns}
+    cpu = {k: [] for k in fns}
+    for _ in range(repeat):
+        for k, fn in fns.items():
+            c0, t0 = time.process_time(), _now()
+            fn()
+            ts[k].append(_now() - t0)
+            cpu[k].append(time.process_time() - c0)
+    return {
+        k: {"min": min(v), "median": statistics.median(v), "all": v, "cpu_min": min(cpu[k]),
+            "cpu_all": cpu[k]}
+        for k, v in ts.items()
+    }
+
+
 def jax_call(f, *args):
     return lambda: jax.block_until_ready(f(*args))
 
@@ -165,6 +184,10 @@ def memory_stats(compiled):
         "peak_memory_in_bytes",
     )
     return {k: int(getattr(m, k)) for k in keys if hasattr(m, k)}
+
+
+#: kernel -> warm single-rollout callable (section 1), re-timed against numba in section 3
+SINGLE_CALLS: dict = {}
 
 
 def scenario(kernel="exact", **kw):
@@ -277,6 +300,7 @@ def bench_single(cfg, res):
         "exact": {"label": kernel_name(loop), "warm": warm, "first_call_s": first,
                   "max_abs_dev_e_vs_exact": 0.0, "status": r["status"]}
     }
+    SINGLE_CALLS["exact"] = jax_call(roll, loop, params)
     for k in cfg.kernels:
         if k == "exact":
             continue
@@ -285,6 +309,7 @@ def bench_single(cfg, res):
         out_k = jax.block_until_ready(roll(loop_k, params_k))
         first_k = _now() - t0
         warm_k = timed(jax_call(roll, loop_k, params_k), cfg.rep_jax)
+        SINGLE_CALLS[k] = jax_call(roll, loop_k, params_k)
         rk = r["kernels"][k] = {
             "label": kernel_name(loop_k),
             "warm": warm_k,
@@ -351,11 +376,16 @@ def bench_numba(cfg, res, e_jax):
         holder["out"] = reference_numba.simulate_puma_numba("wspd", "rotation", T=cfg.T)
 
     run()  # warm
-    t = timed(run, cfg.rep_numba)
+    # interleaved with the JAX rollouts of section 1, so both see the machine's load alike
+    times = timed_interleaved({"numba": run, **SINGLE_CALLS}, cfg.rep_numba)
+    t = times.pop("numba")
+    for k, tk in times.items():
+        log(f"  jax {k} (interleaved with numba): warm min {fmt_s(tk['min'])}")
     N = int(round(cfg.T / 1e-3))
     r = {
         "compile_s": comp,
         "run": t,
+        "jax_interleaved": times,
         "us_per_step_min": t["min"] / N * 1e6,
         "max_abs_dev_e_vs_jax": nanmax_abs(holder["out"]["e"] - e_jax),
     }
@@ -386,29 +416,29 @@ def bench_batch(cfg, res, loop, params):
     varied = [k for k, a in axes._asdict().items() if a == 0]
     n_dev = len(jax.devices())
 
-    def run_jax(kernel, devices=None, repeat=cfg.rep_batch):
+    def prepare_jax(kernel, devices=None):
         loop_k, params_k = scenario(kernel, T=cfg.T)
         fn = BatchMetrics(loop_k, params_k._replace(control=None))
-        call = lambda: fpic_jax.map_batch(fn, shared, axes, devices=devices, chunk=cfg.chunk)
+        call = lambda: jax.block_until_ready(
+            fpic_jax.map_batch(fn, shared, axes, devices=devices, chunk=cfg.chunk)
+        )
         t0 = _now()
-        out = jax.block_until_ready(call())
+        out = call()
         first = _now() - t0
-        warm = timed(lambda: jax.block_until_ready(call()), repeat)
-        mean_j, max_j, st_j = (np.asarray(x) for x in out)
         n_used = n_dev if devices is None else len(devices)
         log(
-            f"  jax map_batch ({kernel_name(loop_k)}, {n_used} device(s), vmapped {','.join(varied)}): "
-            f"first call {first:.2f} s, warm min {fmt_s(warm['min'])}, median {fmt_s(warm['median'])}"
+            f"  jax map_batch ({kernel_name(loop_k)}, {n_used} device(s), vmapped "
+            f"{','.join(varied)}): first call (incl. compile) {first:.2f} s"
         )
-        return {"label": kernel_name(loop_k), "devices": n_used, "first_call_s": first,
-                "warm": warm}, (mean_j, max_j, st_j)
+        info = {"label": kernel_name(loop_k), "devices": n_used, "first_call_s": first}
+        return info, tuple(np.asarray(x) for x in out), call
 
-    jax_runs, metrics = {}, {}
+    jax_runs, metrics, calls = {}, {}, {}
     for k in cfg.kernels:
-        jax_runs[k], metrics[k] = run_jax(k)
+        jax_runs[k], metrics[k], calls[k] = prepare_jax(k)
     if n_dev > 1 and not cfg.no_one_device:
-        jax_runs["exact_one_device"], _ = run_jax(
-            "exact", devices=jax.devices()[:1], repeat=max(1, cfg.rep_batch - 1)
+        jax_runs["exact_one_device"], _, calls["exact_one_device"] = prepare_jax(
+            "exact", devices=jax.devices()[:1]
         )
     mean_j, max_j, st_j = metrics["exact"]
 
@@ -422,11 +452,18 @@ def bench_batch(cfg, res, loop, params):
         holder["out"] = reference_numba.simulate_puma_numba_batch(L, lam, p, la, T=cfg.T)
 
     run_nb()  # warm
-    tnb = timed(run_nb, cfg.rep_batch)
+    # interleaved: every peer is timed in each round, so they share the machine's load alike
+    times = timed_interleaved({**calls, "numba": run_nb}, cfg.rep_batch)
+    for k, t in times.items():
+        if k != "numba":
+            jax_runs[k]["warm"] = t
+            log(f"  jax {k}: warm min {fmt_s(t['min'])}, median {fmt_s(t['median'])}, "
+                f"CPU time min {fmt_s(t['cpu_min'])}")
+    tnb = times["numba"]
     nb = holder["out"]
     log(
         f"  numba prange ({_numba_threads()} threads): compile {ncomp:.2f} s, "
-        f"min {fmt_s(tnb['min'])}, median {fmt_s(tnb['median'])}"
+        f"min {fmt_s(tnb['min'])}, median {fmt_s(tnb['median'])}, CPU time min {fmt_s(tnb['cpu_min'])}"
     )
 
     ok_j = (st_j & fpic_jax.ERROR_MASK) == 0
@@ -799,6 +836,9 @@ def report(cfg, res):
             nb["run"]["median"],
             f"{nb['us_per_step_min']:.2f} us/step; compile {nb['compile_s']:.2f} s",
         )
+        for k, tk in nb.get("jax_interleaved", {}).items():
+            row(f"  JAX rollout {k}, interleaved with numba", tk["min"], tk["median"],
+                "the ratios' denominators")
     b = res.get("batch")
     if b:
         for jv in b["jax_by_kernel"].values():
@@ -961,6 +1001,15 @@ def report(cfg, res):
                   d["batch_jax_vs_numba"], ">= 3x", d["batch_jax_vs_numba"] >= 3)
             rline(f"  {lab}: JAX single / batch per-set time", d["batch_per_set_vs_single"],
                   ">= 2x", d["batch_per_set_vs_single"] >= 2)
+    for d in rat.get("by_kernel", {}).values():
+        parts = []
+        if "jax_vs_numba_cpu" in d:
+            parts.append(f"single numba/JAX {d['jax_vs_numba_cpu']:.2f}x")
+        if "batch_jax_vs_numba_cpu" in d:
+            parts.append(f"batch numba/JAX {d['batch_jax_vs_numba_cpu']:.2f}x "
+                         f"(JAX batch CPU/wall {d['batch_cpu_over_wall']:.2f} cores)")
+        if parts:
+            log(f"  {d['label'] + ' by process CPU time':58s} " + "; ".join(parts))
     for k, byK in rat.get("grad_over_forward_by_kernel", {}).items():
         for K, v in byK.items():
             rline(f"  {k}: grad/forward, checkpoint K={K}", v, "<= 3x", v <= 3)
@@ -978,13 +1027,25 @@ def report(cfg, res):
     log("=" * W)
 
 
+def single_min(res, kernel="exact"):
+    """The fastest warm single rollout of ``kernel``: section 1's and the interleaved repeats."""
+    s = res["jax_single"]
+    ts = [s["kernels"][kernel]["warm"]["min"]]
+    inter = res.get("numba", {}).get("jax_interleaved", {})
+    if kernel in inter:
+        ts.append(inter[kernel]["min"])
+    return min(ts)
+
+
 def compute_ratios(res):
     rat = {}
     s = res.get("jax_single")
     if s and "numpy" in res:
-        rat["jax_vs_numpy"] = res["numpy"]["scaled_min"] / s["warm"]["min"]
+        rat["jax_vs_numpy"] = res["numpy"]["scaled_min"] / single_min(res)
     if s and "numba" in res:
-        rat["jax_vs_numba"] = res["numba"]["run"]["min"] / s["warm"]["min"]
+        inter = res["numba"].get("jax_interleaved", {})
+        t_jax = inter["exact"]["min"] if "exact" in inter else s["warm"]["min"]
+        rat["jax_vs_numba"] = res["numba"]["run"]["min"] / t_jax
     if s:
         rat["jax_f32_vs_f64"] = s["warm"]["min"] / s["float32"]["warm"]["min"]
     b = res.get("batch")
@@ -997,20 +1058,28 @@ def compute_ratios(res):
                 b["numba_parallel"]["run"]["min"] / b["jax_simulate_batch"]["warm"]["min"]
             )
         if s:
-            rat["batch_per_set_vs_single"] = s["warm"]["min"] / (
+            rat["batch_per_set_vs_single"] = single_min(res) / (
                 b["jax_vmap_metrics"]["warm"]["min"] / b["B"]
             )
     for k, kr in (s or {}).get("kernels", {}).items():
-        t = kr["warm"]["min"]
+        t = single_min(res, k)
         d = rat.setdefault("by_kernel", {}).setdefault(k, {"label": kr["label"]})
         d["max_abs_dev_e_vs_exact"] = kr["max_abs_dev_e_vs_exact"]
+        d["single_min_s"] = t
         if "numpy" in res:
             d["jax_vs_numpy"] = res["numpy"]["scaled_min"] / t
         if "numba" in res:
-            d["jax_vs_numba"] = res["numba"]["run"]["min"] / t
+            inter = res["numba"].get("jax_interleaved", {})
+            d["jax_vs_numba"] = res["numba"]["run"]["min"] / (inter[k]["min"] if k in inter else t)
+            if k in inter:  # process CPU time: robust to other work on the machine
+                d["jax_vs_numba_cpu"] = res["numba"]["run"]["cpu_min"] / inter[k]["cpu_min"]
         jb = (b or {}).get("jax_by_kernel", {}).get(k)
         if jb:
             d["batch_jax_vs_numba"] = b["numba_parallel"]["run"]["min"] / jb["warm"]["min"]
+            d["batch_jax_vs_numba_cpu"] = (
+                b["numba_parallel"]["run"]["cpu_min"] / jb["warm"]["cpu_min"]
+            )
+            d["batch_cpu_over_wall"] = jb["warm"]["cpu_min"] / jb["warm"]["min"]
             d["batch_per_set_vs_single"] = t / (jb["warm"]["min"] / b["B"])
             d["batch_devices"] = jb["devices"]
             d["batch_mean_abs_e_max_abs_diff_vs_exact"] = jb.get(
@@ -1019,7 +1088,7 @@ def compute_ratios(res):
     if one and s:
         rat["batch_one_device"] = {
             "batch_jax_vs_numba": b["numba_parallel"]["run"]["min"] / one["warm"]["min"],
-            "batch_per_set_vs_single": s["warm"]["min"] / (one["warm"]["min"] / b["B"]),
+            "batch_per_set_vs_single": single_min(res) / (one["warm"]["min"] / b["B"]),
             "sharding_speedup": one["warm"]["min"] / b["jax_vmap_metrics"]["warm"]["min"],
         }
     g = res.get("grad")
