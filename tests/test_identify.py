@@ -45,7 +45,7 @@ def test_combinations_within_tolerance_and_3_sigma(fitted):
 
 def test_held_parameters_and_anchor(fitted):
     spec, truth, _, result = fitted
-    assert result.fitted == ("J", "omega0", "tau_c", "D_s")
+    assert result.fitted == ("J", "omega0", "tau_c", "D_s")  # the plant's order
     assert "tau_s" in result.held and "anchor" in result.held["tau_s"]
     assert float(result.params.tau_s) == float(spec.params.tau_s)  # held at the start value
     # the identified plant reproduces the truth's dynamics (the anchor scales, not the motion)
@@ -89,7 +89,7 @@ def test_unidentifiable_directions_are_found_and_held():
     """Asked to fit every torque, both inertias and ω₀, the logs' blind directions are found
     (J + θ_w only as a sum, b against ω₀, the common scale) and one parameter of each held."""
     spec = tuning.motor_spec(load="1")
-    log = tuning.simulate_log(spec, chirp(4.0), DT, params=truth_of(spec.params))
+    log = tuning.simulate_log(spec, chirp(8.0), DT, params=truth_of(spec.params))
     result = tuning.identify([log], spec, max_steps=30,
                              fit=("J", "theta_w", "tau_s", "b", "tau_c", "D_s", "omega0"))
     assert set(result.fitted) == {"J", "tau_c", "D_s", "omega0"}

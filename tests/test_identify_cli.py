@@ -19,8 +19,8 @@ def chirp_csv(tmp_path_factory):
     spec = tuning.motor_spec(load="1")
     P = spec.params
     truth = P._replace(J=P.J * 1.3, tau_c=P.tau_c * 1.5, tau_s=P.tau_s * 0.9, D_s=P.D_s * 1.2)
-    t = np.arange(int(4.0 / DT)) * DT
-    u = 150 * np.sin(2 * np.pi * (0.3 * t + 0.4 * t * t))
+    t = np.arange(int(8.0 / DT)) * DT  # the shape of test_identify's log: shared compiles
+    u = 150 * np.sin(2 * np.pi * (0.2 * t + 0.2375 * t * t))
     path = tmp_path_factory.mktemp("logs") / "chirp.csv"
     tuning.write_log(str(path), tuning.simulate_log(spec, u, DT, params=truth))
     return path, truth
@@ -34,7 +34,7 @@ def test_identify_writes_a_model_and_the_table(chirp_csv, tmp_path, capsys, monk
     path, truth = chirp_csv
     out, png = tmp_path / "model.json", tmp_path / "fit.png"
     argv = ["identify", str(path), "--load", "1", "--out", str(out), "--plot", str(png),
-            "--no-progress", "--segment", "1"]
+            "--no-progress"]
     assert main(argv) == 0
     text = capsys.readouterr().out
     for needle in ("std err", "correlation", "τ_s/(J+θ_w)", "NRMSE q", "tau_s held"):

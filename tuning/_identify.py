@@ -632,6 +632,7 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
                          f"the {spec.name} plant has {', '.join(spec.names)}")
     if len(set(fit)) != len(fit):
         raise ValueError(f"fit names a parameter twice: {', '.join(fit)}")
+    fit = tuple(n for n in spec.names if n in fit)  # the plant's order: one kernel per set
     bad = [k for k in (start or {}) if k not in spec.names]
     if bad:
         raise ValueError(f"start: unknown parameter {bad[0]!r}; the {spec.name} plant has "
