@@ -109,11 +109,12 @@ class Exact:
 KERNEL_NAMES = KERNELS
 EXACT = Exact()
 
-#: soe_order's table: the largest ℓ1 kernel error Σ_ℓ|ΔC_ℓ| (relative to Σ C_ℓ) measured over
-#: p ∈ [0, 4], ε ∈ [1e-3, 10], H ∈ {20, 200, 2000}, α_FO ∈ [0, 1] (bench/bench_kernels.py
-#: kernels), per K.
-SOE_ERRORS = {24: 5.5e-3, 32: 2.1e-4, 40: 5.6e-6, 48: 1.4e-7, 56: 5.1e-8, 64: 2.2e-9, 72: 1e-10,
-              80: 2e-11}
+#: soe_order's table: the largest ℓ1 kernel error Σ_ℓ|ΔC_ℓ| (relative to Σ C_ℓ) of soe(K), measured
+#: over p ∈ [0, 4], ε ∈ [1e-3, 10], H ∈ {20, 200, 2000} (Eq. 34) and α_FO ∈ [0, 1] (Eq. 10)
+#: by ``python bench/bench_kernels.py --sections table`` (rounded up; the worst case is p = 4,
+#: ε = 10, H = 2000; at the default ε = 0.1 the error is 10–100× smaller).
+SOE_ERRORS = {16: 8.0e-2, 24: 5.6e-3, 32: 2.1e-4, 40: 5.6e-6, 48: 1.5e-7, 56: 3.3e-9, 64: 2.0e-10,
+              72: 1.7e-11}
 #: Default tolerance of soe(K) on Σ_ℓ |ΔC_ℓ| (each weighted sum then errs by at most tol·max|x|).
 SOE_TOL = 1e-7
 
