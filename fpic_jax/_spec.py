@@ -53,8 +53,9 @@ RIG_EXPERIMENTS = EXPERIMENTS + EXCITATIONS
 LOAD_NAMES = ("none", "1", "2")
 #: Which sensing each paper plant uses (the arm switches to ``noisy`` when σ > 0).
 PLANT_SENSING = {"puma3": ("exact", "noisy"), "dc-motor": ("encoder",)}
-#: History buffer of the motor rig's board [samples]: the largest H it runs.
-RIG_BUFFER = 350
+#: History buffer of the motor rig's board [samples]: the largest H it runs (firmware 1.2:
+#: 2000, core/weights.hpp kMaxHistory; the board's cost model bounds H further at short δt).
+RIG_BUFFER = 2000
 #: Control periods the board's timer supports [s] (the paper: 1.5 ms PID, 4 ms WSPD).
 RIG_DT_CHOICES = (0.001, 0.0015, 0.002, 0.004)
 #: Kernels of the weighted sums (``fpic_jax._kernels``; issue 12), in this order.

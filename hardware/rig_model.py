@@ -27,7 +27,7 @@ import numpy as np
 import fpic_jax as fj
 
 from .messages import Flag, Sample
-from .params_table import BUFFER, CONTROLLERS, DEFORMATIONS
+from .params_table import CONTROLLERS, DEFORMATIONS
 
 #: Control steps per jitted call.
 CHUNK = 50
@@ -141,7 +141,7 @@ def _scenario(values: dict[str, float], experiment: str, duration: float, load: 
         experiment=experiment,
         T=duration,
         dt=float(values["dt"]),
-        h_max=BUFFER,
+        h_max=int(values["H"]),  # the applied H (≤ BUFFER): no ring longer than the window
         **gains,
         **dict(plant or {}),
     )

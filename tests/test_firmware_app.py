@@ -444,7 +444,7 @@ def _session_script():
         (2, T.GET, b""),
         (3, T.HASH, b""),
         (4, T.SET, _set(i["Lambda"], 30.0)),
-        (5, T.SET, _set(i["H"], 400.0)),
+        (5, T.SET, _set(i["H"], 2400.0)),
         (6, T.SET, _set(i["H"], 12.5)),
         (7, T.SET, _set(i["controller"], 7.0)),
         (8, T.SET, _set(i["dt"], 0.003)),
@@ -525,7 +525,7 @@ def test_boot_hello_is_the_emulators(lib, tmp_path):
     with App(lib) as app:
         assert app.boot == expected
     hello = messages.Hello.unpack(frames.decode(expected[:-1]).payload)
-    assert hello.schema_hash == schema_hash(SCHEMA) and hello.buffer == 350
+    assert hello.schema_hash == schema_hash(SCHEMA) and hello.buffer == 2000
     assert (hello.session, hello.storage) == (0, messages.StorageState.BLANK)
 
 
@@ -635,11 +635,11 @@ def test_a_run_byte_for_byte(lib, tmp_path, monkeypatch):
 
 def test_messages_name_the_parameter_and_range(lib):
     with App(lib) as app:
-        (r,) = app.request(5, T.SET, _set(3, 400.0))
+        (r,) = app.request(5, T.SET, _set(3, 2400.0))
     assert r.seq == 5 and r.type == T.ERROR
     err = messages.ErrorReply.unpack(r.payload)
     assert (err.code, err.request_type, err.index) == (ErrorCode.BAD_PARAM, T.SET, 3)
-    assert err.message == "H must be in [1, 350] steps, got 400"
+    assert err.message == "H must be in [1, 2000] steps, got 2400"
 
 
 # -- storage ---------------------------------------------------------------------------------
@@ -1152,8 +1152,8 @@ def test_host_client_drives_the_cpp_firmware_over_a_pty(lib):
             zip([p.name for p in SCHEMA], _valid_set(Lambda=30.0, lam=60.0), strict=True)
         )
         with pytest.raises(RigRefused) as exc:
-            rig.set("H", 400)
-        assert exc.value.param == "H" and exc.value.reason == "H must be in [1, 350] steps, got 400"
+            rig.set("H", 2400)
+        assert exc.value.param == "H" and exc.value.reason == "H must be in [1, 2000] steps, got 2400"
         assert (rig.save(), rig.save(), rig.load()) == (0, 1, 1)
         rig.start("trajectory", 0.4, decimation=10)  # 100 steps
         samples = list(rig.telemetry())

@@ -236,7 +236,7 @@ def test_rig_rejects_unknown_type_bad_payload_and_version():
 @pytest.mark.parametrize(
     "name,value,needle",
     [
-        ("H", 400.0, "H must be in [1, 350]"),
+        ("H", 2400.0, "H must be in [1, 2000]"),
         ("H", 12.5, "H must be an integer"),
         ("Lambda", math.nan, "Lambda must be finite"),
         ("Lambda", -1.0, "Lambda must be in (0, inf)"),

@@ -39,7 +39,7 @@
 
 namespace fpic {
 
-constexpr std::size_t kBuffer = 350;  // history buffer of the board: the largest H
+constexpr std::size_t kBuffer = 2000;  // history buffer of the board: the largest H
 
 namespace schema {
 inline constexpr const char* kControllers[] = {"pid", "ws", "wspd", "foctc"};
@@ -81,7 +81,7 @@ inline constexpr ParamSpec kSchema[kParamCount] = {
     {"controller", kKindEnum, "", 0.0, true, 3.0, true, 2.0, 4, schema::kControllers, nullptr},
     {"deformation", kKindEnum, "", 0.0, true, 2.0, true, 0.0, 3, schema::kDeformations, nullptr},
     {"dt", kKindChoice, "s", 0.001, true, 0.004, true, 0.004, 4, nullptr, schema::kDtChoices},
-    {"H", kKindInt, "steps", 1.0, true, 350.0, true, 350.0, 0, nullptr, nullptr},
+    {"H", kKindInt, "steps", 1.0, true, 2000.0, true, 350.0, 0, nullptr, nullptr},
     {"Lambda", kKindFloat, "1/s", 0.0, false, kInf, false, 25.0, 0, nullptr, nullptr},
     {"lam", kKindFloat, "1/s", 0.0, false, kInf, false, 95.0, 0, nullptr, nullptr},
     {"p", kKindFloat, "1", 0.0, true, kInf, false, 1.0, 0, nullptr, nullptr},
