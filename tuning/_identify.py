@@ -567,7 +567,7 @@ def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, bar):
         raise ValueError("identify: the simulation is not finite at the start values; check "
                          "the start parameters and the logs' units")
     update = prob.update
-    steps, converged, small = 0, False, 0
+    steps, converged, small, refused = 0, False, 0, 0
     loss = float(state.loss)
     while steps < max_steps:
         steps += 1
@@ -576,11 +576,16 @@ def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, bar):
         if bar is not None:
             bar.update(1)
             bar.set_postfix(cost=f"{new:.6g}")
-        # converged: three steps in a row (accepted or refused) that lower the cost by less
-        # than tol (relative), or a trust region below min_step
-        small = small + 1 if (loss - new) <= tol * max(loss, 1e-300) else 0
+        # converged: two accepted steps in a row that lower the cost by less than tol
+        # (relative), or ten refusals in a row (the damping has grown ~2⁵⁵: no step lowers
+        # the cost), or a trust region below min_step
+        if bool(info.accepted):
+            refused = 0
+            small = small + 1 if (loss - new) <= tol * max(loss, 1e-300) else 0
+        else:
+            refused += 1
         loss = new
-        if small >= 3 or bool(info.stalled):
+        if small >= 2 or refused >= 10 or bool(info.stalled):
             converged = True
             break
     return state, steps, converged
