@@ -13,8 +13,9 @@ Method (simulation error, open loop, multiple shooting):
 * Unknowns: ``log p`` of the fitted parameters inside bounds (a logistic map of the box
   ``[p₀/10, 10·p₀]`` ∩ the registry's interval unless given), plus the segment states. The one
   least-squares implementation, :class:`tuning.LevenbergMarquardt`, with the Jacobian assembled
-  from its structure: forward mode for the parameters (k tangents through every segment) and a
-  2n-tangent Jacobian per segment for its own state (block diagonal).
+  from its structure (``jac=``): one forward-mode pass per segment with ``k + 2n`` tangents (the
+  parameters and the segment's own state; the state columns block diagonal). Compiled once per
+  structure (plant, fitted names, each log's period and shape); data are arguments.
 * Uncertainty: ``Cov(log p) = s²·τ·(J⊥ᵀJ⊥)⁻¹`` with ``J⊥`` the parameter columns with the segment
   states profiled out, ``s²`` the residual variance and ``τ`` the residuals' integrated
   correlation time (quantisation and model errors are correlated in time; τ counts the
@@ -24,6 +25,8 @@ Method (simulation error, open loop, multiple shooting):
   (:func:`tuning._identifiability.describe_direction`) and one of its parameters is held (the
   plant's ``fix_priority``); after the fit the same test on the fitted Jacobian, refitting
   without what is still undetermined. A value is never reported for what the data cannot tell.
+* Held-parameter sensitivities ``d log p̂/d log h`` (``fit["held_sensitivity"]``): how far each
+  estimate moves when a held value is wrong, i.e. what it is relative to.
 
 The motor rig (:func:`motor_spec`): from position and PWM only, every torque and the inertia
 scale together (``J + θ_w``, ``τ_s``, ``b``, ``τ_c``, ``D_s``: dividing Eq. 37 by ``J + θ_w``
@@ -44,8 +47,10 @@ Python API (published for ``fpic demo --identify`` and the command ``fpic identi
 
 A user's plant (any :class:`fpic_jax.Plant`, e.g. a :class:`fpic_jax.LagrangianPlant`)::
 
-    spec = tuning.PlantSpec(my_plant, MyParams(m=1.0, l=0.5), name="pendulum")
-    result = tuning.identify(logs, spec, fit=("m", "l"))
+    spec = tuning.PlantSpec(my_plant, {"m": 1.0, "l": 0.5, "g": 9.81}, name="pendulum")
+    result = tuning.identify(logs, spec, fit=("m", "l"))   # params: a NamedTuple or a dict
+
+(a runnable example: docs/identify.md, tests/test_identify_lagrangian.py).
 """
 
 from __future__ import annotations
