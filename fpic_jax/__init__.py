@@ -108,7 +108,13 @@ from ._loop import (
     step_inputs,
     unpack_records,
 )
-from ._memory import check_memory, estimate_memory, memory_limit, require_memory
+from ._memory import (
+    check_memory,
+    estimate_memory,
+    kernel_residual_bytes,
+    memory_limit,
+    require_memory,
+)
 from ._metrics import *  # noqa: F403
 from ._metrics import __all__ as _metrics_all
 from ._model import Affine, AffineParams, Identity, InverseDynamics
@@ -191,6 +197,7 @@ __all__ = [
     "taps_roughness",
     "with_kernel",
     "with_kernel_choice",
+    "kernel_residual_bytes",
     "Command",
     "register_command",
     "GAINS_SCHEMA_VERSION",

@@ -170,6 +170,11 @@ class Soe:
         return SoeAux(r, jnp.exp(-lam_used * H), geometric_sum(lam_used, H),
                       law.total() * w / Z, jnp.round(H).astype(jnp.int32))
 
+    def residual_values(self, h_max: int, width: int) -> int:
+        """Values the reverse pass saves per step: the K states and their products, O(K·n)
+        (independent of H: the ring's read and write are linear, nothing of it is saved)."""
+        return 2 * self.K * width
+
     def push_sum(self, aux: SoeAux, state: SoeState, x, i, first):
         """``(state, Σ_ℓ C_ℓ x_{i−ℓ})`` after step ``i``'s sample ``x`` ``(n,)``."""
         # Write x_i, then read x_{i−H} from the updated ring (a true dependency: XLA updates

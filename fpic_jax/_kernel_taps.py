@@ -95,6 +95,10 @@ class Taps:
         logits = jnp.asarray(kernel_params.logits)
         return ring_weights(taps_from_logits(logits, H, law.total(H)))
 
+    def residual_values(self, h_max: int, width: int) -> int:
+        """Values the reverse pass saves per step: the M-tap window and its weights."""
+        return self.M * (width + 1)
+
     def push_sum(self, aux, state: Ring, x, i, first):
         ring = ring_push(state, x, i, first)
         return ring, ring_weighted_sum(ring, aux, i)

@@ -104,6 +104,10 @@ class Exact:
         ring = ring_push(state, x, i, first)
         return ring, ring_weighted_sum(ring, aux, i)
 
+    def residual_values(self, h_max: int, width: int) -> int:
+        """Values the reverse pass saves per step: the window and its weights."""
+        return h_max * (width + 1)
+
 
 #: The kernels by name (``--kernel``, the registry's ``kernel`` choices, in this order).
 KERNEL_NAMES = KERNELS

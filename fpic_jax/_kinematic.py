@@ -62,6 +62,10 @@ class FOCTCState(NamedTuple):
 class _Kernelled:
     """Shared by the blocks with a weighted sum: the kernel's traced parameters and label."""
 
+    def history_width(self, n: int) -> int:
+        """Size of the summed signal per step (n; WSPD: 2n)."""
+        return n
+
     @property
     def label(self) -> str:
         """``"wspd"``, ``"wspd/soe(48)"``."""
@@ -125,6 +129,9 @@ class WSPD(_Kernelled):
 
     def law(self, params, dt):
         return PowerLaw(params.p, params.eps, params.H)
+
+    def history_width(self, n: int) -> int:
+        return 2 * n  # [e, ė] side by side
 
     def init(self, n, h_max, dtype):
         return WSPDState(self.kernel.init(h_max, 2 * n, dtype))

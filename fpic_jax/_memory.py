@@ -31,12 +31,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._kinematic import default_kernel_params, prepare_block
+from ._kinematic import block_kernel, default_kernel_params, prepare_block
 from ._loop import RECORDED_FIELDS
 from ._params import ControlParams, LoopParams, SensingParams
 
 __all__ = ["MAX_STEPS", "MEMORY_FRACTION", "check_memory", "check_steps", "estimate_memory",
-           "memory_limit", "require_memory"]
+           "kernel_residual_bytes", "memory_limit", "require_memory"]
 
 #: Most control steps in one run: the step index is an int32 (and step N's time is computed).
 MAX_STEPS = 2**31 - 1
@@ -89,10 +89,31 @@ def _fixed_bytes(loop) -> int:
     return 2 * _nbytes(state) + _nbytes(aux)
 
 
-def estimate_memory(loop, batch: int = 1) -> int:
+def kernel_residual_bytes(loop) -> int:
+    """Bytes the reverse pass saves per control step for the block's weighted sum (one element):
+    exact: the (h_max, width) window and its h_max weights, ``h_max·(width + 1)`` values;
+    soe(K): ``2·K·width`` (the K states and their products), independent of H; taps(M):
+    ``M·(width + 1)``. ``width`` = the summed signal's size (2n for WSPD's [e, ė], else n)."""
+    kernel = block_kernel(loop.block)
+    width = getattr(loop.block, "history_width", lambda n: 0)(loop.n)
+    if width == 0:
+        return 0
+    values = kernel.residual_values(loop.h_max, width)
+    return int(values) * np.dtype(loop.dtype).itemsize
+
+
+def estimate_memory(loop, batch: int = 1, *, grad: bool = False) -> int:
     """Bytes a rollout of ``loop`` (``batch`` elements at once) holds at its peak, estimated
-    from the shapes alone (see :mod:`fpic_jax._memory`)."""
-    return int(batch) * (loop.n_steps * _step_bytes(loop) + _fixed_bytes(loop))
+    from the shapes alone (see :mod:`fpic_jax._memory`). ``grad``: a reverse pass through it
+    too, counting the weighted sum's residuals per step (:func:`kernel_residual_bytes`; with
+    ``loop.checkpoint`` = c > 0 only one chunk's c steps and the chunks' carries)."""
+    nbytes = loop.n_steps * _step_bytes(loop) + _fixed_bytes(loop)
+    if grad:
+        steps = loop.n_steps if loop.checkpoint <= 0 else min(loop.checkpoint, loop.n_steps)
+        nbytes += steps * kernel_residual_bytes(loop)
+        if loop.checkpoint > 0:
+            nbytes += (loop.n_steps // loop.checkpoint) * _fixed_bytes(loop) // 2
+    return int(batch) * nbytes
 
 
 def _gib(nbytes: float) -> str:

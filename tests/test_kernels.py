@@ -223,6 +223,12 @@ def test_soe_reverse_pass_stores_O_K_per_step_not_the_history():
     assert soe400 == soe50  # independent of H
     assert exact400 - exact50 >= (400 - 50) * 2 * 8  # exact saves the (H, 2n) window per step
     assert soe400 < exact400
+    # the memory estimator knows it: the kernel's residuals per step
+    bytes_of = {(k, H): fj.kernel_residual_bytes(_smooth_rig(T=0.2, H=H, kernel=k)[0])
+                for k in ("soe", "exact") for H in (50, 400)}
+    assert bytes_of["soe", 400] == bytes_of["soe", 50] == 2 * fj.soe_order() * 2 * 8
+    growth = bytes_of["exact", 400] - bytes_of["exact", 50]
+    assert exact400 - exact50 == pytest.approx(growth, rel=0.01)
 
 
 def test_kernel_choice_errors_are_loud():
