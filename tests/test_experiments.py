@@ -142,15 +142,15 @@ REPLAYS = {
 def lib():
     if not HAVE_GXX:
         pytest.skip("no host g++")
-    import tempfile
-
+    from hardware.firmware.bindings import cache_dir
     from hardware.firmware.build import build_host_library
 
     try:
         from test_firmware_app import _load
     except ImportError:
         from tests.test_firmware_app import _load
-    return _load(build_host_library(tempfile.mkdtemp(prefix="fpic-exc-")))
+    # the firmware's cache (rebuilt only when the core's sources change)
+    return _load(build_host_library(cache_dir()))
 
 
 @pytest.mark.parametrize("name", sorted(REPLAYS))
