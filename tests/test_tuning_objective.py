@@ -367,3 +367,11 @@ def test_smoothed_adam_logs_the_estimators_cosine(problem):
         tuning.tune(obj, method="lm", steps=1, smoothing=sm, progress=False)
     with pytest.raises(ValueError, match="samples must be an integer"):
         tuning.tune(obj, method="adam", steps=1, smoothing=(0.1, 1), progress=False)
+
+
+def test_lbfgs_with_its_line_search_lowers_the_loss(problem):
+    space, sc, obj = problem
+    r = tuning.tune(obj, method="lbfgs", steps=3, mode="forward", progress=False)
+    assert r.method == "lbfgs" and r.loss < r.initial_loss and r.n_rejected == 0
+    lo, hi = space.lo, space.hi
+    assert all(lo[j] < r.values[n] < hi[j] for j, n in enumerate(space.names))

@@ -147,7 +147,12 @@ class GradientTuner:
             g = est.grad
             extra = (est.cosine, est.weight)
         gnorm = jnp.sqrt(jnp.sum(g * g))
-        updates, opt_state = self._tx.update(g, state.opt_state, state.u)
+        if isinstance(self.optimizer, optax.GradientTransformationExtraArgs):
+            # a line-search method (optax.lbfgs): it evaluates the loss along its direction
+            updates, opt_state = self._tx.update(g, state.opt_state, state.u, value=loss,
+                                                 grad=g, value_fn=self.objective.value)
+        else:
+            updates, opt_state = self._tx.update(g, state.opt_state, state.u)
         u_new = state.u + state.scale * updates
         ok = jnp.isfinite(loss) & jnp.all(jnp.isfinite(g)) & jnp.all(jnp.isfinite(u_new))
         better = ok & (loss < state.best_loss)

@@ -228,13 +228,14 @@ TERMS: dict[str, Callable] = {
     "settle": settle,
     "chattering_rise": chattering,
     "effort_rise": effort,
+    "overshoot_rise": overshoot,
 }
 #: Penalty terms: zero when satisfied, so never normalised by their initial value.
 PENALTIES = ("saturation", "overshoot_excess")
 #: Relative constraints: ``relu(x / x₀ − rise_limit)²`` of the named term's value x against its
 #: value x₀ at the start ("the motor must not work harder than with the starting gains").
 #: Computed from the raw term and its normalisation scale, zero when satisfied.
-RISES = ("chattering_rise", "effort_rise")
+RISES = ("chattering_rise", "effort_rise", "overshoot_rise")
 
 
 def rise(x, x0, limit):
@@ -284,6 +285,7 @@ RESIDUALS: dict[str, Callable] = {
     # relative constraints: the raw scalar; Objective.residuals applies relu(x/x0 - limit)
     "chattering_rise": lambda tr, ctx: chattering(tr, ctx)[None],
     "effort_rise": lambda tr, ctx: effort(tr, ctx)[None],
+    "overshoot_rise": lambda tr, ctx: overshoot(tr, ctx)[None],
 }
 
 

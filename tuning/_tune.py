@@ -23,7 +23,7 @@ from ._lsq import JACOBIANS, LevenbergMarquardt, check_start
 from ._objective import Objective
 from ._smoothing import Smoothing
 
-METHODS = ("adam", "sgd", "lm", "hybrid", "cmaes", "sep-cmaes", "random")
+METHODS = ("adam", "sgd", "lbfgs", "lm", "hybrid", "cmaes", "sep-cmaes", "random")
 #: Share of the budget the global phase (CMA-ES) of ``method="hybrid"`` takes.
 HYBRID_GLOBAL_SHARE = 0.3
 #: Reverse mode checkpoints loops longer than this many steps (``checkpoint="auto"``).
@@ -110,7 +110,8 @@ def tune(
 
     Args:
         objective: from :func:`make_objective`.
-        method: "adam" (default) or "sgd" (gradient; ``optimizer`` overrides either), "lm"
+        method: "adam" (default) or "sgd" (gradient; ``optimizer`` overrides either), "lbfgs"
+            (``optax.lbfgs`` with its zoom line search, on the scalar loss), "lm"
             (Levenberg–Marquardt on the objective's residuals, steps accepted only when the true
             loss falls: :mod:`tuning._lsq`), "hybrid" (CMA-ES for a share
             :data:`HYBRID_GLOBAL_SHARE` of the budget, then "lm" from its best point),
@@ -160,7 +161,7 @@ def tune(
 
     budget = ckpt.agreed_budget(budget)  # every process stops at the same step
 
-    if method in ("adam", "sgd"):
+    if method in ("adam", "sgd", "lbfgs"):
         return _tune_gradient(
             objective, method, optimizer, learning_rate, clip_norm, mode, checkpoint, u0, moved,
             fd_check, budget, max_steps if steps is not None else None, progress, smoothing,
@@ -185,6 +186,8 @@ def _tune_gradient(objective, method, optimizer, lr, clip_norm, mode, checkpoint
                 objective = with_checkpoint(objective)
         elif int(checkpoint) > 0:
             objective = with_checkpoint(objective, int(checkpoint))
+    if optimizer is None and method == "lbfgs":  # its zoom line search sets the step
+        optimizer, clip_norm = optax.lbfgs(), None
     opt = optimizer or (optax.adam(lr) if method == "adam" else optax.sgd(lr))
     tuner = GradientTuner(objective, opt, mode, clip_norm, smoothing, seed)
     update = jax.jit(tuner.update)

@@ -206,7 +206,8 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
            "joint as Lambda@0,Lambda@1 or Lambda@* (every joint): Lambda, lam, Lambda2")
     a("--bounds", action="append", default=[], metavar="NAME=LO:HI",
       help="tuning interval of a parameter (repeatable; defaults in tuning.DEFAULT_BOUNDS)")
-    a("--method", choices=("adam", "sgd", "lm", "hybrid", "cmaes", "sep-cmaes", "random"),
+    a("--method", choices=("adam", "sgd", "lbfgs", "lm", "hybrid", "cmaes", "sep-cmaes",
+                            "random"),
       default="adam",
       help="optimiser: adam, sgd (gradient steps), lm (Levenberg-Marquardt on the objective's "
       "residuals, a step taken only when the true loss falls), hybrid (CMA-ES for 30%% of the "
