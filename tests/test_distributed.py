@@ -71,7 +71,7 @@ def test_two_process_sweep_equals_one_process_bit_for_bit(tmp_path):
 
 
 def test_two_process_population_equals_one_process(tmp_path):
-    args = ["tune", "--method", "random", "--steps", "3", "--popsize", "5", "--params",
+    args = ["tune", "--method", "cmaes", "--steps", "3", "--popsize", "5", "--params",
             "Lambda,lam", "--T", "0.1", "--loads", "1", "--experiments", "trajectory",
             "--no-plots", "--no-progress", "--seed", "2"]
     r = _fpic(*args, "--out", str(tmp_path / "g2.json"), "--processes", "2")
@@ -97,3 +97,17 @@ def test_bad_run_options_are_refused_before_any_work(tmp_path, capsys):
             dist.initialize()
         finally:
             del os.environ["FPIC_PROCESS_ID"]
+
+
+def test_the_device_check_script_parses(capsys):
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    script = os.path.join(root, "bench", "device_check.sh")
+    assert subprocess.run(["bash", "-n", script]).returncode == 0
+    sys.path.insert(0, os.path.join(root, "bench"))
+    try:
+        import device_check
+    finally:
+        sys.path.pop(0)
+    with pytest.raises(SystemExit) as exc:
+        device_check.main(["--help"])
+    assert exc.value.code == 0 and "--quick" in capsys.readouterr().out
