@@ -40,16 +40,22 @@ def _declare(lib, prefix):
 
 
 @pytest.fixture(scope="module")
-def libs(tmp_path_factory):
+def libs():
     """double core, the board's build (float, FixedSumController, double soe state), and the
-    float core (Controller<float>) with the double and with a float soe state."""
-    d = tmp_path_factory.mktemp("kernels")
+    float core (Controller<float>) with the double and with a float soe state; built into the
+    firmware cache (hardware.firmware.bindings.cache_dir: shared with the other tests, rebuilt
+    when the sources change)."""
+    from hardware.firmware.bindings import cache_dir
 
-    def core_lib(scalar, extra=(), name=None):
-        if name is None:
+    d = cache_dir()
+
+    def core_lib(scalar, extra=()):
+        if not extra:
             path = build.build_host_library(d, scalar)
         else:
-            path = build._compile(build.compiler(), (*build.FLAGS, *extra), scalar, d / name)
+            flags = (*build.FLAGS, *extra)
+            name = f"libfpic_core_{scalar}_soe_float_state_{build.source_hash(scalar, flags)}.so"
+            path = build._compile(build.compiler(), flags, scalar, d / name)
         lib = _declare(ctypes.CDLL(str(path)), "fpic")
         lib.fpic_block_step.argtypes = [I, D, D, D, I, PD]
         lib.fpic_block_step.restype = I
@@ -60,9 +66,7 @@ def libs(tmp_path_factory):
     core.fpic_tick_seconds.restype = D
     assert core.fpic_max_history() == H_MAX
     board = _declare(ctypes.CDLL(str(build.build_variant_library(d, "float"))), "fpicx")
-    f32 = core_lib("float", name="libfpic_f32_double_state.so")
-    f32_float_state = core_lib("float", ("-DFPIC_SOE_STATE=float",), "libfpic_f32_f32_state.so")
-    return core, board, f32, f32_float_state
+    return core, board, core_lib("float"), core_lib("float", ("-DFPIC_SOE_STATE=float",))
 
 
 def params(H, Lambda=25.0, lam=95.0, dt=0.004, p=1.0, eps=0.1):
@@ -264,3 +268,61 @@ def test_cost_model(libs):
     assert core.fpic_tick_seconds(1, 20, 350) == core.fpic_tick_seconds(1, 20, 2000)
     assert core.fpic_tick_seconds(0, 0, 2000) > core.fpic_tick_seconds(0, 0, 350)
     assert core.fpic_tick_seconds(2, 37, 2000) == core.fpic_tick_seconds(0, 0, 37)
+
+
+def test_soe_block_matches_jax(libs):
+    """The WSPD block with fpic_jax's soe kernel (``WSPD(kernel=Soe(16))``, H = 350, 900 steps,
+    ramped gains) against the double core given that kernel's set (``Soe(16).terms`` on p, ε,
+    H: what the host sends): the same q̈^Des to 1e-12, as the exact blocks are."""
+    import jax
+    import jax.numpy as jnp
+
+    core = libs[0]
+    K, dt, n = 16, 0.004, 900
+    control = fpic_jax.ControlParams(Lambda=12.0, lam=25.0, p=2.0, eps=0.2, H=350.0,
+                                     ramp_steps=50.0)
+    block = fpic_jax.with_kernel(fpic_jax.BLOCKS["wspd"], fpic_jax.Soe(K))
+    aux = block.prepare(control, dt, H_MAX)
+    e, ed, qn = signals(n, seed=7)
+
+    def f(state, x):
+        i, ei, edi, q = x
+        inp = fpic_jax.BlockInput(ei[None], edi[None], jnp.zeros(1), jnp.zeros(1), q[None], i,
+                                  i == 0)
+        state, qdd = block.step(fpic_jax.ramp_gains(control, i), aux, state, inp, dt)
+        return state, qdd[0]
+
+    xs = (jnp.arange(n, dtype=jnp.int32), jnp.asarray(e), jnp.asarray(ed), jnp.asarray(qn))
+    want = np.asarray(jax.lax.scan(f, block.init(1, H_MAX, jnp.float64), xs)[1])
+    r, w, _ = fpic_jax.Soe(K).terms(fpic_jax.PowerLaw(control.p, control.eps, control.H))
+    prm = params(350, Lambda=12.0, lam=25.0, p=2.0, eps=0.2)
+    prm.ramp_steps = 50.0
+    h = create(core, "fpic", prm, 1, np.asarray(r), np.asarray(w))
+    assert h >= 0
+    got = block_run(core, h, e, ed, qn)
+    core.fpic_destroy(h)
+    assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want))
+
+
+@pytest.mark.skipif(build.arm_compiler() is None or shutil.which("qemu-system-arm") is None,
+                    reason="needs arm-none-eabi-g++ and qemu-system-arm")
+def test_soe_tick_does_not_grow_with_H(tmp_path):
+    """qemu counts of the DUE's controller (timing/kernels_main.cpp, -Os): soe's step at
+    H = 2000 within 5 % of H = 350 (soft-float timing depends on the values), the exact one's
+    growing by ~10 instructions a weight, and the cost model above every measured tick."""
+    from hardware.firmware import timing
+    from hardware.params_table import RigKernel, tick_seconds
+
+    t = timing.parse(timing.run_image(build.build_timing_image(tmp_path, "-Os", "kernels")))
+    per = t.instructions_per_tick
+    n = {(v, H): run.instructions_per_step(per) for (v, _, _, H), run in t.runs.items()}
+    for K in (8, 16, 32):
+        assert abs(n[f"soe{K:02d}", 2000] / n[f"soe{K:02d}", 350] - 1) < 0.05, K
+    slope = (n["exact", 2000] - n["exact", 350]) / 1650
+    assert 5 < slope < 11, slope
+    app_overhead = 7100  # App.tick − the controller's step at H = 350 (bench: 7 026)
+    for (v, H), instr in n.items():
+        k = RigKernel() if v == "exact" else RigKernel("soe", (0.5,) * int(v[3:]),
+                                                       (1.0,) * int(v[3:]))
+        model = tick_seconds(k, H) * 84e6 / 2  # instructions
+        assert model >= instr + app_overhead, (v, H, model, instr)
