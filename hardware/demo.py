@@ -84,6 +84,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=20.0,
         help="--identify: length of the open-loop chirp log [s] (default: 20)",
     )
+    a(
+        "--dither",
+        type=int,
+        default=None,
+        help="--identify: encoder grid phases per tuning scenario (default: 2; more: a "
+        "smoother objective, slower)",
+    )
     a("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -346,6 +353,9 @@ def run_identify(args: argparse.Namespace) -> int:
     from .gains import export, plan
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration", "chirp"))
+    dither = IDENTIFY_DITHER if args.dither is None else args.dither
+    if not 1 <= dither <= 64:
+        raise ValueError(f"--dither must be in [1, 64]; got {dither}")
     t_start = time.monotonic()
     os.makedirs(args.out, exist_ok=True)
     path = lambda name: os.path.join(args.out, name)  # noqa: E731
@@ -389,7 +399,7 @@ def run_identify(args: argparse.Namespace) -> int:
                 # loss is chaotic: 15 steps end anywhere along it)
                 values, note, _, _ = tune_gains(args.load, args.steps, None, args.tune_horizon,
                                                 progress, plant=plant, method="cmaes",
-                                                dither=IDENTIFY_DITHER)
+                                                dither=dither)
                 gains[label] = values or {}
                 _say(f"      {note}")
             _say(f"[5/5] each gain set exported to the true rig and run ({args.duration:g} s "
