@@ -106,6 +106,43 @@ def kernel_table(Ks, quick=False):
     return out
 
 
+def _scan_sum(kernel, law, h_max, xs):
+    aux = kernel.prepare(law, h_max)
+
+    def body(state, a):
+        i, x = a
+        return kernel.push_sum(aux, state, x, i, i == 0)
+
+    idx = jnp.arange(xs.shape[0], dtype=jnp.int32)
+    return jax.lax.scan(body, kernel.init(h_max, xs.shape[1], xs.dtype), (idx, xs))[1]
+
+
+def kernel_float32(N=11250, seed=0):
+    """The weighted sum alone at float32 (exact and soe) against exact at float64, on a smooth
+    random signal of N steps (a sum of sines plus noise, |x| ~ 1): relative max error."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(N)[:, None] * 4e-3
+    x64 = np.sin(2 * np.pi * 0.1 * t + rng.uniform(0, 6, (1, 2))) + 0.1 * rng.normal(size=(N, 2))
+    out = {}
+    for H in (200, 2000):
+        for p in (0.0, 1.0, 2.0, 4.0):
+            ref = np.asarray(jax.jit(lambda x, H=H, p=p: _scan_sum(
+                fj.Exact(), fj.PowerLaw(jnp.float64(p), 0.1, float(H)), H, x))(jnp.asarray(x64)))
+            scale = np.abs(ref).max()
+            row = {}
+            for name, kern in (("exact", fj.Exact()), ("soe", fj.Soe(fj.soe_order()))):
+                for dtype in (jnp.float64, jnp.float32):
+                    law = fj.PowerLaw(jnp.asarray(p, dtype), jnp.asarray(0.1, dtype),
+                                      jnp.asarray(float(H), dtype))
+                    got = jax.jit(lambda x, kern=kern, law=law, H=H: _scan_sum(kern, law, H, x))(
+                        jnp.asarray(x64, dtype))
+                    row[f"{name}@{jnp.dtype(dtype).name}"] = float(
+                        np.abs(np.asarray(got, np.float64) - ref).max() / scale)
+            out[f"H={H},p={p:g}"] = row
+            log(f"  H={H:5d} p={p:g}: " + ", ".join(f"{k} {v:.1e}" for k, v in row.items()))
+    return out
+
+
 # -- closed loops --------------------------------------------------------------------------------
 
 
@@ -228,7 +265,8 @@ def timing(T, Hs, checkpoints, repeat, K=None):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sections", default="table,accuracy,float32,timing")
+    ap.add_argument("--sections", default="table,accuracy,float32,timing",
+                    help="comma-separated; float32_kernel alone: the weighted sum only")
     ap.add_argument("--quick", action="store_true", help="short horizons, fewer cases")
     ap.add_argument("--Ks", default=None, help="soe K values for accuracy (default: the "
                     "default K)")
@@ -256,7 +294,11 @@ def main(argv=None):
         res["accuracy"] = closed_loop_accuracy(Ks, T_arm, T_rig)
     if "float32" in sections:
         log("== closed-loop max|Δe| at float32 against exact at float64 ==")
+        log("  the weighted sum alone, relative max error against exact at float64:")
+        res["float32_kernel"] = kernel_float32(2000 if args.quick else 11250)
         res["float32"] = closed_loop_accuracy([default_K], T_arm, T_rig, dtypes=("float32",))
+    if "float32_kernel" in sections:
+        res["float32_kernel"] = kernel_float32(2000 if args.quick else 11250)
     if "timing" in sections:
         log("== forward and value_and_grad, arm WSPD + rotation (under flock) ==")
         res["timing"] = timing(1.0 if args.quick else 10.0, (200, 2000),
