@@ -13,9 +13,21 @@ import numpy as np
 import pytest
 
 from fpic_jax.cli import main
+from sims import cache
 from tuning import _distributed as dist
 
 ENV = dict(os.environ, FPIC_HEARTBEAT_TIMEOUT="10", FPIC_WORKER_OUTPUT="all")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def shared_cache(tmp_path_factory):
+    """One persistent compilation cache for the workers and this process: each block runs the
+    one-process program, so the second run of it loads instead of compiling."""
+    path = str(tmp_path_factory.mktemp("xla"))
+    ENV.update(JAX_COMPILATION_CACHE_DIR=path, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+    previous = cache.enable(path)
+    yield
+    cache.restore(previous)
 
 #: A worker: joins, gathers every process's index; with DIE=k, process k kills itself (SIGKILL)
 #: while the others wait in a collective for it.

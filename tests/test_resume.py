@@ -4,6 +4,7 @@ The kill -9 case runs the real command in a subprocess."""
 
 import os
 import pickle
+import shutil
 import signal
 import subprocess
 import sys
@@ -17,15 +18,25 @@ from sims import cache
 from tuning._blackbox import cmaes, random_search
 from tuning._checkpoint import Checkpointer, StopFlag, interruptible, parse_every, using
 
+ENV = dict(os.environ)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def xla_cache(tmp_path_factory):
+    """Each tune() call compiles its own closures, and a resumed command compiles what the
+    killed one did: a persistent cache (shared with the subprocesses) makes the repeats loads."""
+    path = str(tmp_path_factory.mktemp("xla"))
+    ENV.update(JAX_COMPILATION_CACHE_DIR=path, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+    previous = cache.enable(path)
+    yield
+    cache.restore(previous)
+
 
 @pytest.fixture(scope="module")
-def objective(tmp_path_factory):
-    # each tune() call compiles its own closures: the persistent cache makes the repeats loads
-    previous = cache.enable(tmp_path_factory.mktemp("xla"))
+def objective():
     s = tuning.motor_scenarios(loads=("1",), T=0.1)
     space = tuning.param_space(("Lambda",))
-    yield tuning.make_objective(space, [tuning.Task(s, {"mu_e": 1.0, "e_max": 1.0})])
-    cache.restore(previous)
+    return tuning.make_objective(space, [tuning.Task(s, {"mu_e": 1.0, "e_max": 1.0})])
 
 
 #: method: (options, the budget checks before the stop request). The hybrid is stopped in its
@@ -93,6 +104,16 @@ def test_black_box_searches_resume_bit_for_bit(search, tmp_path):
     assert again.history["loss"] == ref.history["loss"]
     np.testing.assert_array_equal(again.best_u, ref.best_u)
     assert done.evals == ref.evals
+    # a kill -9 leaves the last periodic checkpoint (taken mid-run, not at a stop): keep the
+    # file as it is while step 7 runs, then resume from it
+    kept = tmp_path / "at-kill.pkl"
+    on_step = lambda r: r.evals == 7 * 5 and shutil.copy(path, kept)
+    with using(Checkpointer(path, every_s=None, every_steps=1)):
+        run(12, on_step=on_step)
+    with using(Checkpointer(str(kept), every_s=None, every_steps=1, resume=True)):
+        after_kill = run(12)
+    assert after_kill.history["best_loss"] == ref.history["best_loss"]
+    np.testing.assert_array_equal(after_kill.best_u, ref.best_u)
 
 
 def test_checkpoint_of_another_run_and_bad_values_are_refused(tmp_path):
@@ -131,7 +152,7 @@ def _sweep_cmd(out, ck, extra=()):
 def test_a_sweep_killed_by_sigkill_resumes_to_the_same_result(tmp_path):
     ck, out = tmp_path / "sweep.ck", tmp_path / "s.npz"
     proc = subprocess.Popen(_sweep_cmd(out, ck), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                            stderr=subprocess.DEVNULL, env=ENV)
     deadline = time.monotonic() + 60
     while not ck.exists() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.005)
@@ -142,7 +163,7 @@ def test_a_sweep_killed_by_sigkill_resumes_to_the_same_result(tmp_path):
         done = pickle.load(f)["parts"]["sweep"]["done"]
     assert 0 < done < 40 and not out.exists()
     r = subprocess.run(_sweep_cmd(out, ck, ["--resume"]), capture_output=True, text=True,
-                       timeout=120)
+                       timeout=120, env=ENV)
     assert r.returncode == 0, r.stderr
     got = np.load(out)
     s = tuning.motor_scenarios(loads=("none",), T=1.0)
