@@ -111,3 +111,8 @@ def test_bad_arguments_are_value_errors():
         tuning.identify([], spec)
     with pytest.raises(ValueError, match="segment"):
         tuning.identify([log], spec, segment=-1.0)
+    # a log too long for one dense Jacobian is refused before any work, saying why
+    t = np.arange(400_000) * DT
+    long_log = tuning.make_log(t, np.sin(t) + 1e-3 * np.round(t), 100 * np.sin(3 * t))
+    with pytest.raises(ValueError, match="too long for one fit.*GiB"):
+        tuning.identify([long_log], spec, fit=("J",), segment=0.5)

@@ -552,6 +552,24 @@ def _bounds(spec: PlantSpec, fit, start, bounds):
     return out
 
 
+#: Largest dense Jacobian [bytes] a fit may build (rows × (parameters + segment states)).
+MAX_JACOBIAN_BYTES = 2 * 2**30
+
+
+def _check_jacobian_size(data, k: int, segment: float) -> None:
+    """``ValueError`` before any work when the dense Jacobian would not fit: it grows with the
+    logs' length squared (rows × segment states)."""
+    rows = sum(d.y.size for d in data)
+    cols = k + sum(d.x0.size for d in data)
+    size = 8.0 * rows * cols
+    if size > MAX_JACOBIAN_BYTES:
+        raise ValueError(
+            f"identify: the logs are too long for one fit: its Jacobian would take "
+            f"{size / 2**30:.1f} GiB ({rows} rows × {cols} columns, more than "
+            f"{MAX_JACOBIAN_BYTES / 2**30:.0f} GiB); fit fewer or shorter logs, or longer "
+            f"segments (segment = {segment:g} s now)")
+
+
 def _analyse(prob: _Problem, u, J=None):
     """Host-side: residuals, the log-parameter Jacobian with the states profiled out."""
     r = np.asarray(prob.residuals_jit(jnp.asarray(u)))
@@ -651,6 +669,7 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
     box = _bounds(spec, fit, params0, bounds)
     t0 = time.perf_counter()
     data = [_prepare(log, segment, spec.plant_dt, noise) for log in logs]
+    _check_jacobian_size(data, len(fit), segment)
     held = {k: v for k, v in spec.held.items() if k not in fit}
     for name in spec.names:
         if name not in fit and name not in held:
