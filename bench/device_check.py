@@ -20,8 +20,10 @@ script runs; its figures mean nothing for an accelerator.
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
 import platform
+import shutil
 import sys
 import tempfile
 import time
@@ -122,18 +124,13 @@ def sweep_check(n, T):
     s = tuning.motor_scenarios(loads=("none", "1", "2"), T=T)
     names, points = tuning.grid_points({"Lambda": np.linspace(5, 80, n),
                                         "lam": np.linspace(20, 160, n)})
-    # sweep() compiles on every call: the second one loads it from a persistent cache
-    previous = jax.config.jax_compilation_cache_dir
-    with tempfile.TemporaryDirectory() as cache:
-        jax.config.update("jax_compilation_cache_dir", cache)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-        t0 = time.perf_counter()
-        tuning.sweep(s, names, points, chunk=min(len(points), 1024))
-        first = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        res = tuning.sweep(s, names, points, chunk=min(len(points), 1024))
-        warm = time.perf_counter() - t0
-        jax.config.update("jax_compilation_cache_dir", previous)
+    # sweep() compiles on every call: the second one loads it from the persistent cache
+    t0 = time.perf_counter()
+    tuning.sweep(s, names, points, chunk=min(len(points), 1024))
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = tuning.sweep(s, names, points, chunk=min(len(points), 1024))
+    warm = time.perf_counter() - t0
     runs = len(points) * s.size
     rate = runs * s.loop.n_steps / warm
     print(f"sweep {len(points)} points x {s.size} loads, T = {T:g} s: first {first:.2f} s, "
@@ -169,6 +166,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.json:
         fj.check_output_path(args.json, "--json")
+    cache = tempfile.mkdtemp(prefix="fpic-device-check-xla-")  # for the sweep's second call
+    atexit.register(shutil.rmtree, cache, True)
+    jax.config.update("jax_compilation_cache_dir", cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     dev = jax.devices()[0]
     print(f"device: {dev.platform} {getattr(dev, 'device_kind', '')} x {len(jax.devices())}; "
           f"host {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
