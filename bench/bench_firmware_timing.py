@@ -107,6 +107,43 @@ def measure_kernels(build_dir, app_overhead: dict[str, float]) -> list[dict]:
     return rows
 
 
+def kernel_accuracy(Ks=(8, 16, 32, 48), Hs=(350, 2000), T: float = 20.0) -> list[dict]:
+    """max |Δe| [rad] and max |ΔPWM| of the soe kernel (fpic_jax.Soe(K) on the rig's p, ε, H:
+    what the host sends) against the exact kernel, the rig's trajectory on Load 1 in closed loop
+    for T s, each controller: the double core, and the DUE's build (float, integer ring)."""
+    import numpy as np
+
+    from hardware.firmware.bindings import load_library
+    from hardware.gains import soe_fit
+    from hardware.params_table import SCHEMA, RigKernel
+    from hardware.rig_model import FirmwareExperiment
+
+    base = {p.name: float(p.default) for p in SCHEMA}
+    libs = {"double": load_library(), "due": load_library(variant="due")}
+    out = []
+    for H in Hs:
+        values = {**base, "H": float(H)}
+        runs = {}
+        for name, lib in libs.items():
+            for K in (0, *Ks):
+                k = RigKernel() if K == 0 else soe_fit(values["p"], values["eps"], H, K)
+                exp = FirmwareExperiment(values, "trajectory", T, "1", lib, kernel=k)
+                rows = []
+                while not exp.done:
+                    rows += exp.advance()
+                exp.close()
+                runs[name, K] = (np.array([r.e for r in rows]), np.array([r.pwm for r in rows]))
+        for name in libs:
+            e0, u0 = runs[name, 0]
+            for K in Ks:
+                e, u = runs[name, K]
+                out.append({"controller": name, "H": H, "K": K, "T_s": T,
+                            "max_abs_de_rad": float(np.max(np.abs(e - e0))),
+                            "max_abs_dpwm": float(np.max(np.abs(u - u0))),
+                            "max_abs_e_rad": float(np.max(np.abs(e0)))})
+    return out
+
+
 def kernel_table(rows: list[dict]) -> str:
     cpi = "/".join(f"{c:g}" for c in CPI)
     head = (f"{'opt':4} {'kernel':7} {'H':>5} {'instr/step':>10} {'tick instr':>10}  "
@@ -147,6 +184,8 @@ def main(argv=None) -> int:
     ap.add_argument("--build-dir", default=None, help="where to build (default: a temp dir)")
     ap.add_argument("--kernels-only", action="store_true",
                     help="only the App.tick overhead and the kernels (exact vs soe) rows")
+    ap.add_argument("--accuracy-T", type=float, default=20.0,
+                    help="seconds of the closed-loop soe-vs-exact accuracy runs (0: skip)")
     args = ap.parse_args(argv)
     if build.arm_compiler() is None or timing.qemu() is None:
         print("needs arm-none-eabi-g++ and qemu-system-arm on PATH", file=sys.stderr)
@@ -162,15 +201,24 @@ def main(argv=None) -> int:
                 fixed_row["H"]) == (opt, "fixed", "float", "wspd", 350)
         }
         kernels = measure_kernels(args.build_dir or tmp, overhead)
+    accuracy = kernel_accuracy(T=args.accuracy_T) if args.accuracy_T > 0 else []
     print(table(rows))
     print()
     print("kernels: the DUE's controller (FixedSumController<float>); tick = step + App.tick "
           "overhead (" + ", ".join(f"{o} {v:.0f}" for o, v in overhead.items()) + " instr)")
     print(kernel_table(kernels))
+    if accuracy:
+        print(f"\nsoe (fpic_jax.Soe(K) on p, ε, H) vs exact, same controller, closed loop on "
+              f"Load 1, {args.accuracy_T:g} s of the trajectory:")
+        print(f"{'controller':10} {'H':>5} {'K':>3} {'max|Δe| rad':>12} {'max|ΔPWM|':>10} "
+              f"{'max|e| rad':>10}")
+        for a in accuracy:
+            print(f"{a['controller']:10} {a['H']:>5} {a['K']:>3} {a['max_abs_de_rad']:>12.3e} "
+                  f"{a['max_abs_dpwm']:>10.3e} {a['max_abs_e_rad']:>10.3e}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"f_cpu_hz": F_CPU, "cpi": CPI, "rows": rows, "app_overhead": overhead,
-                       "kernels": kernels}, f, indent=1)
+                       "kernels": kernels, "accuracy": accuracy}, f, indent=1)
         print(f"wrote {args.json}")
     return 0
 

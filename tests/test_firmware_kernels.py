@@ -243,10 +243,12 @@ def test_board_soe_as_accurate_as_float_exact(libs):
 
 
 def test_float_state_drifts(libs):
-    """Why the state is double: in float, the recursion runs on the float-rounded rate while
-    the normalisation Z is the exact one's, a relative error ≈ H·Δr in the sum (measured
-    1.4e-4 at r = 1 − 1e-4, H = 2000), where the double state stays at the float output's
-    rounding (≈ 2e-6 here). Block level, float core, ė = x, e = 0: the sum recovered from q̈Des."""
+    """Why the state is double: a float state (its rates rounded to float first, r^H, G and Z
+    from the rounded rates, as fpic_jax rounds them to the working dtype) accumulates float
+    rounding in sums of order H·x: 6.8e-6 relative at r = 1 − 1e-4, H = 2000 (12 000 steps),
+    where the double state stays at the float output's rounding (1.9e-6 here), for 18 % less
+    work per term only (583 against 707 instructions, -Os). Block level, float core, ė = x,
+    e = 0: the sum recovered from q̈^Des."""
     f32, f32_float_state = libs[2:]
     H, n, L, lam, dt = 2000, 12000, 25.0, 95.0, 0.004
     x = 1.0 + np.random.default_rng(0).normal(0, 0.1, n)
@@ -259,7 +261,7 @@ def test_float_state_drifts(libs):
         lib.fpic_destroy(h)
         errs.append(np.max(np.abs((x - out / (lam + L)) / (L * dt) - exact)))
     print(f"sum error, double state {errs[0]:.2e}, float state {errs[1]:.2e}")
-    assert errs[0] <= 1e-5 and errs[1] > 10 * errs[0], errs
+    assert errs[0] <= 3e-6 and errs[1] > 2 * errs[0], errs
 
 
 def test_cost_model(libs):

@@ -8,8 +8,8 @@
 // sample is that first sample (s_k starts at x_0·G_k; x_{t−H} = x_0 while t < H), as the ring.
 // x_{t−H} comes from the history's ring (its delay line: History/FixedHistory::delayed), so the
 // sample added and the one dropped H steps later are the same bits. The state is double
-// (SoeSum<W, double>: the board's choice, docs/choices.md "The board's kernels"); float state
-// drifts for rates close to 1 (measured in tests/test_firmware_kernels.py). No heap.
+// (SoeSum<W, double>: the board's choice, docs/choices.md "The board's kernels"): a float state
+// is 3.6x less accurate for 18 % less work a term (tests/test_firmware_kernels.py). No heap.
 #pragma once
 #include <cmath>
 #include <cstddef>
@@ -51,8 +51,10 @@ struct SoeSum {
         if (k < 1 || k > kMaxSoe || H < 1 || H > kMaxHistory) return false;
         double G[kMaxSoe], Z = 0.0;
         for (std::size_t i = 0; i < k; ++i) {
-            const double ri = rate[i], wi = weight[i];
-            if (!(ri > 0.0 && ri <= 1.0) || !(wi - wi == 0.0)) return false;
+            const double wi = weight[i];
+            if (!(rate[i] > 0.0 && rate[i] <= 1.0) || !(wi - wi == 0.0)) return false;
+            // the rate the state runs on (rounded to S first): r^H, G and Z are that rate's
+            const double ri = double(S(rate[i])) > 0.0 ? double(S(rate[i])) : rate[i];
             const double d = ri - 1.0;  // exact (Sterbenz) for r ∈ [1/2, 1]
             const double lr = std::log1p(d) * double(H);
             G[i] = ri == 1.0 ? double(H) : std::expm1(lr) / d;
