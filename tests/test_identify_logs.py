@@ -61,6 +61,7 @@ def test_written_log_round_trips(tmp_path):
     (lambda c: c["q"].__setitem__(slice(None), np.degrees(c["q"])), "degrees"),
     (lambda c: c["step"].__setitem__(slice(None), np.arange(N) * 2), "decimated"),
     (lambda c: c["q"].__setitem__(slice(None), 0.5), "never moves"),
+    (lambda c: c["t"].__setitem__(slice(None), c["t"] * 1000), "milliseconds"),
 ])
 def test_bad_logs_are_named(tmp_path, change, match):
     cols = rig_rows()

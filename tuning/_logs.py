@@ -41,6 +41,8 @@ MIN_SAMPLES = 200
 #: Largest deviation of a time step from the log's period, as a fraction of it (the rig's
 #: telemetry is float32 on the wire: 45 s has a 4e-6 s grid, 0.1 % of 4 ms).
 TIME_JITTER = 0.01
+#: The control periods [s] a log may have (a board's loop: 10 µs to 100 ms).
+MIN_PERIOD, MAX_PERIOD = 1e-5, 0.1
 #: Largest |q| [rad] a position in rad can have (beyond: counts, or garbage).
 MAX_POSITION = 1e4
 
@@ -133,7 +135,8 @@ def make_log(t, q, u, *, name: str = "log", q_ref=None, quantum: float | None = 
 
     Checks (:class:`LogError` otherwise): shapes agree; everything finite; at least
     ``min_samples`` rows; time strictly increasing and regular (each step within 1 % of the
-    median period); the input moves (no excitation otherwise) and the position too; units:
+    median period), in seconds (a period of 10 µs to 100 ms); the input moves (no excitation
+    otherwise) and the position too; units:
     ``|u| ≤ u_limit`` when given (and not all within ±1 when ``u_limit > 1``: a fraction, not a
     duty), ``|q| ≤ 1e4`` rad, and, when ``resolution`` [rad] (the expected encoder count) is
     given, a position quantum that matches it (not counts, not degrees).
@@ -165,6 +168,10 @@ def make_log(t, q, u, *, name: str = "log", q_ref=None, quantum: float | None = 
         _fail(name, f"irregular time: step {dts[row - 1]:.6g} s at row {row + 1} where the log's "
                     f"period is {dt:.6g} s (a gap, or a decimated log: identification needs "
                     "every control step's input)")
+    if not MIN_PERIOD <= dt <= MAX_PERIOD:
+        _fail(name, f"time units cannot be right: a period of {dt:g} s between rows (the log "
+                    f"must be in seconds, one row per control step of {MIN_PERIOD:g} to "
+                    f"{MAX_PERIOD:g} s{'; milliseconds?' if dt > MAX_PERIOD else ''})")
     # the period from a fit over all rows (float32 time stamps carry ~1e-3·dt of jitter)
     k = np.arange(N)
     dt = float(np.polyfit(k, t, 1)[0])
