@@ -171,10 +171,13 @@ def bench_arm() -> dict:
         rows[n] = {"value": result.values[n], "std_error": result.std_errors[n], "truth": true,
                    "start": float(getattr(spec.params, n)),
                    "rel_error": (result.values[n] - true) / true}
+    combos = check_combinations(result, fj.PUMA_EXACT)
     return {"seconds": seconds, "steps": result.fit["steps"], "params": rows,
+            "combinations": combos,
             "statements": result.statements,
             "targets": {"masses_lengths_within_1pct": all(
-                abs(rows[n]["rel_error"]) <= 0.01 for n in ("L2", "L3", "m2", "m3"))}}
+                abs(rows[n]["rel_error"]) <= 0.01 for n in ("L2", "L3", "m2", "m3")),
+                "arm_combinations_inside_3sigma": all(r["inside_3sigma"] for r in combos)}}
 
 
 def main(argv=None) -> int:

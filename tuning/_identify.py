@@ -200,14 +200,28 @@ def motor_spec(load: str = "none", **overrides) -> PlantSpec:
     )
 
 
+#: The arm's base parameters (Eq. 33 is linear in them): what its torques and motion determine.
+PUMA_COMBINATIONS = (
+    Combination("Theta1", "Θ₁ [kg·m²]", lambda P: P.Theta1),
+    Combination("m2*L2", "m₂L₂ (link 2's gravity) [kg·m]", lambda P: P.m2 * P.L2),
+    Combination("m3*L2", "m₃L₂ [kg·m]", lambda P: P.m3 * P.L2),
+    Combination("m3*L3", "m₃L₃ (link 3's gravity) [kg·m]", lambda P: P.m3 * P.L3),
+    Combination("m2*L2^2", "m₂L₂² [kg·m²]", lambda P: P.m2 * P.L2**2),
+    Combination("m3*L2^2", "m₃L₂² [kg·m²]", lambda P: P.m3 * P.L2**2),
+    Combination("m3*L3^2", "m₃L₃² [kg·m²]", lambda P: P.m3 * P.L3**2),
+    Combination("m3*L2*L3", "m₃L₂L₃ [kg·m²]", lambda P: P.m3 * P.L2 * P.L3),
+)
+
+
 def puma_spec(start=None) -> PlantSpec:
     """The PUMA arm (:data:`fpic_jax.puma3`), started from ``start`` (default: Table I's
-    approximate model with g = 9.81 m/s², gravity being known); fits ``Theta1, L2, L3, m2, m3``.
+    approximate model with g = 9.81 m/s², gravity being known); fits ``Theta1, L2, L3, m2, m3``
+    and reports the base parameters (:data:`PUMA_COMBINATIONS`: Eq. 33 is linear in them).
     Inputs: the joint torques [N·m]."""
     params = fj.PUMA_APPROX._replace(g=fj.PUMA_EXACT.g) if start is None else start
     return PlantSpec(fj.puma3, params, "puma3", default_fit=("Theta1", "L2", "L3", "m2", "m3"),
                      fix_priority=("g", "Theta1"), held={"g": "gravity (known)"},
-                     known=("g",))
+                     known=("g",), combinations=PUMA_COMBINATIONS)
 
 
 # --------------------------------------------------------------------------- the problem
