@@ -140,9 +140,10 @@ class SoeAux(NamedTuple):
 
 @dataclasses.dataclass(frozen=True)
 class Soe:
-    """``soe(K)``: K exactly windowed exponential sums (see :mod:`fpic_jax._kernel_soe`)."""
+    """``soe(K)``: K exactly windowed exponential sums (see :mod:`fpic_jax._kernel_soe`); the
+    default K is ``fj.soe_order()`` (tolerance ``fj.SOE_TOL`` on Σ|ΔC_ℓ|)."""
 
-    K: int = 48
+    K: int = 56
     name: str = "soe"
 
     def __post_init__(self):

@@ -94,7 +94,7 @@ def test_soe_kernel_equals_the_windowed_sum_for_p_0_to_4_and_the_fo_ctc():
 
 def test_soe_order_follows_the_tolerance():
     assert fj.soe_order(1e-3) < fj.soe_order(1e-6) < fj.soe_order(1e-9)
-    assert fj.make_kernel("soe") == fj.Soe(fj.soe_order(fj.SOE_TOL))
+    assert fj.make_kernel("soe") == fj.Soe(fj.soe_order(fj.SOE_TOL)) == fj.Soe()
     with pytest.raises(ValueError, match="soe_tol"):
         fj.soe_order(0.0)
     with pytest.raises(ValueError, match="exact"):
