@@ -84,6 +84,7 @@ def simulate_batch(
     check: bool = True,
     devices=None,
     chunk: int | None = None,
+    broadcast_constants: bool = True,
 ) -> Rollout:
     """``vmap`` of the rollout over a leading batch axis of ``params`` (and ``keys``), sharded
     over every local device (:func:`fpic_jax.map_batch`; see :func:`fpic_jax.use_host_devices`
@@ -91,13 +92,18 @@ def simulate_batch(
 
     Every leaf of ``params`` must carry the batch axis (use :func:`fpic_jax.stack_params`); the
     leaves equal across the batch are broadcast, not vmapped (:func:`fpic_jax.split_varying`),
-    so their per-run constants are computed once. Never raises on a bad run: each element keeps
-    its own ``status``. ``devices``/``chunk``: as :func:`fpic_jax.map_batch`.
+    so their per-run constants are computed once; the compile is specialised on which leaves
+    vary (``broadcast_constants=False``: every leaf vmapped, one compile per shape). Never raises
+    on a bad run: each element keeps its own ``status``. ``devices``/``chunk``: as
+    :func:`fpic_jax.map_batch`.
     """
     if check:
         validate(loop, params, batch_dims=1)
         check_memory(loop, batch=np.shape(jax.tree_util.tree_leaves(params)[0])[0])
-    shared, axes = split_varying(params)
+    if broadcast_constants:
+        shared, axes = split_varying(params)
+    else:
+        shared, axes = params, jax.tree_util.tree_map(lambda _: 0, params)
     return map_batch(
         _BatchRollout(loop), (shared, keys), (axes, None if keys is None else 0),
         devices=devices, chunk=chunk,
