@@ -20,10 +20,10 @@ ENV = dict(os.environ, FPIC_HEARTBEAT_TIMEOUT="10", FPIC_WORKER_OUTPUT="all")
 
 
 @pytest.fixture(scope="module", autouse=True)
-def shared_cache(tmp_path_factory):
+def shared_cache(pytestconfig):
     """One persistent compilation cache for the workers and this process: each block runs the
     one-process program, so the second run of it loads instead of compiling."""
-    path = str(tmp_path_factory.mktemp("xla"))
+    path = str(pytestconfig.cache.mkdir("fpic-jax-xla"))  # as tests/test_sims.py
     ENV.update(JAX_COMPILATION_CACHE_DIR=path, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     previous = cache.enable(path)
     yield

@@ -15,8 +15,22 @@ import pytest
 import fpic_jax as fj
 import tuning
 from fpic_jax.cli import main
+from sims import cache
 from sims.reproduce import staged_folder
 from tuning._checkpoint import StopFlag, using
+
+ENV = dict(os.environ)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def xla_cache(pytestconfig):
+    """A persistent compilation cache shared with the subprocesses (a resumed command compiles
+    what the interrupted one did)."""
+    path = str(pytestconfig.cache.mkdir("fpic-jax-xla"))  # as tests/test_sims.py
+    ENV.update(JAX_COMPILATION_CACHE_DIR=path, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+    previous = cache.enable(path)
+    yield
+    cache.restore(previous)
 
 
 @pytest.mark.parametrize("argv", [
@@ -98,20 +112,31 @@ def test_a_stopped_sweep_returns_and_writes_the_points_done_marked_partial(tmp_p
     assert bool(z["partial"]) and int(z["points_total"]) == 9 and z["points"].shape == (4, 1)
 
 
-def test_sigint_stops_fpic_tune_with_the_best_so_far_marked_partial(tmp_path):
+def test_sigint_stops_fpic_tune_partial_and_resume_ends_as_an_uninterrupted_run(tmp_path):
     out, ck = tmp_path / "g.json", tmp_path / "ck"
-    cmd = [sys.executable, "-m", "fpic_jax", "tune", "--method", "random", "--steps", "100000",
-           "--popsize", "2", "--params", "Lambda", "--T", "0.1", "--loads", "1",
-           "--experiments", "trajectory", "--no-plots", "--no-progress", "--out", str(out),
-           "--checkpoint", str(ck), "--checkpoint-every", "0"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    args = ["tune", "--method", "random", "--popsize", "2", "--params", "Lambda", "--T", "0.1",
+            "--loads", "1", "--experiments", "trajectory", "--no-plots", "--no-progress",
+            "--seed", "5"]
+    cmd = [sys.executable, "-m", "fpic_jax", *args, "--out", str(out), "--checkpoint", str(ck),
+           "--checkpoint-every", "0"]
+    proc = subprocess.Popen([*cmd, "--steps", "1000000"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=ENV)
     deadline = time.monotonic() + 120
     while not ck.exists() and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.02)  # the checkpoint exists: steps are running
+        time.sleep(0.01)  # the checkpoint exists: steps are running
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "interrupted at step" in err and '"partial": true' in err
     record = json.loads(out.read_text())
-    assert record["partial"] is True and 1 <= record["step"] < 100000
+    assert record["partial"] is True and 1 <= record["step"] < 1000000
     fj.validate_gains(record)  # still a valid gains file
+    steps = str(record["step"] + 5)  # resume with a budget it can finish (--steps may change)
+    r = subprocess.run([*cmd, "--steps", steps, "--resume"], capture_output=True, text=True,
+                       timeout=120, env=ENV)
+    assert r.returncode == 0, r.stderr
+    resumed = json.loads(out.read_text())
+    assert "partial" not in resumed
+    assert main([*args, "--steps", steps, "--out", str(tmp_path / "ref.json")]) == 0
+    ref = json.loads((tmp_path / "ref.json").read_text())
+    assert resumed["params"] == ref["params"] and resumed["metrics_after"] == ref["metrics_after"]

@@ -22,10 +22,10 @@ ENV = dict(os.environ)
 
 
 @pytest.fixture(scope="module", autouse=True)
-def xla_cache(tmp_path_factory):
+def xla_cache(pytestconfig):
     """Each tune() call compiles its own closures, and a resumed command compiles what the
     killed one did: a persistent cache (shared with the subprocesses) makes the repeats loads."""
-    path = str(tmp_path_factory.mktemp("xla"))
+    path = str(pytestconfig.cache.mkdir("fpic-jax-xla"))  # as tests/test_sims.py
     ENV.update(JAX_COMPILATION_CACHE_DIR=path, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     previous = cache.enable(path)
     yield
@@ -144,7 +144,7 @@ def test_first_sigint_requests_a_stop_second_interrupts():
 
 
 def _sweep_cmd(out, ck, extra=()):
-    return [sys.executable, "-m", "fpic_jax", "sweep", "--grid", "Lambda=5:80:40", "--T", "1",
+    return [sys.executable, "-m", "fpic_jax", "sweep", "--grid", "Lambda=5:80:40", "--T", "5",
             "--loads", "none", "--chunk", "1", "--out", str(out), "--no-progress",
             "--checkpoint", str(ck), "--checkpoint-every", "0", *extra]
 
@@ -166,7 +166,7 @@ def test_a_sweep_killed_by_sigkill_resumes_to_the_same_result(tmp_path):
                        timeout=120, env=ENV)
     assert r.returncode == 0, r.stderr
     got = np.load(out)
-    s = tuning.motor_scenarios(loads=("none",), T=1.0)
+    s = tuning.motor_scenarios(loads=("none",), T=5.0)
     names, points = tuning.grid_points({"Lambda": np.linspace(5, 80, 40)})
     ref = tuning.sweep(s, names, points, chunk=1)
     assert not bool(got["partial"]) and int(got["points_total"]) == 40
