@@ -149,7 +149,7 @@ from ._scenarios import (
     with_overrides,
 )
 from ._sensing import SENSING, EncoderSensing, ExactSensing, Measurement, NoisySensing, quantise
-from ._simulate import simulate, simulate_batch, stack_params
+from ._simulate import BLOCK_FIELDS, simulate, simulate_batch, stack_params
 from ._spec import (
     EXCITATIONS,
     EXPERIMENTS,
@@ -170,6 +170,7 @@ __version__ = "0.1.0"
 _apply_host_devices_env()  # FPIC_JAX_HOST_DEVICES=N (opt-in): N CPU devices, before JAX starts
 
 __all__ = [
+    "BLOCK_FIELDS",
     "CPU_CHUNK",
     "HOST_DEVICES_ENV",
     "batch_mesh",

@@ -76,6 +76,10 @@ def simulate(
     return out
 
 
+#: LoopParams fields kept batched by :func:`simulate_batch` even when equal across the batch.
+BLOCK_FIELDS = ("control", "kernel")
+
+
 def simulate_batch(
     loop: ClosedLoop,
     params: LoopParams,
@@ -92,7 +96,8 @@ def simulate_batch(
 
     Every leaf of ``params`` must carry the batch axis (use :func:`fpic_jax.stack_params`); the
     leaves equal across the batch are broadcast, not vmapped (:func:`fpic_jax.split_varying`),
-    so their per-run constants are computed once; the compile is specialised on which leaves
+    so their per-run constants are computed once, except the block's (``control``, ``kernel``:
+    see :data:`BLOCK_FIELDS`), which stay batched. The compile is specialised on which leaves
     vary (``broadcast_constants=False``: every leaf vmapped, one compile per shape). Never raises
     on a bad run: each element keeps its own ``status``. ``devices``/``chunk``: as
     :func:`fpic_jax.map_batch`.
@@ -102,6 +107,12 @@ def simulate_batch(
         check_memory(loop, batch=np.shape(jax.tree_util.tree_leaves(params)[0])[0])
     if broadcast_constants:
         shared, axes = split_varying(params)
+        # The block's parameters stay batched: a weight vector shared by the batch against
+        # batched histories makes XLA:CPU rearrange the histories every step (measured 1.7x
+        # slower per set with the exact kernel, 1.2x with soe; docs/choices.md).
+        keep = {f: getattr(params, f) for f in BLOCK_FIELDS if f in params._fields}
+        shared = shared._replace(**keep)
+        axes = axes._replace(**{f: jax.tree_util.tree_map(lambda _: 0, v) for f, v in keep.items()})
     else:
         shared, axes = params, jax.tree_util.tree_map(lambda _: 0, params)
     return map_batch(

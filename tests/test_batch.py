@@ -98,7 +98,7 @@ def test_only_the_varying_leaves_are_vmapped_and_equal_the_full_vmap():
     assert all(a is None for a in jax.tree_util.tree_leaves(axes.reference, is_leaf=lambda x:
                                                             x is None))
     full = jax.jit(jax.vmap(lambda p: fj.rollout(loop, p)))(stacked)
-    out = fj.simulate_batch(loop, stacked)
+    out = fj.simulate_batch(loop, stacked)  # control kept batched, the rest split
     np.testing.assert_allclose(out.trajectory.e, full.trajectory.e, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(out.status, full.status)
 
