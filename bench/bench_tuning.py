@@ -34,18 +34,40 @@ PAPER = {"Lambda": 25.0, "lam": 95.0, "p": 1.0, "lambda_a": 1.0, "f_c": 15.0, "e
 GAINS = ("Lambda", "lam", "p", "lambda_a")
 
 
+def _scenarios(plant: str, T: float, window, kernel: dict, **kw):
+    """The rig's loads (window ``window``) or the arm (its Table II trajectory, window 1 s..T)."""
+    if plant == "puma3":
+        return tuning.puma_scenarios(T=T, window=(min(1.0, 0.5 * T), T),
+                                     **{k: v for k, v in kw.items() if k != "dither_draws"},
+                                     **kernel)
+    return tuning.motor_scenarios(T=T, window=window, **kw, **kernel)
+
+
+def _kernel(args) -> dict:
+    return {} if not getattr(args, "taps_M", 0) else {"kernel": "taps", "taps_M": args.taps_M}
+
+
+def _names(args) -> tuple[str, ...]:
+    return tuning.expand_joints(args.params.split(","), fj.PLANT_JOINTS[args.plant],
+                                getattr(args, "taps_M", 0) or None)
+
+
 def _objective(names, T_train, with_setpoints, limit, args_w=1.0, settle_w=0.2, normalize=True,
-               bounds=None, dither=0):
+               bounds=None, dither=0, plant="dc-motor", kernel=None, regularization=None,
+               effort=0.0):
     space = tuning.param_space(names, bounds)
     opts = tuning.TermOptions(overshoot_limit=limit, overshoot_temp=5e-5)
-    tasks = [tuning.Task(tuning.motor_scenarios(T=T_train, window=(10.0, T_train),
-                                                dither_draws=dither),
-                         {"mu_e": 1.0, "e_max": 1.0}, "smooth_max", options=opts)]
+    terms = {"mu_e": 1.0, "e_max": 1.0}
+    if effort:  # the arm: the effort beyond the ideal force; the rig: the PWM's variation
+        terms["effort_excess" if plant == "puma3" else "chattering"] = effort
+    tasks = [tuning.Task(_scenarios(plant, T_train, (10.0, T_train), kernel or {},
+                                    dither_draws=dither),
+                         terms, "smooth_max", options=opts)]
     if with_setpoints:
         tasks.append(tuning.Task(tuning.motor_scenarios(experiment="setpoints"),
                                  {"overshoot_excess": args_w, "settle": settle_w}, "smooth_max",
                                  options=opts))
-    return tuning.make_objective(space, tasks, normalize=normalize)
+    return tuning.make_objective(space, tasks, normalize=normalize, regularization=regularization)
 
 
 def _evaluate(values: dict, limit: float, draws: int = 0) -> dict:
@@ -140,12 +162,15 @@ def _method_spec(item: str, popsize: int) -> tuple[str, str, int]:
     return item, name, int(pop) if pop else popsize
 
 
-def _heldout(names, limit: float, draws: int):
-    """One compiled evaluator of held-out scenarios (45 s, window 10-45 s, every load and
-    ``draws`` unseen mismatch draws per load, seed 1): ``values -> {scenario: metrics}``."""
+def _heldout(names, limit: float, draws: int, plant: str = "dc-motor", kernel=None,
+             T_arm: float = 10.0):
+    """One compiled evaluator of held-out scenarios (the rig: 45 s, window 10-45 s, every load;
+    the arm: its trajectory over T_arm; and ``draws`` unseen mismatch draws each, seed 1):
+    ``values -> {scenario: metrics}``."""
     space = tuning.param_space(names)
     opts = tuning.TermOptions(overshoot_limit=limit)
-    tr = tuning.motor_scenarios(T=45.0, mismatch_draws=draws, seed=1)
+    T = T_arm if plant == "puma3" else 45.0
+    tr = _scenarios(plant, T, (10.0, 45.0), kernel or {}, mismatch_draws=draws, seed=1)
     obj = tuning.make_objective(space, [tuning.Task(tr, {"mu_e": 1.0}, options=opts)],
                                 normalize=False)
     f = jax.jit(obj.evaluate_values)
@@ -169,13 +194,18 @@ def compare(args):
     every budget (10/40/120 s after compilation by default, compile time apart), the time each
     first reaches CMA-ES's median, and every tuned set on held-out loads and unseen
     model-mismatch draws (worst μ_e, e_max ratio to the paper's gains), median and spread."""
-    names = tuple(args.params.split(","))
+    names = _names(args)
+    reg = {"taps_roughness": args.roughness} if args.taps_M and args.roughness else None
     obj = _objective(names, args.T_train, False, args.limit,
-                     bounds=tuning.parse_bounds(args.bounds), dither=args.dither)
+                     bounds=tuning.parse_bounds(args.bounds), dither=args.dither,
+                     plant=args.plant, kernel=_kernel(args), regularization=reg,
+                     effort=args.effort)
     budgets = sorted(float(b) for b in args.budgets.split(","))
     specs = [_method_spec(m, args.popsize) for m in args.methods.split(",")]
-    heldout = _heldout(names, args.limit, args.heldout_draws)
-    paper = heldout({n: PAPER[n] for n in names})
+    heldout = _heldout(names, args.limit, args.heldout_draws, args.plant, _kernel(args),
+                       args.T_train)
+    start = obj.space.as_dict(obj.space.initial(obj.base_knobs[0]))
+    paper = heldout(start)  # the starting values: the paper's gains (and kernel)
     runs = {label: [] for label, _, _ in specs}
     for label, method, pop in specs:
         for seed in range(args.seeds):
@@ -251,6 +281,15 @@ def main(argv=None):
     c.add_argument("--dither", type=int, default=0,
                    help="encoder grid phases per scenario (tuning.motor_scenarios dither_draws)")
     c.add_argument("--out", default="bench/out/compare.json")
+    c.add_argument("--plant", choices=("dc-motor", "puma3"), default="dc-motor",
+                   help="the rig (default) or the arm (per-joint gains: --params 'Lambda@*,lam@*')")
+    c.add_argument("--taps-M", type=int, default=0, dest="taps_M",
+                   help="a free kernel of M taps (then --params ...,taps@*)")
+    c.add_argument("--effort", type=float, default=0.0,
+                   help="weight of an effort term (the arm: effort_excess, RMS of Q - Q*; the rig: "
+                        "chattering), so that the optimum is not at the gains' upper bounds")
+    c.add_argument("--roughness", type=float, default=1e-3,
+                   help="weight of the free kernel's smoothness regulariser (default: 1e-3)")
     for q in (h, c):
         q.add_argument("--T-train", type=float, default=20.0, dest="T_train")
         q.add_argument("--lr", type=float, default=0.1)

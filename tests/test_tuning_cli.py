@@ -11,7 +11,7 @@ def test_fpic_tune_writes_a_record_the_rig_export_accepts(tmp_path, capsys):
     out = tmp_path / "gains.json"
     argv = ["tune", "--plant", "dc-motor", "--experiments", "trajectory", "--loads", "1",
             "--T", "1.2", "--window", "0.6:1.2", "--params", "Lambda,f_c", "--steps", "3",
-            "--no-progress", "--no-plots", "--out", str(out)]
+            "--method", "adam", "--no-progress", "--no-plots", "--out", str(out)]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     rec = load_gains(str(out))  # validates against fpic-gains/1

@@ -98,11 +98,21 @@ def _offset(clock: Callable, t0: float) -> Callable:
     return lambda: clock() - c0 + t0
 
 
+#: CMA-ES restarts after this many generations without a new best (or on cma's own stop).
+CMA_PATIENCE = 12
+
+
 def cmaes(batch_loss: Callable, space: ParamSpace, u0, *, popsize: int, budget: Callable,
           seed: int = 0, sigma0: float = 1.0, clock: Callable,
-          on_step: Callable | None = None, diagonal: bool = False) -> BlackBoxRun:
+          on_step: Callable | None = None, diagonal: bool = False,
+          start_loss: float = np.inf, patience: int = CMA_PATIENCE) -> BlackBoxRun:
     """CMA-ES (``cma.CMAEvolutionStrategy``) from ``u0`` with step size ``sigma0`` in ``u``;
-    ``diagonal``: sep-CMA-ES (a diagonal covariance, O(k) per sample: for many parameters)."""
+    ``diagonal``: sep-CMA-ES (a diagonal covariance, O(k) per sample: for many parameters).
+
+    Restarts: after ``patience`` generations without a new best, or when cma stops (tolfun,
+    tolx) with budget left, a fresh strategy (another seed) starts from the best point so far
+    with half the previous step size; while nothing has beaten ``start_loss`` (the loss at
+    ``u0``), from a uniform point of the space with ``sigma0``. The run record goes on."""
     try:
         import cma
     except ImportError as exc:  # pragma: no cover - a declared dependency
@@ -113,19 +123,25 @@ def cmaes(batch_loss: Callable, space: ParamSpace, u0, *, popsize: int, budget: 
         opts["CMA_diagonal"] = True
     if u0.size == 1:  # cma needs ≥ 2 dimensions: pad with a dummy coordinate
         opts["popsize"] = max(int(popsize), 2)
-    x0 = u0 if u0.size > 1 else np.concatenate([u0, [0.0]])
-    es = cma.CMAEvolutionStrategy(x0, sigma0, opts)
+    pad = (lambda x: x) if u0.size > 1 else (lambda x: np.concatenate([x, [0.0]]))
+
+    def strategy(x, sigma, restarts):
+        return cma.CMAEvolutionStrategy(pad(np.asarray(x, np.float64)), sigma,
+                                        {**opts, "seed": int(seed) + 1 + 1000 * restarts})
+
+    es = strategy(u0, sigma0, 0)
     run = BlackBoxRun()
-    step = 0
+    step, restarts, since, best = 0, 0, 0, np.inf
     check, saved = ckpt.current(), ckpt.current().restore("cmaes")
     if saved is not None:  # the strategy samples from numpy's global RNG: restored too
         es, run, step, clock = saved["es"], saved["run"], saved["step"], _offset(clock,
                                                                                  saved["time"])
+        restarts, since, best = saved.get("restarts", 0), saved.get("since", 0), run.best_loss
         np.random.set_state(saved["np_random"])
     snap = lambda: {"es": es, "run": run, "step": step, "np_random": np.random.get_state(),
-                    "time": clock()}
+                    "time": clock(), "restarts": restarts, "since": since}
     stopped = lambda: es.stop().get("tolfun") or es.stop().get("tolx")
-    if saved is not None and saved["end"] and (stopped() or not budget(step, clock())):
+    if saved is not None and saved["end"] and not budget(step, clock()):
         return run
     while True:
         X = np.asarray(es.ask())
@@ -136,7 +152,18 @@ def cmaes(batch_loss: Callable, space: ParamSpace, u0, *, popsize: int, budget: 
         if on_step:
             on_step(run)
         step += 1
-        if not budget(step, clock()) or stopped():
+        since = 0 if run.best_loss < best else since + 1
+        best = min(best, run.best_loss)
+        if not budget(step, clock()):
             check.save("cmaes", step, lambda: {**snap(), "end": True}, force=True)
             return run
+        if since >= patience or stopped():
+            # restart: from the best point with a finer step, or, while nothing has beaten
+            # the start, from a uniform point of the space with the first step size
+            restarts, since = restarts + 1, 0
+            if run.best_loss < start_loss:
+                es = strategy(run.best_u, sigma0 * 0.5**restarts, restarts)
+            else:
+                rng = np.random.default_rng([int(seed), restarts])
+                es = strategy(sample_uniform(space, u0, 1, rng)[0], sigma0, restarts)
         check.save("cmaes", step, lambda: {**snap(), "end": False})

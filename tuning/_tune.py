@@ -294,7 +294,8 @@ def _tune_blackbox(objective, method, u0, moved, popsize, sigma0, seed, budget, 
     clock = lambda: time.perf_counter() - start
     f = lambda U: np.asarray(compiled(jnp.asarray(U)))
     search = random_search if method == "random" else cmaes
-    kw = {} if method == "random" else {"sigma0": sigma0, "diagonal": method == "sep-cmaes"}
+    kw = {} if method == "random" else {"sigma0": sigma0, "diagonal": method == "sep-cmaes",
+                                         "start_loss": initial_loss}
     run = search(f, objective.space, u0, popsize=popsize, budget=budget, seed=seed, clock=clock,
                  on_step=on_step, **kw)
     if bar is not None:

@@ -174,6 +174,14 @@ def _built(build, draws: int):
 # ------------------------------------------------------------------------------------------
 # tune
 
+#: ``fpic tune``'s defaults per plant: what met the issue-11 bar on the rig (bench/
+#: bench_tune_default.py: every load ≥ 30 % better μ_e and e_max than the paper's gains over
+#: 10-45 s, the PWM's total variation no higher, the set-point overshoot no higher).
+DEFAULT_PARAMS = {"dc-motor": "Lambda,lam,p,lambda_a,f_c,eps,qdd_max",
+                  "puma3": "Lambda,lam,p,lambda_a"}
+DEFAULT_TERMS = {"dc-motor": "mu_e=1,e_max=1,chattering_rise=100", "puma3": "mu_e=1,e_max=1"}
+DEFAULT_BUDGET = 90.0
+
 _TUNE_DESCRIPTION = """\
 Tune controller parameters through the closed loop, robustly over a batch of scenarios
 (loads, model-mismatch draws, noise seeds), by gradients (adam/sgd; forward or reverse mode,
@@ -195,26 +203,31 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = (
         "examples:\n"
-        "  fpic tune --loads none,1,2 --steps 40 --out gains.json\n"
-        "  fpic tune --method cmaes --time-budget 120 --out gains_cma.json\n"
+        "  fpic tune --out gains.json            # the defaults: CMA-ES, 90 s, 7 parameters\n"
+        "  fpic tune --method adam --steps 40 --params Lambda,lam,p,lambda_a --out gains.json\n"
         "  fpic tune --plant puma3 --params Lambda,lam --T 2 --terms e_max=1,effort=0.2"
     )
     a = parser.add_argument
     _add_scenario_arguments(a, multi_experiment=True)
-    a("--params", default="Lambda,lam,p,lambda_a", metavar="P1,P2",
-      help="parameters to tune, the others frozen (default: Lambda,lam,p,lambda_a); a gain per "
-           "joint as Lambda@0,Lambda@1 or Lambda@* (every joint): Lambda, lam, Lambda2")
+    a("--params", default=None, metavar="P1,P2",
+      help="parameters to tune, the others frozen (default: dc-motor " + DEFAULT_PARAMS[
+          "dc-motor"] + "; puma3 " + DEFAULT_PARAMS["puma3"] + "); a gain per joint as "
+           "Lambda@0,Lambda@1 or Lambda@* (every joint): Lambda, lam, Lambda2")
     a("--bounds", action="append", default=[], metavar="NAME=LO:HI",
       help="tuning interval of a parameter (repeatable; defaults in tuning.DEFAULT_BOUNDS)")
     a("--method", choices=("adam", "sgd", "lbfgs", "lm", "hybrid", "cmaes", "sep-cmaes",
                             "random"),
-      default="adam",
-      help="optimiser: adam, sgd (gradient steps), lm (Levenberg-Marquardt on the objective's "
-      "residuals, a step taken only when the true loss falls), hybrid (CMA-ES for 30%% of the "
-      "budget, then lm), cmaes, random (default: adam)")
-    a("--steps", type=int, default=50, help="gradient steps or populations (default: 50)")
-    a("--time-budget", type=float, default=None, metavar="S",
-      help="wall-time budget after compilation [s] (stops at whichever comes first)")
+      default="cmaes",
+      help="optimiser: cmaes (default: the fastest to the best cost on every problem measured, "
+      "docs/tuning.md), sep-cmaes (diagonal, many parameters), adam, sgd (gradient steps), "
+      "lbfgs (optax, line search), lm (Levenberg-Marquardt on the objective's residuals, a step "
+      "taken only when the true loss falls), hybrid (CMA-ES for 30%% of the budget, then lm), "
+      "random")
+    a("--steps", type=int, default=None,
+      help="gradient steps or populations (default: until the time budget)")
+    a("--time-budget", type=float, default=DEFAULT_BUDGET, metavar="S",
+      help="wall-time budget after compilation [s] (stops at whichever of --steps and this "
+           f"comes first; default: {DEFAULT_BUDGET:g})")
     a("--lr", type=float, default=0.1,
       help="learning rate in the unconstrained space (default: 0.1)")
     a("--clip", type=float, default=1.0, help="clip_by_global_norm threshold (0 = off)")
@@ -225,11 +238,13 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     a("--starts", type=int, default=1,
       help="lm: rank this many starts (the initial values and random points) in one vmapped "
       "batch and refine the best (default: 1)")
-    a("--terms", default="mu_e=1,e_max=1", metavar="T=W,...",
-      help="trajectory terms and weights (default: mu_e=1,e_max=1)")
-    a("--setpoint-terms", default="overshoot_excess=0.01,settle=0.2", metavar="T=W,...",
-      help="set-point terms (default: overshoot_excess=0.01,settle=0.2; a heavier overshoot "
-           "weight trades tracking for little overshoot on the rig model)")
+    a("--terms", default=None, metavar="T=W,...",
+      help="trajectory terms and weights (default: dc-motor " + DEFAULT_TERMS["dc-motor"] +
+           ": the PWM may not switch more than with the starting gains; puma3 " +
+           DEFAULT_TERMS["puma3"] + ")")
+    a("--setpoint-terms", default="overshoot_rise=100,settle=0.2", metavar="T=W,...",
+      help="set-point terms (default: overshoot_rise=100,settle=0.2: the overshoot may not "
+           "grow; overshoot_excess=W is the absolute constraint overshoot ≤ --overshoot-limit)")
     a("--aggregation", choices=("mean", "smooth_max", "cvar", "max"), default="smooth_max",
       help="over the scenarios of each experiment (default: smooth_max)")
     a("--temperature", type=float, default=0.05, help="smooth_max temperature (default: 0.05)")
@@ -248,9 +263,9 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     a("--regularize", action="append", default=[], metavar="NAME=W",
       help="parameter regulariser added to the loss, e.g. taps_roughness=1e-3 (the free "
            "kernel's second-difference smoothness, with --set kernel=taps --params ...,taps@*)")
-    a("--rise-limit", type=float, default=0.9, metavar="RATIO",
+    a("--rise-limit", type=float, default=0.95, metavar="RATIO",
       help="constraint of the *_rise terms: the term ≤ RATIO × its value at the start "
-           "(default: 0.9)")
+           "(default: 0.95, a margin for the paper's 45 s beyond the 20 s tuning horizon)")
     a("--out", default="gains.json", metavar="FILE.json", help="gains file (default: gains.json)")
     a("--no-plots", action="store_true", help="skip the PNGs")
     from ._distributed import add_arguments as add_run_arguments
@@ -339,7 +354,7 @@ def run_tune(args: argparse.Namespace) -> int:
 
     from ._objective import Task, make_objective
     from ._plots import plot_loss_curves
-    from ._space import expand_joints, param_space, parse_bounds
+    from ._space import DEFAULT_BOUNDS, expand_joints, param_space, parse_bounds
     from ._terms import TermOptions
     from ._tune import tune
 
@@ -347,13 +362,15 @@ def run_tune(args: argparse.Namespace) -> int:
     experiments = _csv(args.experiments, "--experiments", _EXPERIMENTS)
     if args.plant == "puma3" and args.experiments == "trajectory,setpoints":
         experiments = ("trajectory",)
+    args.params = args.params or DEFAULT_PARAMS[args.plant]
+    args.terms = args.terms or DEFAULT_TERMS[args.plant]
     names = _csv(args.params, "--params")
     if not any("taps@" in n for n in names):  # a free kernel's logits need the loop: below
         param_space(expand_joints(names, fj.PLANT_JOINTS[args.plant]), parse_bounds(args.bounds))
     regularization = _regularization(args.regularize)
     weights = {"trajectory": parse_weights(args.terms, "--terms"),
                "setpoints": parse_weights(args.setpoint_terms, "--setpoint-terms")}
-    if args.steps < 1:
+    if args.steps is not None and args.steps < 1:
         raise ValueError(f"--steps must be an integer ≥ 1; got {args.steps}")
     if args.time_budget is not None and not args.time_budget > 0:
         raise ValueError(f"--time-budget must be > 0 s; got {args.time_budget:g}")
@@ -387,8 +404,14 @@ def run_tune(args: argparse.Namespace) -> int:
     sets = _scenario_sets(args, experiments)
     kernel = next(iter(sets.values())).loop.block.kernel if hasattr(
         next(iter(sets.values())).loop.block, "kernel") else None
-    space = param_space(expand_joints(names, fj.PLANT_JOINTS[args.plant],
-                                      getattr(kernel, "M", None)), parse_bounds(args.bounds))
+    names = expand_joints(names, fj.PLANT_JOINTS[args.plant], getattr(kernel, "M", None))
+    bounds = parse_bounds(args.bounds)
+    R = float(np.asarray(next(iter(sets.values())).knobs.control.R))
+    if "qdd_max" in names and "qdd_max" not in bounds and "R" not in names:
+        # the rig takes q̈_max < R only; above 0.9·R the tanh limit does nothing anyway
+        lo, hi = DEFAULT_BOUNDS["qdd_max"]
+        bounds["qdd_max"] = (lo, min(hi, 0.9 * R))
+    space = param_space(names, bounds)
     _check_tune_memory(args, sets, len(space.names))
     tasks = [Task(s, weights[e], args.aggregation, args.temperature, args.alpha, options)
              for e, s in sets.items()]
