@@ -24,6 +24,7 @@ import sys
 import time
 
 import fpic_jax as fj
+import tuning as tuning_defaults  # fpic tune's defaults (tuning.DEFAULT_*)
 
 PROG = "fpic demo"
 
@@ -38,7 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="1",
         help="spring load on the rig, for tuning and the runs (default: 1)",
     )
-    a("--steps", type=int, default=15, help="tuning steps (Adam; default: 15)")
+    a("--steps", type=int, default=None,
+      help="tuning populations (CMA-ES, fpic tune's default method; default: until --budget; "
+           f"--identify: {IDENTIFY_GENERATIONS} per model)")
     a(
         "--budget",
         type=float,
@@ -113,17 +116,23 @@ def _say(msg: str) -> None:
     print(msg, flush=True)
 
 
-#: What the demo tunes: the gains Λ, λ and the rig's IIR cut-off f_c [Hz] (the filter's delay is
-#: what limits the paper's gains on the rig model; docs/tuning.md).
-TUNED = ("Lambda", "lam", "f_c")
+#: What the demo tunes: ``fpic tune``'s default set on the rig (the gains, the IIR cut-off f_c,
+#: ε and q̈_max; the filter's delay is what limits the paper's gains on the rig model).
+TUNED = tuning_defaults.DEFAULT_PARAMS["dc-motor"]
+#: The trajectory objective: ``fpic tune``'s (tracking; the PWM may not switch more).
+TERMS = tuning_defaults.DEFAULT_TERMS["dc-motor"]
+#: --identify: CMA-ES populations per model when --steps is not given.
+IDENTIFY_GENERATIONS = 30
 
 
-def tune_gains(load: str, steps: int, budget: float | None, horizon: float, progress: bool,
-               plant=None, method: str = "adam", dither: int = 0):
-    """``(values, note, before, after)``: tuned Λ, λ, f_c on the rig model (its plant
-    constants ``plant``, MotorParams fields, where given), or None on fallback. ``method``:
-    the tuner (``"cmaes"``: ``steps`` populations of 8, seed 0, deterministic when ``budget``
-    is None); ``dither``: encoder grid phases per scenario (a smoother objective).
+def tune_gains(load: str, steps: int | None, budget: float | None, horizon: float,
+               progress: bool, plant=None, method: str = tuning_defaults.DEFAULT_METHOD,
+               dither: int = 0):
+    """``(values, note, before, after)``: :data:`TUNED` on the rig model (its plant constants
+    ``plant``, MotorParams fields, where given) by ``fpic tune``'s default method and
+    trajectory objective, or None on fallback. ``method``: the tuner (``"cmaes"``: populations
+    of 8, seed 0, deterministic when ``budget`` is None); ``dither``: encoder grid phases per
+    scenario (a smoother objective).
 
     Only a bad setting (``ValueError``) or a tuned set whose run fails (``SimulationError``)
     falls back, with a warning on stderr; any other error is a bug and propagates.
@@ -132,10 +141,12 @@ def tune_gains(load: str, steps: int, budget: float | None, horizon: float, prog
     from fpic_jax import SimulationError
 
     try:
-        space = tuning.param_space(TUNED)
         scen = tuning.motor_scenarios("wspd", "rotation", loads=(load,), T=horizon, h_max=350,
                                       dither_draws=dither, **dict(plant or {}))
-        obj = tuning.make_objective(space, [tuning.Task(scen, {"mu_e": 1.0, "e_max": 1.0})])
+        R = float(scen.knobs.control.R)
+        space = tuning.param_space(TUNED, tuning.qdd_max_bounds({}, TUNED, R))
+        options = tuning.TermOptions(rise_limit=tuning.DEFAULT_RISE_LIMIT)
+        obj = tuning.make_objective(space, [tuning.Task(scen, dict(TERMS), options=options)])
         res = tuning.tune(
             obj,
             method=method,
@@ -151,7 +162,7 @@ def tune_gains(load: str, steps: int, budget: float | None, horizon: float, prog
         return None, note, None, None
     note = (
         f"tuned {', '.join(TUNED)} with {method}: {len(res.history['loss'])} steps, objective "
-        f"(mu_e + e_max, normalised) {res.initial_loss:.4g} -> {res.loss:.4g}, "
+        f"(mu_e + e_max + PWM-rise, normalised) {res.initial_loss:.4g} -> {res.loss:.4g}, "
         f"compile {res.compile_time:.0f} s"
     )
     return dict(res.values), note, res.initial_loss, res.loss
@@ -176,14 +187,14 @@ def _gains_record(values: dict, load: str, horizon: float, note: str, before, af
             "window": list(fj.default_window("dc-motor", "trajectory", horizon)),
         },
         objective={
-            "name": "mu_e+e_max",
-            "terms": ["mu_e", "e_max"],
-            "weights": {"mu_e": 1.0, "e_max": 1.0},
+            "name": "+".join(TERMS),
+            "terms": list(TERMS),
+            "weights": dict(TERMS),
             "aggregation": "mean",
         },
         metrics_before={f"load {load}": {"objective": before}},
         metrics_after={f"load {load}": {"objective": after}},
-        method="adam" if values else "manual",
+        method=tuning_defaults.DEFAULT_METHOD if values else "manual",
         notes=note,
     )
 
@@ -232,10 +243,7 @@ def run(args: argparse.Namespace) -> int:
     from .emulator import RigEmulator
     from .gains import export, format_changes, plan
 
-    for name in ("steps", "budget", "tune_horizon", "duration"):
-        v = getattr(args, name)
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"--{name.replace('_', '-')} must be > 0; got {v:g}")
+    _check_numbers(args, ("steps", "budget", "tune_horizon", "duration"))
     t_start = time.monotonic()
     os.makedirs(args.out, exist_ok=True)
     path = lambda name: os.path.join(args.out, name)
@@ -246,7 +254,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         _say(
             f"[1/5] tuning WSPD + rotation on the rig model (load {args.load}, "
-            f"{args.tune_horizon:g} s runs, {args.steps} steps / {args.budget:g} s) ..."
+            f"{args.tune_horizon:g} s runs, {tuning_defaults.DEFAULT_METHOD} for "
+            f"{args.budget:g} s" + (f" or {args.steps} populations" if args.steps else "")
+            + ") ..."
         )
         values, note, before_loss, after_loss = tune_gains(
             args.load, args.steps, args.budget, args.tune_horizon, progress
@@ -337,6 +347,8 @@ def run(args: argparse.Namespace) -> int:
 def _check_numbers(args, names) -> None:
     for name in names:
         v = getattr(args, name)
+        if v is None and name == "steps":  # not given: until the budget
+            continue
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"--{name.replace('_', '-')} must be > 0; got {v:g}")
 
@@ -397,7 +409,8 @@ def run_identify(args: argparse.Namespace) -> int:
                 # CMA-ES, same seed and populations for each model, no wall-clock budget: the
                 # three tunings differ only by their model (Adam's path through the quantised
                 # loss is chaotic: 15 steps end anywhere along it)
-                values, note, _, _ = tune_gains(args.load, args.steps, None, args.tune_horizon,
+                values, note, _, _ = tune_gains(args.load, args.steps or IDENTIFY_GENERATIONS,
+                                                None, args.tune_horizon,
                                                 progress, plant=plant, method="cmaes",
                                                 dither=dither)
                 gains[label] = values or {}

@@ -28,6 +28,15 @@ from fpic_jax import (  # the gains file format is the core's (re-exported for c
 from ._aggregate import AGGREGATIONS, aggregate
 from ._blackbox import cmaes, random_search, sample_uniform
 from ._checkpoint import Checkpointer, StopFlag, interruptible
+from ._defaults import (
+    DEFAULT_BUDGET,
+    DEFAULT_METHOD,
+    DEFAULT_PARAMS,
+    DEFAULT_RISE_LIMIT,
+    DEFAULT_SETPOINT_TERMS,
+    DEFAULT_TERMS,
+    qdd_max_bounds,
+)
 from ._gradient import (
     MODES,
     GradientTuner,
@@ -80,6 +89,13 @@ from ._terms import PENALTIES, RISES, TERMS, TermOptions, term_context, true_met
 from ._tune import METHODS, TuneResult, tune
 
 __all__ = [
+    "DEFAULT_BUDGET",
+    "DEFAULT_METHOD",
+    "DEFAULT_PARAMS",
+    "DEFAULT_RISE_LIMIT",
+    "DEFAULT_SETPOINT_TERMS",
+    "DEFAULT_TERMS",
+    "qdd_max_bounds",
     "Checkpointer",
     "StopFlag",
     "interruptible",

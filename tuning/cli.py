@@ -16,6 +16,8 @@ import sys
 import fpic_jax as fj
 from fpic_jax import PROG, parse_sets, parse_window, to_json
 
+from . import _defaults
+
 _PLANTS = tuple(reversed(fj.PLANTS))  # dc-motor first: the default
 _LOADS = fj.LOAD_NAMES
 _EXPERIMENTS = fj.EXPERIMENTS
@@ -174,13 +176,10 @@ def _built(build, draws: int):
 # ------------------------------------------------------------------------------------------
 # tune
 
-#: ``fpic tune``'s defaults per plant: what met the issue-11 bar on the rig (bench/
-#: bench_tune_default.py: every load ≥ 30 % better μ_e and e_max than the paper's gains over
-#: 10-45 s, the PWM's total variation no higher, the set-point overshoot no higher).
-DEFAULT_PARAMS = {"dc-motor": "Lambda,lam,p,lambda_a,f_c,eps,qdd_max",
-                  "puma3": "Lambda,lam,p,lambda_a"}
-DEFAULT_TERMS = {"dc-motor": "mu_e=1,e_max=1,chattering_rise=100", "puma3": "mu_e=1,e_max=1"}
-DEFAULT_BUDGET = 90.0
+# fpic tune's defaults (tuning/_defaults.py), in the CLI's syntax
+DEFAULT_PARAMS = {k: ",".join(v) for k, v in _defaults.DEFAULT_PARAMS.items()}
+DEFAULT_TERMS = {k: _defaults.weights_text(v) for k, v in _defaults.DEFAULT_TERMS.items()}
+DEFAULT_BUDGET = _defaults.DEFAULT_BUDGET
 
 _TUNE_DESCRIPTION = """\
 Tune controller parameters through the closed loop, robustly over a batch of scenarios
@@ -217,7 +216,7 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
       help="tuning interval of a parameter (repeatable; defaults in tuning.DEFAULT_BOUNDS)")
     a("--method", choices=("adam", "sgd", "lbfgs", "lm", "hybrid", "cmaes", "sep-cmaes",
                             "random"),
-      default="cmaes",
+      default=_defaults.DEFAULT_METHOD,
       help="optimiser: cmaes (default: the fastest to the best cost on every problem measured, "
       "docs/tuning.md), sep-cmaes (diagonal, many parameters), adam, sgd (gradient steps), "
       "lbfgs (optax, line search), lm (Levenberg-Marquardt on the objective's residuals, a step "
@@ -242,7 +241,8 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
       help="trajectory terms and weights (default: dc-motor " + DEFAULT_TERMS["dc-motor"] +
            ": the PWM may not switch more than with the starting gains; puma3 " +
            DEFAULT_TERMS["puma3"] + ")")
-    a("--setpoint-terms", default="overshoot_rise=100,settle=0.2", metavar="T=W,...",
+    a("--setpoint-terms", default=_defaults.weights_text(_defaults.DEFAULT_SETPOINT_TERMS),
+      metavar="T=W,...",
       help="set-point terms (default: overshoot_rise=100,settle=0.2: the overshoot may not "
            "grow; overshoot_excess=W is the absolute constraint overshoot ≤ --overshoot-limit)")
     a("--aggregation", choices=("mean", "smooth_max", "cvar", "max"), default="smooth_max",
@@ -263,7 +263,7 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     a("--regularize", action="append", default=[], metavar="NAME=W",
       help="parameter regulariser added to the loss, e.g. taps_roughness=1e-3 (the free "
            "kernel's second-difference smoothness, with --set kernel=taps --params ...,taps@*)")
-    a("--rise-limit", type=float, default=0.95, metavar="RATIO",
+    a("--rise-limit", type=float, default=_defaults.DEFAULT_RISE_LIMIT, metavar="RATIO",
       help="constraint of the *_rise terms: the term ≤ RATIO × its value at the start "
            "(default: 0.95, a margin for the paper's 45 s beyond the 20 s tuning horizon)")
     a("--out", default="gains.json", metavar="FILE.json", help="gains file (default: gains.json)")
@@ -354,7 +354,7 @@ def run_tune(args: argparse.Namespace) -> int:
 
     from ._objective import Task, make_objective
     from ._plots import plot_loss_curves
-    from ._space import DEFAULT_BOUNDS, expand_joints, param_space, parse_bounds
+    from ._space import expand_joints, param_space, parse_bounds
     from ._terms import TermOptions
     from ._tune import tune
 
@@ -405,13 +405,8 @@ def run_tune(args: argparse.Namespace) -> int:
     kernel = next(iter(sets.values())).loop.block.kernel if hasattr(
         next(iter(sets.values())).loop.block, "kernel") else None
     names = expand_joints(names, fj.PLANT_JOINTS[args.plant], getattr(kernel, "M", None))
-    bounds = parse_bounds(args.bounds)
     R = float(np.asarray(next(iter(sets.values())).knobs.control.R))
-    if "qdd_max" in names and "qdd_max" not in bounds and "R" not in names:
-        # the rig takes q̈_max < R only; above 0.9·R the tanh limit does nothing anyway
-        lo, hi = DEFAULT_BOUNDS["qdd_max"]
-        bounds["qdd_max"] = (lo, min(hi, 0.9 * R))
-    space = param_space(names, bounds)
+    space = param_space(names, _defaults.qdd_max_bounds(parse_bounds(args.bounds), names, R))
     _check_tune_memory(args, sets, len(space.names))
     tasks = [Task(s, weights[e], args.aggregation, args.temperature, args.alpha, options)
              for e, s in sets.items()]

@@ -1,0 +1,42 @@
+"""``fpic tune``'s defaults, per plant: what met issue 11's bar on the rig.
+
+``bench/bench_tune_default.py`` runs ``fpic tune --plant dc-motor --controller wspd --deformation
+rotation --loads none,1,2`` with nothing else and checks, against the paper's gains over the
+paper's 10–45 s window at T = 45 s, every load: μ_e and e_max ≥ 30 % better, the PWM's total
+variation no higher; docs/tuning.md has the figures. ``fpic demo`` tunes with the same method and
+objective (one load, a shorter budget).
+"""
+
+from __future__ import annotations
+
+#: The fastest to the best cost on every problem measured (docs/tuning.md).
+DEFAULT_METHOD = "cmaes"
+#: Wall seconds after compilation.
+DEFAULT_BUDGET = 90.0
+DEFAULT_PARAMS = {"dc-motor": ("Lambda", "lam", "p", "lambda_a", "f_c", "eps", "qdd_max"),
+                  "puma3": ("Lambda", "lam", "p", "lambda_a")}
+#: Trajectory terms: tracking, and the PWM may not switch more than with the starting gains.
+DEFAULT_TERMS = {"dc-motor": {"mu_e": 1.0, "e_max": 1.0, "chattering_rise": 100.0},
+                 "puma3": {"mu_e": 1.0, "e_max": 1.0}}
+#: Set-point terms: the overshoot may not grow, and settle fast.
+DEFAULT_SETPOINT_TERMS = {"overshoot_rise": 100.0, "settle": 0.2}
+#: The ``*_rise`` constraints' ratio: a margin for the paper's 45 s beyond the 20 s tuning runs.
+DEFAULT_RISE_LIMIT = 0.95
+#: The rig takes q̈_max < R only; above this share of R the tanh limit does nothing anyway.
+QDD_MAX_SHARE_OF_R = 0.9
+
+
+def weights_text(weights: dict[str, float]) -> str:
+    """``{"mu_e": 1.0}`` -> ``"mu_e=1"`` (the CLI's syntax)."""
+    return ",".join(f"{k}={w:g}" for k, w in weights.items())
+
+
+def qdd_max_bounds(bounds: dict, names, R: float) -> dict:
+    """``bounds`` with q̈_max's upper end below ``QDD_MAX_SHARE_OF_R·R`` when q̈_max is tuned,
+    R is not and the caller gave no bounds for it (so that the rig accepts the result)."""
+    from ._space import DEFAULT_BOUNDS
+
+    if "qdd_max" in names and "qdd_max" not in bounds and "R" not in names:
+        lo, hi = DEFAULT_BOUNDS["qdd_max"]
+        return {**bounds, "qdd_max": (lo, min(hi, QDD_MAX_SHARE_OF_R * R))}
+    return bounds
