@@ -53,7 +53,7 @@ def evaluate(values: dict, sensing: dict | None = None) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="bench_out")
+    ap.add_argument("--out", default="bench/out")
     ap.add_argument("--extra", default="", help="extra flags appended to the command")
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
