@@ -249,6 +249,38 @@ def compare(args):
                       for i, (r, _) in enumerate(rs)})
 
 
+def gradcost(args):
+    """The cost of a gradient against the free kernel's size M: on the rig's trajectory
+    objective (3 loads, ``--T-train`` s), the wall time of one value and of one reverse-mode
+    value-and-gradient (checkpointed), after compilation, best of ``--repeats``."""
+    rows = {}
+    for M in (int(m) for m in args.M.split(",")):
+        names = tuning.expand_joints(["Lambda", "lam", "lambda_a", "taps@*"], 1, M)
+        obj = _objective(names, args.T_train, False, 0.5, kernel={"kernel": "taps",
+                                                                  "taps_M": M})
+        obj = tuning.with_checkpoint(obj)
+        u, _ = obj.space.initial_u(obj.space.initial(obj.base_knobs[0]))
+        u = jax.numpy.asarray(u)
+        f = jax.jit(obj.value).lower(u).compile()
+        g = jax.jit(jax.value_and_grad(obj.value)).lower(u).compile()
+
+        def best(fn, u=u):
+            times = []
+            for _ in range(args.repeats):
+                t0 = time.perf_counter()
+                jax.block_until_ready(fn(u))
+                times.append(time.perf_counter() - t0)
+            return min(times)
+
+        tf, tg = best(f), best(g)
+        rows[f"M = {M}"] = {"parameters": len(names), "value [s]": tf,
+                            "value_and_grad [s]": tg, "ratio": tg / tf}
+        print(f"M = {M}: {len(names)} parameters, value {tf:.3f} s, value_and_grad {tg:.3f} s, "
+              f"ratio {tg / tf:.2f}", flush=True)
+    print(fj.format_table(rows))
+    _save(args.out, {"rows": rows, "settings": vars(args)})
+
+
 def _save(path, obj):
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     with open(path, "w") as f:
@@ -303,11 +335,16 @@ def main(argv=None):
         q.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
                        help="tuning interval of a parameter (repeatable)")
         q.add_argument("--no-progress", action="store_true")
+    gc = sub.add_parser("gradcost", help="the cost of a gradient against the free kernel's M")
+    gc.add_argument("--M", default="16,64,350")
+    gc.add_argument("--T-train", type=float, default=20.0, dest="T_train")
+    gc.add_argument("--repeats", type=int, default=3)
+    gc.add_argument("--out", default="bench/out/gradcost.json")
     args = p.parse_args(argv)
     # one compilation per objective across the many runs: the persistent cache serves repeats
     jax.config.update("jax_compilation_cache_dir", os.path.join("bench", "out", "jax_cache"))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    headline(args) if args.cmd == "headline" else compare(args)
+    {"headline": headline, "compare": compare, "gradcost": gradcost}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -44,10 +44,11 @@ def test_demo_tunes_exports_and_runs(tmp_path, capsys):
     assert rc == 0, text
     for name in FILES:
         assert (out / name).stat().st_size > 0, name
-    assert "tuned Lambda, lam, f_c with adam" in text and "read back and verified" in text
+    tuned = ", ".join(demo.TUNED)
+    assert f"tuned {tuned} with cmaes" in text and "read back and verified" in text
     assert "before (paper)" in text and "after (tuned)" in text
     gains = json.loads((out / "gains.json").read_text())
-    assert gains["method"] == "adam" and gains["tuned"] == ["Lambda", "lam", "f_c"]
+    assert gains["method"] == "cmaes" and gains["tuned"] == list(demo.TUNED)
     assert "f_c" in gains["sensing"]
     assert len(read_csv(str(out / "after.csv"))["t"]) == 500
     summary = json.loads((out / "summary.json").read_text())

@@ -240,7 +240,7 @@ def test_nonfinite_steps_are_rejected_never_applied():
 @pytest.mark.parametrize(
     "kw, match",
     [
-        ({"method": "lbfgs"}, "method must be one of"),
+        ({"method": "newton"}, "method must be one of"),
         ({"steps": 0}, "steps must be an integer"),
         ({"steps": None, "time_budget": None}, "give a budget"),
         ({"time_budget": -1.0}, "time_budget"),

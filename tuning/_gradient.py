@@ -111,6 +111,8 @@ class GradientTuner:
     #: randomised smoothing of the gradient (:class:`tuning.Smoothing`), or None (plain AD)
     smoothing: Smoothing | None = None
     seed: int = 0
+    #: the optimizer takes ``value``, ``grad`` and ``value_fn`` (a line search: optax.lbfgs)
+    line_search: bool = False
 
     def __post_init__(self):
         if self.clip_norm is not None and not (self.clip_norm > 0):
@@ -147,8 +149,7 @@ class GradientTuner:
             g = est.grad
             extra = (est.cosine, est.weight)
         gnorm = jnp.sqrt(jnp.sum(g * g))
-        if isinstance(self.optimizer, optax.GradientTransformationExtraArgs):
-            # a line-search method (optax.lbfgs): it evaluates the loss along its direction
+        if self.line_search:  # optax.lbfgs: it evaluates the loss along its direction
             updates, opt_state = self._tx.update(g, state.opt_state, state.u, value=loss,
                                                  grad=g, value_fn=self.objective.value)
         else:

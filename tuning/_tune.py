@@ -186,10 +186,12 @@ def _tune_gradient(objective, method, optimizer, lr, clip_norm, mode, checkpoint
                 objective = with_checkpoint(objective)
         elif int(checkpoint) > 0:
             objective = with_checkpoint(objective, int(checkpoint))
-    if optimizer is None and method == "lbfgs":  # its zoom line search sets the step
+    line_search = optimizer is None and method == "lbfgs"
+    if line_search:  # optax.lbfgs: its zoom line search sets the step
         optimizer, clip_norm = optax.lbfgs(), None
     opt = optimizer or (optax.adam(lr) if method == "adam" else optax.sgd(lr))
-    tuner = GradientTuner(objective, opt, mode, clip_norm, smoothing, seed)
+    tuner = GradientTuner(objective, opt, mode, clip_norm, smoothing, seed,
+                          line_search=line_search)
     update = jax.jit(tuner.update)
     state = tuner.init(u0)
     t0 = time.perf_counter()
