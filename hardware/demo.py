@@ -303,8 +303,7 @@ def run(args: argparse.Namespace) -> int:
             return 1
     finally:
         emu.close()
-    if emu.error is not None:
-        print(f"{PROG}: the emulated rig failed: {emu.error!r}", file=sys.stderr)
+    if _emulator_failed(emu):
         return 1
 
     for which in ("before", "after"):
@@ -342,6 +341,13 @@ def run(args: argparse.Namespace) -> int:
         f"compare.png, summary.json ({time.monotonic() - t_start:.0f} s)"
     )
     return 0
+
+
+def _emulator_failed(emu) -> bool:
+    """Whether the emulated rig's thread failed (said on stderr): the run's exit status is 1."""
+    if emu.error is not None:
+        print(f"{PROG}: the emulated rig failed: {emu.error!r}", file=sys.stderr)
+    return emu.error is not None
 
 
 def _check_numbers(args, names) -> None:
@@ -437,8 +443,7 @@ def run_identify(args: argparse.Namespace) -> int:
         return 1
     finally:
         emu.close()
-    if emu.error is not None:
-        print(f"{PROG}: the emulated rig failed: {emu.error!r}", file=sys.stderr)
+    if _emulator_failed(emu):
         return 1
     ref = rows["tuned on the true model"]
     for r in rows.values():
