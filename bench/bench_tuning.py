@@ -281,6 +281,30 @@ def gradcost(args):
     _save(args.out, {"rows": rows, "settings": vars(args)})
 
 
+def horizon(args):
+    """The gradient against the horizon: at the paper's gains, for each training horizon T
+    (window 10..T s, 3 loads), the norms of the first- and zeroth-order estimates of the
+    σ-smoothed loss's gradient, their cosine and the inverse-variance weight α
+    (tuning.smoothed_gradient, S antithetic pairs)."""
+    rows = {}
+    names = tuple(args.params.split(","))
+    for T in (float(t) for t in args.horizons.split(",")):
+        obj = _objective(names, T, False, 0.5, dither=args.dither)
+        u, _ = obj.space.initial_u(obj.space.initial(obj.base_knobs[0]))
+        vg = tuning.value_and_grad(obj, "forward")
+        est = jax.jit(lambda u, k, vg=vg: tuning.smoothed_gradient(
+            lambda x: (lambda r: (r[0][0], r[1]))(vg(x)), u, k, sigma=args.sigma,
+            samples=args.samples))(jax.numpy.asarray(u), jax.random.key(0))
+        rows[f"T = {T:g} s"] = {
+            "|g1| (AD)": float(np.linalg.norm(est.first_order)),
+            "|g0| (zeroth order)": float(np.linalg.norm(est.zeroth_order)),
+            "cosine": float(est.cosine), "alpha (AD weight)": float(est.weight),
+            "sd g1": float(np.sqrt(est.var_first)), "sd g0": float(np.sqrt(est.var_zero))}
+        print(f"T = {T:g} s: {rows[f'T = {T:g} s']}", flush=True)
+    print(fj.format_table(rows))
+    _save(args.out, {"rows": rows, "settings": vars(args)})
+
+
 def _save(path, obj):
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     with open(path, "w") as f:
@@ -340,11 +364,19 @@ def main(argv=None):
     gc.add_argument("--T-train", type=float, default=20.0, dest="T_train")
     gc.add_argument("--repeats", type=int, default=3)
     gc.add_argument("--out", default="bench/out/gradcost.json")
+    hz = sub.add_parser("horizon", help="first/zeroth-order gradient estimates against T")
+    hz.add_argument("--horizons", default="11,12.5,15,20")
+    hz.add_argument("--params", default=",".join(GAINS))
+    hz.add_argument("--sigma", type=float, default=0.05)
+    hz.add_argument("--samples", type=int, default=8)
+    hz.add_argument("--dither", type=int, default=0)
+    hz.add_argument("--out", default="bench/out/horizon.json")
     args = p.parse_args(argv)
     # one compilation per objective across the many runs: the persistent cache serves repeats
     jax.config.update("jax_compilation_cache_dir", os.path.join("bench", "out", "jax_cache"))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    {"headline": headline, "compare": compare, "gradcost": gradcost}[args.cmd](args)
+    {"headline": headline, "compare": compare, "gradcost": gradcost,
+     "horizon": horizon}[args.cmd](args)
 
 
 if __name__ == "__main__":
