@@ -34,6 +34,8 @@ def test_taps_names_set_the_kernel_logits(problem):
     v[3] = 5.0
     new = obj.space.apply(knobs, jnp.asarray(v))
     assert float(new.kernel.logits[2]) == 5.0 and float(new.control.Lambda) == v0[0]
+    with pytest.raises(ValueError, match="the free kernel has 16 taps"):
+        tuning.make_objective(tuning.param_space(["taps@16"]), obj.tasks)
     with pytest.raises(ValueError, match="select the kernel with --set kernel=taps"):
         tuning.expand_joints(["taps@*"], 1)
     plain = tuning.motor_scenarios(T=0.12, window=(0.04, 0.12), loads=("none",))

@@ -107,7 +107,11 @@ def _logits(knobs: Knobs, name: str):
 def _initial_value(knobs: Knobs, name: str, joints: int) -> float:
     base, j = split_joint(name)
     if base == TAPS:
-        return float(np.asarray(_logits(knobs, name))[j])
+        logits = np.asarray(_logits(knobs, name))
+        if j >= logits.shape[-1]:
+            raise ValueError(f"{name!r}: the free kernel has {logits.shape[-1]} taps "
+                             f"(taps@0..taps@{logits.shape[-1] - 1})")
+        return float(logits[j])
     x = np.asarray(getattr(_part(knobs, base), base), dtype=np.float64)
     return float(x if j is None else np.broadcast_to(x, (joints,))[j])
 
@@ -240,7 +244,7 @@ class ParamSpace:
         out: dict[str, float | list[float]] = {}
         for name in self.names:
             base, j = split_joint(name)
-            if base == TAPS:  # the kernel goes in the record's own field (see kernel_taps)
+            if base == TAPS:  # the kernel goes in the record's own ``kernel`` field
                 continue
             x = np.asarray(getattr(_part(applied, base), base))
             out[base] = float(x) if j is None else [float(v) for v in x]
