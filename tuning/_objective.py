@@ -255,6 +255,7 @@ class Objective:
             "per_task_aggregation": [t.aggregation for t in self.tasks],
             "normalized_by_initial": self.normalized,
             "options": [t.options._asdict() for t in self.tasks],
+            "regularization": dict(self.regularization),
         }
 
 
