@@ -78,3 +78,15 @@ def test_encoder_grid_phase_shifts_the_quantisation_only():
         fj.validate(loop, params)
     with pytest.raises(ValueError, match="dither_draws must be an integer"):
         tuning.motor_scenarios(T=0.2, dither_draws=-1)
+
+
+def test_multistart_refines_the_best_finite_start():
+    from tuning._tune import _best_start
+
+    u0 = np.zeros(2)
+    U = jnp.array([[0.0, 0.0], [1.0, 2.0], [3.0, -1.0], [5.0, 5.0]])
+    losses = lambda U: jnp.array([2.0, jnp.nan, 0.5, 1.0])  # noqa: E731 - start 2 is best
+    np.testing.assert_array_equal(_best_start(u0, U, losses), [3.0, -1.0])
+    failing = lambda U: jnp.full((4,), jnp.nan)  # noqa: E731 - no finite start: keep u0
+    assert _best_start(u0, U, failing) is u0
+    assert _best_start(u0, None, None) is u0  # a single start
