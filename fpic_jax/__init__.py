@@ -60,18 +60,16 @@ from ._gains import (
     validate_gains,
 )
 from ._jit import ThrowUnderJitWarning, jit, simulation_errors
-from ._model_file import (
-    MODEL_SCHEMA_VERSION,
-    load_model,
-    make_model_record,
-    model_overrides,
-    save_model,
-    spring_ratio,
-    validate_model,
-)
 from ._json import atomic_open, check_output_path, to_json, write_json
 from ._kernel_soe import Soe, SoeState
-from ._kernel_taps import Taps, TapsParams, taps_from_logits, taps_logits, taps_roughness
+from ._kernel_taps import (
+    Taps,
+    TapsParams,
+    taps_from_logits,
+    taps_logits,
+    taps_roughness,
+    taps_second_differences,
+)
 from ._kernels import (
     KERNEL_NAMES,
     SOE_TOL,
@@ -118,6 +116,15 @@ from ._memory import (
 from ._metrics import *  # noqa: F403
 from ._metrics import __all__ as _metrics_all
 from ._model import Affine, AffineParams, Identity, InverseDynamics
+from ._model_file import (
+    MODEL_SCHEMA_VERSION,
+    load_model,
+    make_model_record,
+    model_overrides,
+    save_model,
+    spring_ratio,
+    validate_model,
+)
 from ._options import MAX_SEED, PROG, parse_sets, parse_window, set_keys, set_keys_help
 from ._params import ControlParams, LoopParams, SensingParams
 from ._parts import Block, Deformation, Model, Plant, Reference, Sensing
@@ -196,6 +203,7 @@ __all__ = [
     "taps_from_logits",
     "taps_logits",
     "taps_roughness",
+    "taps_second_differences",
     "with_kernel",
     "with_kernel_choice",
     "kernel_residual_bytes",

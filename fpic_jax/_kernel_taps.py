@@ -33,15 +33,22 @@ def taps_logits(p, eps, M: int):
     return -p * (jnp.log(eps + ell) - jnp.log(eps))
 
 
+def taps_second_differences(logits, H=None):
+    """``(M − 2,)`` second differences ``θ_{ℓ+1} − 2θ_ℓ + θ_{ℓ−1}`` of taps logits ``(M,)``,
+    0 outside the taps in use (``ℓ + 1 < min(H, M)``) when ``H`` is given: the residuals whose
+    sum of squares is :func:`taps_roughness`."""
+    d2 = logits[2:] - 2.0 * logits[1:-1] + logits[:-2]
+    if H is None:
+        return d2
+    ell = jnp.arange(2, logits.shape[-1], dtype=jnp.result_type(float))
+    return jnp.where(ell < H, d2, 0.0)
+
+
 def taps_roughness(logits, H=None):
     """Second-difference roughness ``Σ_ℓ (θ_{ℓ+1} − 2θ_ℓ + θ_{ℓ−1})²`` of taps logits ``(M,)``
     (over the taps in use, ``ℓ + 1 < min(H, M)``, when ``H`` is given): a smoothness cost term
     for free-kernel tuning, 0 for logits linear in ℓ (a geometric kernel)."""
-    d2 = logits[2:] - 2.0 * logits[1:-1] + logits[:-2]
-    if H is None:
-        return jnp.sum(d2**2)
-    ell = jnp.arange(2, logits.shape[-1], dtype=jnp.result_type(float))
-    return jnp.sum(jnp.where(ell < H, d2**2, 0.0))
+    return jnp.sum(taps_second_differences(logits, H) ** 2)
 
 
 def taps_from_logits(logits, H, total=1.0):

@@ -65,19 +65,13 @@ class Evaluation(NamedTuple):
     costs: tuple[Any, ...]  #: (B,) weighted per-scenario cost of each task
 
 
-def _taps_second_differences(knobs) -> jax.Array:
-    """Second differences ``θ_{ℓ+1} − 2θ_ℓ + θ_{ℓ−1}`` of a free kernel's logits ``(M − 2,)``
-    over the taps in use (``ℓ + 1 < min(H, M)``): ``fj.taps_roughness`` as residuals."""
-    theta = knobs.kernel.logits
-    d2 = theta[2:] - 2.0 * theta[1:-1] + theta[:-2]
-    ell = jnp.arange(2, theta.shape[-1], dtype=jnp.result_type(float))
-    return jnp.where(ell < knobs.control.H, d2, 0.0)
-
-
 #: Parameter regularisers ``knobs -> residuals r``; the loss adds ``w·‖r‖²`` (and
 #: :meth:`Objective.residuals` appends ``√(2w)·r``, so that ½‖·‖² is the same).
 #: ``taps_roughness``: the free kernel's smoothness (``fj.taps_roughness``).
-REGULARIZERS = {"taps_roughness": _taps_second_differences}
+REGULARIZERS = {
+    "taps_roughness": lambda knobs: fj.taps_second_differences(knobs.kernel.logits,
+                                                               knobs.control.H),
+}
 
 
 def _weighted_term(name, value, scale, task):
