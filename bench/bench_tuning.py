@@ -291,10 +291,10 @@ def horizon(args):
     for T in (float(t) for t in args.horizons.split(",")):
         obj = _objective(names, T, False, 0.5, dither=args.dither)
         u, _ = obj.space.initial_u(obj.space.initial(obj.base_knobs[0]))
-        vg = tuning.value_and_grad(obj, "forward")
-        est = jax.jit(lambda u, k, vg=vg: tuning.smoothed_gradient(
-            lambda x: (lambda r: (r[0][0], r[1]))(vg(x)), u, k, sigma=args.sigma,
-            samples=args.samples))(jax.numpy.asarray(u), jax.random.key(0))
+        lg = tuning.loss_and_grad(obj, "forward")
+        est = jax.jit(lambda u, k, lg=lg: tuning.smoothed_gradient(
+            lg, u, k, sigma=args.sigma, samples=args.samples))(jax.numpy.asarray(u),
+                                                               jax.random.key(0))
         rows[f"T = {T:g} s"] = {
             "|g1| (AD)": float(np.linalg.norm(est.first_order)),
             "|g0| (zeroth order)": float(np.linalg.norm(est.zeroth_order)),

@@ -43,6 +43,7 @@ from ._gradient import (
     StepInfo,
     TunerState,
     finite_difference_check,
+    loss_and_grad,
     resolve_mode,
     value_and_grad,
     with_checkpoint,
@@ -175,5 +176,6 @@ __all__ = [
     "sweep",
     "validate_gains",
     "value_and_grad",
+    "loss_and_grad",
     "with_checkpoint",
 ]

@@ -100,6 +100,18 @@ def value_and_grad(objective: Objective, mode: str):
     return fwd
 
 
+def loss_and_grad(objective: Objective, mode: str):
+    """``f(u) -> (loss, grad (k,))`` by the chosen mode: :func:`value_and_grad` without the
+    evaluation's diagnostics (what :func:`tuning.smoothed_gradient` takes)."""
+    vg = value_and_grad(objective, mode)
+
+    def f(u):
+        (loss, _), g = vg(u)
+        return loss, g
+
+    return f
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class GradientTuner:
     """``init(u0) -> TunerState`` and ``update(state) -> (state, StepInfo)``, both pure."""
@@ -137,13 +149,14 @@ class GradientTuner:
         )
 
     def update(self, state: TunerState) -> tuple[TunerState, StepInfo]:
-        vg = value_and_grad(self.objective, self.mode)
-        (loss, ev), g = vg(state.u)
         extra = ()
-        if self.smoothing is not None:
+        if self.smoothing is None:
+            (loss, ev), g = value_and_grad(self.objective, self.mode)(state.u)
+        else:  # the loss at u, and the gradient from the perturbed points only
+            loss, ev = self.objective.evaluate(state.u)
             sm = self.smoothing
             key = jax.random.fold_in(jax.random.key(self.seed), state.step)
-            est = smoothed_gradient(lambda x: (lambda r: (r[0][0], r[1]))(vg(x)), state.u, key,
+            est = smoothed_gradient(loss_and_grad(self.objective, self.mode), state.u, key,
                                     sigma=sm.sigma, samples=sm.samples, blend=sm.blend,
                                     guard=sm.guard)
             g = est.grad
