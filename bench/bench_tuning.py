@@ -183,6 +183,12 @@ def _heldout(names, limit: float, draws: int, plant: str = "dc-motor", kernel=No
     return evaluate
 
 
+def _curves(result) -> dict:
+    """A run's history without the parameter vector at every step (353 numbers a step for the
+    350-tap kernel: the bulk of a record, read by nothing; the final values are kept apart)."""
+    return {k: v for k, v in result.history.items() if k != "values"}
+
+
 def _best_at(history, budget: float) -> float:
     """Best-so-far cost at ``budget`` s after compilation (inf before the first evaluation)."""
     best = [b for t, b in zip(history["time"], history["best_loss"], strict=True) if t <= budget]
@@ -241,7 +247,7 @@ def compare(args):
         print(f"{label:10s} {line}  held-out {np.median(held):.3f}  reaches CMA-ES's "
               f"{'' if goal is None else format(goal, '.4g')} at {reach} s", flush=True)
     _save(args.out, {"summary": summary, "settings": vars(args), "paper_heldout": paper,
-                     "runs": {m: [{"values": r.values, "loss": r.loss, "history": r.history,
+                     "runs": {m: [{"values": r.values, "loss": r.loss, "history": _curves(r),
                                    "compile_s": r.compile_time, "heldout_worst_ratio": w}
                                   for r, w in rs] for m, rs in runs.items()}})
     plot_loss_curves(os.path.splitext(args.out)[0] + ".png",

@@ -414,10 +414,10 @@ def run_tune(args: argparse.Namespace) -> int:
     dist.join(args)  # one of several processes: joined before any JAX computation
 
     sets = _scenario_sets(args, experiments)
-    kernel = next(iter(sets.values())).loop.block.kernel if hasattr(
-        next(iter(sets.values())).loop.block, "kernel") else None
+    first = next(iter(sets.values()))
+    kernel = getattr(first.loop.block, "kernel", None)
     names = expand_joints(names, fj.PLANT_JOINTS[args.plant], getattr(kernel, "M", None))
-    R = float(np.asarray(next(iter(sets.values())).knobs.control.R))
+    R = float(np.asarray(first.knobs.control.R))
     space = param_space(names, _defaults.qdd_max_bounds(parse_bounds(args.bounds), names, R))
     _check_tune_memory(args, sets, len(space.names))
     tasks = [Task(s, weights[e], args.aggregation, args.temperature, args.alpha, options)
@@ -444,7 +444,6 @@ def run_tune(args: argparse.Namespace) -> int:
     if any(fj.is_error(s) for s in status_after):
         print(f"{PROG}: warning: the tuned parameters fail on some scenario", file=sys.stderr)
 
-    first = next(iter(sets.values()))
     knobs = space.apply(first.knobs, after)
     scen = {
         "experiments": list(sets),
