@@ -97,7 +97,8 @@ def _for_rig(values: dict) -> tuple[dict, str]:
     at most rounding (the evaluation runs on the capped values)."""
     R = float(fj.MOTOR_CONTROL.R)
     if values.get("qdd_max", 0.0) >= R:
-        return dict(values, qdd_max=0.9 * R), f"qdd_max {values['qdd_max']:.4g} -> {0.9 * R:g}"
+        cap = tuning.QDD_MAX_SHARE_OF_R * R
+        return dict(values, qdd_max=cap), f"qdd_max {values['qdd_max']:.4g} -> {cap:g}"
     return dict(values), ""
 
 

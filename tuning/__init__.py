@@ -35,6 +35,7 @@ from ._defaults import (
     DEFAULT_RISE_LIMIT,
     DEFAULT_SETPOINT_TERMS,
     DEFAULT_TERMS,
+    QDD_MAX_SHARE_OF_R,
     qdd_max_bounds,
 )
 from ._gradient import (
@@ -96,6 +97,7 @@ __all__ = [
     "DEFAULT_RISE_LIMIT",
     "DEFAULT_SETPOINT_TERMS",
     "DEFAULT_TERMS",
+    "QDD_MAX_SHARE_OF_R",
     "qdd_max_bounds",
     "Checkpointer",
     "StopFlag",
