@@ -17,7 +17,12 @@ import tuning
 from fpic_jax.cli import main
 from sims import cache
 from sims.reproduce import staged_folder
-from tuning._checkpoint import StopFlag, using
+from tuning._checkpoint import using
+
+try:
+    from _stop_helpers import StopAfter
+except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
+    from tests._stop_helpers import StopAfter
 
 ENV = dict(os.environ)
 
@@ -85,25 +90,11 @@ def test_an_interrupted_reproduction_never_mixes_old_and_new_results(tmp_path):
     assert os.listdir(tmp_path) == ["report"]
 
 
-class _StopAfter(StopFlag):
-    def __init__(self, n):
-        self.n = n
-        super().__init__()
-
-    @property
-    def requested(self):
-        self.n -= 1
-        return self.n < 0
-
-    @requested.setter
-    def requested(self, value):
-        pass
-
 
 def test_a_stopped_sweep_returns_and_writes_the_points_done_marked_partial(tmp_path):
     s = tuning.motor_scenarios(loads=("none",), T=0.2)
     names, points = tuning.grid_points({"Lambda": np.linspace(5, 80, 9)})
-    with using(None, stop=_StopAfter(2)):
+    with using(None, stop=StopAfter(2)):
         res = tuning.sweep(s, names, points, chunk=2)
     assert res.partial and res.total == 9 and len(res.points) == 4
     assert res.status.shape == (4, 1)

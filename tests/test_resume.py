@@ -16,7 +16,12 @@ import pytest
 import tuning
 from sims import cache
 from tuning._blackbox import cmaes, random_search
-from tuning._checkpoint import Checkpointer, StopFlag, interruptible, parse_every, using
+from tuning._checkpoint import Checkpointer, interruptible, parse_every, using
+
+try:
+    from _stop_helpers import StopAfter
+except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
+    from tests._stop_helpers import StopAfter
 
 ENV = dict(os.environ)
 
@@ -47,22 +52,6 @@ CASES = {
     "hybrid": ({"popsize": 4}, 4),
 }
 
-
-class StopAfter(StopFlag):
-    """A stop request that arrives at the loops' (n+1)-th budget check (as a Ctrl-C would)."""
-
-    def __init__(self, n):
-        self.n = n
-        super().__init__()
-
-    @property
-    def requested(self):
-        self.n -= 1
-        return self.n < 0
-
-    @requested.setter
-    def requested(self, value):
-        pass
 
 
 @pytest.mark.parametrize("method", list(CASES))
