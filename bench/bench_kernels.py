@@ -106,17 +106,6 @@ def kernel_table(Ks, quick=False):
     return out
 
 
-def _scan_sum(kernel, law, h_max, xs):
-    aux = kernel.prepare(law, h_max)
-
-    def body(state, a):
-        i, x = a
-        return kernel.push_sum(aux, state, x, i, i == 0)
-
-    idx = jnp.arange(xs.shape[0], dtype=jnp.int32)
-    return jax.lax.scan(body, kernel.init(h_max, xs.shape[1], xs.dtype), (idx, xs))[1]
-
-
 def kernel_float32(N=11250, seed=0):
     """The weighted sum alone at float32 (exact and soe) against exact at float64, on a smooth
     random signal of N steps (a sum of sines plus noise, |x| ~ 1): relative max error."""
@@ -126,7 +115,7 @@ def kernel_float32(N=11250, seed=0):
     out = {}
     for H in (200, 2000):
         for p in (0.0, 1.0, 2.0, 4.0):
-            ref = np.asarray(jax.jit(lambda x, H=H, p=p: _scan_sum(
+            ref = np.asarray(jax.jit(lambda x, H=H, p=p: fj.weighted_sums(
                 fj.Exact(), fj.PowerLaw(jnp.float64(p), 0.1, float(H)), H, x))(jnp.asarray(x64)))
             scale = np.abs(ref).max()
             row = {}
@@ -134,8 +123,8 @@ def kernel_float32(N=11250, seed=0):
                 for dtype in (jnp.float64, jnp.float32):
                     law = fj.PowerLaw(jnp.asarray(p, dtype), jnp.asarray(0.1, dtype),
                                       jnp.asarray(float(H), dtype))
-                    got = jax.jit(lambda x, kern=kern, law=law, H=H: _scan_sum(kern, law, H, x))(
-                        jnp.asarray(x64, dtype))
+                    got = jax.jit(lambda x, kern=kern, law=law, H=H: fj.weighted_sums(
+                        kern, law, H, x))(jnp.asarray(x64, dtype))
                     row[f"{name}@{jnp.dtype(dtype).name}"] = float(
                         np.abs(np.asarray(got, np.float64) - ref).max() / scale)
             out[f"H={H},p={p:g}"] = row

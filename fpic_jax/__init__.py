@@ -79,6 +79,7 @@ from ._kernels import (
     kernel_label,
     make_kernel,
     soe_order,
+    weighted_sums,
 )
 from ._kinematic import (
     BLOCKS,
@@ -200,6 +201,7 @@ __all__ = [
     "make_kernel",
     "prepare_block",
     "soe_order",
+    "weighted_sums",
     "taps_from_logits",
     "taps_logits",
     "taps_roughness",

@@ -22,6 +22,7 @@ import dataclasses
 import math
 from typing import Any, NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax.scipy.special import gammaln
 
@@ -167,3 +168,17 @@ def kernel_label(kernel) -> str:
         return f"taps({kernel.M})"
     return kernel.name
 
+
+
+def weighted_sums(kernel, law, h_max: int, xs):
+    """``(N, n)`` weighted sums ``Σ_ℓ C_ℓ x_{t−ℓ}`` of a signal ``xs`` ``(N, n)`` by ``kernel``
+    (``law``: its :class:`PowerLaw` / :class:`FractionalLaw`, or the taps' params), step by step
+    as a block computes them in the loop (the history before the first sample is that sample)."""
+    aux = kernel.prepare(law, h_max)
+
+    def body(state, a):
+        i, x = a
+        return kernel.push_sum(aux, state, x, i, i == 0)
+
+    idx = jnp.arange(xs.shape[0], dtype=jnp.int32)
+    return jax.lax.scan(body, kernel.init(h_max, xs.shape[1], xs.dtype), (idx, xs))[1]

@@ -53,17 +53,6 @@ def test_exact_is_the_default_and_bit_identical_to_the_ring_buffer():
     np.testing.assert_array_equal(new.trajectory.qdd_des, old.trajectory.qdd_des)
 
 
-def _scan_kernel(kernel, law, h_max, xs):
-    aux = kernel.prepare(law, h_max)
-
-    def body(state, a):
-        i, x = a
-        return kernel.push_sum(aux, state, x, i, i == 0)
-
-    idx = jnp.arange(xs.shape[0], dtype=jnp.int32)
-    return jax.lax.scan(body, kernel.init(h_max, xs.shape[1], xs.dtype), (idx, xs))[1]
-
-
 def _literal(c, xs):
     """Σ_ℓ c_ℓ x_{i−ℓ} for every i, samples before 0 = x_0, literally."""
     N = xs.shape[0]
@@ -77,14 +66,14 @@ def test_soe_kernel_equals_the_windowed_sum_for_p_0_to_4_and_the_fo_ctc():
     h_max = 40
     xs = jnp.asarray(rng.normal(size=(130, 2)))
     cases = [(0.0, 40), (1.0, 20), (4.0, 13), (2.0, 1), (0.5, 39)]
-    run = jax.jit(jax.vmap(lambda p, H: _scan_kernel(fj.Soe(56), fj.PowerLaw(p, 0.1, H), h_max,
+    run = jax.jit(jax.vmap(lambda p, H: fj.weighted_sums(fj.Soe(56), fj.PowerLaw(p, 0.1, H), h_max,
                                                      xs)))
     out = run(jnp.array([c[0] for c in cases]), jnp.array([float(c[1]) for c in cases]))
     for (p, H), got in zip(cases, out, strict=True):
         ref = _literal(np.asarray(forgetting_weights(p, 0.1, H, h_max)), np.asarray(xs))
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9, err_msg=f"p={p}, H={H}")
     alphas = jnp.array([0.0, 0.5, 0.8, 1.0])
-    fo = jax.jit(jax.vmap(lambda a: _scan_kernel(fj.Soe(56), fj.FractionalLaw(a, 4e-3, 35.0),
+    fo = jax.jit(jax.vmap(lambda a: fj.weighted_sums(fj.Soe(56), fj.FractionalLaw(a, 4e-3, 35.0),
                                                  h_max, xs)))(alphas)
     for a, got in zip(alphas, fo, strict=True):
         c = np.asarray(fractional_weights(float(a), 4e-3, 35, h_max))
