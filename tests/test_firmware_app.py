@@ -1153,7 +1153,8 @@ def test_host_client_drives_the_cpp_firmware_over_a_pty(lib):
         )
         with pytest.raises(RigRefused) as exc:
             rig.set("H", 2400)
-        assert exc.value.param == "H" and exc.value.reason == "H must be in [1, 2000] steps, got 2400"
+        assert exc.value.param == "H"
+        assert exc.value.reason == "H must be in [1, 2000] steps, got 2400"
         assert (rig.save(), rig.save(), rig.load()) == (0, 1, 1)
         rig.start("trajectory", 0.4, decimation=10)  # 100 steps
         samples = list(rig.telemetry())

@@ -124,7 +124,8 @@ def test_handshake_set_commit_get(rig, tmp_path):
         assert c.get() == values
         with pytest.raises(RigRefused) as exc:
             c.set("H", 2400)
-        assert exc.value.param == "H" and exc.value.reason == "H must be in [1, 2000] steps, got 2400"
+        assert exc.value.param == "H"
+        assert exc.value.reason == "H must be in [1, 2000] steps, got 2400"
         assert (c.save(), c.save(), c.load()) == (0, 1, 1)
         for n in ("Lambda", "lam"):  # back to the defaults for the next tests
             c.set(n, DEFAULTS[n])
