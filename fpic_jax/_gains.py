@@ -83,7 +83,6 @@ top-level keys are an error (so a typo does not pass silently); extras go in ``n
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -92,7 +91,7 @@ from typing import Any
 import numpy as np
 
 from . import _provenance
-from ._json import to_json, write_json
+from ._json import read_json, to_json, write_json
 from ._provenance import COMMIT_PATTERN, git_commit, utc_timestamp
 from ._spec import CONTROLLERS, DEFORMATIONS, EXPERIMENTS, PARAMS, PLANT_JOINTS
 
@@ -483,38 +482,10 @@ def save_gains(path: str, record: Mapping[str, Any]) -> None:
     write_json(path, record)
 
 
-class _DuplicateKey(ValueError):
-    pass
-
-
-def _unique_keys(pairs) -> dict[str, Any]:
-    """``object_pairs_hook`` of :func:`load_gains`: a key given twice is an error, not "the last
-    one wins"."""
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            raise _DuplicateKey(f"key {key!r} appears twice in one object")
-        out[key] = value
-    return out
-
-
-def _read_json(path: str) -> Any:
-    """The JSON document in ``path``; ``ValueError`` naming the file on anything unreadable."""
-    with open(path, encoding="utf-8") as f:
-        try:
-            return json.load(f, object_pairs_hook=_unique_keys)
-        except _DuplicateKey as exc:
-            raise ValueError(f"gains file {path}: {exc}") from None
-        except RecursionError:
-            raise ValueError(f"gains file {path}: nested too deeply to read") from None
-        except ValueError as exc:  # JSONDecodeError, an integer of more than 4300 digits
-            raise ValueError(f"gains file {path}: not valid JSON ({exc})") from None
-
-
 def load_gains(path: str) -> dict[str, Any]:
     """Read a gains file and validate it (``ValueError`` naming the bad field); returns the
     record with every structural field present (defaults filled in, see the module's table)."""
-    return complete_gains(_read_json(path))
+    return complete_gains(read_json(path, "gains file"))
 
 
 def control_params_from_gains(record: Mapping[str, Any]):

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_open", "check_output_path", "to_json", "write_json"]
+__all__ = ["atomic_open", "check_output_path", "read_json", "to_json", "write_json"]
 
 
 def to_json(obj: Any) -> Any:
@@ -38,6 +38,45 @@ def to_json(obj: Any) -> Any:
             return x if math.isfinite(x) else None
         return [to_json(v) for v in arr]
     return str(obj)
+
+
+class _NotStrict(ValueError):
+    """A document that parses but is not strict JSON (a key twice, NaN or ±Infinity)."""
+
+
+def _unique_keys(pairs) -> dict[str, Any]:
+    """``object_pairs_hook``: a key given twice is an error, not "the last one wins"."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _NotStrict(f"key {key!r} appears twice in one object")
+        out[key] = value
+    return out
+
+
+def _no_constant(name: str):
+    raise _NotStrict(f"holds {name}, which is not a JSON number")
+
+
+def read_json(path: str, what: str = "file") -> Any:
+    """The strict JSON document in ``path``: no key twice in an object, no NaN or ±Infinity.
+
+    Anything unreadable is a ``ValueError`` that starts ``"{what} {path}: "``.
+    """
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{what} {path}: cannot be read ({getattr(exc, 'strerror', None) or exc})"
+                         ) from None
+    try:
+        return json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_no_constant)
+    except _NotStrict as exc:
+        raise ValueError(f"{what} {path}: {exc}") from None
+    except RecursionError:
+        raise ValueError(f"{what} {path}: nested too deeply to read") from None
+    except ValueError as exc:  # JSONDecodeError, an integer of more than 4300 digits
+        raise ValueError(f"{what} {path}: not valid JSON ({exc})") from None
 
 
 def write_json(path: str, data: Any) -> None:

@@ -48,13 +48,12 @@ error; NaN/inf are not JSON (null where a metric is not finite).
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from collections.abc import Mapping
 from typing import Any
 
-from ._json import to_json, write_json
+from ._json import read_json, to_json, write_json
 from ._provenance import COMMIT_PATTERN, git_commit, package_version, utc_timestamp
 from ._spec import LOAD_NAMES, PARAMS
 
@@ -247,29 +246,9 @@ def make_model_record(*, plant: str, params: Mapping[str, float], std_errors=Non
     return validate_model(rec)
 
 
-def _no_duplicates(pairs):
-    out = {}
-    for k, v in pairs:
-        if k in out:
-            raise ValueError(f"model file: key {k!r} appears twice in one object")
-        out[k] = v
-    return out
-
-
 def load_model(path: str) -> dict:
     """Read and validate a model file (``ValueError`` naming the file and the field)."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-    except OSError as exc:
-        raise ValueError(f"model file {path}: cannot be read ({exc.strerror or exc})") from exc
-    try:
-        record = json.loads(text, object_pairs_hook=_no_duplicates,
-                            parse_constant=lambda c: _fail("record", f"holds {c}: not JSON"))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"model file {path}: not JSON ({exc})") from exc
-    except RecursionError as exc:
-        raise ValueError(f"model file {path}: nested too deeply") from exc
+    record = read_json(path, "model file")
     try:
         return validate_model(record)
     except ValueError as exc:

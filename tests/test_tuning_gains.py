@@ -104,6 +104,15 @@ def test_load_rejects_invalid_json(tmp_path):
     p.write_text("{not json")
     with pytest.raises(ValueError, match="not valid JSON"):
         load_gains(str(p))
+    # strict JSON only, the same reader as model files: no NaN, no key twice, a named file
+    p.write_text('{"controller": "wspd", "params": {"Lambda": NaN}}')
+    with pytest.raises(ValueError, match=r"gains file .*bad\.json: holds NaN"):
+        load_gains(str(p))
+    p.write_text('{"controller": "wspd", "controller": "pid", "params": {}}')
+    with pytest.raises(ValueError, match="'controller' appears twice"):
+        load_gains(str(p))
+    with pytest.raises(ValueError, match="gains file .*absent.json: cannot be read"):
+        load_gains(str(tmp_path / "absent.json"))
 
 
 def test_a_hand_written_record_takes_its_scenario_defaults():
