@@ -78,11 +78,10 @@ def test_reverse_mode_with_checkpointing_equals_forward_mode_on_16_taps(problem)
 
 
 def test_a_tuned_free_kernel_goes_in_the_gains_record(problem):
-    from tuning.cli import _tuned_kernel
 
     s, obj = problem
     knobs = obj.space.apply(obj.base_knobs[0], jnp.asarray(obj.space.initial(obj.base_knobs[0])))
-    kernel = _tuned_kernel(obj.space, knobs)
+    kernel = tuning.kernel_record(obj.space, knobs)
     assert kernel["kind"] == "taps" and len(kernel["taps"]) == M  # M = 16 ≤ H = 40
     np.testing.assert_allclose(kernel["taps"], np.asarray(fj.taps_from_logits(
         knobs.kernel.logits, 40)), rtol=1e-12)
@@ -90,4 +89,4 @@ def test_a_tuned_free_kernel_goes_in_the_gains_record(problem):
                                   dt=s.loop.dt, params=knobs.control, kernel=kernel,
                                   git_commit_sha=None)  # validates, raises otherwise
     assert record["kernel"]["taps"] == kernel["taps"]
-    assert _tuned_kernel(tuning.param_space(["Lambda"]), knobs) is None
+    assert tuning.kernel_record(tuning.param_space(["Lambda"]), knobs) is None

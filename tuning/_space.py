@@ -363,3 +363,14 @@ def parse_bounds(items: Sequence[str]) -> dict[str, tuple[float, float]]:
         except ValueError:
             raise ValueError(f"--bounds expects NAME=LO:HI; got {item!r}") from None
     return out
+
+
+def kernel_record(space: ParamSpace, knobs: Knobs) -> dict | None:
+    """A gains record's ``kernel`` field for a tuned free kernel (``taps@j`` names in
+    ``space``): ``{"kind": "taps", "taps": [C_ℓ for ℓ < min(H, M)]}``, the taps the rig runs;
+    None when no kernel was tuned (the paper's)."""
+    if not space.taps:
+        return None
+    H = int(round(float(np.asarray(knobs.control.H))))
+    taps = np.asarray(fj.taps_from_logits(knobs.kernel.logits, H))
+    return {"kind": "taps", "taps": [float(c) for c in taps[: min(H, taps.shape[-1])]]}

@@ -273,18 +273,6 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(a)
 
 
-def _tuned_kernel(space, knobs):
-    """The gains record's ``kernel`` field for a tuned free kernel (``taps@j`` names): the taps
-    ``C_ℓ``, ℓ < min(H, M), that the rig runs; None when no kernel was tuned (the paper's)."""
-    if not space.taps:
-        return None
-    import numpy as np
-
-    H = int(round(float(np.asarray(knobs.control.H))))
-    taps = np.asarray(fj.taps_from_logits(knobs.kernel.logits, H))
-    return {"kind": "taps", "taps": [float(c) for c in taps[: min(H, taps.shape[-1])]]}
-
-
 def _regularization(items) -> dict[str, float]:
     """``["taps_roughness=1e-3"]`` -> ``{"taps_roughness": 0.001}`` (names checked later)."""
     out = {}
@@ -366,7 +354,7 @@ def run_tune(args: argparse.Namespace) -> int:
 
     from ._objective import Task, make_objective
     from ._plots import plot_loss_curves
-    from ._space import expand_joints, param_space, parse_bounds
+    from ._space import expand_joints, kernel_record, param_space, parse_bounds
     from ._terms import TermOptions
     from ._tune import tune
 
@@ -470,7 +458,7 @@ def run_tune(args: argparse.Namespace) -> int:
         tuned=[n for n in space.names if not n.startswith("taps@")],
         scenario=scen,
         objective=objective.describe(), metrics_before=to_json(mb), metrics_after=to_json(ma),
-        method=args.method, notes=notes, kernel=_tuned_kernel(space, knobs),
+        method=args.method, notes=notes, kernel=kernel_record(space, knobs),
     )
     if result.partial:  # stopped by Ctrl-C: the best so far
         record.update(partial=True, step=len(result.history["loss"]))
