@@ -237,6 +237,44 @@ def test_nonfinite_steps_are_rejected_never_applied():
     assert float(state.best_loss) < -0.9
 
 
+def test_backtrack_refuses_a_point_past_a_cliff_and_regrows_the_step():
+    """A finite cliff: loss (u − 3)² below u = 1, 50 more above it. Plain sgd jumps over and
+    stays; with ``backtrack=1.5`` every point above 1.5 × the best is refused (back to the best,
+    half the step) and the state stays on the good side, the step growing back after successes."""
+
+    class Cliff:
+        space = tuning.param_space(["Lambda"], {"Lambda": (0.0, np.inf)})
+
+        @staticmethod
+        def evaluate(u):
+            loss = (u[0] - 3.0) ** 2 + jnp.where(u[0] > 1.0, 50.0, 0.0)
+            ev = tuning.Evaluation(({},), ({"mu_e": loss, "e_max": loss},), (0,), (loss,))
+            return loss, ev
+
+    def run(backtrack, n=12):
+        tuner = tuning.GradientTuner(Cliff(), optax.sgd(0.3), "reverse", clip_norm=None,
+                                     backtrack=backtrack)
+        update, state, infos = jax.jit(tuner.update), tuner.init(jnp.array([0.0])), []
+        for _ in range(n):
+            best = float(state.best_loss)
+            state, info = update(state)
+            infos.append((float(info.loss), bool(info.accepted), float(info.scale), best))
+        return state, infos
+
+    plain, _ = run(None)
+    assert float(plain.u[0]) > 1.0 and int(plain.n_rejected) == 0  # over the cliff, kept going
+    state, infos = run(1.5)
+    assert int(state.n_rejected) >= 2 and float(state.u[0]) <= 1.0
+    assert float(state.best_loss) < 4.5  # near the edge, (1 − 3)² = 4
+    growth = tuning._gradient.BACKTRACK_GROWTH
+    for (loss, ok, scale, best), (_, _, next_scale, _) in zip(infos, infos[1:]):
+        assert ok == (loss <= 1.5 * best)  # the rule, as the tuner saw it
+        assert next_scale == pytest.approx(min(1.0, growth * scale) if ok else 0.5 * scale)
+    assert any(ok and scale < 1.0 for _, ok, scale, _ in infos)  # the regrowth was exercised
+    with pytest.raises(ValueError, match="backtrack must be a ratio > 1"):
+        tuning.GradientTuner(Cliff(), optax.sgd(0.3), "reverse", backtrack=1.0)
+
+
 @pytest.mark.parametrize(
     "kw, match",
     [
@@ -246,6 +284,8 @@ def test_nonfinite_steps_are_rejected_never_applied():
         ({"time_budget": -1.0}, "time_budget"),
         ({"popsize": 1}, "popsize"),
         ({"learning_rate": 0.0}, "learning_rate"),
+        ({"backtrack": 0.9}, "backtrack must be a ratio > 1"),
+        ({"backtrack": 2.0, "method": "cmaes"}, "backtrack applies to the gradient methods"),
     ],
 )
 def test_bad_budgets(problem, kw, match):

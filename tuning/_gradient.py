@@ -5,6 +5,11 @@ Gradients by reverse mode (``jax.value_and_grad``; long horizons rematerialise c
 parameters). A step whose loss, gradient or update is non-finite is rejected, never applied:
 the state goes back to the best point seen, the optimiser's moments are reset and the step scale
 is halved (a backtracking line search in effect); the rejection is counted and reported.
+
+With ``backtrack=r`` a point whose loss is above ``r`` × the best so far is rejected the same
+way (the optimiser walked off a cliff or into a chaotic region: go back, with half the step),
+and each accepted step grows the scale back by :data:`BACKTRACK_GROWTH`, up to 1: a trust
+region on the loss, for closed loops whose landscape has failure cliffs.
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ from ._smoothing import Smoothing, smoothed_gradient
 MODES = ("auto", "reverse", "forward")
 #: ``mode="auto"`` picks forward mode up to this many parameters.
 FORWARD_MAX_PARAMS = 6
+#: With ``backtrack``: the step scale's growth per accepted step (after a rejection halved it).
+BACKTRACK_GROWTH = 2.0 ** 0.25
 
 
 class TunerState(NamedTuple):
@@ -125,10 +132,16 @@ class GradientTuner:
     seed: int = 0
     #: the optimizer takes ``value``, ``grad`` and ``value_fn`` (a line search: optax.lbfgs)
     line_search: bool = False
+    #: reject a point whose loss exceeds this multiple of the best so far (> 1), or None
+    backtrack: float | None = None
 
     def __post_init__(self):
         if self.clip_norm is not None and not (self.clip_norm > 0):
             raise ValueError(f"clip_norm must be > 0 or None; got {self.clip_norm!r}")
+        if self.backtrack is not None and not (math.isfinite(self.backtrack)
+                                               and self.backtrack > 1):
+            raise ValueError(f"backtrack must be a ratio > 1 (the loss over the best so far) "
+                             f"or None; got {self.backtrack!r}")
 
     @property
     def _tx(self):
@@ -169,6 +182,10 @@ class GradientTuner:
             updates, opt_state = self._tx.update(g, state.opt_state, state.u)
         u_new = state.u + state.scale * updates
         ok = jnp.isfinite(loss) & jnp.all(jnp.isfinite(g)) & jnp.all(jnp.isfinite(u_new))
+        grown = state.scale
+        if self.backtrack is not None:  # best_loss is inf before the first accepted point
+            ok = ok & (loss <= self.backtrack * state.best_loss)
+            grown = jnp.minimum(1.0, BACKTRACK_GROWTH * state.scale)
         better = ok & (loss < state.best_loss)
         best_u = jnp.where(better, state.u, state.best_u)
         best_loss = jnp.where(better, loss, state.best_loss)
@@ -181,7 +198,7 @@ class GradientTuner:
             n_rejected=state.n_rejected + jnp.where(ok, 0, 1),
             best_u=best_u,
             best_loss=best_loss,
-            scale=jnp.where(ok, state.scale, 0.5 * state.scale),
+            scale=jnp.where(ok, grown, 0.5 * state.scale),
         )
         info = StepInfo(
             loss, g, gnorm, ok, state.scale, self.objective.space.to_values(state.u), _worst(ev),

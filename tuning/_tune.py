@@ -105,6 +105,7 @@ def tune(
     starts: int = 1,
     jacobian: str = "auto",
     smoothing: Smoothing | None = None,
+    backtrack: float | None = None,
 ) -> TuneResult:
     """Minimise ``objective`` over its parameter space.
 
@@ -133,6 +134,9 @@ def tune(
         smoothing: adam/sgd: a :class:`Smoothing` (σ in u, antithetic pairs, blend): each step's
             gradient is the blend of the first- and zeroth-order estimates of the σ-smoothed
             loss (:mod:`tuning._smoothing`); the history logs their cosine and the blend weight.
+        backtrack: adam/sgd: reject a point whose loss is above this multiple (> 1) of the best
+            so far, go back to the best with half the step, and regrow the step on accepted
+            ones (:class:`GradientTuner`); None (default): only non-finite points are rejected.
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
@@ -150,6 +154,13 @@ def tune(
             raise ValueError(f"smoothing applies to the gradient methods adam and sgd, not "
                              f"{method!r}")
         smoothing = Smoothing(*smoothing).check()
+    if backtrack is not None:
+        if method not in ("adam", "sgd"):
+            raise ValueError(f"backtrack applies to the gradient methods adam and sgd, not "
+                             f"{method!r}")
+        if not (np.isfinite(backtrack) and backtrack > 1):
+            raise ValueError(f"backtrack must be a ratio > 1 (the loss over the best so far); "
+                             f"got {backtrack!r}")
     space = objective.space
     if values0 is None:
         values0 = space.initial(objective.base_knobs[0])
@@ -165,7 +176,7 @@ def tune(
         return _tune_gradient(
             objective, method, optimizer, learning_rate, clip_norm, mode, checkpoint, u0, moved,
             fd_check, budget, max_steps if steps is not None else None, progress, smoothing,
-            seed,
+            seed, backtrack,
         )
     if method == "lm":
         return _tune_lsq(objective, u0, moved, budget, steps, progress, jacobian, starts, seed)
@@ -177,7 +188,7 @@ def tune(
 
 
 def _tune_gradient(objective, method, optimizer, lr, clip_norm, mode, checkpoint, u0, moved,
-                   fd_check, budget, total, progress, smoothing=None, seed=0):
+                   fd_check, budget, total, progress, smoothing=None, seed=0, backtrack=None):
     mode = resolve_mode(mode, objective.space.size)
     if mode == "reverse" and checkpoint is not None:
         longest = max(t.scenarios.loop.n_steps for t in objective.tasks)
@@ -191,7 +202,7 @@ def _tune_gradient(objective, method, optimizer, lr, clip_norm, mode, checkpoint
         optimizer, clip_norm = optax.lbfgs(), None
     opt = optimizer or (optax.adam(lr) if method == "adam" else optax.sgd(lr))
     tuner = GradientTuner(objective, opt, mode, clip_norm, smoothing, seed,
-                          line_search=line_search)
+                          line_search=line_search, backtrack=backtrack)
     update = jax.jit(tuner.update)
     state = tuner.init(u0)
     t0 = time.perf_counter()

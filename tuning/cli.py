@@ -260,6 +260,9 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     a("--blend", choices=("inverse-variance", "first", "zeroth"), default="inverse-variance",
       help="smoothed gradient: inverse-variance blend with a bias check (default), or one "
            "estimator alone")
+    a("--backtrack", type=float, default=None, metavar="RATIO",
+      help="adam/sgd: reject a point whose loss is above RATIO (> 1) × the best so far and go "
+           "back to the best with half the step; accepted steps regrow it (default: off)")
     a("--regularize", action="append", default=[], metavar="NAME=W",
       help="parameter regulariser added to the loss, e.g. taps_roughness=1e-3 (the free "
            "kernel's second-difference smoothness, with --set kernel=taps --params ...,taps@*)")
@@ -392,6 +395,10 @@ def run_tune(args: argparse.Namespace) -> int:
         if args.method not in ("adam", "sgd"):
             raise ValueError(f"--smoothing applies to --method adam or sgd, not {args.method}")
         smoothing = Smoothing(args.smoothing, args.smoothing_samples, args.blend).check()
+    if args.backtrack is not None and args.method not in ("adam", "sgd"):
+        raise ValueError(f"--backtrack applies to --method adam or sgd, not {args.method}")
+    if args.backtrack is not None and not (math.isfinite(args.backtrack) and args.backtrack > 1):
+        raise ValueError(f"--backtrack must be a ratio > 1; got {args.backtrack:g}")
     if args.T is None and args.plant == "dc-motor":
         args.T = 20.0
     from . import _checkpoint as ckpt
@@ -420,6 +427,7 @@ def run_tune(args: argparse.Namespace) -> int:
         learning_rate=args.lr, clip_norm=args.clip or None, mode=args.grad_mode,
         fd_check=args.fd_check, popsize=args.popsize, seed=args.seed,
         progress=not args.no_progress, starts=args.starts, smoothing=smoothing,
+        backtrack=args.backtrack,
     )
 
     before = space.initial(objective.base_knobs[0])
