@@ -34,10 +34,13 @@ PAPER = {"Lambda": 25.0, "lam": 95.0, "p": 1.0, "lambda_a": 1.0, "f_c": 15.0, "e
 GAINS = ("Lambda", "lam", "p", "lambda_a")
 
 
-def _scenarios(plant: str, T: float, window, kernel: dict, **kw):
-    """The rig's loads (window ``window``) or the arm (its Table II trajectory, window 1 s..T)."""
+def _scenarios(plant: str, T: float, window, kernel: dict, noise=(0.0, (0,)), **kw):
+    """The rig's loads (window ``window``) or the arm (its Table II trajectory, window 1 s..T;
+    ``noise`` = (σ [rad], seeds) of its sensor noise)."""
     if plant == "puma3":
-        return tuning.puma_scenarios(T=T, window=(min(1.0, 0.5 * T), T),
+        sigma, seeds = noise
+        return tuning.puma_scenarios(T=T, window=(min(1.0, 0.5 * T), T), noise_sigma=sigma,
+                                     noise_seeds=seeds,
                                      **{k: v for k, v in kw.items() if k != "dither_draws"},
                                      **kernel)
     return tuning.motor_scenarios(T=T, window=window, **kw, **kernel)
@@ -47,37 +50,55 @@ def _kernel(args) -> dict:
     return {} if not getattr(args, "taps_M", 0) else {"kernel": "taps", "taps_M": args.taps_M}
 
 
+def _start(args) -> dict[str, float]:
+    """``--start Lambda=50.6 --start p=3.5`` -> ``{"Lambda": 50.6, "p": 3.5}``."""
+    out = {}
+    for item in getattr(args, "start", None) or []:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--start: expected NAME=VALUE; got {item!r}")
+        out[name] = float(value)
+    return out
+
+
 def _names(args) -> tuple[str, ...]:
-    return tuning.expand_joints(args.params.split(","), fj.PLANT_JOINTS[args.plant],
+    return tuning.expand_joints(args.params.split(","),
+                                fj.PLANT_JOINTS[getattr(args, "plant", "dc-motor")],
                                 getattr(args, "taps_M", 0) or None)
 
 
 def _objective(names, T_train, with_setpoints, limit, args_w=1.0, settle_w=0.2, normalize=True,
                bounds=None, dither=0, plant="dc-motor", kernel=None, regularization=None,
-               effort=0.0):
+               effort=0.0, noise=(0.0, (0,)), start=None):
+    """The training objective; ``start`` = {name: value} overrides of the scenarios' parameters
+    (the tuner's start: a free kernel's taps then start from that p and ε)."""
+    overrides = {**(kernel or {}), **(start or {})}  # scenario keywords
+    if plant == "dc-motor":  # q̈_max below the share of R the rig accepts, as fpic tune does
+        bounds = tuning.qdd_max_bounds(dict(bounds or {}), names, float(fj.MOTOR_CONTROL.R))
     space = tuning.param_space(names, bounds)
     opts = tuning.TermOptions(overshoot_limit=limit, overshoot_temp=5e-5)
     terms = {"mu_e": 1.0, "e_max": 1.0}
     if effort:  # the arm: the effort beyond the ideal force; the rig: the PWM's variation
         terms["effort_excess" if plant == "puma3" else "chattering"] = effort
-    tasks = [tuning.Task(_scenarios(plant, T_train, (10.0, T_train), kernel or {},
+    tasks = [tuning.Task(_scenarios(plant, T_train, (10.0, T_train), overrides, noise,
                                     dither_draws=dither),
                          terms, "smooth_max", options=opts)]
     if with_setpoints:
-        tasks.append(tuning.Task(tuning.motor_scenarios(experiment="setpoints"),
+        tasks.append(tuning.Task(tuning.motor_scenarios(experiment="setpoints", **overrides),
                                  {"overshoot_excess": args_w, "settle": settle_w}, "smooth_max",
                                  options=opts))
     return tuning.make_objective(space, tasks, normalize=normalize, regularization=regularization)
 
 
-def _evaluate(values: dict, limit: float, draws: int = 0) -> dict:
+def _evaluate(values: dict, limit: float, draws: int = 0, kernel=None) -> dict:
     """Full 45 s trajectory (window 10-45 s) and set-points, per load (and per model-mismatch
     draw, ``draws`` per load, seed 1: plants the tuner never saw), exact metrics."""
     names = tuple(values)
     space = tuning.param_space(names)
     opts = tuning.TermOptions(overshoot_limit=limit)
-    tr = tuning.motor_scenarios(T=45.0, mismatch_draws=draws, seed=1)
-    sp = tuning.motor_scenarios(experiment="setpoints", mismatch_draws=draws, seed=1)
+    tr = tuning.motor_scenarios(T=45.0, mismatch_draws=draws, seed=1, **(kernel or {}))
+    sp = tuning.motor_scenarios(experiment="setpoints", mismatch_draws=draws, seed=1,
+                                **(kernel or {}))
     obj = tuning.make_objective(space, [tuning.Task(tr, {"mu_e": 1.0}, options=opts),
                                         tuning.Task(sp, {"overshoot": 1.0}, options=opts)],
                                 normalize=False)
@@ -104,18 +125,20 @@ def _for_rig(values: dict) -> tuple[dict, str]:
 
 def _save_gains(path, args, obj, names, values, before, after):
     """The tuned set as an ``fpic-gains/1`` record (what ``fpic rig export`` reads)."""
-    knobs = tuning.replace_knobs(obj.tasks[0].scenarios.knobs, values)
+    knobs = obj.space.apply(obj.tasks[0].scenarios.knobs,
+                            np.array([values[n] for n in obj.space.names]))
     numeric = lambda m: {k: {n: v for n, v in d.items() if not isinstance(v, str)}  # noqa: E731
                          for k, d in m.items()}
     record = tuning.make_gains_record(
         controller="wspd", deformation="rotation", plant="dc-motor", loads=["none", "1", "2"],
         dt=obj.tasks[0].scenarios.loop.dt, params=knobs.control, sensing=knobs.sensing,
-        tuned=list(names),
+        tuned=[n for n in names if not n.startswith("taps@")],  # the kernel: its own field
         scenario={"experiments": ["trajectory", "setpoints"],
                   "T": {"trajectory": 45.0, "setpoints": 15.0}, "window": [10.0, 45.0],
                   "training_T": args.T_train, "mismatch_draws_evaluated": args.draws},
         objective=obj.describe(), metrics_before=numeric(before), metrics_after=numeric(after),
-        method=args.method, notes="python bench/bench_tuning.py headline "
+        method=args.method, kernel=tuning.kernel_record(obj.space, knobs),
+        notes="python bench/bench_tuning.py headline "
         + " ".join(f"--{k.replace('_', '-')}={v}" for k, v in vars(args).items()
                    if k not in ("cmd", "out", "gains_out", "no_progress")))
     tuning.save_gains(path, record)
@@ -123,15 +146,19 @@ def _save_gains(path, args, obj, names, values, before, after):
 
 def headline(args):
     t0 = time.perf_counter()
-    names = tuple(args.params.split(","))
-    paper = {n: PAPER[n] for n in names}
+    names = _names(args)
+    paper = {n: PAPER[n] for n in GAINS}  # the paper's controller, its exact kernel
+    reg = {"taps_roughness": args.roughness} if args.taps_M and args.roughness else None
     obj = _objective(names, args.T_train, True, args.limit, args.os_weight, args.settle_weight,
-                     bounds=tuning.parse_bounds(args.bounds))
-    res = tuning.tune(obj, method=args.method, steps=args.steps, learning_rate=args.lr,
+                     bounds=tuning.parse_bounds(args.bounds), kernel=_kernel(args),
+                     regularization=reg)
+    res = tuning.tune(obj, method=args.method, steps=args.steps or None,
+                      time_budget=args.time_budget, learning_rate=args.lr,
+                      backtrack=args.backtrack if args.method in ("adam", "sgd") else None,
                       progress=not args.no_progress)
     values, capped = _for_rig(res.values)
     before = _evaluate(paper, args.limit, args.draws)
-    after = _evaluate(values, args.limit, args.draws)
+    after = _evaluate(values, args.limit, args.draws, _kernel(args))
     rows = {}
     for k in before:
         for m in ("mu_e", "e_max", "overshoot_pct", "overshoot_meas_pct", "t_s"):
@@ -147,7 +174,8 @@ def headline(args):
     print(fj.format_table(rows))
     report = {"tuned": res.values, "exported": values, "capped": capped, "paper": paper,
               "before": before, "after": after, "loss": [res.initial_loss, res.loss],
-              "history": res.history, "settings": vars(args), "wall_s": time.perf_counter() - t0}
+              "history": _curves(res), "compile_s": res.compile_time, "settings": vars(args),
+              "wall_s": time.perf_counter() - t0}
     _save(args.out, report)
     if args.gains_out:
         _save_gains(args.gains_out, args, obj, names, values, before, after)
@@ -164,14 +192,15 @@ def _method_spec(item: str, popsize: int) -> tuple[str, str, int]:
 
 
 def _heldout(names, limit: float, draws: int, plant: str = "dc-motor", kernel=None,
-             T_arm: float = 10.0):
+             T_arm: float = 10.0, noise=(0.0, (0,))):
     """One compiled evaluator of held-out scenarios (the rig: 45 s, window 10-45 s, every load;
-    the arm: its trajectory over T_arm; and ``draws`` unseen mismatch draws each, seed 1):
-    ``values -> {scenario: metrics}``."""
+    the arm: its trajectory over T_arm, with unseen noise seeds when ``noise`` has σ > 0; and
+    ``draws`` unseen mismatch draws each, seed 1): ``values -> {scenario: metrics}``."""
     space = tuning.param_space(names)
     opts = tuning.TermOptions(overshoot_limit=limit)
     T = T_arm if plant == "puma3" else 45.0
-    tr = _scenarios(plant, T, (10.0, 45.0), kernel or {}, mismatch_draws=draws, seed=1)
+    unseen = (noise[0], tuple(1000 + int(s) for s in noise[1]))
+    tr = _scenarios(plant, T, (10.0, 45.0), kernel or {}, unseen, mismatch_draws=draws, seed=1)
     obj = tuning.make_objective(space, [tuning.Task(tr, {"mu_e": 1.0}, options=opts)],
                                 normalize=False)
     f = jax.jit(obj.evaluate_values)
@@ -181,6 +210,7 @@ def _heldout(names, limit: float, draws: int, plant: str = "dc-motor", kernel=No
         return {lab: {k: float(np.asarray(v)[b]) for k, v in ev.metrics[0].items()}
                 for b, lab in enumerate(tr.labels)}
 
+    evaluate.defaults = space.as_dict(space.initial(obj.base_knobs[0]))  # the paper's values
     return evaluate
 
 
@@ -202,54 +232,70 @@ def compare(args):
     first reaches CMA-ES's median, and every tuned set on held-out loads and unseen
     model-mismatch draws (worst μ_e, e_max ratio to the paper's gains), median and spread."""
     names = _names(args)
+    noise = (args.noise_sigma, tuple(int(s) for s in args.noise_seeds.split(",")))
     reg = {"taps_roughness": args.roughness} if args.taps_M and args.roughness else None
     obj = _objective(names, args.T_train, False, args.limit,
                      bounds=tuning.parse_bounds(args.bounds), dither=args.dither,
                      plant=args.plant, kernel=_kernel(args), regularization=reg,
-                     effort=args.effort)
+                     effort=args.effort, noise=noise, start=_start(args))
     budgets = sorted(float(b) for b in args.budgets.split(","))
     specs = [_method_spec(m, args.popsize) for m in args.methods.split(",")]
     heldout = _heldout(names, args.limit, args.heldout_draws, args.plant, _kernel(args),
-                       args.T_train)
-    start = obj.space.as_dict(obj.space.initial(obj.base_knobs[0]))
-    paper = heldout(start)  # the starting values: the paper's gains (and kernel)
+                       args.T_train, noise)
+    paper = heldout(heldout.defaults)  # the paper's gains (and kernel: M taps of it)
+    # the paper's controller itself (its exact kernel), the reference across kernel families
+    plain = tuple(n for n in names if not n.startswith("taps@"))
+    exact = (_heldout(plain, args.limit, args.heldout_draws, args.plant, None, args.T_train,
+                      noise) if args.taps_M else heldout)
+    paper_exact = exact(exact.defaults)
+    worst = lambda held, ref: max(held[k][m] / ref[k][m]  # noqa: E731
+                                  for k in held for m in ("mu_e", "e_max"))
     runs = {label: [] for label, _, _ in specs}
     for label, method, pop in specs:
         for seed in range(args.seeds):
             r = tuning.tune(obj, method=method, steps=None, time_budget=budgets[-1],
                             learning_rate=args.lr, popsize=pop, seed=seed,
                             starts=args.starts if method == "lm" else 1,
+                            backtrack=args.backtrack if method in ("adam", "sgd") else None,
                             progress=not args.no_progress)
             held = heldout(r.values)
-            worst = max(held[k][m] / paper[k][m] for k in held for m in ("mu_e", "e_max"))
-            runs[label].append((r, worst))
+            w = (worst(held, paper), worst(held, paper_exact))
+            runs[label].append((r, w))
             print(f"{label} seed {seed}: best {r.loss:.5g} after {r.history['time'][-1]:.1f} s, "
                   f"{r.history['evals'][-1]} evals (compile {r.compile_time:.1f} s); held-out "
-                  f"worst ratio to the paper {worst:.3f}", flush=True)
+                  f"worst ratio to the start {w[0]:.3f}, to the paper's controller {w[1]:.3f}",
+                  flush=True)
     ref = {b: float(np.median([_best_at(r.history, b) for r, _ in runs["cmaes"]]))
            for b in budgets} if "cmaes" in runs else {}
+    spread = lambda v: {"median": float(np.median(v)), "min": float(np.min(v)),  # noqa: E731
+                        "max": float(np.max(v))}
     summary = {}
     for label, rs in runs.items():
         at = {b: np.array([_best_at(r.history, b) for r, _ in rs]) for b in budgets}
         held = np.array([w for _, w in rs])
-        goal = ref.get(budgets[-1] if len(budgets) < 2 else budgets[1])
-        reach = [next((t for t, b in zip(r.history["time"], r.history["best_loss"], strict=True)
-                       if goal is not None and b <= goal), None) for r, _ in rs]
+        reach = {f"{b:g}s": [next((t for t, c in zip(r.history["time"], r.history["best_loss"],
+                                                      strict=True) if c <= goal), None)
+                             for r, _ in rs] for b, goal in ref.items()}
         summary[label] = {
-            "cost_at": {f"{b:g}s": {"median": float(np.median(v)), "min": float(v.min()),
-                                    "max": float(v.max())} for b, v in at.items()},
-            "heldout_worst_ratio": {"median": float(np.median(held)), "min": float(held.min()),
-                                    "max": float(held.max())},
+            "cost_at": {f"{b:g}s": spread(v) for b, v in at.items()},
+            "heldout_worst_ratio": spread(held[:, 0]),
+            "heldout_worst_ratio_to_paper_controller": spread(held[:, 1]),
             "compile_s": [r.compile_time for r, _ in rs],
-            "reaches_cmaes_median_at_s": reach, "cmaes_median_reached": goal,
+            "cmaes_median_at": {f"{b:g}s": g for b, g in ref.items()},
+            "reaches_cmaes_median_at_s": reach,
         }
         line = "  ".join(f"{b:g}s {np.median(v):.4g} [{v.min():.4g}, {v.max():.4g}]"
                          for b, v in at.items())
-        print(f"{label:10s} {line}  held-out {np.median(held):.3f}  reaches CMA-ES's "
-              f"{'' if goal is None else format(goal, '.4g')} at {reach} s", flush=True)
+        print(f"{label:10s} {line}  held-out {np.median(held[:, 0]):.3f} (to the paper's "
+              f"controller {np.median(held[:, 1]):.3f})", flush=True)
+        for b, goal in ref.items():
+            print(f"{'':10s} reaches CMA-ES's {b:g}-s median {goal:.4g} at {reach[f'{b:g}s']} s",
+                  flush=True)
     _save(args.out, {"summary": summary, "settings": vars(args), "paper_heldout": paper,
+                     "paper_controller_heldout": paper_exact,
                      "runs": {m: [{"values": r.values, "loss": r.loss, "history": _curves(r),
-                                   "compile_s": r.compile_time, "heldout_worst_ratio": w}
+                                   "compile_s": r.compile_time, "heldout_worst_ratio": w[0],
+                                   "heldout_worst_ratio_to_paper_controller": w[1]}
                                   for r, w in rs] for m, rs in runs.items()}})
     plot_loss_curves(os.path.splitext(args.out)[0] + ".png",
                      {f"{m} (seed {i})": r.history for m, rs in runs.items()
@@ -322,7 +368,10 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     h = sub.add_parser("headline")
-    h.add_argument("--steps", type=int, default=60)
+    h.add_argument("--steps", type=int, default=60,
+                   help="tuning steps (generations for CMA-ES); 0 with --time-budget: no limit")
+    h.add_argument("--time-budget", type=float, default=None, dest="time_budget",
+                   help="wall seconds after compilation (the run stops at whichever comes first)")
     h.add_argument("--out", default="bench/out/headline.json")
     h.add_argument("--method", default="adam", choices=tuning.METHODS)
     h.add_argument("--draws", type=int, default=0,
@@ -346,16 +395,28 @@ def main(argv=None):
     c.add_argument("--out", default="bench/out/compare.json")
     c.add_argument("--plant", choices=("dc-motor", "puma3"), default="dc-motor",
                    help="the rig (default) or the arm (per-joint gains: --params 'Lambda@*,lam@*')")
-    c.add_argument("--taps-M", type=int, default=0, dest="taps_M",
-                   help="a free kernel of M taps (then --params ...,taps@*)")
+
     c.add_argument("--effort", type=float, default=0.0,
                    help="weight of an effort term (the arm: effort_excess, RMS of Q - Q*; the rig: "
                         "chattering), so that the optimum is not at the gains' upper bounds")
-    c.add_argument("--roughness", type=float, default=1e-3,
-                   help="weight of the free kernel's smoothness regulariser (default: 1e-3)")
+    c.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
+                   help="start from these values (repeatable; e.g. a parametric result, whose p "
+                        "and ε then shape a free kernel's first taps); the held-out ratios stay "
+                        "to the paper's values")
+    c.add_argument("--noise-sigma", type=float, default=0.0, dest="noise_sigma",
+                   help="the arm's sensor noise σ [rad] (the held-out check draws unseen seeds)")
+    c.add_argument("--noise-seeds", default="0", dest="noise_seeds",
+                   help="comma-separated noise seeds of the training scenarios (default: 0)")
     for q in (h, c):
+        q.add_argument("--taps-M", type=int, default=0, dest="taps_M",
+                       help="a free kernel of M taps (then --params ...,taps@*)")
+        q.add_argument("--roughness", type=float, default=1e-3,
+                       help="weight of the free kernel's smoothness regulariser (default: 1e-3)")
         q.add_argument("--T-train", type=float, default=20.0, dest="T_train")
         q.add_argument("--lr", type=float, default=0.1)
+        q.add_argument("--backtrack", type=float, default=None,
+                       help="adam/sgd: reject points above this multiple of the best loss "
+                            "(tuning.tune backtrack)")
         q.add_argument("--limit", type=float, default=0.5, help="overshoot limit [%%]")
         q.add_argument("--os-weight", type=float, default=0.01,
                        help="weight of the overshoot penalty (overshoot - limit)^2")
