@@ -229,8 +229,11 @@ def _best_at(history, budget: float) -> float:
 def compare(args):
     """Each method × seed on one objective, run for the largest budget; the best-so-far cost at
     every budget (10/40/120 s after compilation by default, compile time apart), the time each
-    first reaches CMA-ES's median, and every tuned set on held-out loads and unseen
-    model-mismatch draws (worst μ_e, e_max ratio to the paper's gains), median and spread."""
+    first reaches CMA-ES's median at each budget, and every tuned set on held-out loads and
+    unseen model-mismatch draws, median and spread: the worst μ_e, e_max ratio to the paper's
+    gains (``heldout_worst_ratio``; with a free kernel: the paper's kernel in M taps) and to the
+    paper's controller itself, exact kernel (``heldout_worst_ratio_to_paper_controller``).
+    ``--start`` moves the tuners' start, not these references."""
     names = _names(args)
     noise = (args.noise_sigma, tuple(int(s) for s in args.noise_seeds.split(",")))
     reg = {"taps_roughness": args.roughness} if args.taps_M and args.roughness else None
@@ -263,7 +266,8 @@ def compare(args):
             runs[label].append((r, w))
             print(f"{label} seed {seed}: best {r.loss:.5g} after {r.history['time'][-1]:.1f} s, "
                   f"{r.history['evals'][-1]} evals (compile {r.compile_time:.1f} s); held-out "
-                  f"worst ratio to the start {w[0]:.3f}, to the paper's controller {w[1]:.3f}",
+                  f"worst ratio to the paper's gains {w[0]:.3f} (to its controller, exact "
+                  f"kernel: {w[1]:.3f})",
                   flush=True)
     ref = {b: float(np.median([_best_at(r.history, b) for r, _ in runs["cmaes"]]))
            for b in budgets} if "cmaes" in runs else {}
