@@ -69,9 +69,10 @@ def _names(args) -> tuple[str, ...]:
 
 def _objective(names, T_train, with_setpoints, limit, args_w=1.0, settle_w=0.2, normalize=True,
                bounds=None, dither=0, plant="dc-motor", kernel=None, regularization=None,
-               effort=0.0, noise=(0.0, (0,)), start=None):
+               effort=0.0, noise=(0.0, (0,)), start=None, train_draws=0):
     """The training objective; ``start`` = {name: value} overrides of the scenarios' parameters
-    (the tuner's start: a free kernel's taps then start from that p and ε)."""
+    (the tuner's start: a free kernel's taps then start from that p and ε); ``train_draws``
+    model-mismatch draws per load (seed 0; the held-out check draws with seed 1)."""
     overrides = {**(kernel or {}), **(start or {})}  # scenario keywords
     if plant == "dc-motor":  # q̈_max below the share of R the rig accepts, as fpic tune does
         bounds = tuning.qdd_max_bounds(dict(bounds or {}), names, float(fj.MOTOR_CONTROL.R))
@@ -81,7 +82,7 @@ def _objective(names, T_train, with_setpoints, limit, args_w=1.0, settle_w=0.2, 
     if effort:  # the arm: the effort beyond the ideal force; the rig: the PWM's variation
         terms["effort_excess" if plant == "puma3" else "chattering"] = effort
     tasks = [tuning.Task(_scenarios(plant, T_train, (10.0, T_train), overrides, noise,
-                                    dither_draws=dither),
+                                    dither_draws=dither, mismatch_draws=train_draws),
                          terms, "smooth_max", options=opts)]
     if with_setpoints:
         tasks.append(tuning.Task(tuning.motor_scenarios(experiment="setpoints", **overrides),
@@ -240,7 +241,8 @@ def compare(args):
     obj = _objective(names, args.T_train, False, args.limit,
                      bounds=tuning.parse_bounds(args.bounds), dither=args.dither,
                      plant=args.plant, kernel=_kernel(args), regularization=reg,
-                     effort=args.effort, noise=noise, start=_start(args))
+                     effort=args.effort, noise=noise, start=_start(args),
+                     train_draws=args.train_draws)
     budgets = sorted(float(b) for b in args.budgets.split(","))
     specs = [_method_spec(m, args.popsize) for m in args.methods.split(",")]
     heldout = _heldout(names, args.limit, args.heldout_draws, args.plant, _kernel(args),
@@ -407,6 +409,9 @@ def main(argv=None):
                    help="start from these values (repeatable; e.g. a parametric result, whose p "
                         "and ε then shape a free kernel's first taps); the held-out ratios stay "
                         "to the paper's values")
+    c.add_argument("--train-draws", type=int, default=0, dest="train_draws",
+                   help="model-mismatch draws per load in the training scenarios (seed 0; the "
+                        "held-out draws use seed 1)")
     c.add_argument("--noise-sigma", type=float, default=0.0, dest="noise_sigma",
                    help="the arm's sensor noise σ [rad] (the held-out check draws unseen seeds)")
     c.add_argument("--noise-seeds", default="0", dest="noise_seeds",
