@@ -154,13 +154,9 @@ def tune(
             raise ValueError(f"smoothing applies to the gradient methods adam and sgd, not "
                              f"{method!r}")
         smoothing = Smoothing(*smoothing).check()
-    if backtrack is not None:
-        if method not in ("adam", "sgd"):
-            raise ValueError(f"backtrack applies to the gradient methods adam and sgd, not "
-                             f"{method!r}")
-        if not (np.isfinite(backtrack) and backtrack > 1):
-            raise ValueError(f"backtrack must be a ratio > 1 (the loss over the best so far); "
-                             f"got {backtrack!r}")
+    if backtrack is not None and method not in ("adam", "sgd"):  # its range: GradientTuner
+        raise ValueError(f"backtrack applies to the gradient methods adam and sgd, not "
+                         f"{method!r}")
     space = objective.space
     if values0 is None:
         values0 = space.initial(objective.base_knobs[0])
