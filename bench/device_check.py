@@ -34,31 +34,13 @@ sys.path.insert(0, os.path.dirname(HERE))
 os.environ.setdefault("NUMBA_NUM_THREADS", "2")
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from bench_rollout import BatchMetrics, timed  # noqa: E402
 
 import fpic_jax as fj  # noqa: E402
 
 #: Sets per vmap on an accelerator (bounds the per-chunk trajectory memory: ~2.4 MB a set).
 ACCEL_CHUNK = 4096
-
-
-class _Metrics:
-    """One gain set's mean and max |e| and status (hashable: map_batch caches its compile)."""
-
-    def __init__(self, loop, rest):
-        self.loop, self.rest = loop, rest
-
-    def __hash__(self):
-        return hash(self.loop)
-
-    def __eq__(self, other):
-        return isinstance(other, _Metrics) and self.loop == other.loop and self.rest is other.rest
-
-    def __call__(self, control):
-        out = fj.rollout(self.loop, self.rest._replace(control=control))
-        ae = jnp.abs(out.trajectory.e)
-        return jnp.mean(ae), jnp.max(ae), out.status
 
 
 def _gains(B, seed=0):
@@ -67,19 +49,10 @@ def _gains(B, seed=0):
             rng.uniform(0.02, 0.1, B))
 
 
-def _timed(fn, repeat):
-    ts = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return min(ts)
-
-
 def rollout_check(T, sizes, numba_sets, repeat):
     loop, params = fj.puma_scenario("wspd", "rotation", T=T)
     N = loop.n_steps
-    fn = _Metrics(loop, params._replace(control=None))
+    fn = BatchMetrics(loop, params._replace(control=None))
     accel = jax.devices()[0].platform != "cpu"
     rows = []
     for B in sizes:
@@ -93,7 +66,7 @@ def rollout_check(T, sizes, numba_sets, repeat):
         t0 = time.perf_counter()
         out = call()
         first = time.perf_counter() - t0
-        warm = _timed(call, repeat)
+        warm = timed(call, repeat)["min"]
         ok = int(np.sum((np.asarray(out[2]) & fj.ERROR_MASK) == 0))
         rows.append({"B": B, "N": N, "first_call_s": first, "warm_s": warm,
                      "set_steps_per_s": B * N / warm, "ok_sets": ok})
@@ -105,8 +78,8 @@ def rollout_check(T, sizes, numba_sets, repeat):
     numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
     L, lam, p, la = _gains(numba_sets)
     reference_numba.simulate_puma_numba_batch(L[:2], lam[:2], p[:2], la[:2], T=1e-3)  # compile
-    t_nb = _timed(lambda: reference_numba.simulate_puma_numba_batch(L, lam, p, la, T=T),
-                  max(1, repeat - 1))
+    t_nb = timed(lambda: reference_numba.simulate_puma_numba_batch(L, lam, p, la, T=T),
+                 max(1, repeat - 1))["min"]
     nb = numba_sets * N / t_nb
     print(f"numba batch on the CPU ({numba.get_num_threads()} threads, {numba_sets} sets): "
           f"{t_nb:.3f} s, {nb:.4g} set-steps/s", flush=True)
