@@ -60,7 +60,7 @@ from ._gains import (
     validate_gains,
 )
 from ._jit import ThrowUnderJitWarning, jit, simulation_errors
-from ._json import atomic_open, check_output_path, to_json, write_json
+from ._json import atomic_folder, atomic_open, check_output_path, to_json, write_json
 from ._kernel_soe import Soe, SoeState
 from ._kernel_taps import (
     Taps,
@@ -239,6 +239,7 @@ __all__ = [
     "spring_ratio",
     "validate_model",
     "write_json",
+    "atomic_folder",
     "atomic_open",
     "check_output_path",
     "RECORDED_FIELDS",

@@ -6,13 +6,16 @@ import contextlib
 import json
 import math
 import os
+import pathlib
+import shutil
 import tempfile
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_open", "check_output_path", "read_json", "to_json", "write_json"]
+__all__ = ["atomic_folder", "atomic_open", "check_output_path", "read_json", "to_json",
+           "write_json"]
 
 
 def to_json(obj: Any) -> Any:
@@ -121,6 +124,32 @@ def atomic_open(path: str, mode: str = "wb", **kwargs):
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+@contextlib.contextmanager
+def atomic_folder(out):
+    """A new empty folder next to ``out`` to write into (a ``pathlib.Path``); when the block
+    ends without an exception it takes ``out``'s place (an old ``out`` is renamed aside, then
+    removed), when it raises (Ctrl-C included) it is removed and ``out`` is left as it was.
+    Readers of ``out`` see the old results or the new ones, never a mixture (between the two
+    renames ``out`` is briefly absent; a crash there leaves the old results in
+    ``.NAME.old-*``). The folder counterpart of :func:`atomic_open`."""
+    out = pathlib.Path(out)
+    parent = out.absolute().parent
+    stage = pathlib.Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=parent))
+    os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 would make the results private
+    try:
+        yield stage
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    old = None
+    if out.exists():
+        old = pathlib.Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=parent))
+        os.replace(out, old / out.name)
+    os.replace(stage, out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def check_output_path(path, option: str = "--out", *, directory: bool = False) -> None:

@@ -7,25 +7,21 @@ Exit status 0, or 1 if a run that should have worked failed (the report is writt
 
 The outputs are written into a temporary sibling folder (``.DIR.partial-*``) that replaces DIR
 only once everything is written: an interrupted run (Ctrl-C, a crash) leaves DIR as it was, and
-DIR never holds old and new results mixed (see :func:`staged_folder`).
+DIR never holds old and new results mixed (see :func:`fpic_jax.atomic_folder`).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import json
-import os
 import pathlib
-import shutil
 import sys
-import tempfile
 import time
 
 import numpy as np
 
-from fpic_jax import check_output_path, to_json
+from fpic_jax import atomic_folder, check_output_path, to_json
 
 from . import cache, figures, report, tables
 from . import claims as claims_mod
@@ -128,33 +124,6 @@ def write_npz(results, path: pathlib.Path) -> None:
         np.savez_compressed(f, **arrays)
 
 
-@contextlib.contextmanager
-def staged_folder(out: pathlib.Path):
-    """A new empty folder next to ``out`` to write into; when the block ends without an
-    exception it takes ``out``'s place (an old ``out`` is renamed aside, then removed), when it
-    raises (Ctrl-C included) it is removed and ``out`` is left as it was. Readers of ``out``
-    see the old results or the new ones, never a mixture (between the two renames ``out`` is
-    briefly absent; a crash there leaves the old results in ``.NAME.old-*``)."""
-    out = pathlib.Path(out)
-    parent = out.absolute().parent
-    stage = pathlib.Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=parent))
-    mask = os.umask(0o22)
-    os.umask(mask)
-    os.chmod(stage, 0o777 & ~mask)  # mkdtemp's 0700 would make the results private
-    try:
-        yield stage
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    old = None
-    if out.exists():
-        old = pathlib.Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=parent))
-        os.replace(out, old / out.name)
-    os.replace(stage, out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
 def reproduce(out: pathlib.Path, quick: bool = False, workers: int = 2,
               progress: bool = True) -> dict:
     """Run everything and write the outputs; returns ``{"claims", "measures", "failures", …}``."""
@@ -177,7 +146,7 @@ def reproduce(out: pathlib.Path, quick: bool = False, workers: int = 2,
     M = all_measures(results, h.puma_steady)
     claims = claims_mod.evaluate(M)
     stage("metrics")
-    with staged_folder(out) as folder:  # out is replaced only when everything is written
+    with atomic_folder(out) as folder:  # out is replaced only when everything is written
         tables_md = write_tables(M, scenarios, folder / "tables")
         fig_names = write_figures(results, M, folder / "figures")
         stage("figures")

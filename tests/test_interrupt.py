@@ -16,7 +16,6 @@ import fpic_jax as fj
 import tuning
 from fpic_jax.cli import main
 from sims import cache
-from sims.reproduce import staged_folder
 from tuning._checkpoint import using
 
 try:
@@ -78,17 +77,16 @@ def test_an_interrupted_reproduction_never_mixes_old_and_new_results(tmp_path):
     out.mkdir()
     (out / "REPORT.md").write_text("old")
     (out / "old-only.txt").write_text("old")
-    with pytest.raises(KeyboardInterrupt), staged_folder(out) as folder:
+    with pytest.raises(KeyboardInterrupt), fj.atomic_folder(out) as folder:
         (folder / "REPORT.md").write_text("new, half")
         raise KeyboardInterrupt
     assert sorted(os.listdir(out)) == ["REPORT.md", "old-only.txt"]
     assert (out / "REPORT.md").read_text() == "old"
     assert os.listdir(tmp_path) == ["report"]  # the staging folder is gone
-    with staged_folder(out) as folder:
+    with fj.atomic_folder(out) as folder:
         (folder / "REPORT.md").write_text("new")
     assert os.listdir(out) == ["REPORT.md"] and (out / "REPORT.md").read_text() == "new"
     assert os.listdir(tmp_path) == ["report"]
-
 
 
 def test_a_stopped_sweep_returns_and_writes_the_points_done_marked_partial(tmp_path):
