@@ -42,8 +42,6 @@ class Change(NamedTuple):
 def soe_fit(p: float, eps: float, H: int, K: int) -> RigKernel:
     """The soe kernel of K terms for the paper's (p, ε, H) (fpic_jax's ``Soe(K)`` rates and
     weights, float64): what the host sends for a record's ``{"kind": "soe", "K": K}``."""
-    if not hasattr(fj, "Soe"):
-        raise ValueError("kernel soe with K needs fpic_jax's soe kernel (fpic_jax.Soe)")
     r, w, _ = fj.Soe(int(K)).terms(fj.PowerLaw(float(p), float(eps), float(H)))
     return RigKernel("soe", tuple(float(x) for x in r), tuple(float(x) for x in w))
 

@@ -20,7 +20,7 @@
 namespace fpic {
 
 enum KernelKind : std::uint8_t { kKernelPaper = 0, kKernelSoe = 1, kKernelTaps = 2 };
-constexpr std::size_t kMaxSoe = 64;             // K ≤ kMaxSoe (fpic_jax.Soe defaults to 48)
+constexpr std::size_t kMaxSoe = 64;             // K ≤ kMaxSoe (fpic_jax.Soe defaults to 56)
 constexpr std::size_t kMaxTaps = kMaxHistory;   // M ≤ H ≤ kMaxHistory
 
 // A kernel as the host describes it (the wire's values: f64 rates and weights, f32 taps).
