@@ -169,7 +169,6 @@ def kernel_label(kernel) -> str:
     return kernel.name
 
 
-
 def weighted_sums(kernel, law, h_max: int, xs):
     """``(N, n)`` weighted sums ``Σ_ℓ C_ℓ x_{t−ℓ}`` of a signal ``xs`` ``(N, n)`` by ``kernel``
     (``law``: its :class:`PowerLaw` / :class:`FractionalLaw`, or the taps' params), step by step

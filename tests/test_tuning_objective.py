@@ -267,7 +267,7 @@ def test_backtrack_refuses_a_point_past_a_cliff_and_regrows_the_step():
     assert int(state.n_rejected) >= 2 and float(state.u[0]) <= 1.0
     assert float(state.best_loss) < 4.5  # near the edge, (1 − 3)² = 4
     growth = tuning._gradient.BACKTRACK_GROWTH
-    for (loss, ok, scale, best), (_, _, next_scale, _) in zip(infos, infos[1:]):
+    for (loss, ok, scale, best), (_, _, next_scale, _) in zip(infos, infos[1:], strict=False):
         assert ok == (loss <= 1.5 * best)  # the rule, as the tuner saw it
         assert next_scale == pytest.approx(min(1.0, growth * scale) if ok else 0.5 * scale)
     assert any(ok and scale < 1.0 for _, ok, scale, _ in infos)  # the regrowth was exercised

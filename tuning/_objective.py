@@ -26,6 +26,7 @@ from ._terms import (
     PENALTIES,
     RESIDUALS,
     RISES,
+    SETPOINT_TERMS,
     TERMS,
     TermContext,
     TermOptions,
@@ -302,8 +303,7 @@ def make_objective(space: ParamSpace, tasks, *, normalize: bool = True, values0=
     contexts = tuple(term_context(t.scenarios, t.options) for t in tasks)
     for t, c in zip(tasks, contexts, strict=True):
         for name in t.weights:
-            if name in ("overshoot", "overshoot_excess", "overshoot_rise", "settle") and \
-                    not c.segments:
+            if name in SETPOINT_TERMS and not c.segments:
                 raise ValueError(f"term {name!r} needs a set-point scenario set")
     knobs = tuple(t.scenarios.knobs for t in tasks)
     for t, k in zip(tasks, knobs, strict=True):

@@ -230,6 +230,8 @@ TERMS: dict[str, Callable] = {
     "effort_rise": effort,
     "overshoot_rise": overshoot,
 }
+#: Terms of a set-point run (they read the reference's segments).
+SETPOINT_TERMS = ("overshoot", "overshoot_excess", "overshoot_rise", "settle")
 #: Penalty terms: zero when satisfied, so never normalised by their initial value.
 PENALTIES = ("saturation", "overshoot_excess")
 #: Relative constraints: ``relu(x / x₀ − rise_limit)²`` of the named term's value x against its

@@ -282,11 +282,12 @@ def _regularization(items) -> dict[str, float]:
     for item in items:
         name, sep, w = item.partition("=")
         try:
-            out[name.strip()] = float(w) if sep else float("nan")
+            weight = float(w) if sep else math.nan
         except ValueError:
-            out[name.strip()] = float("nan")
-        if not (math.isfinite(out[name.strip()]) and out[name.strip()] >= 0):
+            weight = math.nan
+        if not (math.isfinite(weight) and weight >= 0):
             raise ValueError(f"--regularize expects NAME=WEIGHT (a number ≥ 0); got {item!r}")
+        out[name.strip()] = weight
     return out
 
 
