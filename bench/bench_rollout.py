@@ -87,7 +87,6 @@ _early_xla_flags(sys.argv[1:])
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-import reference_numba  # noqa: E402
 import reference_numpy  # noqa: E402
 
 import fpic_jax  # noqa: E402  (switches float64 on)
@@ -367,6 +366,7 @@ def bench_numpy(cfg, res, e_jax):
 
 def bench_numba(cfg, res, e_jax):
     log("== 3. numba ==")
+    import reference_numba  # the optional ``bench`` extra; imported where it is used
     t0 = _now()
     reference_numba.simulate_puma_numba("wspd", "rotation", T=1e-3)
     comp = _now() - t0
@@ -399,6 +399,7 @@ def bench_numba(cfg, res, e_jax):
 def bench_batch(cfg, res, loop, params):
     B = cfg.batch
     log(f"== 4. batch of B={B} parameter sets ==")
+    import reference_numba  # the optional ``bench`` extra; imported where it is used
     rng = np.random.default_rng(cfg.seed)
     L = rng.uniform(8.0, 16.0, B)
     lam = rng.uniform(15.0, 40.0, B)
