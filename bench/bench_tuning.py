@@ -184,11 +184,17 @@ def headline(args):
     plot_loss_curves(os.path.splitext(args.out)[0] + "_loss.png", {args.method: res.history})
 
 
+#: ``compare``'s methods: tuning.tune's and "staged" (tuning.tune_staged: CMA-ES on the
+#: parametric family with the paper's kernel, then adam on the free kernel from its best).
+COMPARE_METHODS = (*tuning.METHODS, "staged")
+
+
 def _method_spec(item: str, popsize: int) -> tuple[str, str, int]:
     """``"cmaes:16"`` -> (label, method, popsize); a bare name takes ``--popsize``."""
     name, _, pop = item.partition(":")
-    if name not in tuning.METHODS:
-        raise SystemExit(f"--methods: unknown method {name!r}; valid: {', '.join(tuning.METHODS)}")
+    if name not in COMPARE_METHODS:
+        raise SystemExit(f"--methods: unknown method {name!r}; valid: "
+                         f"{', '.join(COMPARE_METHODS)}")
     return item, name, int(pop) if pop else popsize
 
 
@@ -219,6 +225,16 @@ def _curves(result) -> dict:
     """A run's history without the parameter vector at every step (353 numbers a step for the
     350-tap kernel: the bulk of a record, read by nothing; the final values are kept apart)."""
     return {k: v for k, v in result.history.items() if k != "values"}
+
+
+def _stages(result) -> dict:
+    """A staged run's global phase: its values, time [s], evaluations and the cost of its best
+    point lifted into the fine objective (what the refinement started from)."""
+    if not result.stages:
+        return {}
+    g, local = result.stages
+    return {"global": {"values": g.values, "loss": g.loss, "time_s": g.history["time"][-1],
+                       "evals": g.history["evals"][-1], "lifted_loss": local.initial_loss}}
 
 
 def _best_at(history, budget: float) -> float:
@@ -255,14 +271,28 @@ def compare(args):
     paper_exact = exact(exact.defaults)
     worst = lambda held, ref: max(held[k][m] / ref[k][m]  # noqa: E731
                                   for k in held for m in ("mu_e", "e_max"))
+    coarse = None
+    if any(method == "staged" for _, method, _ in specs):  # its global phase: the parametric
+        # family (p and ε in place of the taps) with the paper's kernel
+        cnames = plain + tuple(n for n in ("p", "eps") if args.taps_M and n not in plain)
+        coarse = _objective(cnames, args.T_train, False, args.limit,
+                            bounds=tuning.parse_bounds(args.bounds), dither=args.dither,
+                            plant=args.plant, effort=args.effort, noise=noise,
+                            start=_start(args), train_draws=args.train_draws)
     runs = {label: [] for label, _, _ in specs}
     for label, method, pop in specs:
         for seed in range(args.seeds):
-            r = tuning.tune(obj, method=method, steps=None, time_budget=budgets[-1],
-                            learning_rate=args.lr, popsize=pop, seed=seed,
-                            starts=args.starts if method == "lm" else 1,
-                            backtrack=args.backtrack if method in ("adam", "sgd") else None,
-                            progress=not args.no_progress)
+            backtrack = args.backtrack if method in ("adam", "sgd", "staged") else None
+            if method == "staged":
+                r = tuning.tune_staged(coarse, obj, time_budget=budgets[-1],
+                                       global_share=args.staged_share, learning_rate=args.lr,
+                                       popsize=pop, seed=seed, backtrack=backtrack,
+                                       progress=not args.no_progress)
+            else:
+                r = tuning.tune(obj, method=method, steps=None, time_budget=budgets[-1],
+                                learning_rate=args.lr, popsize=pop, seed=seed,
+                                starts=args.starts if method == "lm" else 1,
+                                backtrack=backtrack, progress=not args.no_progress)
             held = heldout(r.values)
             w = (worst(held, paper), worst(held, paper_exact))
             runs[label].append((r, w))
@@ -271,6 +301,11 @@ def compare(args):
                   f"worst ratio to the paper's gains {w[0]:.3f} (to its controller, exact "
                   f"kernel: {w[1]:.3f})",
                   flush=True)
+            if r.stages:
+                g = _stages(r)["global"]
+                print(f"{'':10s} global phase {g['time_s']:.1f} s, {g['evals']} evals: its best "
+                      f"{g['loss']:.4g} lifted into --params costs {g['lifted_loss']:.4g}",
+                      flush=True)
     ref = {b: float(np.median([_best_at(r.history, b) for r, _ in runs["cmaes"]]))
            for b in budgets} if "cmaes" in runs else {}
     spread = lambda v: {"median": float(np.median(v)), "min": float(np.min(v)),  # noqa: E731
@@ -301,7 +336,8 @@ def compare(args):
                      "paper_controller_heldout": paper_exact,
                      "runs": {m: [{"values": r.values, "loss": r.loss, "history": _curves(r),
                                    "compile_s": r.compile_time, "heldout_worst_ratio": w[0],
-                                   "heldout_worst_ratio_to_paper_controller": w[1]}
+                                   "heldout_worst_ratio_to_paper_controller": w[1],
+                                   **_stages(r)}
                                   for r, w in rs] for m, rs in runs.items()}})
     plot_loss_curves(os.path.splitext(args.out)[0] + ".png",
                      {f"{m} (seed {i})": r.history for m, rs in runs.items()
@@ -393,9 +429,13 @@ def main(argv=None):
     c.add_argument("--methods", default="adam,lm,hybrid,cmaes,cmaes:16,random",
                    help="comma-separated tuning methods, NAME or NAME:POPSIZE (default: "
                         "adam,lm,hybrid,cmaes,cmaes:16,random; add sep-cmaes for many "
-                        "parameters)")
+                        "parameters, staged for CMA-ES on the parametric family then adam)")
     c.add_argument("--seeds", type=int, default=5, help="seeds per method (default: 5)")
     c.add_argument("--starts", type=int, default=8, help="starts of lm's multi-start batch")
+    c.add_argument("--staged-share", type=float, default=tuning.HYBRID_GLOBAL_SHARE,
+                   dest="staged_share",
+                   help="staged: the share of the budget its global phase (CMA-ES on the "
+                        "parametric family, the paper's kernel) takes before adam on --params")
     c.add_argument("--dither", type=int, default=0,
                    help="encoder grid phases per scenario (tuning.motor_scenarios dither_draws)")
     c.add_argument("--out", default="bench/out/compare.json")

@@ -11,7 +11,8 @@ Tune a subset of the controller's real parameters through the closed loop::
 Modules: ``_space`` (parameter selection, bijections), ``_scenarios`` (batched scenario sets),
 ``_terms`` (cost terms, exact metrics), ``_aggregate`` (mean / smooth max / CVaR),
 ``_objective`` (tasks summed), ``_gradient`` (optax-style tuner, FD check), ``_blackbox``
-(random search, CMA-ES), ``_tune`` (one harness), ``_sweep`` (grids, chunked and sharded),
+(random search, CMA-ES), ``_tune`` (one harness), ``_staged`` (a global phase in a small
+family, then a gradient method in a large one), ``_sweep`` (grids, chunked and sharded),
 ``_distributed`` (several processes: jax.distributed, the launcher), ``_checkpoint``
 (checkpoints, resume, Ctrl-C), ``cli`` (``fpic tune`` / ``fpic sweep``).
 """
@@ -78,6 +79,7 @@ from ._space import (
     parse_bounds,
     replace_knobs,
 )
+from ._staged import GLOBAL_METHODS, LOCAL_METHODS, lift_values, tune_staged
 from ._sweep import (
     SWEEPABLE,
     SweepResult,
@@ -89,7 +91,7 @@ from ._sweep import (
     sweep,
 )
 from ._terms import PENALTIES, RISES, TERMS, TermOptions, term_context, true_metrics
-from ._tune import METHODS, TuneResult, tune
+from ._tune import HYBRID_GLOBAL_SHARE, METHODS, TuneResult, tune
 
 __all__ = [
     "DEFAULT_BUDGET",
@@ -177,6 +179,11 @@ __all__ = [
     "term_context",
     "true_metrics",
     "tune",
+    "tune_staged",
+    "HYBRID_GLOBAL_SHARE",
+    "lift_values",
+    "GLOBAL_METHODS",
+    "LOCAL_METHODS",
     "sweep",
     "validate_gains",
     "value_and_grad",

@@ -47,6 +47,7 @@ class TuneResult(NamedTuple):
         moved: starting values moved inside their bounds (see ``ParamSpace.initial_u``).
         partial: a stop request (Ctrl-C under :func:`tuning.interruptible`) ended the run
             early; the values are the best so far.
+        stages: the results of the phases of :func:`tuning.tune_staged` (else empty).
     """
 
     values: dict[str, float]
@@ -61,6 +62,7 @@ class TuneResult(NamedTuple):
     fd_check: dict[str, Any] | None
     moved: tuple[str, ...]
     partial: bool = False
+    stages: tuple = ()
 
 
 def _check_budget(steps, time_budget):

@@ -1,0 +1,73 @@
+"""tune_staged: a global phase on the parametric family, lifted into a free kernel, refined by a
+gradient method; the lift, the history's clock and every bad input."""
+
+import numpy as np
+import pytest
+
+import fpic_jax as fj
+import tuning
+
+M = 16
+
+
+@pytest.fixture(scope="module")
+def objectives():
+    kw = dict(T=0.12, window=(0.04, 0.12), loads=("1",), H=40)
+    terms = {"mu_e": 1.0, "iae": 0.5}
+    coarse = tuning.make_objective(
+        tuning.param_space(["Lambda", "p", "eps"]),
+        [tuning.Task(tuning.motor_scenarios("wspd", "none", **kw), terms)])
+    names = tuning.expand_joints(["Lambda", "lambda_a", "taps@*"], 1, taps=M)
+    fine = tuning.make_objective(
+        tuning.param_space(names),
+        [tuning.Task(tuning.motor_scenarios("wspd", "none", kernel="taps", taps_M=M, **kw),
+                     terms)])
+    return coarse, fine
+
+
+def test_lift_copies_shared_names_and_makes_the_paper_kernel_of_p_and_eps(objectives):
+    _, fine = objectives
+    v = tuning.lift_values({"Lambda": 31.0, "p": 1.7, "eps": 0.23, "lam": 5.0}, fine)
+    base = fine.space.initial(fine.base_knobs[0])
+    assert v.shape == (fine.space.size,) and v[0] == 31.0
+    assert v[1] == base[1]  # lambda_a: not in the coarse values, the fine base value
+    np.testing.assert_allclose(v[2:], np.asarray(fj.taps_logits(1.7, 0.23, M)), rtol=1e-14)
+    # without p, eps in the values: the fine loop's own p, eps (its base logits)
+    np.testing.assert_allclose(tuning.lift_values({}, fine), base, rtol=1e-14)
+
+
+def test_staged_refines_the_lifted_global_best_on_the_fine_clock(objectives):
+    coarse, fine = objectives
+    r = tuning.tune_staged(coarse, fine, steps=6, global_share=0.34, popsize=4,
+                           learning_rate=0.05, progress=False)
+    g, local = r.stages
+    assert r.method == "staged" and g.method == "cmaes" and local.method == "adam"
+    assert len(g.history["time"]) == 2 and len(local.history["time"]) == 4
+    # the refinement started from the lift of the global phase's best point
+    u, moved = fine.space.initial_u(tuning.lift_values(g.values, fine))
+    assert moved == ("lambda_a",)  # λ_a = 1 is its bound: moved inside, as tune does
+    np.testing.assert_allclose(local.history["values"][0], fine.space.to_values(u), rtol=1e-12)
+    # one clock and one count of evaluations: after the global phase's
+    assert r.history["time"][0] >= g.history["time"][-1]
+    assert np.all(np.diff(r.history["time"]) >= 0)
+    assert r.history["evals"][0] == g.history["evals"][-1] + local.history["evals"][0]
+    assert r.loss <= r.initial_loss and r.loss == local.loss
+    assert r.compile_time == pytest.approx(g.compile_time + local.compile_time)
+    assert np.isfinite(r.loss) and set(r.values) == set(fine.space.names)
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"global_method": "adam"}, "global_method must be one of"),
+    ({"local_method": "cmaes"}, "local_method must be one of"),
+    ({"global_share": 0.0}, r"global_share must be in \(0, 1\)"),
+    ({"global_share": 1.0}, r"global_share must be in \(0, 1\)"),
+    ({"global_share": float("nan")}, r"global_share must be in \(0, 1\)"),
+    ({"steps": None}, "give a budget"),
+    ({"values0": [1.0]}, "sets the refinement's 'values0' itself"),
+    ({"method": "lm"}, "sets the refinement's 'method' itself"),
+])
+def test_bad_inputs_are_refused_before_anything_runs(objectives, kw, match):
+    coarse, fine = objectives
+    args = {"steps": 4, "progress": False, **kw}
+    with pytest.raises(ValueError, match=match):
+        tuning.tune_staged(coarse, fine, **args)

@@ -1,0 +1,123 @@
+"""Coarse to fine: a global search in a small family, then a gradient method in a large one.
+
+:func:`tune_staged` runs a black-box method on a ``coarse`` objective (say the 7 parametric
+parameters Λ, λ, p, λ_a, f_c, ε, q̈_max with the paper's kernel), lifts its best point into the
+space of a ``fine`` objective (the same loop with a free ``taps(M)`` kernel: the logits
+``taps_logits(p, ε, M)``, Eq. 34) and refines it there with a gradient method. Sampling finds
+the basin in a few dimensions, where a population of 8 covers the space; the gradient then
+moves the many parameters that sampling cannot (measured in ``docs/tuning.md``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+import numpy as np
+
+import fpic_jax as fj
+
+from ._objective import Objective
+from ._space import TAPS, split_joint
+from ._tune import HYBRID_GLOBAL_SHARE, TuneResult, tune
+
+#: Methods of the global phase (no gradient) and of the refinement (a gradient or residuals).
+GLOBAL_METHODS = ("cmaes", "sep-cmaes", "random")
+LOCAL_METHODS = ("adam", "sgd", "lbfgs", "lm")
+
+
+def lift_values(values: Mapping[str, float], fine: Objective) -> np.ndarray:
+    """``values`` ({name: value}, e.g. a coarse result) as a start ``(k,)`` of ``fine``'s space.
+
+    A name of both is copied; a free kernel's logit ``taps@j`` becomes ``taps_logits(p, ε,
+    M)[j]``, the paper's kernel of that p and ε (from ``values``, else ``fine``'s base); any
+    other name keeps ``fine``'s base value."""
+    base = fine.base_knobs[0]
+    start = fine.space.initial(base)
+    M = None if base.kernel is None or not hasattr(base.kernel, "logits") else \
+        int(np.shape(base.kernel.logits)[-1])
+    p = values.get("p", float(np.asarray(base.control.p)))
+    eps = values.get("eps", float(np.asarray(base.control.eps)))
+    logits = None if M is None else np.asarray(fj.taps_logits(p, eps, M))
+    out = np.array(start, dtype=np.float64)
+    for i, name in enumerate(fine.space.names):
+        stem, j = split_joint(name)
+        if name in values:
+            out[i] = float(values[name])
+        elif stem == TAPS and logits is not None:
+            out[i] = float(logits[j])
+    return out
+
+
+def _shares(steps, time_budget, global_share):
+    g_steps = None if steps is None else max(1, round(global_share * steps))
+    l_steps = None if steps is None else max(1, steps - g_steps)
+    g_time = None if time_budget is None else global_share * time_budget
+    return g_steps, l_steps, g_time
+
+
+def tune_staged(
+    coarse: Objective,
+    fine: Objective,
+    *,
+    steps: int | None = None,
+    time_budget: float | None = None,
+    global_share: float = HYBRID_GLOBAL_SHARE,
+    global_method: str = "cmaes",
+    local_method: str = "adam",
+    lift: Callable[[Mapping[str, float], Objective], np.ndarray] = lift_values,
+    seed: int = 0,
+    popsize: int = 8,
+    progress: bool = True,
+    **local_options,
+) -> TuneResult:
+    """``global_method`` on ``coarse`` for ``global_share`` of the budget, then
+    ``local_method`` on ``fine`` from ``lift(coarse_best_values, fine)`` for the rest.
+
+    Args:
+        coarse, fine: objectives over the same scenarios (from :func:`make_objective`); their
+            costs may be normalised differently, so the result reports ``fine``'s.
+        steps: total steps (populations, then gradient steps), split by ``global_share``;
+            time_budget: total wall seconds after compilation, split the same way (either
+            stops; at least one).
+        global_share: in (0, 1).
+        global_method: "cmaes", "sep-cmaes" or "random"; local_method: "adam", "sgd", "lbfgs"
+            or "lm".
+        lift: ``(values, fine) -> (k,)`` start of ``fine`` (default :func:`lift_values`).
+        seed, popsize, progress: as :func:`tune`; ``local_options``: further keywords of
+            :func:`tune` for the refinement (``learning_rate``, ``backtrack``, ``mode``...).
+
+    Returns:
+        ``fine``'s :class:`TuneResult` (method "staged"), its history after the global phase's
+        time and evaluations (``time`` [s] and ``evals`` counted from the start of the global
+        phase; ``loss`` in ``fine``'s units; the best point the refinement visited, which starts
+        at the lifted point), ``initial_loss`` ``fine``'s at the lifted point, and ``stages`` =
+        (the global result on ``coarse``, the refinement on ``fine``).
+    """
+    if global_method not in GLOBAL_METHODS:
+        raise ValueError(f"global_method must be one of {', '.join(GLOBAL_METHODS)}; got "
+                         f"{global_method!r}")
+    if local_method not in LOCAL_METHODS:
+        raise ValueError(f"local_method must be one of {', '.join(LOCAL_METHODS)}; got "
+                         f"{local_method!r}")
+    if not (isinstance(global_share, float | int) and 0 < global_share < 1):
+        raise ValueError(f"global_share must be in (0, 1); got {global_share!r}")
+    if steps is None and time_budget is None:
+        raise ValueError("give a budget: steps and/or time_budget")
+    for key in ("method", "values0", "steps", "time_budget"):
+        if key in local_options:
+            raise ValueError(f"tune_staged sets the refinement's {key!r} itself")
+    g_steps, l_steps, g_time = _shares(steps, time_budget, global_share)
+    g = tune(coarse, method=global_method, steps=g_steps, time_budget=g_time, seed=seed,
+             popsize=popsize, progress=progress)
+    spent = g.history["time"][-1] if g.history["time"] else 0.0
+    evals = g.history["evals"][-1] if g.history["evals"] else 0
+    start = lift(g.values, fine)
+    rest = None if time_budget is None else max(time_budget - spent, 1e-9)
+    local = tune(fine, method=local_method, steps=l_steps, time_budget=rest, values0=start,
+                 seed=seed, popsize=popsize, progress=progress, **local_options)
+    hist = dict(local.history)
+    hist["time"] = [spent + t for t in local.history["time"]]
+    hist["evals"] = [evals + e for e in local.history["evals"]]
+    return local._replace(method="staged", history=hist,
+                          compile_time=g.compile_time + local.compile_time,
+                          n_rejected=g.n_rejected + local.n_rejected, stages=(g, local))
