@@ -36,3 +36,23 @@ def test_fpic_tune_least_squares(tmp_path):
     loss0, loss1 = (float(x) for x in rec["notes"].split(";")[0].split()[1::2])
     assert loss1 <= loss0
     assert main(argv[:-2] + ["--starts", "0", "--out", str(out)]) == 2
+
+
+def test_fpic_tune_staged_lifts_the_parametric_search_into_a_free_kernel(tmp_path, capsys):
+    out = tmp_path / "gains_staged.json"
+    argv = ["tune", "--plant", "dc-motor", "--experiments", "trajectory", "--loads", "1",
+            "--T", "1.2", "--window", "0.6:1.2", "--set", "kernel=taps", "--set", "taps_M=8",
+            "--set", "H=20", "--params", "Lambda,taps@*", "--steps", "4", "--popsize", "4",
+            "--global-share", "0.5", "--method", "staged", "--no-progress", "--no-plots",
+            "--out", str(out)]
+    assert main(argv) == 0
+    rec = load_gains(str(out))
+    assert rec["method"] == "staged" and rec["tuned"] == ["Lambda"]
+    assert rec["kernel"]["kind"] == "taps" and len(rec["kernel"]["taps"]) == 8
+    assert abs(sum(rec["kernel"]["taps"]) - 1.0) < 1e-9 and min(rec["kernel"]["taps"]) > 0
+    for bad, match in ((["--global-share", "1"], "--global-share must be in (0, 1)"),
+                       (["--checkpoint", str(tmp_path / "c.ckpt")], "--checkpoint does not apply"),
+                       (["--smoothing", "0.1"], "--smoothing applies to --method adam or sgd")):
+        capsys.readouterr()
+        assert main(argv + bad) == 2
+        assert match in capsys.readouterr().err

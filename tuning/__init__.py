@@ -36,6 +36,7 @@ from ._defaults import (
     DEFAULT_RISE_LIMIT,
     DEFAULT_SETPOINT_TERMS,
     DEFAULT_TERMS,
+    HYBRID_GLOBAL_SHARE,
     QDD_MAX_SHARE_OF_R,
     qdd_max_bounds,
 )
@@ -91,7 +92,7 @@ from ._sweep import (
     sweep,
 )
 from ._terms import PENALTIES, RISES, TERMS, TermOptions, term_context, true_metrics
-from ._tune import HYBRID_GLOBAL_SHARE, METHODS, TuneResult, tune
+from ._tune import METHODS, TuneResult, tune
 
 __all__ = [
     "DEFAULT_BUDGET",

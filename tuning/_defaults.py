@@ -13,6 +13,9 @@ from __future__ import annotations
 DEFAULT_METHOD = "cmaes"
 #: Wall seconds after compilation.
 DEFAULT_BUDGET = 90.0
+#: Share of the budget the global phase (CMA-ES) of ``method="hybrid"`` and of
+#: :func:`tuning.tune_staged` takes.
+HYBRID_GLOBAL_SHARE = 0.3
 DEFAULT_PARAMS = {"dc-motor": ("Lambda", "lam", "p", "lambda_a", "f_c", "eps", "qdd_max"),
                   "puma3": ("Lambda", "lam", "p", "lambda_a")}
 #: Trajectory terms: tracking, and the PWM may not switch more than with the starting gains.

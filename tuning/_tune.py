@@ -18,14 +18,13 @@ import optax
 from . import _checkpoint as ckpt
 from . import _distributed as dist
 from ._blackbox import cmaes, random_search, sample_uniform
+from ._defaults import HYBRID_GLOBAL_SHARE
 from ._gradient import GradientTuner, finite_difference_check, resolve_mode, with_checkpoint
 from ._lsq import JACOBIANS, LevenbergMarquardt, check_start
 from ._objective import Objective
 from ._smoothing import Smoothing
 
 METHODS = ("adam", "sgd", "lbfgs", "lm", "hybrid", "cmaes", "sep-cmaes", "random")
-#: Share of the budget the global phase (CMA-ES) of ``method="hybrid"`` takes.
-HYBRID_GLOBAL_SHARE = 0.3
 #: Reverse mode checkpoints loops longer than this many steps (``checkpoint="auto"``).
 CHECKPOINT_MIN_STEPS = 2000
 

@@ -214,14 +214,19 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
            "Lambda@0,Lambda@1 or Lambda@* (every joint): Lambda, lam, Lambda2")
     a("--bounds", action="append", default=[], metavar="NAME=LO:HI",
       help="tuning interval of a parameter (repeatable; defaults in tuning.DEFAULT_BOUNDS)")
-    a("--method", choices=("adam", "sgd", "lbfgs", "lm", "hybrid", "cmaes", "sep-cmaes",
-                            "random"),
+    a("--method", choices=("adam", "sgd", "lbfgs", "lm", "hybrid", "staged", "cmaes",
+                            "sep-cmaes", "random"),
       default=_defaults.DEFAULT_METHOD,
-      help="optimiser: cmaes (default: the fastest to the best cost on every problem measured, "
-      "docs/tuning.md), sep-cmaes (diagonal, many parameters), adam, sgd (gradient steps), "
-      "lbfgs (optax, line search), lm (Levenberg-Marquardt on the objective's residuals, a step "
-      "taken only when the true loss falls), hybrid (CMA-ES for 30%% of the budget, then lm), "
-      "random")
+      help="optimiser: cmaes (default: the fastest to the best cost on the parametric problems "
+      "measured, docs/tuning.md), sep-cmaes (diagonal, many parameters), adam, sgd (gradient "
+      "steps), lbfgs (optax, line search), lm (Levenberg-Marquardt on the objective's "
+      "residuals, a step taken only when the true loss falls), hybrid (CMA-ES for 30%% of the "
+      "budget, then lm), staged (for a free kernel: CMA-ES on the parametric family, p and eps "
+      "in place of the taps with the paper's kernel, for --global-share of the budget, then "
+      "adam on --params from its best), random")
+    a("--global-share", type=float, default=_defaults.HYBRID_GLOBAL_SHARE, metavar="F",
+      help="staged: the share of the budget (steps and time) of its global phase (default: "
+           f"{_defaults.HYBRID_GLOBAL_SHARE:g})")
     a("--steps", type=int, default=None,
       help="gradient steps or populations (default: until the time budget)")
     a("--time-budget", type=float, default=DEFAULT_BUDGET, metavar="S",
@@ -326,6 +331,27 @@ def _responses(sets, before, after, space, path, title):
     plot_responses(path, panels, title)
 
 
+def _coarse_objective(args, experiments, weights, options, regularization, names):
+    """``--method staged``'s global objective: the same scenarios and terms with the paper's
+    kernel (``--set kernel``/``taps_M`` dropped) over ``names`` with p and ε in place of a free
+    kernel's logits (``taps@j``), normalised at its own start."""
+    from ._objective import Task, make_objective
+    from ._space import param_space, parse_bounds
+
+    plain = [n for n in names if not n.startswith("taps@")]
+    if len(plain) < len(names):
+        plain += [n for n in ("p", "eps") if n not in plain]
+    kept = [s for s in args.sets if s.partition("=")[0].strip() not in ("kernel", "taps_M")]
+    sets = _scenario_sets(argparse.Namespace(**{**vars(args), "sets": kept}), experiments)
+    first = next(iter(sets.values()))
+    R = float(first.knobs.control.R)
+    space = param_space(plain, _defaults.qdd_max_bounds(parse_bounds(args.bounds), plain, R))
+    tasks = [Task(s, weights[e], args.aggregation, args.temperature, args.alpha, options)
+             for e, s in sets.items()]
+    reg = {k: w for k, w in regularization.items() if k != "taps_roughness"}
+    return make_objective(space, tasks, regularization=reg or None)
+
+
 def _check_tune_memory(args, sets, k: int) -> None:
     """Refuse (``ValueError``) a tuning whose evaluation cannot fit: every scenario of every
     experiment at once, times the population (cmaes, random) or the copies a gradient carries
@@ -336,6 +362,9 @@ def _check_tune_memory(args, sets, k: int) -> None:
         copies, why = args.popsize, f"a population of {args.popsize}"
     elif args.method == "hybrid":
         copies, why = max(args.popsize, k + 1), f"a population of {args.popsize} or {k} tangents"
+    elif args.method == "staged":
+        tangents = k + 1 if resolve_mode(args.grad_mode, k) == "forward" else 2
+        copies, why = max(args.popsize, tangents), f"a population of {args.popsize}, then adam"
     elif args.method == "lm":
         copies, why = max(k + 1, args.starts), f"the value and {k} tangents, {args.starts} starts"
     elif resolve_mode(args.grad_mode, k) == "forward":
@@ -359,6 +388,7 @@ def run_tune(args: argparse.Namespace) -> int:
     from ._objective import Task, make_objective
     from ._plots import plot_loss_curves
     from ._space import expand_joints, kernel_record, param_space, parse_bounds
+    from ._staged import tune_staged
     from ._terms import TermOptions
     from ._tune import tune
 
@@ -396,8 +426,15 @@ def run_tune(args: argparse.Namespace) -> int:
         if args.method not in ("adam", "sgd"):
             raise ValueError(f"--smoothing applies to --method adam or sgd, not {args.method}")
         smoothing = Smoothing(args.smoothing, args.smoothing_samples, args.blend).check()
-    if args.backtrack is not None and args.method not in ("adam", "sgd"):
-        raise ValueError(f"--backtrack applies to --method adam or sgd, not {args.method}")
+    if args.backtrack is not None and args.method not in ("adam", "sgd", "staged"):
+        raise ValueError(f"--backtrack applies to --method adam, sgd or staged, not "
+                         f"{args.method}")
+    if args.method == "staged":
+        if not 0 < args.global_share < 1:
+            raise ValueError(f"--global-share must be in (0, 1); got {args.global_share:g}")
+        if args.checkpoint:
+            raise ValueError("--checkpoint does not apply to --method staged (two tuners in "
+                             "turn): run its phases as --method cmaes and --method adam")
     if args.backtrack is not None and not (math.isfinite(args.backtrack) and args.backtrack > 1):
         raise ValueError(f"--backtrack must be a ratio > 1; got {args.backtrack:g}")
     if args.T is None and args.plant == "dc-motor":
@@ -423,13 +460,17 @@ def run_tune(args: argparse.Namespace) -> int:
     launched = dist.launch_if_asked(args)
     if launched is not None:
         return launched
-    result = ckpt.run_command(args, "tune", tune)(  # Ctrl-C: the best so far, partial
-        objective, method=args.method, steps=args.steps, time_budget=args.time_budget,
-        learning_rate=args.lr, clip_norm=args.clip or None, mode=args.grad_mode,
-        fd_check=args.fd_check, popsize=args.popsize, seed=args.seed,
-        progress=not args.no_progress, starts=args.starts, smoothing=smoothing,
-        backtrack=args.backtrack,
-    )
+    common = dict(steps=args.steps, time_budget=args.time_budget, learning_rate=args.lr,
+                  clip_norm=args.clip or None, mode=args.grad_mode, fd_check=args.fd_check,
+                  popsize=args.popsize, seed=args.seed, progress=not args.no_progress,
+                  backtrack=args.backtrack)
+    if args.method == "staged":  # Ctrl-C: the best so far, partial
+        coarse = _coarse_objective(args, experiments, weights, options, regularization, names)
+        result = ckpt.run_command(args, "tune", tune_staged)(
+            coarse, objective, global_share=args.global_share, **common)
+    else:
+        result = ckpt.run_command(args, "tune", tune)(
+            objective, method=args.method, starts=args.starts, smoothing=smoothing, **common)
 
     before = space.initial(objective.base_knobs[0])
     after = np.array([result.values[n] for n in space.names])
