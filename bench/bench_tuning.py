@@ -153,10 +153,19 @@ def headline(args):
     obj = _objective(names, args.T_train, True, args.limit, args.os_weight, args.settle_weight,
                      bounds=tuning.parse_bounds(args.bounds), kernel=_kernel(args),
                      regularization=reg)
-    res = tuning.tune(obj, method=args.method, steps=args.steps or None,
-                      time_budget=args.time_budget, learning_rate=args.lr,
-                      backtrack=args.backtrack if args.method in ("adam", "sgd") else None,
-                      progress=not args.no_progress)
+    backtrack = args.backtrack if args.method in ("adam", "sgd", "staged") else None
+    if args.method == "staged":  # CMA-ES on the parametric family, then adam on --params
+        coarse = _objective(tuning.parametric_names(names), args.T_train, True, args.limit,
+                            args.os_weight, args.settle_weight,
+                            bounds=tuning.parse_bounds(args.bounds))
+        res = tuning.tune_staged(coarse, obj, steps=args.steps or None,
+                                 time_budget=args.time_budget, global_share=args.staged_share,
+                                 learning_rate=args.lr, backtrack=backtrack, seed=args.seed,
+                                 progress=not args.no_progress)
+    else:
+        res = tuning.tune(obj, method=args.method, steps=args.steps or None,
+                          time_budget=args.time_budget, learning_rate=args.lr,
+                          backtrack=backtrack, seed=args.seed, progress=not args.no_progress)
     values, capped = _for_rig(res.values)
     before = _evaluate(paper, args.limit, args.draws)
     after = _evaluate(values, args.limit, args.draws, _kernel(args))
@@ -176,7 +185,11 @@ def headline(args):
     report = {"tuned": res.values, "exported": values, "capped": capped, "paper": paper,
               "before": before, "after": after, "loss": [res.initial_loss, res.loss],
               "history": _curves(res), "compile_s": res.compile_time, "settings": vars(args),
-              "wall_s": time.perf_counter() - t0}
+              "wall_s": time.perf_counter() - t0, **_stages(res)}
+    if res.stages:  # where adam started: the global best lifted into --params, same metrics
+        lifted = tuning.lift_values(res.stages[0].values, obj)
+        lifted, _ = _for_rig(dict(zip(obj.space.names, map(float, lifted), strict=True)))
+        report["global"]["after"] = _evaluate(lifted, args.limit, args.draws, _kernel(args))
     _save(args.out, report)
     if args.gains_out:
         _save_gains(args.gains_out, args, obj, names, values, before, after)
@@ -274,8 +287,7 @@ def compare(args):
     coarse = None
     if any(method == "staged" for _, method, _ in specs):  # its global phase: the parametric
         # family (p and ε in place of the taps) with the paper's kernel
-        cnames = plain + tuple(n for n in ("p", "eps") if args.taps_M and n not in plain)
-        coarse = _objective(cnames, args.T_train, False, args.limit,
+        coarse = _objective(tuning.parametric_names(names), args.T_train, False, args.limit,
                             bounds=tuning.parse_bounds(args.bounds), dither=args.dither,
                             plant=args.plant, effort=args.effort, noise=noise,
                             start=_start(args), train_draws=args.train_draws)
@@ -415,10 +427,11 @@ def main(argv=None):
     h.add_argument("--time-budget", type=float, default=None, dest="time_budget",
                    help="wall seconds after compilation (the run stops at whichever comes first)")
     h.add_argument("--out", default="bench/out/headline.json")
-    h.add_argument("--method", default="adam", choices=tuning.METHODS)
+    h.add_argument("--method", default="adam", choices=COMPARE_METHODS)
     h.add_argument("--draws", type=int, default=0,
                    help="also evaluate on this many model-mismatch draws per load (unseen)")
     h.add_argument("--gains-out", default=None, help="write the tuned set as fpic-gains/1")
+    h.add_argument("--seed", type=int, default=0, help="of CMA-ES / random search (default: 0)")
     c = sub.add_parser("compare")
     c.add_argument("--budgets", default="10,40,120",
                    help="wall seconds after compilation at which the best cost is read; each run "
@@ -432,10 +445,6 @@ def main(argv=None):
                         "parameters, staged for CMA-ES on the parametric family then adam)")
     c.add_argument("--seeds", type=int, default=5, help="seeds per method (default: 5)")
     c.add_argument("--starts", type=int, default=8, help="starts of lm's multi-start batch")
-    c.add_argument("--staged-share", type=float, default=tuning.HYBRID_GLOBAL_SHARE,
-                   dest="staged_share",
-                   help="staged: the share of the budget its global phase (CMA-ES on the "
-                        "parametric family, the paper's kernel) takes before adam on --params")
     c.add_argument("--dither", type=int, default=0,
                    help="encoder grid phases per scenario (tuning.motor_scenarios dither_draws)")
     c.add_argument("--out", default="bench/out/compare.json")
@@ -457,6 +466,11 @@ def main(argv=None):
     c.add_argument("--noise-seeds", default="0", dest="noise_seeds",
                    help="comma-separated noise seeds of the training scenarios (default: 0)")
     for q in (h, c):
+        q.add_argument("--staged-share", type=float, default=tuning.HYBRID_GLOBAL_SHARE,
+                       dest="staged_share",
+                       help="staged: the share of the budget its global phase (CMA-ES on the "
+                            "parametric family, the paper's kernel) takes before adam on "
+                            "--params")
         q.add_argument("--taps-M", type=int, default=0, dest="taps_M",
                        help="a free kernel of M taps (then --params ...,taps@*)")
         q.add_argument("--roughness", type=float, default=1e-3,

@@ -71,3 +71,10 @@ def test_bad_inputs_are_refused_before_anything_runs(objectives, kw, match):
     args = {"steps": 4, "progress": False, **kw}
     with pytest.raises(ValueError, match=match):
         tuning.tune_staged(coarse, fine, **args)
+
+
+def test_parametric_names_put_p_and_eps_in_place_of_the_logits():
+    names = ("Lambda", "taps@0", "taps@1", "f_c")
+    assert tuning.parametric_names(names) == ("Lambda", "f_c", "p", "eps")
+    assert tuning.parametric_names(("Lambda", "p", "taps@0")) == ("Lambda", "p", "eps")
+    assert tuning.parametric_names(("Lambda", "lam")) == ("Lambda", "lam")  # no kernel: as is

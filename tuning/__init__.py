@@ -80,7 +80,7 @@ from ._space import (
     parse_bounds,
     replace_knobs,
 )
-from ._staged import GLOBAL_METHODS, LOCAL_METHODS, lift_values, tune_staged
+from ._staged import GLOBAL_METHODS, LOCAL_METHODS, lift_values, parametric_names, tune_staged
 from ._sweep import (
     SWEEPABLE,
     SweepResult,
@@ -183,6 +183,7 @@ __all__ = [
     "tune_staged",
     "HYBRID_GLOBAL_SHARE",
     "lift_values",
+    "parametric_names",
     "GLOBAL_METHODS",
     "LOCAL_METHODS",
     "sweep",

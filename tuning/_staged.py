@@ -25,6 +25,15 @@ GLOBAL_METHODS = ("cmaes", "sep-cmaes", "random")
 LOCAL_METHODS = ("adam", "sgd", "lbfgs", "lm")
 
 
+def parametric_names(names) -> tuple[str, ...]:
+    """The parametric family of a free kernel's space: ``names`` without the logits
+    ``taps@j``, with p and ε in their place (unchanged when no logit is named)."""
+    plain = tuple(n for n in names if split_joint(n)[0] != TAPS)
+    if len(plain) == len(tuple(names)):
+        return plain
+    return plain + tuple(n for n in ("p", "eps") if n not in plain)
+
+
 def lift_values(values: Mapping[str, float], fine: Objective) -> np.ndarray:
     """``values`` ({name: value}, e.g. a coarse result) as a start ``(k,)`` of ``fine``'s space.
 

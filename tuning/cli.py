@@ -337,10 +337,9 @@ def _coarse_objective(args, experiments, weights, options, regularization, names
     kernel's logits (``taps@j``), normalised at its own start."""
     from ._objective import Task, make_objective
     from ._space import param_space, parse_bounds
+    from ._staged import parametric_names
 
-    plain = [n for n in names if not n.startswith("taps@")]
-    if len(plain) < len(names):
-        plain += [n for n in ("p", "eps") if n not in plain]
+    plain = parametric_names(names)
     kept = [s for s in args.sets if s.partition("=")[0].strip() not in ("kernel", "taps_M")]
     sets = _scenario_sets(argparse.Namespace(**{**vars(args), "sets": kept}), experiments)
     first = next(iter(sets.values()))
