@@ -230,6 +230,7 @@ def _heldout(names, limit: float, draws: int, plant: str = "dc-motor", kernel=No
         return {lab: {k: float(np.asarray(v)[b]) for k, v in ev.metrics[0].items()}
                 for b, lab in enumerate(tr.labels)}
 
+    space = obj.space  # with the plant's joint count (per-joint gains)
     evaluate.defaults = space.as_dict(space.initial(obj.base_knobs[0]))  # the paper's values
     return evaluate
 

@@ -65,6 +65,12 @@ def test_staged_refines_the_lifted_global_best_on_the_fine_clock(objectives):
     ({"steps": None}, "give a budget"),
     ({"values0": [1.0]}, "sets the refinement's 'values0' itself"),
     ({"method": "lm"}, "sets the refinement's 'method' itself"),
+    ({"learning_rate": -1.0}, "learning_rate must be > 0"),
+    ({"backtrack": 0.5}, "backtrack must be a ratio > 1"),
+    ({"local_method": "lm", "backtrack": 2.0}, "backtrack applies to the gradient methods"),
+    ({"learning_rat": 0.1}, "unknown keyword.*learning_rat"),
+    ({"steps": 0}, "steps must be an integer ≥ 1"),
+    ({"steps": None, "time_budget": -5.0}, "time_budget must be a number of seconds > 0"),
 ])
 def test_bad_inputs_are_refused_before_anything_runs(objectives, kw, match):
     coarse, fine = objectives

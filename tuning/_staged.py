@@ -10,19 +10,24 @@ moves the many parameters that sampling cannot (measured in ``docs/tuning.md``).
 
 from __future__ import annotations
 
+import inspect
+import numbers
 from collections.abc import Callable, Mapping
 
 import numpy as np
 
 import fpic_jax as fj
 
+from ._defaults import HYBRID_GLOBAL_SHARE
 from ._objective import Objective
 from ._space import TAPS, split_joint
-from ._tune import HYBRID_GLOBAL_SHARE, TuneResult, tune
+from ._tune import TuneResult, check_arguments, tune
 
 #: Methods of the global phase (no gradient) and of the refinement (a gradient or residuals).
 GLOBAL_METHODS = ("cmaes", "sep-cmaes", "random")
 LOCAL_METHODS = ("adam", "sgd", "lbfgs", "lm")
+#: The refinement's keywords that :func:`check_arguments` checks before the global phase runs.
+_CHECKED = ("learning_rate", "starts", "jacobian", "smoothing", "backtrack")
 
 
 def parametric_names(names) -> tuple[str, ...]:
@@ -108,13 +113,17 @@ def tune_staged(
     if local_method not in LOCAL_METHODS:
         raise ValueError(f"local_method must be one of {', '.join(LOCAL_METHODS)}; got "
                          f"{local_method!r}")
-    if not (isinstance(global_share, float | int) and 0 < global_share < 1):
+    if not (isinstance(global_share, numbers.Real) and 0 < global_share < 1):
         raise ValueError(f"global_share must be in (0, 1); got {global_share!r}")
-    if steps is None and time_budget is None:
-        raise ValueError("give a budget: steps and/or time_budget")
     for key in ("method", "values0", "steps", "time_budget"):
         if key in local_options:
             raise ValueError(f"tune_staged sets the refinement's {key!r} itself")
+    unknown = sorted(set(local_options) - set(inspect.signature(tune).parameters))
+    if unknown:
+        raise ValueError(f"unknown keyword(s) of the refinement: {', '.join(unknown)} (tune's "
+                         "keywords)")
+    check_arguments(local_method, steps, time_budget, popsize=popsize,
+                    **{k: v for k, v in local_options.items() if k in _CHECKED})
     g_steps, l_steps, g_time = _shares(steps, time_budget, global_share)
     g = tune(coarse, method=global_method, steps=g_steps, time_budget=g_time, seed=seed,
              popsize=popsize, progress=progress)

@@ -73,6 +73,36 @@ def _check_budget(steps, time_budget):
         raise ValueError("give a budget: steps and/or time_budget")
 
 
+def check_arguments(method, steps, time_budget, *, popsize=8, learning_rate=0.05, starts=1,
+                    jacobian="auto", smoothing=None, backtrack=None):
+    """``ValueError``, naming the argument and its valid range, for what :func:`tune` refuses
+    (called before anything runs); returns ``smoothing`` checked (a :class:`Smoothing`)."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+    _check_budget(steps, time_budget)
+    if not (isinstance(popsize, int) and popsize >= 2):
+        raise ValueError(f"popsize must be an integer ≥ 2; got {popsize!r}")
+    if not (np.isfinite(learning_rate) and learning_rate > 0):
+        raise ValueError(f"learning_rate must be > 0; got {learning_rate!r}")
+    if not (isinstance(starts, int) and starts >= 1):
+        raise ValueError(f"starts must be an integer ≥ 1; got {starts!r}")
+    if jacobian not in JACOBIANS:
+        raise ValueError(f"jacobian must be one of {', '.join(JACOBIANS)}; got {jacobian!r}")
+    if smoothing is not None:
+        if method not in ("adam", "sgd"):
+            raise ValueError(f"smoothing applies to the gradient methods adam and sgd, not "
+                             f"{method!r}")
+        smoothing = Smoothing(*smoothing).check()
+    if backtrack is not None:
+        if method not in ("adam", "sgd"):
+            raise ValueError(f"backtrack applies to the gradient methods adam and sgd, not "
+                             f"{method!r}")
+        if not (np.isfinite(backtrack) and backtrack > 1):
+            raise ValueError(f"backtrack must be a ratio > 1 (the loss over the best so far) "
+                             f"or None; got {backtrack!r}")
+    return smoothing
+
+
 def _bar(total, enabled, desc):
     if not enabled or not dist.is_primary():
         return None
@@ -139,25 +169,9 @@ def tune(
             so far, go back to the best with half the step, and regrow the step on accepted
             ones (:class:`GradientTuner`); None (default): only non-finite points are rejected.
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
-    _check_budget(steps, time_budget)
-    if not (isinstance(popsize, int) and popsize >= 2):
-        raise ValueError(f"popsize must be an integer ≥ 2; got {popsize!r}")
-    if not (np.isfinite(learning_rate) and learning_rate > 0):
-        raise ValueError(f"learning_rate must be > 0; got {learning_rate!r}")
-    if not (isinstance(starts, int) and starts >= 1):
-        raise ValueError(f"starts must be an integer ≥ 1; got {starts!r}")
-    if jacobian not in JACOBIANS:
-        raise ValueError(f"jacobian must be one of {', '.join(JACOBIANS)}; got {jacobian!r}")
-    if smoothing is not None:
-        if method not in ("adam", "sgd"):
-            raise ValueError(f"smoothing applies to the gradient methods adam and sgd, not "
-                             f"{method!r}")
-        smoothing = Smoothing(*smoothing).check()
-    if backtrack is not None and method not in ("adam", "sgd"):  # its range: GradientTuner
-        raise ValueError(f"backtrack applies to the gradient methods adam and sgd, not "
-                         f"{method!r}")
+    smoothing = check_arguments(method, steps, time_budget, popsize=popsize,
+                                learning_rate=learning_rate, starts=starts, jacobian=jacobian,
+                                smoothing=smoothing, backtrack=backtrack)
     space = objective.space
     if values0 is None:
         values0 = space.initial(objective.base_knobs[0])
