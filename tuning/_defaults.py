@@ -9,7 +9,8 @@ objective (one load, a shorter budget).
 
 from __future__ import annotations
 
-#: The fastest to the best cost on every problem measured (docs/tuning.md).
+#: The fastest to the best cost on the parametric problems measured (docs/tuning.md; for a
+#: free kernel, tune_staged: CMA-ES on the parametric family, then adam).
 DEFAULT_METHOD = "cmaes"
 #: Wall seconds after compilation.
 DEFAULT_BUDGET = 90.0
