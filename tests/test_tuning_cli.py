@@ -43,10 +43,9 @@ def test_fpic_tune_staged_lifts_the_parametric_search_into_a_free_kernel(tmp_pat
     argv = ["tune", "--plant", "dc-motor", "--experiments", "trajectory", "--loads", "1",
             "--T", "1.2", "--window", "0.6:1.2", "--set", "kernel=taps", "--set", "taps_M=8",
             "--set", "H=20", "--params", "Lambda,taps@*", "--steps", "4", "--popsize", "4",
-            "--global-share", "0.5", "--method", "staged", "--no-progress", "--no-plots",
-            "--out", str(out)]
+            "--global-share", "0.5", "--no-progress", "--no-plots", "--out", str(out)]
     assert main(argv) == 0
-    rec = load_gains(str(out))
+    rec = load_gains(str(out))  # staged is the default method when the taps are tuned
     assert rec["method"] == "staged" and rec["tuned"] == ["Lambda"]
     assert rec["kernel"]["kind"] == "taps" and len(rec["kernel"]["taps"]) == 8
     assert abs(sum(rec["kernel"]["taps"]) - 1.0) < 1e-9 and min(rec["kernel"]["taps"]) > 0

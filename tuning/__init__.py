@@ -32,6 +32,7 @@ from ._checkpoint import Checkpointer, StopFlag, interruptible
 from ._defaults import (
     DEFAULT_BUDGET,
     DEFAULT_METHOD,
+    DEFAULT_METHOD_FREE_KERNEL,
     DEFAULT_PARAMS,
     DEFAULT_RISE_LIMIT,
     DEFAULT_SETPOINT_TERMS,
@@ -97,6 +98,7 @@ from ._tune import METHODS, TuneResult, tune
 __all__ = [
     "DEFAULT_BUDGET",
     "DEFAULT_METHOD",
+    "DEFAULT_METHOD_FREE_KERNEL",
     "DEFAULT_PARAMS",
     "DEFAULT_RISE_LIMIT",
     "DEFAULT_SETPOINT_TERMS",

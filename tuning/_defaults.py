@@ -12,6 +12,9 @@ from __future__ import annotations
 #: The fastest to the best cost on the parametric problems measured (docs/tuning.md; for a
 #: free kernel, tune_staged: CMA-ES on the parametric family, then adam).
 DEFAULT_METHOD = "cmaes"
+#: ``fpic tune``'s method when ``--params`` names a free kernel's taps (``taps@j``): the fastest
+#: there, and the lowest cost and held-out ratio (docs/tuning.md, fourth round).
+DEFAULT_METHOD_FREE_KERNEL = "staged"
 #: Wall seconds after compilation.
 DEFAULT_BUDGET = 90.0
 #: Share of the budget the global phase (CMA-ES) of ``method="hybrid"`` and of

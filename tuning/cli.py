@@ -216,9 +216,10 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
       help="tuning interval of a parameter (repeatable; defaults in tuning.DEFAULT_BOUNDS)")
     a("--method", choices=("adam", "sgd", "lbfgs", "lm", "hybrid", "staged", "cmaes",
                             "sep-cmaes", "random"),
-      default=_defaults.DEFAULT_METHOD,
-      help="optimiser: cmaes (default: the fastest to the best cost on the parametric problems "
-      "measured, docs/tuning.md), sep-cmaes (diagonal, many parameters), adam, sgd (gradient "
+      default=None,
+      help="optimiser: cmaes (the default: the fastest to the best cost on the parametric "
+      "problems measured, docs/tuning.md; staged is the default when --params names taps@), "
+      "sep-cmaes (diagonal, many parameters), adam, sgd (gradient "
       "steps), lbfgs (optax, line search), lm (Levenberg-Marquardt on the objective's "
       "residuals, a step taken only when the true loss falls), hybrid (CMA-ES for 30%% of the "
       "budget, then lm), staged (for a free kernel: CMA-ES on the parametric family, p and eps "
@@ -398,6 +399,9 @@ def run_tune(args: argparse.Namespace) -> int:
     args.params = args.params or DEFAULT_PARAMS[args.plant]
     args.terms = args.terms or DEFAULT_TERMS[args.plant]
     names = _csv(args.params, "--params")
+    if args.method is None:  # the measured winner for the family tuned
+        args.method = (_defaults.DEFAULT_METHOD_FREE_KERNEL if any("taps@" in n for n in names)
+                       else _defaults.DEFAULT_METHOD)
     if not any("taps@" in n for n in names):  # a free kernel's logits need the loop: below
         param_space(expand_joints(names, fj.PLANT_JOINTS[args.plant]), parse_bounds(args.bounds))
     regularization = _regularization(args.regularize)
