@@ -357,6 +357,41 @@ def compare(args):
                       for i, (r, _) in enumerate(rs)})
 
 
+def heldout_metrics(args):
+    """Every run of ``compare`` records re-evaluated on their held-out scenarios: per metric
+    (μ_e, e_max, σ_e) the worst ratio to the paper's controller over the scenarios, median and
+    spread per method. μ_e and σ_e average over the window, so they resolve below the one
+    encoder count that bounds e_max."""
+    metrics = ("mu_e", "e_max", "sigma_e")
+    out = {}
+    for path in args.records:
+        with open(path) as f:
+            rec = json.load(f)
+        st = argparse.Namespace(**{"noise_sigma": 0.0, "noise_seeds": "0", "plant": "dc-motor",
+                                   "taps_M": 0, **rec["settings"]})
+        noise = (st.noise_sigma, tuple(int(x) for x in str(st.noise_seeds).split(",")))
+        ref = rec["paper_controller_heldout"]
+        evaluators, summary = {}, {}
+        for method, runs in rec["runs"].items():
+            ratios = []
+            for run in runs:
+                names = tuple(run["values"])
+                if names not in evaluators:  # one compilation per parameter set
+                    evaluators[names] = _heldout(names, st.limit, st.heldout_draws, st.plant,
+                                                 _kernel(st), st.T_train, noise)
+                held = evaluators[names](run["values"])
+                ratios.append({m: max(held[k][m] / ref[k][m] for k in held) for m in metrics})
+            summary[method] = {m: {"median": float(np.median([r[m] for r in ratios])),
+                                   "min": float(min(r[m] for r in ratios)),
+                                   "max": float(max(r[m] for r in ratios)),
+                                   "runs": [r[m] for r in ratios]} for m in metrics}
+            print(f"{os.path.basename(path)} {method:10s} " + "  ".join(
+                f"{m} {summary[method][m]['median']:.4f} [{summary[method][m]['min']:.4f}, "
+                f"{summary[method][m]['max']:.4f}]" for m in metrics), flush=True)
+        out[path] = summary
+    _save(args.out, out)
+
+
 def gradcost(args):
     """The cost of a gradient against the free kernel's size M: on the rig's trajectory
     objective (3 loads, ``--T-train`` s), the wall time of one value and of one reverse-mode
@@ -491,6 +526,9 @@ def main(argv=None):
         q.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
                        help="tuning interval of a parameter (repeatable)")
         q.add_argument("--no-progress", action="store_true")
+    hm = sub.add_parser("heldout", help="compare records' runs re-evaluated held-out, per metric")
+    hm.add_argument("records", nargs="+", help="compare records (JSON)")
+    hm.add_argument("--out", default="bench/out/heldout_metrics.json")
     gc = sub.add_parser("gradcost", help="the cost of a gradient against the free kernel's M")
     gc.add_argument("--M", default="16,64,350")
     gc.add_argument("--T-train", type=float, default=20.0, dest="T_train")
@@ -507,8 +545,8 @@ def main(argv=None):
     # one compilation per objective across the many runs: the persistent cache serves repeats
     jax.config.update("jax_compilation_cache_dir", os.path.join("bench", "out", "jax_cache"))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    {"headline": headline, "compare": compare, "gradcost": gradcost,
-     "horizon": horizon}[args.cmd](args)
+    {"headline": headline, "compare": compare, "gradcost": gradcost, "horizon": horizon,
+     "heldout": heldout_metrics}[args.cmd](args)
 
 
 if __name__ == "__main__":
