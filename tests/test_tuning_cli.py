@@ -5,6 +5,7 @@ from fpic_jax import load_gains
 from fpic_jax.cli import main
 from hardware.gains import plan
 from hardware.params_table import SCHEMA, ParamTable
+from tuning.cli import default_method
 
 
 def test_fpic_tune_writes_a_record_the_rig_export_accepts(tmp_path, capsys):
@@ -55,3 +56,10 @@ def test_fpic_tune_staged_lifts_the_parametric_search_into_a_free_kernel(tmp_pat
         capsys.readouterr()
         assert main(argv + bad) == 2
         assert match in capsys.readouterr().err
+
+
+def test_default_method_is_the_measured_winner_for_the_family():
+    assert default_method(("Lambda", "lam", "p", "lambda_a", "f_c", "eps", "qdd_max")) == "cmaes"
+    assert default_method(("Lambda@*", "lam@0")) == "cmaes"
+    assert default_method(("Lambda", "taps@*")) == "staged"
+    assert default_method(("taps@3",)) == "staged"

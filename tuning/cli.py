@@ -197,6 +197,14 @@ set-points: overshoot (soft), overshoot_excess (penalty (overshoot - limit)^2), 
 time outside the 0.05 rad band)."""
 
 
+def default_method(names) -> str:
+    """``fpic tune``'s method without ``--method``: the measured winner for the family tuned,
+    staged for a free kernel's taps (``taps@j`` in ``names``), else CMA-ES."""
+    if any(n.partition("@")[0] == "taps" for n in names):
+        return _defaults.DEFAULT_METHOD_FREE_KERNEL
+    return _defaults.DEFAULT_METHOD
+
+
 def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = _TUNE_DESCRIPTION
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
@@ -399,9 +407,7 @@ def run_tune(args: argparse.Namespace) -> int:
     args.params = args.params or DEFAULT_PARAMS[args.plant]
     args.terms = args.terms or DEFAULT_TERMS[args.plant]
     names = _csv(args.params, "--params")
-    if args.method is None:  # the measured winner for the family tuned
-        args.method = (_defaults.DEFAULT_METHOD_FREE_KERNEL if any("taps@" in n for n in names)
-                       else _defaults.DEFAULT_METHOD)
+    args.method = args.method or default_method(names)
     if not any("taps@" in n for n in names):  # a free kernel's logits need the loop: below
         param_space(expand_joints(names, fj.PLANT_JOINTS[args.plant]), parse_bounds(args.bounds))
     regularization = _regularization(args.regularize)
