@@ -33,6 +33,13 @@ FORWARD_MAX_PARAMS = 6
 BACKTRACK_GROWTH = 2.0 ** 0.25
 
 
+def check_backtrack(backtrack) -> None:
+    """``ValueError`` unless ``backtrack`` is None or a finite ratio > 1."""
+    if backtrack is not None and not (math.isfinite(backtrack) and backtrack > 1):
+        raise ValueError(f"backtrack must be a ratio > 1 (the loss over the best so far) "
+                         f"or None; got {backtrack!r}")
+
+
 class TunerState(NamedTuple):
     """u (k,) unconstrained; opt_state; step; n_rejected; best_u/best_loss; step scale."""
 
@@ -138,10 +145,7 @@ class GradientTuner:
     def __post_init__(self):
         if self.clip_norm is not None and not (self.clip_norm > 0):
             raise ValueError(f"clip_norm must be > 0 or None; got {self.clip_norm!r}")
-        if self.backtrack is not None and not (math.isfinite(self.backtrack)
-                                               and self.backtrack > 1):
-            raise ValueError(f"backtrack must be a ratio > 1 (the loss over the best so far) "
-                             f"or None; got {self.backtrack!r}")
+        check_backtrack(self.backtrack)
 
     @property
     def _tx(self):

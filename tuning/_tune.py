@@ -19,7 +19,13 @@ from . import _checkpoint as ckpt
 from . import _distributed as dist
 from ._blackbox import cmaes, random_search, sample_uniform
 from ._defaults import HYBRID_GLOBAL_SHARE
-from ._gradient import GradientTuner, finite_difference_check, resolve_mode, with_checkpoint
+from ._gradient import (
+    GradientTuner,
+    check_backtrack,
+    finite_difference_check,
+    resolve_mode,
+    with_checkpoint,
+)
 from ._lsq import JACOBIANS, LevenbergMarquardt, check_start
 from ._objective import Objective
 from ._smoothing import Smoothing
@@ -93,13 +99,10 @@ def check_arguments(method, steps, time_budget, *, popsize=8, learning_rate=0.05
             raise ValueError(f"smoothing applies to the gradient methods adam and sgd, not "
                              f"{method!r}")
         smoothing = Smoothing(*smoothing).check()
-    if backtrack is not None:
-        if method not in ("adam", "sgd"):
-            raise ValueError(f"backtrack applies to the gradient methods adam and sgd, not "
-                             f"{method!r}")
-        if not (np.isfinite(backtrack) and backtrack > 1):
-            raise ValueError(f"backtrack must be a ratio > 1 (the loss over the best so far) "
-                             f"or None; got {backtrack!r}")
+    if backtrack is not None and method not in ("adam", "sgd"):
+        raise ValueError(f"backtrack applies to the gradient methods adam and sgd, not "
+                         f"{method!r}")
+    check_backtrack(backtrack)
     return smoothing
 
 
