@@ -340,24 +340,37 @@ def _responses(sets, before, after, space, path, title):
     plot_responses(path, panels, title)
 
 
+def _tune_space(args, sets, names):
+    """The space of ``names`` with ``--bounds``, q̈_max kept below its share of the scenarios'
+    R (the rig's limit)."""
+    import numpy as np
+
+    from ._space import param_space, parse_bounds
+
+    R = float(np.asarray(next(iter(sets.values())).knobs.control.R))
+    return param_space(names, _defaults.qdd_max_bounds(parse_bounds(args.bounds), names, R))
+
+
+def _tune_tasks(args, sets, weights, options):
+    """One task per experiment of ``sets`` ({experiment: ScenarioSet}) with the shared options."""
+    from ._objective import Task
+
+    return [Task(s, weights[e], args.aggregation, args.temperature, args.alpha, options)
+            for e, s in sets.items()]
+
+
 def _coarse_objective(args, experiments, weights, options, regularization, names):
     """``--method staged``'s global objective: the same scenarios and terms with the paper's
     kernel (``--set kernel``/``taps_M`` dropped) over ``names`` with p and ε in place of a free
     kernel's logits (``taps@j``), normalised at its own start."""
-    from ._objective import Task, make_objective
-    from ._space import param_space, parse_bounds
+    from ._objective import make_objective
     from ._staged import parametric_names
 
-    plain = parametric_names(names)
     kept = [s for s in args.sets if s.partition("=")[0].strip() not in ("kernel", "taps_M")]
     sets = _scenario_sets(argparse.Namespace(**{**vars(args), "sets": kept}), experiments)
-    first = next(iter(sets.values()))
-    R = float(first.knobs.control.R)
-    space = param_space(plain, _defaults.qdd_max_bounds(parse_bounds(args.bounds), plain, R))
-    tasks = [Task(s, weights[e], args.aggregation, args.temperature, args.alpha, options)
-             for e, s in sets.items()]
     reg = {k: w for k, w in regularization.items() if k != "taps_roughness"}
-    return make_objective(space, tasks, regularization=reg or None)
+    return make_objective(_tune_space(args, sets, parametric_names(names)),
+                          _tune_tasks(args, sets, weights, options), regularization=reg or None)
 
 
 def _check_tune_memory(args, sets, k: int) -> None:
@@ -393,7 +406,7 @@ def run_tune(args: argparse.Namespace) -> int:
 
     from fpic_jax import format_table, make_gains_record, save_gains
 
-    from ._objective import Task, make_objective
+    from ._objective import make_objective
     from ._plots import plot_loss_curves
     from ._space import expand_joints, kernel_record, param_space, parse_bounds
     from ._staged import tune_staged
@@ -459,12 +472,10 @@ def run_tune(args: argparse.Namespace) -> int:
     first = next(iter(sets.values()))
     kernel = getattr(first.loop.block, "kernel", None)
     names = expand_joints(names, fj.PLANT_JOINTS[args.plant], getattr(kernel, "M", None))
-    R = float(np.asarray(first.knobs.control.R))
-    space = param_space(names, _defaults.qdd_max_bounds(parse_bounds(args.bounds), names, R))
+    space = _tune_space(args, sets, names)
     _check_tune_memory(args, sets, len(space.names))
-    tasks = [Task(s, weights[e], args.aggregation, args.temperature, args.alpha, options)
-             for e, s in sets.items()]
-    objective = make_objective(space, tasks, regularization=regularization)
+    objective = make_objective(space, _tune_tasks(args, sets, weights, options),
+                               regularization=regularization)
     space = objective.space  # with the plant's joint count (per-joint gains)
     launched = dist.launch_if_asked(args)
     if launched is not None:
