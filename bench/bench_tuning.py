@@ -145,6 +145,16 @@ def _save_gains(path, args, obj, names, values, before, after):
     tuning.save_gains(path, record)
 
 
+def _run(method: str, obj, coarse, args, **kw):
+    """``tuning.tune`` with ``method``, or for "staged" ``tuning.tune_staged`` from the global
+    objective ``coarse``; ``--lr`` and ``--backtrack`` (gradient methods only) from ``args``."""
+    backtrack = args.backtrack if method in ("adam", "sgd", "staged") else None
+    if method == "staged":
+        return tuning.tune_staged(coarse, obj, global_share=args.staged_share,
+                                  learning_rate=args.lr, backtrack=backtrack, **kw)
+    return tuning.tune(obj, method=method, learning_rate=args.lr, backtrack=backtrack, **kw)
+
+
 def headline(args):
     t0 = time.perf_counter()
     names = _names(args)
@@ -153,19 +163,13 @@ def headline(args):
     obj = _objective(names, args.T_train, True, args.limit, args.os_weight, args.settle_weight,
                      bounds=tuning.parse_bounds(args.bounds), kernel=_kernel(args),
                      regularization=reg)
-    backtrack = args.backtrack if args.method in ("adam", "sgd", "staged") else None
+    coarse = None
     if args.method == "staged":  # CMA-ES on the parametric family, then adam on --params
         coarse = _objective(tuning.parametric_names(names), args.T_train, True, args.limit,
                             args.os_weight, args.settle_weight,
                             bounds=tuning.parse_bounds(args.bounds))
-        res = tuning.tune_staged(coarse, obj, steps=args.steps or None,
-                                 time_budget=args.time_budget, global_share=args.staged_share,
-                                 learning_rate=args.lr, backtrack=backtrack, seed=args.seed,
-                                 progress=not args.no_progress)
-    else:
-        res = tuning.tune(obj, method=args.method, steps=args.steps or None,
-                          time_budget=args.time_budget, learning_rate=args.lr,
-                          backtrack=backtrack, seed=args.seed, progress=not args.no_progress)
+    res = _run(args.method, obj, coarse, args, steps=args.steps or None,
+               time_budget=args.time_budget, seed=args.seed, progress=not args.no_progress)
     values, capped = _for_rig(res.values)
     before = _evaluate(paper, args.limit, args.draws)
     after = _evaluate(values, args.limit, args.draws, _kernel(args))
@@ -295,17 +299,9 @@ def compare(args):
     runs = {label: [] for label, _, _ in specs}
     for label, method, pop in specs:
         for seed in range(args.seeds):
-            backtrack = args.backtrack if method in ("adam", "sgd", "staged") else None
-            if method == "staged":
-                r = tuning.tune_staged(coarse, obj, time_budget=budgets[-1],
-                                       global_share=args.staged_share, learning_rate=args.lr,
-                                       popsize=pop, seed=seed, backtrack=backtrack,
-                                       progress=not args.no_progress)
-            else:
-                r = tuning.tune(obj, method=method, steps=None, time_budget=budgets[-1],
-                                learning_rate=args.lr, popsize=pop, seed=seed,
-                                starts=args.starts if method == "lm" else 1,
-                                backtrack=backtrack, progress=not args.no_progress)
+            r = _run(method, obj, coarse, args, steps=None, time_budget=budgets[-1],
+                     popsize=pop, seed=seed, starts=args.starts if method == "lm" else 1,
+                     progress=not args.no_progress)
             held = heldout(r.values)
             w = (worst(held, paper), worst(held, paper_exact))
             runs[label].append((r, w))
