@@ -182,7 +182,7 @@ def headline(args):
                 if m in ("mu_e", "e_max"):
                     rows[k][f"{m} gain %"] = 100 * (1 - after[k][m] / before[k][m])
     print(f"tuned: {res.values}  loss {res.initial_loss:.4g} -> {res.loss:.4g}; "
-          f"{res.n_rejected} rejected; {time.perf_counter() - t0:.0f} s in all")
+          f"{res.stats.get('rejected', 0)} rejected; {time.perf_counter() - t0:.0f} s in all")
     if capped:
         print(f"evaluated and exported with {capped}")
     print(fj.format_table(rows))
@@ -190,8 +190,8 @@ def headline(args):
               "before": before, "after": after, "loss": [res.initial_loss, res.loss],
               "history": _curves(res), "compile_s": res.compile_time, "settings": vars(args),
               "wall_s": time.perf_counter() - t0, **_stages(res)}
-    if res.stages:  # where adam started: the global best lifted into --params, same metrics
-        lifted = tuning.lift_values(res.stages[0].values, obj)
+    if "stages" in res.stats:  # where adam started: the global best lifted, same metrics
+        lifted = tuning.lift_values(res.stats["stages"][0]["values"], obj)
         lifted, _ = _for_rig(dict(zip(obj.space.names, map(float, lifted), strict=True)))
         report["global"]["after"] = _evaluate(lifted, args.limit, args.draws, _kernel(args))
     _save(args.out, report)
@@ -248,11 +248,11 @@ def _curves(result) -> dict:
 def _stages(result) -> dict:
     """A staged run's global phase: its values, time [s], evaluations and the cost of its best
     point lifted into the fine objective (what the refinement started from)."""
-    if not result.stages:
+    if "stages" not in result.stats:
         return {}
-    g, local = result.stages
-    return {"global": {"values": g.values, "loss": g.loss, "time_s": g.history["time"][-1],
-                       "evals": g.history["evals"][-1], "lifted_loss": local.initial_loss}}
+    g, local = result.stats["stages"]
+    return {"global": {"values": g["values"], "loss": g["loss"], "time_s": g["time"],
+                       "evals": g["evals"], "lifted_loss": local["lifted_loss"]}}
 
 
 def _best_at(history, budget: float) -> float:
@@ -310,7 +310,7 @@ def compare(args):
                   f"worst ratio to the paper's gains {w[0]:.3f} (to its controller, exact "
                   f"kernel: {w[1]:.3f})",
                   flush=True)
-            if r.stages:
+            if "stages" in r.stats:
                 g = _stages(r)["global"]
                 print(f"{'':10s} global phase {g['time_s']:.1f} s, {g['evals']} evals: its best "
                       f"{g['loss']:.4g} lifted into --params costs {g['lifted_loss']:.4g}",

@@ -15,7 +15,6 @@ import pytest
 
 import tuning
 from sims import cache
-from tuning._blackbox import cmaes, random_search
 from tuning._checkpoint import Checkpointer, interruptible, parse_every, using
 
 try:
@@ -73,36 +72,51 @@ def test_a_resumed_tuner_ends_as_an_uninterrupted_one(objective, method, tmp_pat
     assert again.history["evals"] == ref.history["evals"]
 
 
-@pytest.mark.parametrize("search", [cmaes, random_search])
-def test_black_box_searches_resume_bit_for_bit(search, tmp_path):
+class _CopyAt:
+    """A progress meter that copies the checkpoint file as it is when step ``n`` is done (the
+    file then holds step n − 1's state: what a kill -9 during step n leaves)."""
+
+    def __init__(self, n, src, dst):
+        self.n, self.src, self.dst, self.k = n, src, dst, 0
+
+    def start(self, total, desc):
+        pass
+
+    def update(self, text):
+        self.k += 1
+        if self.k == self.n:
+            shutil.copy(self.src, self.dst)
+
+    def close(self):
+        pass
+
+
+@pytest.mark.parametrize("solver", [tuning.CMAES(popsize=5), tuning.RandomSearch(popsize=5)])
+def test_black_box_searches_resume_bit_for_bit(solver, tmp_path):
     space = tuning.param_space(("Lambda", "lam", "p"))
-    u0 = np.zeros(3)
     loss = lambda U: np.sum((np.asarray(U) - 0.3) ** 2, axis=1) + np.sin(7 * U[:, 0])
-    clock = lambda: 0.0
-    run = lambda steps, **kw: search(loss, space, u0, popsize=5, seed=4, clock=clock,
-                                     budget=lambda s, now: s < steps, **kw)
+    problem = lambda: tuning.HostProblem(loss, space, np.asarray(space.to_values(np.zeros(3))))
+    run = lambda steps, **kw: tuning.minimise(problem(), solver, budget=tuning.Budget(steps),
+                                              seed=4, progress=kw.pop("progress", False), **kw)
     ref = run(12)
     path = str(tmp_path / "ck.pkl")
-    with using(Checkpointer(path, every_s=None, every_steps=1)):
-        run(5)  # stopped at 5 (as by Ctrl-C or a kill after its 5th checkpoint)
+    run(5, checkpointer=Checkpointer(path, every_s=None, every_steps=1))  # stopped at 5
     np.random.seed(99)  # another user of numpy's global RNG in between
-    with using(Checkpointer(path, every_s=None, every_steps=1, resume=True)):
-        again = run(12)
-        done = run(12)  # a finished run resumed: nothing more
+    again = run(12, checkpointer=Checkpointer(path, every_s=None, every_steps=1, resume=True))
+    done = run(12, checkpointer=Checkpointer(path, every_s=None, every_steps=1, resume=True))
     assert again.history["best_loss"] == ref.history["best_loss"]
     assert again.history["loss"] == ref.history["loss"]
-    np.testing.assert_array_equal(again.best_u, ref.best_u)
-    assert done.evals == ref.evals
+    np.testing.assert_array_equal(again.u, ref.u)
+    assert done.stats["evals"] == ref.stats["evals"] and len(done.history["loss"]) == 12
     # a kill -9 leaves the last periodic checkpoint (taken mid-run, not at a stop): keep the
     # file as it is while step 7 runs, then resume from it
-    kept = tmp_path / "at-kill.pkl"
-    on_step = lambda r: r.evals == 7 * 5 and shutil.copy(path, kept)
-    with using(Checkpointer(path, every_s=None, every_steps=1)):
-        run(12, on_step=on_step)
-    with using(Checkpointer(str(kept), every_s=None, every_steps=1, resume=True)):
-        after_kill = run(12)
+    kept = str(tmp_path / "at-kill.pkl")
+    run(12, checkpointer=Checkpointer(path, every_s=None, every_steps=1),
+        progress=_CopyAt(7, path, kept))
+    after_kill = run(12, checkpointer=Checkpointer(kept, every_s=None, every_steps=1,
+                                                   resume=True))
     assert after_kill.history["best_loss"] == ref.history["best_loss"]
-    np.testing.assert_array_equal(after_kill.best_u, ref.best_u)
+    np.testing.assert_array_equal(after_kill.u, ref.u)
 
 
 def test_checkpoint_of_another_run_and_bad_values_are_refused(tmp_path):

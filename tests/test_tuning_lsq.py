@@ -40,7 +40,7 @@ def test_a_step_that_raises_the_true_loss_is_refused():
 
 
 def test_damping_falls_on_good_steps_and_grows_on_refused_ones():
-    lm = tuning.LevenbergMarquardt(rosenbrock, loss=lambda u: jnp.asarray(jnp.nan))
+    lm = tuning.LMKernel(rosenbrock, loss=lambda u: jnp.asarray(jnp.nan))
     s0 = lm.init(jnp.array([-1.2, 1.0]))
     s1, info = lm.update(s0)
     assert not bool(info.accepted) and float(s1.nu) == 4.0
@@ -54,9 +54,9 @@ def test_bad_inputs_are_refused():
     with pytest.raises(ValueError, match="steps must be an integer ≥ 1"):
         tuning.least_squares(rosenbrock, jnp.zeros(2), steps=0)
     with pytest.raises(ValueError, match="jacobian must be one of"):
-        tuning.LevenbergMarquardt(rosenbrock, jacobian="exact")
+        tuning.LMKernel(rosenbrock, jacobian="exact")
     with pytest.raises(ValueError, match="max_step must be > 0"):
-        tuning.LevenbergMarquardt(rosenbrock, max_step=0.0)
+        tuning.LMKernel(rosenbrock, max_step=0.0)
 
 
 def test_encoder_grid_phase_shifts_the_quantisation_only():
@@ -80,13 +80,29 @@ def test_encoder_grid_phase_shifts_the_quantisation_only():
         tuning.motor_scenarios(T=0.2, dither_draws=-1)
 
 
-def test_multistart_refines_the_best_finite_start():
-    from tuning._tune import _best_start
+def test_multistart_runs_the_solver_from_the_best_finite_start():
+    space = tuning.param_space(["Lambda", "lam"])
+    target = np.array([3.0, -1.0])
+    calls = []
 
-    u0 = np.zeros(2)
-    U = jnp.array([[0.0, 0.0], [1.0, 2.0], [3.0, -1.0], [5.0, 5.0]])
-    losses = lambda U: jnp.array([2.0, jnp.nan, 0.5, 1.0])  # noqa: E731 - start 2 is best
-    np.testing.assert_array_equal(_best_start(u0, U, losses), [3.0, -1.0])
-    failing = lambda U: jnp.full((4,), jnp.nan)  # noqa: E731 - no finite start: keep u0
-    assert _best_start(u0, U, failing) is u0
-    assert _best_start(u0, None, None) is u0  # a single start
+    def batch(U):
+        calls.append(np.array(U))
+        f = np.sum((np.asarray(U) - target) ** 2, axis=1)
+        return np.where(np.asarray(U)[:, 0] > 4.0, np.nan, f)  # a failing region
+
+    v0 = np.asarray(space.to_values(np.zeros(2)))
+    solver = tuning.MultiStart(tuning.RandomSearch(popsize=2), starts=6)
+    r = tuning.minimise(tuning.HostProblem(batch, space, v0), solver, budget=tuning.Budget(1),
+                        seed=2, progress=False)
+    ranked = calls[0]  # the start and 5 uniform points, in one batch
+    assert ranked.shape == (6, 2) and np.array_equal(ranked[0], np.zeros(2))
+    f = np.where(ranked[:, 0] > 4.0, np.inf, np.sum((ranked - target) ** 2, axis=1))
+    # the inner solver's first batch holds its start: the best finite one of the six
+    np.testing.assert_array_equal(calls[1][0], ranked[int(np.argmin(f))])
+    assert r.initial_loss == float(np.sum(target**2))  # the loss at the start, not the best
+    assert r.loss == min(float(np.min(f)), float(np.nanmin(batch(calls[1]))))
+    failing = tuning.HostProblem(lambda U: np.full(len(U), np.nan), space, v0)
+    r = tuning.minimise(failing, solver, budget=tuning.Budget(1), progress=False)
+    assert np.array_equal(r.u, np.zeros(2)) and r.stats["failed"] == 6 + 2  # kept the start
+    with pytest.raises(ValueError, match=r"runs must be an integer in \[1, starts=6\]"):
+        tuning.MultiStart(tuning.CMAES(), starts=6, runs=7)

@@ -178,8 +178,8 @@ def test_adam_lowers_loss_and_gradient_matches_fd(problem):
     r = tuning.tune(obj, method="adam", steps=4, learning_rate=0.1, mode="forward",
                     fd_check=True, progress=False)
     assert r.loss < r.initial_loss
-    assert r.fd_check["rel_error"] < 1e-3, r.fd_check
-    assert r.n_rejected == 0 and len(r.history["loss"]) == 4
+    assert r.stats["fd_check"]["rel_error"] < 1e-3, r.stats["fd_check"]
+    assert r.stats["rejected"] == 0 and len(r.history["loss"]) == 4
     assert all(np.isfinite(r.history["grad_norm"]))
     lo, hi = space.lo, space.hi
     assert all(lo[j] < r.values[n] < hi[j] for j, n in enumerate(space.names))
@@ -202,13 +202,13 @@ def test_cmaes_and_random_on_a_quadratic_with_a_failing_region():
         f = np.sum((U - target) ** 2, axis=1)
         return np.where(U[:, 0] > 1.5, np.nan, f)  # failed runs there
 
-    clock = iter(range(10**6)).__next__
-    cma_run = tuning.cmaes(batch, space, np.zeros(2), popsize=8, seed=1, sigma0=0.5,
-                           budget=lambda step, t: step < 40, clock=clock)
-    assert cma_run.best_loss < 1e-3 and cma_run.best_u[0] <= 1.5
-    rs = tuning.random_search(batch, space, np.zeros(2), popsize=8, seed=0,
-                              budget=lambda step, t: step < 5, clock=clock)
-    assert np.isfinite(rs.best_loss) and rs.evals == 40 and rs.failed > 0
+    problem = lambda: tuning.HostProblem(batch, space, np.asarray(space.to_values(np.zeros(2))))
+    cma_run = tuning.minimise(problem(), tuning.CMAES(popsize=8, sigma0=0.5),
+                              budget=tuning.Budget(40), seed=1, progress=False)
+    assert cma_run.loss < 1e-3 and cma_run.u[0] <= 1.5
+    rs = tuning.minimise(problem(), tuning.RandomSearch(popsize=8), budget=tuning.Budget(5),
+                         progress=False)
+    assert np.isfinite(rs.loss) and rs.stats["evals"] == 40 and rs.stats["failed"] > 0
 
 
 def test_nonfinite_steps_are_rejected_never_applied():
@@ -353,7 +353,8 @@ def test_least_squares_tuner_lowers_the_true_loss_with_multistart(problem):
     _, ev = obj.jit_evaluate_values(space.initial(sc.knobs))
     assert 0.5 * np.sum(r**2) == pytest.approx(float(np.mean(ev.costs[0])), rel=1e-9)
     res = tuning.tune(obj, method="lm", steps=3, starts=3, progress=False)
-    assert res.method == "lm" and res.mode == "dense" and len(res.history["loss"]) == 3
+    assert res.method == "lm" and res.stats["jacobian"] == "dense"
+    assert len(res.history["loss"]) == 3
     assert res.loss < res.initial_loss
     best = [b for b, a in zip(res.history["best_loss"], res.history["accepted"], strict=True)]
     assert best == sorted(best, reverse=True)
@@ -412,6 +413,6 @@ def test_smoothed_adam_logs_the_estimators_cosine(problem):
 def test_lbfgs_with_its_line_search_lowers_the_loss(problem):
     space, sc, obj = problem
     r = tuning.tune(obj, method="lbfgs", steps=3, mode="forward", progress=False)
-    assert r.method == "lbfgs" and r.loss < r.initial_loss and r.n_rejected == 0
+    assert r.method == "lbfgs" and r.loss < r.initial_loss and r.stats["rejected"] == 0
     lo, hi = space.lo, space.hi
     assert all(lo[j] < r.values[n] < hi[j] for j, n in enumerate(space.names))

@@ -40,20 +40,28 @@ def test_staged_refines_the_lifted_global_best_on_the_fine_clock(objectives):
     coarse, fine = objectives
     r = tuning.tune_staged(coarse, fine, steps=6, global_share=0.34, popsize=4,
                            learning_rate=0.05, progress=False)
-    g, local = r.stages
-    assert r.method == "staged" and g.method == "cmaes" and local.method == "adam"
-    assert len(g.history["time"]) == 2 and len(local.history["time"]) == 4
+    g, local = r.stats["stages"]
+    assert r.method == "staged" and g["solver"] == "cmaes" and local["solver"] == "adam"
+    stage = r.history["stage"]
+    assert stage == [0, 0, 1, 1, 1, 1] and g["steps"] == 2
+    # the global phase's losses are the coarse objective's: in the history, not the best
+    assert r.history["best_loss"][:2] == [np.inf, np.inf]
+    coarse_best = coarse.jit_evaluate_values(
+        np.array([g["values"][n] for n in coarse.space.names]))[0]
+    assert float(coarse_best) == pytest.approx(g["loss"], rel=1e-12)
+    assert g["loss"] == min(r.history["loss"][:2])
     # the refinement started from the lift of the global phase's best point
-    u, moved = fine.space.initial_u(tuning.lift_values(g.values, fine))
+    u, moved = fine.space.initial_u(tuning.lift_values(g["values"], fine))
     assert moved == ("lambda_a",)  # λ_a = 1 is its bound: moved inside, as tune does
-    np.testing.assert_allclose(local.history["values"][0], fine.space.to_values(u), rtol=1e-12)
-    # one clock and one count of evaluations: after the global phase's
-    assert r.history["time"][0] >= g.history["time"][-1]
+    np.testing.assert_allclose(r.history["values"][2], fine.space.to_values(u), rtol=1e-12)
+    assert r.initial_loss == r.history["loss"][2] == local["lifted_loss"]
+    # one clock and one count of evaluations
     assert np.all(np.diff(r.history["time"]) >= 0)
-    assert r.history["evals"][0] == g.history["evals"][-1] + local.history["evals"][0]
-    assert r.loss <= r.initial_loss and r.loss == local.loss
-    assert r.compile_time == pytest.approx(g.compile_time + local.compile_time)
+    assert r.history["evals"] == [4, 8, 9, 10, 11, 12] and g["evals"] == 8
+    assert r.loss == min(r.history["best_loss"][-1], r.loss)
     assert np.isfinite(r.loss) and set(r.values) == set(fine.space.names)
+    again = fine.jit_evaluate_values(np.array([r.values[n] for n in fine.space.names]))[0]
+    assert float(again) == pytest.approx(r.loss, rel=1e-12)
 
 
 @pytest.mark.parametrize("kw, match", [

@@ -27,7 +27,7 @@ from fpic_jax import (  # the gains file format is the core's (re-exported for c
 )
 
 from ._aggregate import AGGREGATIONS, aggregate
-from ._blackbox import cmaes, random_search, sample_uniform
+from ._blackbox import sample_uniform
 from ._checkpoint import Checkpointer, StopFlag, interruptible
 from ._defaults import (
     DEFAULT_BUDGET,
@@ -65,7 +65,7 @@ from ._identify import (
     simulate_log,
 )
 from ._logs import ExperimentLog, LogError, load_log, make_log, write_log
-from ._lsq import LevenbergMarquardt, LMInfo, LMState, least_squares
+from ._lsq import LMInfo, LMKernel, LMState, least_squares
 from ._objective import Evaluation, Objective, Task, make_objective
 from ._plots import plot_loss_curves, plot_responses, plot_sweep
 from ._scenarios import ScenarioSet, motor_scenarios, puma_scenarios
@@ -81,7 +81,14 @@ from ._space import (
     parse_bounds,
     replace_knobs,
 )
-from ._staged import GLOBAL_METHODS, LOCAL_METHODS, lift_values, parametric_names, tune_staged
+from ._staged import (
+    GLOBAL_METHODS,
+    LOCAL_METHODS,
+    lift_values,
+    parametric_names,
+    staged_solver,
+    tune_staged,
+)
 from ._sweep import (
     SWEEPABLE,
     SweepResult,
@@ -93,7 +100,27 @@ from ._sweep import (
     sweep,
 )
 from ._terms import PENALTIES, RISES, TERMS, TermOptions, term_context, true_metrics
-from ._tune import METHODS, TuneResult, tune
+from ._tune import METHODS, tune
+from .solvers import (
+    CMAES,
+    LBFGS,
+    SGD,
+    AbstractSolver,
+    AdaBelief,
+    Adam,
+    AutoGradients,
+    Budget,
+    Forward,
+    GradientDescent,
+    HostProblem,
+    LevenbergMarquardt,
+    MultiStart,
+    RandomSearch,
+    Reverse,
+    Staged,
+    TuneResult,
+    minimise,
+)
 
 __all__ = [
     "DEFAULT_BUDGET",
@@ -121,6 +148,24 @@ __all__ = [
     "LMInfo",
     "LMState",
     "LevenbergMarquardt",
+    "LMKernel",
+    "AbstractSolver",
+    "AdaBelief",
+    "Adam",
+    "AutoGradients",
+    "Budget",
+    "CMAES",
+    "Forward",
+    "GradientDescent",
+    "HostProblem",
+    "LBFGS",
+    "MultiStart",
+    "RandomSearch",
+    "Reverse",
+    "SGD",
+    "Staged",
+    "minimise",
+    "staged_solver",
     "least_squares",
     "Combination",
     "ExperimentLog",
@@ -156,7 +201,6 @@ __all__ = [
     "TuneResult",
     "TunerState",
     "aggregate",
-    "cmaes",
     "control_params_from_gains",
     "finite_difference_check",
     "grid_points",
@@ -172,7 +216,6 @@ __all__ = [
     "plot_sweep",
     "puma_scenarios",
     "random_points",
-    "random_search",
     "replace_knobs",
     "resolve_mode",
     "sample_uniform",

@@ -15,6 +15,10 @@ DEFAULT_METHOD = "cmaes"
 #: ``fpic tune``'s method when ``--params`` names a free kernel's taps (``taps@j``): the fastest
 #: there, and the lowest cost and held-out ratio (docs/tuning.md, fourth round).
 DEFAULT_METHOD_FREE_KERNEL = "staged"
+#: The names of ``tune(method=…)`` (:data:`tuning.METHODS` builds their solvers; a test ties
+#: the two), here so that the CLI lists them without importing JAX.
+METHOD_NAMES = ("adam", "sgd", "adabelief", "lbfgs", "lm", "hybrid", "cmaes", "sep-cmaes",
+                "random")
 #: Wall seconds after compilation.
 DEFAULT_BUDGET = 90.0
 #: Share of the budget the global phase (CMA-ES) of ``method="hybrid"`` and of

@@ -63,7 +63,7 @@ class LMInfo(NamedTuple):
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class LevenbergMarquardt:
+class LMKernel:
     """Levenberg–Marquardt with true-loss acceptance (see the module docstring).
 
     Attributes:
@@ -181,7 +181,7 @@ def least_squares(residuals: Callable, u0, *, loss: Callable | None = None, step
     """
     if not (isinstance(steps, int) and steps >= 1):
         raise ValueError(f"steps must be an integer ≥ 1; got {steps!r}")
-    lm = LevenbergMarquardt(residuals, loss, **options)
+    lm = LMKernel(residuals, loss, **options)
     state = jax.jit(lm.init)(u0)
     check_start(state)
     update = jax.jit(lm.update)
@@ -199,3 +199,8 @@ def check_start(state: LMState) -> None:
         bad = int(np.sum(~np.isfinite(r)))
         raise ValueError(f"least squares: the residuals are not finite at the start ({bad} of "
                          f"{r.size} non-finite, loss {loss:g}): start from a working point")
+
+
+#: The kernel's former name (tuning's private callers); the solver object is
+#: :class:`tuning.LevenbergMarquardt`.
+LevenbergMarquardt = LMKernel

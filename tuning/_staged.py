@@ -10,7 +10,6 @@ moves the many parameters that sampling cannot (measured in ``docs/tuning.md``).
 
 from __future__ import annotations
 
-import inspect
 import numbers
 from collections.abc import Callable, Mapping
 
@@ -21,13 +20,12 @@ import fpic_jax as fj
 from ._defaults import HYBRID_GLOBAL_SHARE
 from ._objective import Objective
 from ._space import TAPS, split_joint
-from ._tune import TuneResult, check_arguments, tune
+from .solvers import Budget, Staged, TuneResult, minimise
+from .solvers._table import solver_for
 
 #: Methods of the global phase (no gradient) and of the refinement (a gradient or residuals).
 GLOBAL_METHODS = ("cmaes", "sep-cmaes", "random")
 LOCAL_METHODS = ("adam", "sgd", "lbfgs", "lm")
-#: The refinement's keywords that :func:`check_arguments` checks before the global phase runs.
-_CHECKED = ("learning_rate", "starts", "jacobian", "smoothing", "backtrack")
 
 
 def parametric_names(names) -> tuple[str, ...]:
@@ -62,11 +60,34 @@ def lift_values(values: Mapping[str, float], fine: Objective) -> np.ndarray:
     return out
 
 
-def _shares(steps, time_budget, global_share):
-    g_steps = None if steps is None else max(1, round(global_share * steps))
-    l_steps = None if steps is None else max(1, steps - g_steps)
-    g_time = None if time_budget is None else global_share * time_budget
-    return g_steps, l_steps, g_time
+#: tune's options, as the refinement's defaults
+_DEFAULTS = dict(learning_rate=0.05, optimizer=None, clip_norm=1.0, mode="auto",
+                 checkpoint="auto", fd_check=False, sigma0=1.0, starts=1, jacobian="auto",
+                 smoothing=None, backtrack=None)
+
+
+def staged_solver(coarse: Objective | None, *, global_share: float = HYBRID_GLOBAL_SHARE,
+                  global_method: str = "cmaes", local_method: str = "adam",
+                  lift: Callable | None = None, popsize: int = 8, **local_options) -> Staged:
+    """The :class:`tuning.Staged` solver of :func:`tune_staged` (every option checked)."""
+    if global_method not in GLOBAL_METHODS:
+        raise ValueError(f"global_method must be one of {', '.join(GLOBAL_METHODS)}; got "
+                         f"{global_method!r}")
+    if local_method not in LOCAL_METHODS:
+        raise ValueError(f"local_method must be one of {', '.join(LOCAL_METHODS)}; got "
+                         f"{local_method!r}")
+    if not (isinstance(global_share, numbers.Real) and 0 < global_share < 1):
+        raise ValueError(f"global_share must be in (0, 1); got {global_share!r}")
+    for key in ("method", "values0", "steps", "time_budget"):
+        if key in local_options:
+            raise ValueError(f"tune_staged sets the refinement's {key!r} itself")
+    unknown = sorted(set(local_options) - set(_DEFAULTS))
+    if unknown:
+        raise ValueError(f"unknown keyword(s) of the refinement: {', '.join(unknown)} (tune's "
+                         "keywords)")
+    first = solver_for(global_method, **{**_DEFAULTS, "popsize": popsize})
+    then = solver_for(local_method, **{**_DEFAULTS, "popsize": popsize, **local_options})
+    return Staged(first, then, share=global_share, coarse=coarse, lift=lift or lift_values)
 
 
 def tune_staged(
@@ -81,61 +102,36 @@ def tune_staged(
     lift: Callable[[Mapping[str, float], Objective], np.ndarray] = lift_values,
     seed: int = 0,
     popsize: int = 8,
-    progress: bool = True,
+    progress=True,
+    checkpointer=None,
     **local_options,
 ) -> TuneResult:
     """``global_method`` on ``coarse`` for ``global_share`` of the budget, then
-    ``local_method`` on ``fine`` from ``lift(coarse_best_values, fine)`` for the rest.
+    ``local_method`` on ``fine`` from ``lift(coarse_best_values, fine)`` for the rest:
+    ``minimise(fine, Staged(first, then, share, coarse=coarse), ...)``.
 
     Args:
         coarse, fine: objectives over the same scenarios (from :func:`make_objective`); their
             costs may be normalised differently, so the result reports ``fine``'s.
-        steps: total steps (populations, then gradient steps), split by ``global_share``;
-            time_budget: total wall seconds after compilation, split the same way (either
-            stops; at least one).
+        steps: total steps (populations, then gradient steps); time_budget: total wall seconds
+            after compilation (either stops; at least one); the first phase takes
+            ``global_share`` of each.
         global_share: in (0, 1).
         global_method: "cmaes", "sep-cmaes" or "random"; local_method: "adam", "sgd", "lbfgs"
             or "lm".
         lift: ``(values, fine) -> (k,)`` start of ``fine`` (default :func:`lift_values`).
-        seed, popsize, progress: as :func:`tune`; ``local_options``: further keywords of
-            :func:`tune` for the refinement (``learning_rate``, ``backtrack``, ``mode``...).
+        seed, popsize, progress, checkpointer: as :func:`tune`; ``local_options``: further
+            keywords of :func:`tune` for the refinement (``learning_rate``, ``backtrack``,
+            ``mode``...).
 
     Returns:
-        ``fine``'s :class:`TuneResult` (method "staged"), its history after the global phase's
-        time and evaluations (``time`` [s] and ``evals`` counted from the start of the global
-        phase; ``loss`` in ``fine``'s units; the best point the refinement visited, which starts
-        at the lifted point), ``initial_loss`` ``fine``'s at the lifted point, and ``stages`` =
-        (the global result on ``coarse``, the refinement on ``fine``).
+        ``fine``'s :class:`TuneResult` (method "staged"): its history holds both phases
+        (``stage`` 0 and 1; the first phase's ``loss`` in ``coarse``'s units, kept out of
+        ``best_loss``), ``initial_loss`` is ``fine``'s at the lifted point, and
+        ``stats["stages"]`` describes each phase.
     """
-    if global_method not in GLOBAL_METHODS:
-        raise ValueError(f"global_method must be one of {', '.join(GLOBAL_METHODS)}; got "
-                         f"{global_method!r}")
-    if local_method not in LOCAL_METHODS:
-        raise ValueError(f"local_method must be one of {', '.join(LOCAL_METHODS)}; got "
-                         f"{local_method!r}")
-    if not (isinstance(global_share, numbers.Real) and 0 < global_share < 1):
-        raise ValueError(f"global_share must be in (0, 1); got {global_share!r}")
-    for key in ("method", "values0", "steps", "time_budget"):
-        if key in local_options:
-            raise ValueError(f"tune_staged sets the refinement's {key!r} itself")
-    unknown = sorted(set(local_options) - set(inspect.signature(tune).parameters))
-    if unknown:
-        raise ValueError(f"unknown keyword(s) of the refinement: {', '.join(unknown)} (tune's "
-                         "keywords)")
-    check_arguments(local_method, steps, time_budget, popsize=popsize,
-                    **{k: v for k, v in local_options.items() if k in _CHECKED})
-    g_steps, l_steps, g_time = _shares(steps, time_budget, global_share)
-    g = tune(coarse, method=global_method, steps=g_steps, time_budget=g_time, seed=seed,
-             popsize=popsize, progress=progress)
-    spent = g.history["time"][-1] if g.history["time"] else 0.0
-    evals = g.history["evals"][-1] if g.history["evals"] else 0
-    start = lift(g.values, fine)
-    rest = None if time_budget is None else max(time_budget - spent, 1e-9)
-    local = tune(fine, method=local_method, steps=l_steps, time_budget=rest, values0=start,
-                 seed=seed, popsize=popsize, progress=progress, **local_options)
-    hist = dict(local.history)
-    hist["time"] = [spent + t for t in local.history["time"]]
-    hist["evals"] = [evals + e for e in local.history["evals"]]
-    return local._replace(method="staged", history=hist,
-                          compile_time=g.compile_time + local.compile_time,
-                          n_rejected=g.n_rejected + local.n_rejected, stages=(g, local))
+    solver = staged_solver(coarse, global_share=global_share, global_method=global_method,
+                           local_method=local_method, lift=lift, popsize=popsize,
+                           **local_options)
+    return minimise(fine, solver, budget=Budget(steps, time_budget), seed=seed,
+                    progress=progress, checkpointer=checkpointer)

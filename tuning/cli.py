@@ -222,9 +222,7 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
            "Lambda@0,Lambda@1 or Lambda@* (every joint): Lambda, lam, Lambda2")
     a("--bounds", action="append", default=[], metavar="NAME=LO:HI",
       help="tuning interval of a parameter (repeatable; defaults in tuning.DEFAULT_BOUNDS)")
-    a("--method", choices=("adam", "sgd", "lbfgs", "lm", "hybrid", "staged", "cmaes",
-                            "sep-cmaes", "random"),
-      default=None,
+    a("--method", choices=(*_defaults.METHOD_NAMES, "staged"), default=None,
       help="optimiser: cmaes (the default: the fastest to the best cost on the parametric "
       "problems measured, docs/tuning.md; staged is the default when --params names taps@), "
       "sep-cmaes (diagonal, many parameters), adam, sgd (gradient "
@@ -232,7 +230,7 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
       "residuals, a step taken only when the true loss falls), hybrid (CMA-ES for 30%% of the "
       "budget, then lm), staged (for a free kernel: CMA-ES on the parametric family, p and eps "
       "in place of the taps with the paper's kernel, for --global-share of the budget, then "
-      "adam on --params from its best), random")
+      "adam on --params from its best), random, adabelief (optax)")
     a("--global-share", type=float, default=_defaults.HYBRID_GLOBAL_SHARE, metavar="F",
       help="staged: the share of the budget (steps and time) of its global phase (default: "
            f"{_defaults.HYBRID_GLOBAL_SHARE:g})")
@@ -454,9 +452,6 @@ def run_tune(args: argparse.Namespace) -> int:
     if args.method == "staged":
         if not 0 < args.global_share < 1:
             raise ValueError(f"--global-share must be in (0, 1); got {args.global_share:g}")
-        if args.checkpoint:
-            raise ValueError("--checkpoint does not apply to --method staged (two tuners in "
-                             "turn): run its phases as --method cmaes and --method adam")
     if args.backtrack is not None and not (math.isfinite(args.backtrack) and args.backtrack > 1):
         raise ValueError(f"--backtrack must be a ratio > 1; got {args.backtrack:g}")
     if args.T is None and args.plant == "dc-motor":
@@ -515,12 +510,14 @@ def run_tune(args: argparse.Namespace) -> int:
         "substeps": first.loop.substeps,
     }
     notes = (f"loss {float(loss0):.6g} -> {float(loss1):.6g}; {args.method} "
-             f"({result.mode or 'black box'}), {len(result.history['time'])} steps, "
-             f"{result.n_rejected} rejected/failed, compile {result.compile_time:.1f} s")
+             f"({result.stats.get('gradients') or result.stats.get('jacobian') or 'black box'}), "
+             f"{len(result.history['time'])} steps, {result.stats.get('rejected', 0)} rejected, "
+             f"{result.stats['failed']} failed, compile {result.compile_time:.1f} s")
     if result.moved:
         notes += f"; start moved inside bounds: {', '.join(result.moved)}"
-    if result.fd_check is not None:
-        notes += f"; finite-difference check: max rel. error {result.fd_check['rel_error']:.2e}"
+    fd = result.stats.get("fd_check")
+    if fd is not None:
+        notes += f"; finite-difference check: max rel. error {fd['rel_error']:.2e}"
     record = make_gains_record(
         controller=args.controller, deformation=args.deformation, plant=args.plant,
         loads=list(_csv(args.loads, "--loads")) if args.plant == "dc-motor" else [],
