@@ -66,7 +66,6 @@ OPTIONAL = ("std_errors", "fitted", "held", "correlation", "combinations", "iden
             "logs", "fit", "load", "package_version", "git_commit", "timestamp", "notes")
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
 _TIMESTAMP = re.compile(r"^\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}(\.\d+)?(Z|[+-]\d{2}:\d{2})$")
-_MAX_DEPTH = 32
 
 
 def _fail(field: str, msg: str):

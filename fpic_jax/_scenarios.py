@@ -41,10 +41,6 @@ PUMA_CONTROL = ControlParams(**PARAMS.defaults("control", "puma3"))
 MOTOR_CONTROL = ControlParams(**PARAMS.defaults("control", "dc-motor"))
 #: The paper's control periods on the rig: 1.5 ms for PID, 4 ms for the memory blocks.
 MOTOR_DT = {c: PARAMS["dt"].default_for("dc-motor", c) for c in CONTROLLERS}
-#: PID on the rig uses Λ = 15 (the paper's best set-point gain).
-MOTOR_PID_LAMBDA = PARAMS["Lambda"].default_for("dc-motor", "pid")
-
-SENSING_FIELDS = PARAMS.names("sensing")
 
 
 def _check_choice(name, value, choices):
