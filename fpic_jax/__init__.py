@@ -159,8 +159,10 @@ from ._scenarios import (
 from ._sensing import SENSING, EncoderSensing, ExactSensing, Measurement, NoisySensing, quantise
 from ._simulate import BLOCK_FIELDS, simulate, simulate_batch, stack_params
 from ._spec import (
+    AGGREGATIONS,
     EXCITATIONS,
     EXPERIMENTS,
+    GAINS_KERNEL_KINDS,
     LOAD_NAMES,
     PARAMS,
     PLANT_JOINTS,
@@ -212,6 +214,8 @@ __all__ = [
     "Command",
     "register_command",
     "GAINS_SCHEMA_VERSION",
+    "GAINS_KERNEL_KINDS",
+    "AGGREGATIONS",
     "MAX_SEED",
     "PROG",
     "RunMetrics",

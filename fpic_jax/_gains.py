@@ -93,11 +93,18 @@ import numpy as np
 from . import _provenance
 from ._json import read_json, to_json, write_json
 from ._provenance import COMMIT_PATTERN, git_commit, utc_timestamp
-from ._spec import CONTROLLERS, DEFORMATIONS, EXPERIMENTS, PARAMS, PLANT_JOINTS
+from ._spec import (  # GAINS_KERNEL_KINDS: the optional kernel field's (absent: "paper")
+    AGGREGATIONS,
+    CONTROLLERS,
+    DEFORMATIONS,
+    EXPERIMENTS,
+    GAINS_KERNEL_KINDS,
+    PARAMS,
+    PLANT_JOINTS,
+)
 
 GAINS_SCHEMA_VERSION = "fpic-gains/1"
 
-AGGREGATIONS = ("mean", "smooth_max", "cvar", "max")
 REQUIRED = ("controller", "params")
 #: Structural fields a record may leave out: defaulted from the scenario.
 STRUCTURAL = ("schema", "deformation", "plant", "loads", "dt", "H")
@@ -107,8 +114,6 @@ PARTIAL = ("partial", "step")
 PROVENANCE = ("tuned", "scenario", "objective", "metrics_before", "metrics_after", "method",
               "package_version", "git_commit", "timestamp")
 OPTIONAL = STRUCTURAL + ("sensing", "kernel") + PROVENANCE + ("notes",) + PARTIAL
-#: Kernel kinds of the optional ``kernel`` field (a record without it: "paper").
-GAINS_KERNEL_KINDS = ("paper", "soe", "taps")
 _KERNEL_KEYS = {"paper": ("kind",), "soe": ("kind", "K", "rates", "weights"),
                 "taps": ("kind", "taps")}
 #: The plant a record without ``plant`` is for: the rig.

@@ -60,6 +60,13 @@ RIG_BUFFER = 2000
 RIG_DT_CHOICES = (0.001, 0.0015, 0.002, 0.004)
 #: Kernels of the weighted sums (``fpic_jax._kernels``; issue 12), in this order.
 KERNELS = ("exact", "soe", "taps")
+#: Kernel kinds of a gains record's ``kernel`` field and of the rig's table, by wire index
+#: (``hardware/params_table.py``, ``core/kernel.hpp``): the paper's weights of (p, ε, H), a sum
+#: of exponentials, free taps.
+GAINS_KERNEL_KINDS = ("paper", "soe", "taps")
+#: How a task's cost is aggregated over its scenarios (``tuning.aggregate``, ``fpic tune
+#: --aggregation``, a gains record's ``objective.aggregation``).
+AGGREGATIONS = ("mean", "smooth_max", "cvar", "max")
 
 _INF = math.inf
 

@@ -335,7 +335,7 @@ class ParamTable:
 
 #: Kernel kinds, by wire index: the paper's forgetting weights of (p, ε, H) over the exact
 #: window, a sum of exponentials (K rates and weights, exactly windowed), free taps.
-KERNEL_KINDS = ("paper", "soe", "taps")
+KERNEL_KINDS = fj.GAINS_KERNEL_KINDS  # the gains record's kinds, one definition
 MAX_SOE = 64  #: K ≤ MAX_SOE (kernel.hpp kMaxSoe; fpic_jax.Soe defaults to K = 56)
 MAX_TAPS = 2000  #: M ≤ H ≤ MAX_TAPS (kernel.hpp kMaxTaps = the ring's kMaxHistory)
 #: The board's cost model (kernel.hpp; measured by bench/bench_firmware_timing.py): one WSPD

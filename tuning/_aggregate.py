@@ -7,7 +7,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-AGGREGATIONS = ("mean", "smooth_max", "cvar", "max")
+from fpic_jax import AGGREGATIONS
 
 
 def aggregate(costs, how: str = "mean", *, temperature: float = 0.05, alpha: float = 0.5):

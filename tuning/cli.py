@@ -259,7 +259,7 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
       metavar="T=W,...",
       help="set-point terms (default: overshoot_rise=100,settle=0.2: the overshoot may not "
            "grow; overshoot_excess=W is the absolute constraint overshoot ≤ --overshoot-limit)")
-    a("--aggregation", choices=("mean", "smooth_max", "cvar", "max"), default="smooth_max",
+    a("--aggregation", choices=fj.AGGREGATIONS, default="smooth_max",
       help="over the scenarios of each experiment (default: smooth_max)")
     a("--temperature", type=float, default=0.05, help="smooth_max temperature (default: 0.05)")
     a("--alpha", type=float, default=0.5, help="CVaR level α (default: 0.5)")
