@@ -83,18 +83,11 @@ def read_json(path: str, what: str = "file") -> Any:
 
 
 def write_json(path: str, data: Any) -> None:
-    """Write ``to_json(data)`` to ``path`` as indented strict JSON, atomically (a temporary
-    file in the same folder, then a rename: never a half-written file)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(to_json(data), f, indent=2, allow_nan=False)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    """Write ``to_json(data)`` to ``path`` as indented strict JSON, atomically
+    (:func:`atomic_open`: never a half-written file)."""
+    text = json.dumps(to_json(data), indent=2, allow_nan=False) + "\n"
+    with atomic_open(path, "w", encoding="utf-8") as f:
+        f.write(text)
 
 
 def _umask() -> int:
@@ -106,19 +99,22 @@ def _umask() -> int:
 @contextlib.contextmanager
 def atomic_open(path: str, mode: str = "wb", **kwargs):
     """``open`` for writing ``path`` atomically: the file object of a temporary file in the same
-    folder, renamed onto ``path`` when the block ends without an exception (removed when it
-    raises). Readers see the old file or the new one, never half of one (NPZ, CSV, PNG, ...)."""
+    folder, flushed to disk (fsync) and renamed onto ``path`` when the block ends without an
+    exception (removed when it raises). Readers see the old file or the new one, never half of
+    one (JSON, NPZ, CSV, PNG, ...). The new file's mode follows the umask like any newly created
+    file's (``0o666 & ~umask``). The project's one atomic writer (:func:`write_json`,
+    ``write_log``, ``save_gains``, ``save_model`` use it)."""
     if not any(c in mode for c in "wx") or "+" in mode:
         raise ValueError(f"atomic_open writes a new file: mode 'w' or 'wb'; got {mode!r}")
     folder = os.path.dirname(os.path.abspath(path))
     suffix = os.path.splitext(path)[1]
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp's 0600 would make outputs private
         with os.fdopen(fd, mode.replace("x", "w"), **kwargs) as f:
             yield f
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would make outputs private
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -34,6 +34,8 @@ import os
 
 import numpy as np
 
+from fpic_jax import atomic_open
+
 __all__ = ["ExperimentLog", "LogError", "load_log", "make_log", "write_log", "MIN_SAMPLES"]
 
 #: Fewest samples a log may have (a few time constants of the slowest mode at the rig's 4 ms).
@@ -297,20 +299,12 @@ def write_log(path: str, log: ExperimentLog, *, input_name: str | None = None) -
     names = lambda b: [b] if one else [f"{b}{j}" for j in range(n)]
     header = ["step", "t"] + names("q") + names(inp) + (names("q_nom") if log.q_ref is not None
                                                           else [])
-    folder = os.path.dirname(os.path.abspath(path))
-    tmp = os.path.join(folder, f".tmp-{os.getpid()}-{os.path.basename(path)}")
-    try:
-        with open(tmp, "w", newline="", encoding="utf-8") as f:
-            w = csv.writer(f)
-            w.writerow(header)
-            for i in range(log.n_samples):
-                row = [i, repr(float(log.t[i]))] + [repr(float(x)) for x in log.q[i]]
-                row += [repr(float(x)) for x in log.u[i]]
-                if log.q_ref is not None:
-                    row += [repr(float(x)) for x in log.q_ref[i]]
-                w.writerow(row)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for i in range(log.n_samples):
+            row = [i, repr(float(log.t[i]))] + [repr(float(x)) for x in log.q[i]]
+            row += [repr(float(x)) for x in log.u[i]]
+            if log.q_ref is not None:
+                row += [repr(float(x)) for x in log.q_ref[i]]
+            w.writerow(row)
