@@ -84,7 +84,6 @@ top-level keys are an error (so a typo does not pass silently); extras go in ``n
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -92,7 +91,8 @@ import numpy as np
 
 from . import _provenance
 from ._json import read_json, to_json, write_json
-from ._provenance import COMMIT_PATTERN, git_commit, utc_timestamp
+from ._provenance import git_commit, utc_timestamp
+from ._records import Fields, finite, is_number, shown
 from ._spec import (  # GAINS_KERNEL_KINDS: the optional kernel field's (absent: "paper")
     AGGREGATIONS,
     CONTROLLERS,
@@ -118,53 +118,7 @@ _KERNEL_KEYS = {"paper": ("kind",), "soe": ("kind", "K", "rates", "weights"),
                 "taps": ("kind", "taps")}
 #: The plant a record without ``plant`` is for: the rig.
 DEFAULT_PLANT = "dc-motor"
-_TIMESTAMP = re.compile(r"^\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}(\.\d+)?(Z|[+-]\d{2}:\d{2})$")
-
-
-def _fail(field: str, msg: str):
-    raise ValueError(f"gains record: {field} {msg}")
-
-
-def _is_number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _finite(x) -> float | None:
-    """``x`` as a finite float, or None (not a number, NaN, inf, or too large for a float)."""
-    if not _is_number(x):
-        return None
-    try:
-        v = float(x)
-    except OverflowError:
-        return None
-    return v if math.isfinite(v) else None
-
-
-def _shown(x) -> str:
-    """``x`` for a message (a 400-digit integer cut short)."""
-    text = repr(x)
-    return text if len(text) <= 40 else f"{text[:20]}...({len(text)} characters)"
-
-
-def _check_str(field, x, choices=None):
-    if not isinstance(x, str) or not x:
-        _fail(field, f"must be a non-empty string; got {_shown(x)}")
-    if choices is not None and x not in choices:
-        _fail(field, f"must be one of {', '.join(choices)}; got {x!r}")
-
-
-def _check_str_list(field, x, choices=None, allow_empty=True):
-    if not isinstance(x, list) or (not allow_empty and not x):
-        what = "a non-empty list" if not allow_empty else "a list"
-        _fail(field, f"must be {what} of strings; got {_shown(x)}")
-    for i, v in enumerate(x):
-        _check_str(f"{field}[{i}]", v, choices)
-
-
-def _check_positive(field, x):
-    v = _finite(x)
-    if v is None or v <= 0:
-        _fail(field, f"must be a finite number > 0; got {_shown(x)}")
+_F = Fields("gains record: {field} {msg}")
 
 
 def _check_ranges(field, values, names):
@@ -172,80 +126,67 @@ def _check_ranges(field, values, names):
         x, p = values[name], PARAMS[name]
         if p.per_joint and isinstance(x, list) and x:  # one value per joint
             for j, xj in enumerate(x):
-                v = _finite(xj)
+                v = finite(xj)
                 if v is None or not p.contains(v):
-                    _fail(f"{field}.{name}[{j}]", f"must be a finite number in "
-                                                  f"{p.interval_text()}; got {_shown(xj)}")
+                    _F.fail(f"{field}.{name}[{j}]", f"must be a finite number in "
+                                                    f"{p.interval_text()}; got {shown(xj)}")
             continue
-        v = _finite(x)
+        v = finite(x)
         if v is None or not p.contains(v):
             what = "an integer" if p.kind == "integer" else "a finite number"
-            _fail(f"{field}.{name}",
-                  f"must be {what} in {p.interval_text()}; got {_shown(values[name])}")
+            _F.fail(f"{field}.{name}",
+                    f"must be {what} in {p.interval_text()}; got {shown(values[name])}")
 
 
 def _check_memory_length(field, H):
-    v = _finite(H)
+    v = finite(H)
     if v is None or v != int(v) or v < 1:
-        _fail(field, f"must be an integer ≥ 1 [steps]; got {_shown(H)}")
+        _F.fail(field, f"must be an integer ≥ 1 [steps]; got {shown(H)}")
 
 
 def _check_metrics(field, m):
     if not isinstance(m, dict):
-        _fail(field, f"must be an object scenario -> {{metric: number}}; got {type(m).__name__}")
+        _F.fail(field, f"must be an object scenario -> {{metric: number}}; got {type(m).__name__}")
     for scen, vals in m.items():
-        if not isinstance(vals, dict):
-            _fail(f"{field}.{scen}", "must be an object metric -> number or null")
-        for k, v in vals.items():
-            if v is not None and _finite(v) is None:
-                _fail(f"{field}.{scen}.{k}", f"must be a finite number or null; got {_shown(v)}")
-
-
-def _check_number_list(field, x, ok, what):
-    if not isinstance(x, list) or not x:
-        _fail(field, f"must be a non-empty list of numbers; got {_shown(x)}")
-    for i, v in enumerate(x):
-        f = _finite(v)
-        if f is None or not ok(f):
-            _fail(f"{field}[{i}]", f"must be {what}; got {_shown(v)}")
+        _F.metrics(f"{field}.{scen}", vals)
 
 
 def _check_kernel(k, H: int) -> None:
     """The optional ``kernel`` field (see the module's table); ``H``: the record's."""
     if not isinstance(k, dict):
-        _fail("kernel", f"must be an object with a kind ({', '.join(GAINS_KERNEL_KINDS)})")
+        _F.fail("kernel", f"must be an object with a kind ({', '.join(GAINS_KERNEL_KINDS)})")
     kind = k.get("kind")
     if kind not in GAINS_KERNEL_KINDS:
-        _fail("kernel.kind", f"must be one of {', '.join(GAINS_KERNEL_KINDS)}; got {_shown(kind)}")
+        _F.fail("kernel.kind", f"must be one of {', '.join(GAINS_KERNEL_KINDS)}; got {shown(kind)}")
     unknown = sorted(set(k) - set(_KERNEL_KEYS[kind]))
     if unknown:
-        _fail(f"kernel.{unknown[0]}", f"is not a field of a {kind} kernel; valid: "
-                                      f"{', '.join(_KERNEL_KEYS[kind])}")
+        _F.fail(f"kernel.{unknown[0]}", f"is not a field of a {kind} kernel; valid: "
+                                        f"{', '.join(_KERNEL_KEYS[kind])}")
     if kind == "soe":
         if "K" in k:
             if "rates" in k or "weights" in k:
-                _fail("kernel.K", "and rates/weights exclude each other (K: the host fits them)")
+                _F.fail("kernel.K", "and rates/weights exclude each other (K: the host fits them)")
             K = k["K"]
-            if not (_is_number(K) and K == int(K) and 1 <= K <= 1024):
-                _fail("kernel.K", f"must be an integer in [1, 1024]; got {_shown(K)}")
+            if not (is_number(K) and K == int(K) and 1 <= K <= 1024):
+                _F.fail("kernel.K", f"must be an integer in [1, 1024]; got {shown(K)}")
             return
         for name in ("rates", "weights"):
             if name not in k:
-                _fail(f"kernel.{name}", "is missing (or give K)")
-        _check_number_list("kernel.rates", k["rates"], lambda r: 0.0 < r <= 1.0,
-                           "a number in (0, 1]")
-        _check_number_list("kernel.weights", k["weights"], lambda w: True, "a finite number")
+                _F.fail(f"kernel.{name}", "is missing (or give K)")
+        _F.numbers("kernel.rates", k["rates"], lambda r: 0.0 < r <= 1.0,
+                   "a number in (0, 1]")
+        _F.numbers("kernel.weights", k["weights"], lambda w: True, "a finite number")
         if len(k["rates"]) != len(k["weights"]):
-            _fail("kernel.weights", f"must have one weight per rate ({len(k['rates'])}); got "
-                                    f"{len(k['weights'])}")
+            _F.fail("kernel.weights", f"must have one weight per rate ({len(k['rates'])}); got "
+                                      f"{len(k['weights'])}")
     elif kind == "taps":
         if "taps" not in k:
-            _fail("kernel.taps", "is missing")
-        _check_number_list("kernel.taps", k["taps"], lambda t: t >= 0.0, "a finite number ≥ 0")
+            _F.fail("kernel.taps", "is missing")
+        _F.numbers("kernel.taps", k["taps"], lambda t: t >= 0.0, "a finite number ≥ 0")
         if len(k["taps"]) > H:
-            _fail("kernel.taps", f"has {len(k['taps'])} taps, more than H = {H}")
+            _F.fail("kernel.taps", f"has {len(k['taps'])} taps, more than H = {H}")
         if not sum(float(t) for t in k["taps"]) > 0.0:
-            _fail("kernel.taps", "must not all be 0")
+            _F.fail("kernel.taps", "must not all be 0")
 
 
 def _check_fields(record) -> None:
@@ -253,21 +194,21 @@ def _check_fields(record) -> None:
         raise ValueError(f"gains record must be a JSON object; got {type(record).__name__}")
     for key in REQUIRED:
         if key not in record:
-            _fail(key, "is missing")
+            _F.fail(key, "is missing")
     extra = sorted(set(record) - set(REQUIRED) - set(OPTIONAL))
     if extra:
-        _fail(", ".join(extra), f"unknown field(s); valid: {', '.join(REQUIRED + OPTIONAL)}")
+        _F.fail(", ".join(extra), f"unknown field(s); valid: {', '.join(REQUIRED + OPTIONAL)}")
 
 
 def _check_known(field: str, values, group: str, what: str) -> None:
     """``values`` must be an object of the registry's ``group`` fields, each inside its
     interval."""
     if not isinstance(values, dict):
-        _fail(field, f"must be an object of {what} fields")
+        _F.fail(field, f"must be an object of {what} fields")
     names = PARAMS.names(group)
     unknown = sorted(set(values) - set(names))
     if unknown:
-        _fail(f"{field}.{unknown[0]}", f"is not a {what} field; valid: {', '.join(names)}")
+        _F.fail(f"{field}.{unknown[0]}", f"is not a {what} field; valid: {', '.join(names)}")
     _check_ranges(field, values, list(values))
 
 
@@ -279,7 +220,7 @@ def _complete_params(record, plant: str, controller: str) -> dict[str, Any]:
     H = record.get("H", full["H"])
     _check_memory_length("H", H)
     if full["H"] != H:
-        _fail("H", f"({_shown(H)}) must equal params.H ({_shown(full['H'])})")
+        _F.fail("H", f"({shown(H)}) must equal params.H ({shown(full['H'])})")
     full["H"] = int(H)
     return full
 
@@ -288,9 +229,9 @@ def _complete_dt(record, plant: str, controller: str) -> float:
     if "dt" not in record:
         dt = PARAMS["dt"].default_for(plant, controller)
         if dt is None:
-            _fail("dt", f"is missing (no default control period for plant {plant!r})")
+            _F.fail("dt", f"is missing (no default control period for plant {plant!r})")
         return dt
-    _check_positive("dt", record["dt"])
+    _F.positive("dt", record["dt"])
     return record["dt"]
 
 
@@ -300,15 +241,15 @@ def complete_gains(record: Mapping[str, Any]) -> dict[str, Any]:
     ``ValueError`` naming the bad field."""
     _check_fields(record)
     if record.get("schema", GAINS_SCHEMA_VERSION) != GAINS_SCHEMA_VERSION:
-        _fail("schema", f"must be {GAINS_SCHEMA_VERSION!r}; got {_shown(record['schema'])}")
-    _check_str("controller", record["controller"], CONTROLLERS)
+        _F.fail("schema", f"must be {GAINS_SCHEMA_VERSION!r}; got {shown(record['schema'])}")
+    _F.text("controller", record["controller"], CONTROLLERS)
     plant = record.get("plant", DEFAULT_PLANT)
-    _check_str("plant", plant)
+    _F.text("plant", plant)
     default = PARAMS["deformation"]
     deformation = record.get("deformation", default.choices[int(default.default_for(plant))])
-    _check_str("deformation", deformation, DEFORMATIONS)
+    _F.text("deformation", deformation, DEFORMATIONS)
     loads = record.get("loads", [])
-    _check_str_list("loads", loads)
+    _F.texts("loads", loads)
     controller = record["controller"]
     out = dict(record)
     out.update(schema=GAINS_SCHEMA_VERSION, deformation=deformation, plant=plant, loads=loads,
@@ -324,8 +265,8 @@ def complete_gains(record: Mapping[str, Any]) -> dict[str, Any]:
     for name in per_joint:
         x = out["params"].get(name)
         if isinstance(x, list) and n is not None and len(x) != n:
-            _fail(f"params.{name}", f"must be one number or a list of {n} (one per joint of "
-                                    f"{plant}); got {len(x)}")
+            _F.fail(f"params.{name}", f"must be one number or a list of {n} (one per joint of "
+                                      f"{plant}); got {len(x)}")
     tuned_names = PARAMS.names("control") + tuple(sensing) + tuple(
         f"{name}@{j}" for name in per_joint for j in range(n or 0))
     _check_provenance(record, tuned_names)
@@ -334,45 +275,45 @@ def complete_gains(record: Mapping[str, Any]) -> dict[str, Any]:
 
 def _check_scenario(scen) -> None:
     if not isinstance(scen, dict):
-        _fail("scenario", "must be an object")
+        _F.fail("scenario", "must be an object")
     for key in ("experiments", "T", "window"):
         if key not in scen:
-            _fail(f"scenario.{key}", "is missing")
-    _check_str_list("scenario.experiments", scen["experiments"], EXPERIMENTS, allow_empty=False)
+            _F.fail(f"scenario.{key}", "is missing")
+    _F.texts("scenario.experiments", scen["experiments"], EXPERIMENTS, allow_empty=False)
     if not isinstance(scen["T"], dict) or not scen["T"]:
-        _fail("scenario.T", "must be a non-empty object experiment -> horizon [s]")
+        _F.fail("scenario.T", "must be a non-empty object experiment -> horizon [s]")
     for k, v in scen["T"].items():
-        _check_positive(f"scenario.T.{k}", v)
+        _F.positive(f"scenario.T.{k}", v)
     w = scen["window"]
     if not (isinstance(w, list) and len(w) == 2):
-        _fail("scenario.window", f"must be [t0, t1] [s] (either may be null); got {_shown(w)}")
+        _F.fail("scenario.window", f"must be [t0, t1] [s] (either may be null); got {shown(w)}")
     for i, b in enumerate(w):
-        if b is not None and _finite(b) is None:
-            _fail(f"scenario.window[{i}]", f"must be a finite number or null; got {_shown(b)}")
+        if b is not None and finite(b) is None:
+            _F.fail(f"scenario.window[{i}]", f"must be a finite number or null; got {shown(b)}")
     if w[0] is not None and w[1] is not None and w[0] > w[1]:
-        _fail("scenario.window", f"t0 must not exceed t1; got {w!r}")
+        _F.fail("scenario.window", f"t0 must not exceed t1; got {w!r}")
 
 
 def _check_objective(obj) -> None:
     if not isinstance(obj, dict):
-        _fail("objective", "must be an object")
+        _F.fail("objective", "must be an object")
     for key in ("name", "terms", "weights", "aggregation"):
         if key not in obj:
-            _fail(f"objective.{key}", "is missing")
-    _check_str("objective.name", obj["name"])
-    _check_str_list("objective.terms", obj["terms"], allow_empty=False)
+            _F.fail(f"objective.{key}", "is missing")
+    _F.text("objective.name", obj["name"])
+    _F.texts("objective.terms", obj["terms"], allow_empty=False)
     if not isinstance(obj["weights"], dict):
-        _fail("objective.weights", "must be an object term -> number")
+        _F.fail("objective.weights", "must be an object term -> number")
     for k, v in obj["weights"].items():
-        if _finite(v) is None:
-            _fail(f"objective.weights.{k}", f"must be a finite number; got {_shown(v)}")
-    _check_str("objective.aggregation", obj["aggregation"], AGGREGATIONS)
+        if finite(v) is None:
+            _F.fail(f"objective.weights.{k}", f"must be a finite number; got {shown(v)}")
+    _F.text("objective.aggregation", obj["aggregation"], AGGREGATIONS)
 
 
 def _check_provenance(record, tunable) -> None:
     """The optional fields saying where the gains came from, each when present."""
     if "tuned" in record:
-        _check_str_list("tuned", record["tuned"], tunable)
+        _F.texts("tuned", record["tuned"], tunable)
     if "scenario" in record:
         _check_scenario(record["scenario"])
     if "objective" in record:
@@ -382,25 +323,17 @@ def _check_provenance(record, tunable) -> None:
             _check_metrics(key, record[key])
     if "metrics_before" in record and "metrics_after" in record and (
             set(record["metrics_before"]) != set(record["metrics_after"])):
-        _fail("metrics_after", "must name the same scenarios as metrics_before")
+        _F.fail("metrics_after", "must name the same scenarios as metrics_before")
     for key in ("method", "package_version"):
         if key in record:
-            _check_str(key, record[key])
-    gc = record.get("git_commit")
-    if gc is not None and not (isinstance(gc, str) and COMMIT_PATTERN.match(gc)):
-        _fail("git_commit", f"must be a 40-hex commit or null; got {_shown(gc)}")
-    ts = record.get("timestamp")
-    if "timestamp" in record and not (isinstance(ts, str) and _TIMESTAMP.match(ts)):
-        _fail("timestamp", f"must be an ISO 8601 time such as 2026-12-12T15:40:00Z; got "
-                           f"{_shown(ts)}")
-    if "notes" in record and not isinstance(record["notes"], str):
-        _fail("notes", "must be a string")
+            _F.text(key, record[key])
+    _F.provenance(record)  # git_commit, timestamp, notes
     if "partial" in record and not isinstance(record["partial"], bool):
-        _fail("partial", f"must be true or false; got {_shown(record['partial'])}")
+        _F.fail("partial", f"must be true or false; got {shown(record['partial'])}")
     step = record.get("step")
     if "step" in record and not (isinstance(step, int) and not isinstance(step, bool)
                                  and step >= 0):
-        _fail("step", f"must be an integer ≥ 0; got {_shown(step)}")
+        _F.fail("step", f"must be an integer ≥ 0; got {shown(step)}")
 
 
 def validate_gains(record: Mapping[str, Any]) -> None:
@@ -448,7 +381,7 @@ def make_gains_record(
         if isinstance(v, list) and len(v) == 1:
             p[k] = v[0]
     H = p.get("H")
-    if _is_number(H) and math.isfinite(H) and H == round(H):
+    if is_number(H) and math.isfinite(H) and H == round(H):
         p["H"] = int(round(H))
         H = p["H"]
     record: dict[str, Any] = {

@@ -1,6 +1,7 @@
 """The model file: JSON schema ``"fpic-model/1"``, an identified plant (``fpic identify`` writes
-it; ``fpic simulate/tune/rig emulate --model`` read it). Validated like the gains record
-(:mod:`fpic_jax._gains`): stdlib only, every error names the field by its dotted path.
+it; ``fpic simulate/tune/rig emulate --model`` read it). Validated like the gains record,
+with the same field checks (:mod:`fpic_jax._records`): stdlib only, every error names the field by
+its dotted path.
 
 ======================  ===============================================  =================
 field                   meaning                                          when left out
@@ -48,13 +49,12 @@ error; NaN/inf are not JSON (null where a metric is not finite).
 
 from __future__ import annotations
 
-import math
-import re
 from collections.abc import Mapping
 from typing import Any
 
 from ._json import read_json, to_json, write_json
-from ._provenance import COMMIT_PATTERN, git_commit, package_version, utc_timestamp
+from ._provenance import git_commit, package_version, utc_timestamp
+from ._records import HEX64_PATTERN, Fields
 from ._spec import LOAD_NAMES, PARAMS
 
 __all__ = ["MODEL_SCHEMA_VERSION", "load_model", "make_model_record", "model_overrides",
@@ -64,34 +64,7 @@ MODEL_SCHEMA_VERSION = "fpic-model/1"
 REQUIRED = ("schema", "plant", "params")
 OPTIONAL = ("std_errors", "fitted", "held", "correlation", "combinations", "identifiability",
             "logs", "fit", "load", "package_version", "git_commit", "timestamp", "notes")
-_HEX64 = re.compile(r"^[0-9a-f]{64}$")
-_TIMESTAMP = re.compile(r"^\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}(\.\d+)?(Z|[+-]\d{2}:\d{2})$")
-
-
-def _fail(field: str, msg: str):
-    raise ValueError(f"model file: {field} {msg}")
-
-
-def _number(field: str, x, *, null: bool = False) -> float | None:
-    if x is None and null:
-        return None
-    if not isinstance(x, (int, float)) or isinstance(x, bool):
-        _fail(field, f"must be a number; got {x!r}")
-    try:
-        v = float(x)
-    except OverflowError:
-        _fail(field, "is too large for a float")
-    if not math.isfinite(v):
-        _fail(field, f"must be finite; got {x!r}")
-    return v
-
-
-def _names(field: str, x) -> list[str]:
-    if not isinstance(x, list) or not all(isinstance(n, str) and n for n in x):
-        _fail(field, f"must be a list of names; got {x!r}")
-    if len(set(x)) != len(x):
-        _fail(field, "names a parameter twice")
-    return list(x)
+_F = Fields("model file: {field} {msg}")
 
 
 def _registered(plant: str) -> tuple[str, ...]:
@@ -101,123 +74,111 @@ def _registered(plant: str) -> tuple[str, ...]:
 def validate_model(record: Any) -> dict:
     """``record`` checked (``ValueError`` naming the field), with defaults filled in."""
     if not isinstance(record, Mapping):
-        _fail("record", f"must be a JSON object; got {type(record).__name__}")
+        _F.fail("record", f"must be a JSON object; got {type(record).__name__}")
     unknown = sorted(set(record) - set(REQUIRED) - set(OPTIONAL))
     if unknown:
-        _fail(unknown[0], f"is not a field of {MODEL_SCHEMA_VERSION} (fields: "
-                          f"{', '.join(REQUIRED + OPTIONAL)})")
+        _F.fail(unknown[0], f"is not a field of {MODEL_SCHEMA_VERSION} (fields: "
+                            f"{', '.join(REQUIRED + OPTIONAL)})")
     for k in REQUIRED:
         if k not in record:
-            _fail(k, "is required")
+            _F.fail(k, "is required")
     if record["schema"] != MODEL_SCHEMA_VERSION:
-        _fail("schema", f"must be {MODEL_SCHEMA_VERSION!r}; got {record['schema']!r}")
-    plant = record["plant"]
-    if not (isinstance(plant, str) and plant):
-        _fail("plant", f"must be a non-empty string; got {plant!r}")
+        _F.fail("schema", f"must be {MODEL_SCHEMA_VERSION!r}; got {record['schema']!r}")
+    plant = _F.text("plant", record["plant"])
     out = dict(record)
     params = record["params"]
     if not isinstance(params, Mapping) or not params:
-        _fail("params", "must be a non-empty object name -> number")
+        _F.fail("params", "must be a non-empty object name -> number")
     known = _registered(plant)
     for name, value in params.items():
-        v = _number(f"params.{name}", value)
+        v = _F.number(f"params.{name}", value)
         if known:
             if name not in known:
-                _fail(f"params.{name}", f"is not a parameter of {plant} (its parameters: "
-                                        f"{', '.join(known)})")
+                _F.fail(f"params.{name}", f"is not a parameter of {plant} (its parameters: "
+                                          f"{', '.join(known)})")
             p = PARAMS[name]
             if not p.contains(v):
-                _fail(f"params.{name}", f"({p.label}) must be in {p.interval_text()}; got {v:g}")
+                _F.fail(f"params.{name}", f"({p.label}) must be in {p.interval_text()}; got {v:g}")
     out["params"] = dict(params)
-    fitted = _names("fitted", record.get("fitted", []))
+    fitted = _F.names("fitted", record.get("fitted", []))
     for n in fitted:
         if n not in params:
-            _fail("fitted", f"names {n!r}, which is not in params")
+            _F.fail("fitted", f"names {n!r}, which is not in params")
     out["fitted"] = fitted
     std = record.get("std_errors", {})
     if not isinstance(std, Mapping):
-        _fail("std_errors", "must be an object name -> number")
+        _F.fail("std_errors", "must be an object name -> number")
     for n, s in std.items():
         if n not in fitted:
-            _fail(f"std_errors.{n}", "is given for a parameter that was not fitted")
-        v = _number(f"std_errors.{n}", s, null=True)
+            _F.fail(f"std_errors.{n}", "is given for a parameter that was not fitted")
+        v = _F.number(f"std_errors.{n}", s, null=True)
         if v is not None and v < 0:
-            _fail(f"std_errors.{n}", f"must be ≥ 0; got {v:g}")
+            _F.fail(f"std_errors.{n}", f"must be ≥ 0; got {v:g}")
     out["std_errors"] = dict(std)
     held = record.get("held", {})
     if not isinstance(held, Mapping) or not all(isinstance(v, str) for v in held.values()):
-        _fail("held", "must be an object name -> reason (text)")
+        _F.fail("held", "must be an object name -> reason (text)")
     both = sorted(set(held) & set(fitted))
     if both:
-        _fail("held", f"names {both[0]!r}, which is also fitted")
+        _F.fail("held", f"names {both[0]!r}, which is also fitted")
     out["held"] = dict(held)
     if "correlation" in record:
         c = record["correlation"]
         if not isinstance(c, Mapping) or set(c) != {"names", "matrix"}:
-            _fail("correlation", "must be an object with names and matrix")
-        names = _names("correlation.names", c["names"])
+            _F.fail("correlation", "must be an object with names and matrix")
+        names = _F.names("correlation.names", c["names"])
         if sorted(names) != sorted(fitted):
-            _fail("correlation.names", "must be the fitted names")
+            _F.fail("correlation.names", "must be the fitted names")
         m = c["matrix"]
         k = len(names)
         if not (isinstance(m, list) and len(m) == k and all(isinstance(r, list) and len(r) == k
                                                             for r in m)):
-            _fail("correlation.matrix", f"must be {k}×{k}")
+            _F.fail("correlation.matrix", f"must be {k}×{k}")
         for i in range(k):
             for j in range(k):
-                v = _number(f"correlation.matrix[{i}][{j}]", m[i][j])
+                v = _F.number(f"correlation.matrix[{i}][{j}]", m[i][j])
                 if not -1 - 1e-9 <= v <= 1 + 1e-9:
-                    _fail(f"correlation.matrix[{i}][{j}]", f"must be in [-1, 1]; got {v:g}")
+                    _F.fail(f"correlation.matrix[{i}][{j}]", f"must be in [-1, 1]; got {v:g}")
                 if abs(v - float(m[j][i])) > 1e-9:
-                    _fail("correlation.matrix", "must be symmetric")
+                    _F.fail("correlation.matrix", "must be symmetric")
             if abs(float(m[i][i]) - 1.0) > 1e-6:
-                _fail(f"correlation.matrix[{i}][{i}]", "must be 1")
+                _F.fail(f"correlation.matrix[{i}][{i}]", "must be 1")
     combos = record.get("combinations", [])
     if not isinstance(combos, list):
-        _fail("combinations", "must be a list")
+        _F.fail("combinations", "must be a list")
     for i, c in enumerate(combos):
         f = f"combinations[{i}]"
         if not isinstance(c, Mapping) or not {"name", "value"} <= set(c):
-            _fail(f, "must be an object with at least name and value")
+            _F.fail(f, "must be an object with at least name and value")
         if not (isinstance(c["name"], str) and c["name"]):
-            _fail(f"{f}.name", "must be a non-empty string")
-        _number(f"{f}.value", c["value"])
-        _number(f"{f}.std_error", c.get("std_error"), null=True)
+            _F.fail(f"{f}.name", "must be a non-empty string")
+        _F.number(f"{f}.value", c["value"])
+        _F.number(f"{f}.std_error", c.get("std_error"), null=True)
     out["combinations"] = list(combos)
     stmts = record.get("identifiability", [])
     if not isinstance(stmts, list) or not all(isinstance(s, str) for s in stmts):
-        _fail("identifiability", "must be a list of sentences")
+        _F.fail("identifiability", "must be a list of sentences")
     out["identifiability"] = list(stmts)
     logs = record.get("logs", [])
     if not isinstance(logs, list):
-        _fail("logs", "must be a list")
+        _F.fail("logs", "must be a list")
     for i, log in enumerate(logs):
         f = f"logs[{i}]"
         if not isinstance(log, Mapping) or "sha256" not in log:
-            _fail(f, "must be an object with at least sha256")
-        if not (isinstance(log["sha256"], str) and _HEX64.match(log["sha256"])):
-            _fail(f"{f}.sha256", "must be 64 lower-case hex digits")
+            _F.fail(f, "must be an object with at least sha256")
+        if not (isinstance(log["sha256"], str) and HEX64_PATTERN.match(log["sha256"])):
+            _F.fail(f"{f}.sha256", "must be 64 lower-case hex digits")
         for key in ("fit", "simulation"):
             if key in log:
-                if not isinstance(log[key], Mapping):
-                    _fail(f"{f}.{key}", "must be an object metric -> number")
-                for m, v in log[key].items():
-                    _number(f"{f}.{key}.{m}", v, null=True)
+                _F.metrics(f"{f}.{key}", log[key])
     out["logs"] = list(logs)
     if "fit" in record and not isinstance(record["fit"], Mapping):
-        _fail("fit", "must be an object")
+        _F.fail("fit", "must be an object")
     if "load" in record and record["load"] not in LOAD_NAMES:
-        _fail("load", f"must be one of {', '.join(LOAD_NAMES)}; got {record['load']!r}")
-    if "git_commit" in record and record["git_commit"] is not None and not (
-            isinstance(record["git_commit"], str) and COMMIT_PATTERN.match(record["git_commit"])):
-        _fail("git_commit", f"must be a 40-hex commit or null; got {record['git_commit']!r}")
-    if "timestamp" in record and not (isinstance(record["timestamp"], str)
-                                      and _TIMESTAMP.match(record["timestamp"])):
-        _fail("timestamp", f"must be ISO 8601 (2026-12-12T15:40:00Z); got "
-                           f"{record['timestamp']!r}")
-    for k in ("package_version", "notes"):
-        if k in record and not isinstance(record[k], str):
-            _fail(k, "must be a string")
+        _F.fail("load", f"must be one of {', '.join(LOAD_NAMES)}; got {record['load']!r}")
+    _F.provenance(record)  # git_commit, timestamp, notes
+    if "package_version" in record and not isinstance(record["package_version"], str):
+        _F.fail("package_version", "must be a string")
     return out
 
 
