@@ -94,6 +94,7 @@ from ._kinematic import (
     ramp_gains,
     with_kernel,
 )
+from ._log_file import ExperimentLog, LogError, load_log, make_log, write_log
 from ._loop import (
     RECORDED_FIELDS,
     ClosedLoop,
@@ -214,6 +215,12 @@ __all__ = [
     "Command",
     "register_command",
     "GAINS_SCHEMA_VERSION",
+    # the experiment log file (identification's input; re-exported by tuning)
+    "ExperimentLog",
+    "LogError",
+    "load_log",
+    "make_log",
+    "write_log",
     "GAINS_KERNEL_KINDS",
     "AGGREGATIONS",
     "MAX_SEED",

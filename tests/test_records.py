@@ -97,3 +97,11 @@ def test_each_enumeration_is_defined_once():
     for kind in fj.GAINS_KERNEL_KINDS:
         assert f'"kind": "{kind}"' in gains.__doc__, kind
         assert kind in gains._KERNEL_KEYS  # the validator knows its fields
+
+
+def test_the_log_file_is_a_shared_layer_format():
+    for name in ("ExperimentLog", "LogError", "load_log", "make_log", "write_log"):
+        assert getattr(tuning, name) is getattr(fj, name), name  # tuning re-exports the core's
+    assert issubclass(fj.LogError, ValueError)
+    with pytest.raises(fj.LogError, match=r"^log nowhere\.csv: cannot be read"):
+        fj.load_log("nowhere.csv")

@@ -17,13 +17,18 @@ family, then a gradient method in a large one), ``_sweep`` (grids, chunked and s
 (checkpoints, resume, Ctrl-C), ``cli`` (``fpic tune`` / ``fpic sweep``).
 """
 
-from fpic_jax import (  # the gains file format is the core's (re-exported for convenience)
+from fpic_jax import (  # the gains and log file formats are the core's (re-exported)
     GAINS_SCHEMA_VERSION,
+    ExperimentLog,
+    LogError,
     control_params_from_gains,
     load_gains,
+    load_log,
     make_gains_record,
+    make_log,
     save_gains,
     validate_gains,
+    write_log,
 )
 
 from ._aggregate import AGGREGATIONS, aggregate
@@ -64,7 +69,6 @@ from ._identify import (
     puma_spec,
     simulate_log,
 )
-from ._logs import ExperimentLog, LogError, load_log, make_log, write_log
 from ._lsq import LevenbergMarquardt, LMInfo, LMState, least_squares
 from ._objective import Evaluation, Objective, Task, make_objective
 from ._plots import plot_loss_curves, plot_responses, plot_sweep

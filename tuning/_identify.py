@@ -67,6 +67,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import fpic_jax as fj
+from fpic_jax import ExperimentLog, make_log
 
 from ._identifiability import (
     Direction,
@@ -75,7 +76,6 @@ from ._identifiability import (
     profile_out,
     weak_directions,
 )
-from ._logs import ExperimentLog, make_log
 from ._lsq import LevenbergMarquardt
 
 __all__ = [

@@ -1,4 +1,7 @@
-"""Experiment logs for identification: what a board measures, loaded and checked.
+"""The experiment log file: what a board measures, loaded and checked (identification reads
+it; ``fpic rig run --csv`` writes it). A shared-layer format beside the gains file (fpic-gains/1)
+and the model file (fpic-model/1), with their field checks (:mod:`fpic_jax._records`) and writer
+(:func:`fpic_jax.atomic_open`); ``tuning.load_log`` and friends re-export it.
 
 A log is time ``t`` (N,) [s], encoder position ``q`` (N, n) [rad] (quantised), the applied input
 ``u`` (N, n) (the PWM duty on the motor rig, a torque [N·m] on an arm) and, when known, the
@@ -34,7 +37,8 @@ import os
 
 import numpy as np
 
-from fpic_jax import atomic_open
+from ._json import atomic_open
+from ._records import Fields
 
 __all__ = ["ExperimentLog", "LogError", "load_log", "make_log", "write_log", "MIN_SAMPLES"]
 
@@ -90,8 +94,8 @@ class ExperimentLog:
         return float(self.n_samples * self.dt)
 
 
-def _fail(name: str, msg: str):
-    raise LogError(f"log {name}: {msg}")
+_F = Fields("log {field}: {msg}", LogError)
+_fail = _F.fail  # (log name, message)
 
 
 def _as_2d(name: str, label: str, x, N: int | None = None) -> np.ndarray:
@@ -245,7 +249,7 @@ def load_log(path: str, *, units: str = "rad", resolution: float | None = None,
         with open(path, "rb") as f:
             raw = f.read()
     except OSError as exc:
-        raise LogError(f"log {path}: cannot be read ({exc.strerror or exc})") from exc
+        _fail(path, f"cannot be read ({exc.strerror or exc})")
     text = raw.decode("utf-8", errors="replace").splitlines()
     rows = list(csv.reader(text))
     if not rows:
