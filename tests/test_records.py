@@ -1,8 +1,12 @@
 """The shared layer's record files: one atomic writer, each enumeration defined once, and no
 committed file over 1 MB."""
 
+import argparse
+import json
 import os
 import pathlib
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -84,7 +88,7 @@ def test_each_enumeration_is_defined_once():
 
     assert tuning.AGGREGATIONS is fj.AGGREGATIONS is _aggregate.AGGREGATIONS
     assert params_table.KERNEL_KINDS is fj.GAINS_KERNEL_KINDS
-    parser = __import__("argparse").ArgumentParser()
+    parser = argparse.ArgumentParser()
     _add_tune_arguments(parser)
     (action,) = [a for a in parser._actions if a.dest == "aggregation"]
     assert tuple(action.choices) == fj.AGGREGATIONS
@@ -105,3 +109,51 @@ def test_the_log_file_is_a_shared_layer_format():
     assert issubclass(fj.LogError, ValueError)
     with pytest.raises(fj.LogError, match=r"^log nowhere\.csv: cannot be read"):
         fj.load_log("nowhere.csv")
+
+
+def test_compacted_records_keep_summaries_and_parameters(tmp_path):
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        import compact_records
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    loss = [1.0 / (k + 1) + (0.5 if k == 700 else 0.0) for k in range(1000)]
+    loss[333] = 1e-4  # the best point is kept
+    record = {"summary": {"adam": {"median": 0.123456789}},
+              "runs": {"adam": [{"values": {"Lambda": 25.123456789}, "loss": 0.5,
+                                 "history": {"time": [0.1 * k for k in range(1000)],
+                                             "loss": loss, "accepted": [True] * 1000}}]}}
+    path = tmp_path / "compare.json"
+    path.write_text(json.dumps(record))
+    compact_records.compact_file(str(path))
+    out = json.loads(path.read_text())
+    run = out["runs"]["adam"][0]
+    assert out["summary"]["adam"]["median"] == 0.123457
+    assert run["values"] == {"Lambda": 25.123456789}  # parameters exactly
+    h = run["history"]
+    assert len(h["time"]) == len(h["loss"]) == len(h["accepted"]) <= 200
+    assert h["time"][0] == 0.0 and h["time"][-1] == 99.9 and min(h["loss"]) == 1e-4
+    assert out["compacted"]["history_points"] == 200
+    text = path.read_text()
+    compact_records.compact_file(str(path))  # idempotent
+    assert path.read_text() == text
+
+
+MAX_COMMITTED_BYTES = 1_000_000
+
+
+def test_no_committed_file_exceeds_1_mb():
+    try:
+        out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True,
+                             timeout=30, check=True).stdout
+    except (OSError, subprocess.SubprocessError):
+        pytest.skip("not a git checkout")
+    files = [f for f in out.decode("utf-8", "replace").split("\0") if f]
+    if not files:
+        pytest.skip("not a git checkout")
+    big = {}
+    for f in files:
+        p = ROOT / f
+        if p.is_file() and not p.is_symlink() and p.stat().st_size > MAX_COMMITTED_BYTES:
+            big[f] = p.stat().st_size
+    assert not big, f"committed files over 1 MB (compact them: bench/compact_records.py): {big}"
