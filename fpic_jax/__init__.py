@@ -94,6 +94,7 @@ from ._kinematic import (
     ramp_gains,
     with_kernel,
 )
+from ._log_file import ExperimentLog, LogError, load_log, make_log, write_log
 from ._loop import (
     RECORDED_FIELDS,
     ClosedLoop,
@@ -159,8 +160,10 @@ from ._scenarios import (
 from ._sensing import SENSING, EncoderSensing, ExactSensing, Measurement, NoisySensing, quantise
 from ._simulate import BLOCK_FIELDS, simulate, simulate_batch, stack_params
 from ._spec import (
+    AGGREGATIONS,
     EXCITATIONS,
     EXPERIMENTS,
+    GAINS_KERNEL_KINDS,
     LOAD_NAMES,
     PARAMS,
     PLANT_JOINTS,
@@ -212,6 +215,14 @@ __all__ = [
     "Command",
     "register_command",
     "GAINS_SCHEMA_VERSION",
+    # the experiment log file (identification's input; re-exported by tuning)
+    "ExperimentLog",
+    "LogError",
+    "load_log",
+    "make_log",
+    "write_log",
+    "GAINS_KERNEL_KINDS",
+    "AGGREGATIONS",
     "MAX_SEED",
     "PROG",
     "RunMetrics",

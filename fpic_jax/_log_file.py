@@ -1,4 +1,7 @@
-"""Experiment logs for identification: what a board measures, loaded and checked.
+"""The experiment log file: what a board measures, loaded and checked (identification reads
+it; ``fpic rig run --csv`` writes it). A shared-layer format beside the gains file (fpic-gains/1)
+and the model file (fpic-model/1), with their field checks (:mod:`fpic_jax._records`) and writer
+(:func:`fpic_jax.atomic_open`); ``tuning.load_log`` and friends re-export it.
 
 A log is time ``t`` (N,) [s], encoder position ``q`` (N, n) [rad] (quantised), the applied input
 ``u`` (N, n) (the PWM duty on the motor rig, a torque [N·m] on an arm) and, when known, the
@@ -33,6 +36,9 @@ import math
 import os
 
 import numpy as np
+
+from ._json import atomic_open
+from ._records import Fields
 
 __all__ = ["ExperimentLog", "LogError", "load_log", "make_log", "write_log", "MIN_SAMPLES"]
 
@@ -88,8 +94,8 @@ class ExperimentLog:
         return float(self.n_samples * self.dt)
 
 
-def _fail(name: str, msg: str):
-    raise LogError(f"log {name}: {msg}")
+_F = Fields("log {field}: {msg}", LogError)
+_fail = _F.fail  # (log name, message)
 
 
 def _as_2d(name: str, label: str, x, N: int | None = None) -> np.ndarray:
@@ -243,7 +249,7 @@ def load_log(path: str, *, units: str = "rad", resolution: float | None = None,
         with open(path, "rb") as f:
             raw = f.read()
     except OSError as exc:
-        raise LogError(f"log {path}: cannot be read ({exc.strerror or exc})") from exc
+        _fail(path, f"cannot be read ({exc.strerror or exc})")
     text = raw.decode("utf-8", errors="replace").splitlines()
     rows = list(csv.reader(text))
     if not rows:
@@ -297,20 +303,12 @@ def write_log(path: str, log: ExperimentLog, *, input_name: str | None = None) -
     names = lambda b: [b] if one else [f"{b}{j}" for j in range(n)]
     header = ["step", "t"] + names("q") + names(inp) + (names("q_nom") if log.q_ref is not None
                                                           else [])
-    folder = os.path.dirname(os.path.abspath(path))
-    tmp = os.path.join(folder, f".tmp-{os.getpid()}-{os.path.basename(path)}")
-    try:
-        with open(tmp, "w", newline="", encoding="utf-8") as f:
-            w = csv.writer(f)
-            w.writerow(header)
-            for i in range(log.n_samples):
-                row = [i, repr(float(log.t[i]))] + [repr(float(x)) for x in log.q[i]]
-                row += [repr(float(x)) for x in log.u[i]]
-                if log.q_ref is not None:
-                    row += [repr(float(x)) for x in log.q_ref[i]]
-                w.writerow(row)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for i in range(log.n_samples):
+            row = [i, repr(float(log.t[i]))] + [repr(float(x)) for x in log.q[i]]
+            row += [repr(float(x)) for x in log.u[i]]
+            if log.q_ref is not None:
+                row += [repr(float(x)) for x in log.q_ref[i]]
+            w.writerow(row)
