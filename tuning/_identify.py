@@ -68,6 +68,7 @@ import numpy as np
 
 import fpic_jax as fj
 
+from ._bijection import logit_np, logsigmoid, sigmoid_grad_np, sigmoid_np
 from ._identifiability import (
     Direction,
     choose_to_fix,
@@ -318,8 +319,7 @@ def _kernels(plant, kind, names: tuple, fit_idx: tuple, statics: tuple):
     idx = jnp.asarray(fit_idx, jnp.int32) if k else None
 
     def params(th, base, lo, hi):
-        logp = lo + (hi - lo) * jax.nn.sigmoid(th)
-        return _build_params(kind, names, base.at[idx].set(jnp.exp(logp)))
+        return _build_params(kind, names, base.at[idx].set(logsigmoid(th, lo, hi)))
 
     def split(u, data):
         th, out, o = u[:k], [], k
@@ -415,11 +415,10 @@ class _Problem:
 
     # parameter maps -------------------------------------------------------------------
     def logp_np(self, th) -> np.ndarray:
-        return self.lo + (self.hi - self.lo) / (1.0 + np.exp(-np.asarray(th, float)))
+        return sigmoid_np(th, self.lo, self.hi)
 
     def dlogp_np(self, th) -> np.ndarray:
-        s = 1.0 / (1.0 + np.exp(-np.asarray(th, float)))
-        return (self.hi - self.lo) * s * (1 - s)
+        return sigmoid_grad_np(th, self.lo, self.hi)
 
     def params_np(self, th):
         vals = np.exp(self.logp_np(th))
@@ -432,9 +431,7 @@ class _Problem:
         return [p.reshape(d.y.shape) for p, d in zip(parts, self.data, strict=True)]
 
     def theta_of(self, values: Mapping[str, float]) -> np.ndarray:
-        z = (np.log([values[n] for n in self.fit]) - self.lo) / (self.hi - self.lo)
-        z = np.clip(z, 1e-6, 1 - 1e-6)
-        return np.log(z / (1 - z))
+        return logit_np(np.log([values[n] for n in self.fit]), self.lo, self.hi, margin=1e-6)
 
     def split(self, u):
         th = u[: self.k]

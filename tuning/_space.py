@@ -27,6 +27,8 @@ import numpy as np
 import fpic_jax as fj
 from fpic_jax import ControlParams, SensingParams
 
+from ._bijection import logit_np, logsigmoid, sigmoid
+
 #: Integer-valued fields: swept (masked), never tuned by gradients (SPEC §1).
 INTEGER_FIELDS = tuple(p.name for p in fj.PARAMS.group("control") if p.kind == "integer")
 #: Default tuning intervals of the tunable parameters (fpic_jax.PARAMS: control and sensing).
@@ -157,10 +159,9 @@ class ParamSpace:
             if kind == "log":
                 cols.append(lo + jnp.exp(uj))
             elif kind == "sigmoid":
-                cols.append(lo + (hi - lo) * jax.nn.sigmoid(uj))
+                cols.append(sigmoid(uj, lo, hi))
             elif kind == "logsigmoid":
-                a, b = math.log(lo), math.log(hi)
-                cols.append(jnp.exp(a + (b - a) * jax.nn.sigmoid(uj)))
+                cols.append(logsigmoid(uj, math.log(lo), math.log(hi)))
             else:
                 cols.append(uj)
         return jnp.stack(cols, axis=-1)
@@ -183,11 +184,9 @@ class ParamSpace:
             if kind == "log":
                 cols.append(np.log(xj - lo))
             elif kind == "sigmoid":
-                s = (xj - lo) / (hi - lo)
-                cols.append(np.log(s) - np.log1p(-s))
+                cols.append(logit_np(xj, lo, hi))
             elif kind == "logsigmoid":
-                s = (np.log(xj) - math.log(lo)) / (math.log(hi) - math.log(lo))
-                cols.append(np.log(s) - np.log1p(-s))
+                cols.append(logit_np(np.log(xj), math.log(lo), math.log(hi)))
             else:
                 cols.append(xj)
         return np.stack(cols, axis=-1)
