@@ -1,10 +1,10 @@
-"""Naming what the logs cannot see (tuning._identifiability, NumPy only)."""
+"""Naming what the logs cannot see (tuning.identification._identifiability, NumPy only)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from tuning._identifiability import choose_to_fix, correlation_time, weak_directions
+from tuning.identification import choose_to_fix, correlation_time, weak_directions
 
 NAMES = ["a", "b", "c", "d"]
 

@@ -52,18 +52,6 @@ from ._gradient import (
     value_and_grad,
     with_checkpoint,
 )
-from ._identify import (
-    Combination,
-    Identification,
-    PlantSpec,
-    Prediction,
-    fit_metrics,
-    identify,
-    motor_spec,
-    predict,
-    puma_spec,
-    simulate_log,
-)
 from ._logs import ExperimentLog, LogError, load_log, make_log, write_log
 from ._lsq import LevenbergMarquardt, LMInfo, LMState, least_squares
 from ._objective import Evaluation, Objective, Task, make_objective
@@ -94,6 +82,24 @@ from ._sweep import (
 )
 from ._terms import PENALTIES, RISES, TERMS, TermOptions, term_context, true_metrics
 from ._tune import METHODS, TuneResult, tune
+from .identification import (
+    Combination,
+    Direction,
+    Identification,
+    PlantSpec,
+    Prediction,
+    choose_to_fix,
+    correlation_time,
+    describe_direction,
+    fit_metrics,
+    identify,
+    motor_spec,
+    predict,
+    profile_out,
+    puma_spec,
+    simulate_log,
+    weak_directions,
+)
 
 __all__ = [
     "DEFAULT_BUDGET",
@@ -136,6 +142,12 @@ __all__ = [
     "predict",
     "puma_spec",
     "simulate_log",
+    "Direction",
+    "choose_to_fix",
+    "correlation_time",
+    "describe_direction",
+    "profile_out",
+    "weak_directions",
     "write_log",
     "Evaluation",
     "GAINS_SCHEMA_VERSION",

@@ -1,0 +1,286 @@
+"""The fit: :func:`identify` (checks, identifiability before and after, the Levenberg–Marquardt
+loop :func:`_run_lm`, the covariance) and :func:`residual_problem` (the same residuals and
+Jacobian for another solver)."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import fpic_jax as fj
+
+from .._logs import ExperimentLog
+from ._identifiability import (
+    Direction,
+    choose_to_fix,
+    correlation_time,
+    profile_out,
+    weak_directions,
+)
+from ._report import (
+    _combinations,
+    _held_sensitivity,
+    _log_report,
+    _relative_statements,
+    _statements,
+)
+from ._result import Identification
+from ._shooting import _lm, _prepare, _Problem
+from ._specs import PlantSpec, _get, _replace, motor_spec
+
+#: Default bound factor around the start value of a fitted parameter (the box [p/F, F·p]).
+BOUND_FACTOR = 10.0
+
+
+def _bounds(spec: PlantSpec, fit, start, bounds):
+    out = {}
+    for name in fit:
+        p0 = float(_get(start, name))
+        if not (math.isfinite(p0) and p0 > 0):
+            raise ValueError(f"{name} = {p0!r} cannot be fitted in log space: give a start "
+                             "value > 0")
+        if bounds and name in bounds:
+            lo, hi = (float(x) for x in bounds[name])
+            if not (0 < lo < hi and lo <= p0 <= hi):
+                raise ValueError(f"bounds of {name} must satisfy 0 < lo ≤ start ({p0:g}) ≤ hi; "
+                                 f"got ({lo:g}, {hi:g})")
+        else:
+            lo, hi = p0 / BOUND_FACTOR, p0 * BOUND_FACTOR
+            if name in fj.PARAMS:
+                reg = fj.PARAMS[name]
+                lo = max(lo, reg.lo * (1 + 1e-9) if reg.lo > 0 else lo)
+                hi = min(hi, reg.hi * (1 - 1e-9)) if math.isfinite(reg.hi) else hi
+        out[name] = (lo, hi)
+    return out
+
+
+#: Largest dense Jacobian [bytes] a fit may build (rows × (parameters + segment states)).
+MAX_JACOBIAN_BYTES = 2 * 2**30
+
+
+def _check_jacobian_size(data, k: int, segment: float) -> None:
+    """``ValueError`` before any work when the dense Jacobian would not fit: it grows with the
+    logs' length squared (rows × segment states)."""
+    rows = sum(d.y.size for d in data)
+    cols = k + sum(d.x0.size for d in data)
+    size = 8.0 * rows * cols
+    if size > MAX_JACOBIAN_BYTES:
+        raise ValueError(
+            f"identify: the logs are too long for one fit: its Jacobian would take "
+            f"{size / 2**30:.1f} GiB ({rows} rows × {cols} columns, more than "
+            f"{MAX_JACOBIAN_BYTES / 2**30:.0f} GiB); fit fewer or shorter logs, or longer "
+            f"segments (segment = {segment:g} s now)")
+
+
+def _analyse(prob: _Problem, u, J=None):
+    """Host-side: residuals, the log-parameter Jacobian with the states profiled out."""
+    r = np.asarray(prob.residuals_jit(jnp.asarray(u)))
+    J = np.asarray(prob.jacobian_jit(jnp.asarray(u))) if J is None else J
+    th = np.asarray(u[: prob.k])
+    Jp = J[:, : prob.k] / prob.dlogp_np(th)[None, :]
+    Jperp = profile_out(Jp, J[:, prob.k:])
+    return r, Jperp, J[:, prob.k:]
+
+
+def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, bar):
+    # one compiled update (the residuals and the structured Jacobian inlined, shared by every
+    # problem of the same structure); the state's leaves strongly typed: traced once
+    lm = _lm(prob.residuals_jit, prob.jacobian_jit)
+    state = lm.init(jnp.asarray(u0))
+    state = jax.tree_util.tree_map(lambda x: jnp.array(x, dtype=jnp.asarray(x).dtype), state)
+    if not np.all(np.isfinite(np.asarray(state.r))):
+        raise ValueError("identify: the simulation is not finite at the start values; check "
+                         "the start parameters and the logs' units")
+    update = prob.update
+    steps, converged, small, refused = 0, False, 0, 0
+    loss = float(state.loss)
+    while steps < max_steps:
+        steps += 1
+        state, info = update(state)
+        new = float(state.loss)
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(cost=f"{new:.6g}")
+        # converged: two accepted steps in a row that lower the cost by less than tol
+        # (relative), or ten refusals in a row (the damping has grown ~2⁵⁵: no step lowers
+        # the cost), or a trust region below min_step
+        if bool(info.accepted):
+            refused = 0
+            small = small + 1 if (loss - new) <= tol * max(loss, 1e-300) else 0
+        else:
+            refused += 1
+        loss = new
+        if small >= 2 or refused >= 10 or bool(info.stalled):
+            converged = True
+            break
+    return state, steps, converged
+
+
+def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
+             fit: Sequence[str] | None = None, start: Mapping[str, float] | None = None,
+             bounds: Mapping[str, tuple[float, float]] | None = None, segment: float = 2.0,
+             noise: float | None = None, max_steps: int = 60, tol: float = 1e-8,
+             max_rel_std: float = 0.5, progress: bool = False) -> Identification:
+    """Fit ``spec``'s parameters ``fit`` (default ``spec.default_fit``) to ``logs``.
+
+    Args:
+        logs: :class:`tuning.ExperimentLog` s (:func:`tuning.load_log`), one joint count.
+        spec: the plant (default :func:`motor_spec`).
+        start: start values by name (default ``spec.params``).
+        bounds: ``{name: (lo, hi)}`` (default ``[p₀/10, 10·p₀]`` ∩ the registry's interval).
+        segment: multiple-shooting segment length [s].
+        noise: measurement standard deviation [rad] (default: the encoder count/√12).
+        max_steps, tol: Levenberg–Marquardt budget and relative-decrease stop.
+        max_rel_std: a direction whose relative standard error exceeds it is undetermined: one
+            of its parameters is held and the fit redone.
+        progress: a tqdm bar on stderr.
+
+    Returns an :class:`Identification`. ``ValueError`` for bad arguments (before any work).
+    """
+    spec = motor_spec() if spec is None else spec
+    logs = list(logs)
+    if not logs:
+        raise ValueError("identify needs at least one log")
+    for log in logs:
+        if not isinstance(log, ExperimentLog):
+            raise ValueError(f"logs must be ExperimentLog (tuning.load_log); got "
+                             f"{type(log).__name__}")
+    ns = {log.n for log in logs}
+    if len(ns) != 1 or next(iter(ns)) != getattr(spec.plant, "n", next(iter(ns))):
+        raise ValueError(f"the logs have {sorted(ns)} joints; the plant {spec.name} has "
+                         f"{getattr(spec.plant, 'n', '?')}")
+    if not (math.isfinite(segment) and segment > 0):
+        raise ValueError(f"segment must be a finite number > 0 s; got {segment!r}")
+    if not (isinstance(max_steps, int) and max_steps >= 1):
+        raise ValueError(f"max_steps must be an integer ≥ 1; got {max_steps!r}")
+    if noise is not None and not (math.isfinite(noise) and noise > 0):
+        raise ValueError(f"noise must be a finite number > 0 rad; got {noise!r}")
+    fit = tuple(spec.default_fit if fit is None else fit)
+    unknown = [n for n in fit if n not in spec.names]
+    if unknown or not fit:
+        raise ValueError(f"fit: unknown parameter(s) {', '.join(unknown) or '(none given)'}; "
+                         f"the {spec.name} plant has {', '.join(spec.names)}")
+    if len(set(fit)) != len(fit):
+        raise ValueError(f"fit names a parameter twice: {', '.join(fit)}")
+    fit = tuple(n for n in spec.names if n in fit)  # the plant's order: one kernel per set
+    bad = [k for k in (start or {}) if k not in spec.names]
+    if bad:
+        raise ValueError(f"start: unknown parameter {bad[0]!r}; the {spec.name} plant has "
+                         f"{', '.join(spec.names)}")
+    params0 = _replace(spec.params, {k: float(v) for k, v in (start or {}).items()})
+    box = _bounds(spec, fit, params0, bounds)
+    t0 = time.perf_counter()
+    data = [_prepare(log, segment, spec.plant_dt, noise) for log in logs]
+    _check_jacobian_size(data, len(fit), segment)
+    held = {k: v for k, v in spec.held.items() if k not in fit}
+    for name in spec.names:
+        if name not in fit and name not in held:
+            held[name] = "not fitted (held at its start value)"
+    directions: list[Direction] = []
+    values = {n: float(_get(params0, n)) for n in fit}
+    bar = None
+    if progress:
+        import sys
+
+        from tqdm import tqdm
+        bar = tqdm(total=max_steps, desc="identify", unit="step", file=sys.stderr)
+    try:
+        # before the fit: what the logs cannot see at the start values (noise model σ)
+        fit, prob = _drop_invisible(spec, logs, data, fit, params0, box, values, held, directions,
+                              max_rel_std, structural_only=False)
+        Xs = None
+        total_steps = 0
+        for _attempt in range(len(spec.names) + 1):
+            if prob is None or prob.fit != fit:
+                prob = _Problem(spec, logs, data, fit, params0, box)
+            state, steps, converged = _run_lm(prob, prob.u0(values, Xs), max_steps, tol, bar)
+            total_steps += steps
+            u = np.asarray(state.u)
+            r, Jperp, Jx = _analyse(prob, u)
+            dof = max(1, int(sum(d.mask.sum() for d in data)) * prob.n - u.size)
+            s2 = float(r @ r) / dof
+            blocks = prob.split_residuals(r)
+            res = [b[d.mask[..., 0] > 0].ravel() for b, d in zip(blocks, data, strict=True)]
+            tau = correlation_time(res)
+            scale = math.sqrt(s2 * tau)
+            th = u[: prob.k]
+            fitted_vals = np.exp(prob.logp_np(th))
+            weak = weak_directions(Jperp, fit, fitted_vals, sigma=scale, max_rel_std=max_rel_std,
+                                   priority=spec.fix_priority)
+            if not weak:
+                break
+            for d in weak[:1]:
+                name = choose_to_fix(d, spec.fix_priority)
+                directions.append(d)
+                held[name] = f"undetermined by these logs ({d.text}); held at its start value"
+                fit = tuple(n for n in fit if n != name)
+            if not fit:
+                raise ValueError("identify: no parameter is determined by these logs: "
+                                 + "; ".join(d.text for d in directions))
+            values = {n: float(fitted_vals[i]) for i, n in enumerate(prob.fit) if n in fit}
+            Xs = prob.split(jnp.asarray(u))[1]
+            Xs = [np.asarray(x) for x in Xs]
+            box = {n: box[n] for n in fit}
+    finally:
+        if bar is not None:
+            bar.close()
+    # covariance of log p (segment states profiled out), scaled by s²·τ
+    F = Jperp.T @ Jperp
+    cov_log = np.linalg.pinv(F) * s2 * tau
+    std_log = np.sqrt(np.maximum(np.diag(cov_log), 0.0))
+    corr = cov_log / np.outer(std_log, std_log) if np.all(std_log > 0) else np.eye(len(fit))
+    P = prob.params_np(th)
+    values = {n: float(fitted_vals[i]) for i, n in enumerate(fit)}
+    std = {n: float(fitted_vals[i] * std_log[i]) for i, n in enumerate(fit)}
+    rel = {n: float(std_log[i]) for i, n in enumerate(fit)}
+    at_bounds = [n for i, n in enumerate(fit)
+                 if min(abs(math.log(fitted_vals[i]) - prob.lo[i]),
+                        abs(math.log(fitted_vals[i]) - prob.hi[i])) < 1e-3]
+    combos = _combinations(spec, prob, th, cov_log)
+    sensitivity = _held_sensitivity(prob, u, Jperp, Jx)
+    Xs = [np.asarray(x) for x in prob.split(np.asarray(u))[1]]
+    reports = [_log_report(prob, P, Xs, blocks, i) for i in range(len(logs))]
+    log_info = [r[0] for r in reports]
+    seconds = time.perf_counter() - t0
+    fit_info = {"cost": float(state.loss), "steps": total_steps, "seconds": seconds,
+                "converged": bool(converged), "residual_std": float(math.sqrt(s2)),
+                "correlation_time": float(tau), "at_bounds": at_bounds,
+                "segment": float(segment), "max_rel_std": float(max_rel_std),
+                "held_sensitivity": sensitivity}
+    statements = _statements(spec, fit, held, directions, combos, at_bounds, tau)
+    statements += _relative_statements(spec, sensitivity)
+    return Identification(spec, jax.tree_util.tree_map(float, P), tuple(fit), values, std, rel,
+                          corr, held, combos, directions, statements, log_info, fit_info,
+                          [r[1] for r in reports])
+
+
+def _drop_invisible(spec, logs, data, fit, params0, box, values, held, directions,
+                    max_rel_std, structural_only):
+    """Hold, one at a time, a parameter of each direction invisible at the start (SVD of the
+    profiled Jacobian with the noise model's σ = 1, recomputed on the remaining columns);
+    returns the remaining ``fit`` and its problem (compiled, reused by the fit when nothing
+    was held)."""
+    prob = _Problem(spec, logs, data, fit, params0, box)
+    _, Jperp, _ = _analyse(prob, prob.u0(values))
+    columns = list(fit)
+    while columns:
+        idx = [fit.index(n) for n in columns]
+        weak = weak_directions(Jperp[:, idx], columns, [values[n] for n in columns], sigma=1.0,
+                               max_rel_std=max_rel_std, priority=spec.fix_priority)
+        weak = [d for d in weak if d.structural or not structural_only]
+        if not weak:
+            if tuple(columns) != tuple(fit):
+                prob = _Problem(spec, logs, data, tuple(columns), params0, box)
+            return tuple(columns), prob
+        d = weak[0]
+        name = choose_to_fix(d, spec.fix_priority)
+        directions.append(d)
+        held[name] = f"not identifiable from these logs ({d.text}); held at its start value"
+        columns.remove(name)
+    raise ValueError("identify: no parameter is determined by these logs: "
+                     + "; ".join(d.text for d in directions))

@@ -1,0 +1,245 @@
+"""Multiple shooting: the logs cut into segments, the segment simulation, and the compiled
+residuals, structured Jacobian and Levenberg–Marquardt update of one problem (:class:`_Problem`).
+
+Each log is cut into segments of ``segment`` seconds; every segment's initial state ``(q, q̇)``
+is an unknown, started from a local quadratic fit of the encoder, and the plant is simulated
+from it driven by the logged input (``u[i]`` held over a period, :func:`fpic_jax.integrate` with
+the log's period and ``plant_dt`` sub-steps). Residuals: simulated minus measured position over
+the measurement's standard deviation. The unknowns ``u = (θ, X)``: ``θ`` (k,) maps to ``log p``
+inside the log bounds by :func:`tuning._bijection.logsigmoid`; ``X`` the segment states, log by
+log, ``(S, 2n)`` each.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Mapping
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import fpic_jax as fj
+
+from .._bijection import logit_np, logsigmoid, sigmoid_grad_np, sigmoid_np
+from .._logs import ExperimentLog
+from .._lsq import LevenbergMarquardt
+from ._specs import PlantSpec, _get, _replace
+
+
+class _LogData(NamedTuple):
+    """One log cut into ``S`` segments padded to ``L`` rows: inputs ``u`` (S, L, n), measured
+    ``y`` (S, L, n), ``mask`` (S, L, 1), start states ``x0`` (S, 2n), ``sigma`` [rad],
+    ``starts`` (S,) and ``lengths`` (S,) in rows, ``substeps``."""
+
+    u: np.ndarray
+    y: np.ndarray
+    mask: np.ndarray
+    x0: np.ndarray
+    sigma: float
+    starts: np.ndarray
+    lengths: np.ndarray
+    substeps: int
+
+
+def _local_state(t: np.ndarray, q: np.ndarray, window: int) -> np.ndarray:
+    """``(q, q̇)`` (2n,) at ``t[0]`` from a quadratic least-squares fit of the first ``window``
+    rows of ``q`` (N, n)."""
+    w = min(window, len(t))
+    tau = t[:w] - t[0]
+    A = np.stack([np.ones(w), tau, tau * tau], axis=1) if w >= 3 else np.stack(
+        [np.ones(w), tau], axis=1)
+    coef, *_ = np.linalg.lstsq(A, q[:w], rcond=None)
+    return np.concatenate([coef[0], coef[1] if len(coef) > 1 else np.zeros(q.shape[1])])
+
+
+def _substeps(dt: float, plant_dt: float | None) -> int:
+    return 1 if not plant_dt else max(1, int(round(dt / plant_dt)))
+
+
+def _prepare(log: ExperimentLog, segment: float, plant_dt, noise) -> _LogData:
+    N, n = log.q.shape
+    L_target = max(10, int(round(segment / log.dt)))
+    S = max(1, int(round(N / L_target)))
+    edges = np.linspace(0, N, S + 1).round().astype(int)
+    starts, lengths = edges[:-1], np.diff(edges)
+    L = int(lengths.max())
+    u = np.zeros((S, L, n))
+    y = np.zeros((S, L, n))
+    mask = np.zeros((S, L, 1))
+    x0 = np.zeros((S, 2 * n))
+    window = max(5, int(round(0.05 / log.dt)))
+    for s, (a, m) in enumerate(zip(starts, lengths, strict=True)):
+        u[s, :m], y[s, :m], mask[s, :m] = log.u[a:a + m], log.q[a:a + m], 1.0
+        u[s, m:] = log.u[a + m - 1]
+        x0[s] = _local_state(log.t[a:a + m], log.q[a:a + m], window)
+    if noise is not None:
+        sigma = float(noise)
+    elif log.quantum:
+        sigma = float(log.quantum) / math.sqrt(12.0)
+    else:
+        sigma = 1e-3
+    return _LogData(u, y, mask, x0, sigma, starts, lengths, _substeps(log.dt, plant_dt))
+
+
+def _segment_sim(plant, P, x0, u, dt: float, substeps: int):
+    """Positions and velocities ``(L, n)`` at the rows of one segment from ``x0`` (2n,) under
+    the inputs ``u`` (L, n) (row ``i``: the state before ``u[i]`` is applied)."""
+    n = u.shape[-1]
+
+    def body(state, ui):
+        new = fj.integrate(plant, P, state, ui, dt, substeps)
+        return new, (state.q, state.qd)
+
+    s0 = fj.PlantState(x0[:n], x0[n:], jnp.zeros(n, x0.dtype))
+    _, (q, qd) = jax.lax.scan(body, s0, u)
+    return q, qd
+
+
+def _build_params(kind, names: tuple, values):
+    """A parameter pytree of ``kind`` (a NamedTuple class, or ``dict``) from ``values`` in
+    ``names`` order."""
+    items = {n: values[j] for j, n in enumerate(names)}
+    return items if kind is dict else kind(**items)
+
+
+@functools.lru_cache(maxsize=16)
+def _kernels(plant, kind, names: tuple, fit_idx: tuple, statics: tuple):
+    """The compiled residuals, Jacobian and Levenberg–Marquardt update of one problem
+    structure (plant, parameter names, fitted indices, each log's ``(dt, substeps)``); the
+    data, bounds and held values are arguments, so identifications of the same structure and
+    shapes share the compiles.
+
+    Arguments of each: ``u`` (k + Σ 2n·S) the unknowns, ``base`` (all names) every parameter's
+    value (the fitted ones replaced), ``lo``, ``hi`` (k,) the log bounds, ``data`` per log
+    ``(u (S, L, n), y (S, L, n), mask (S, L, 1), sigma)``.
+    """
+    k = len(fit_idx)
+    idx = jnp.asarray(fit_idx, jnp.int32) if k else None
+
+    def params(th, base, lo, hi):
+        return _build_params(kind, names, base.at[idx].set(logsigmoid(th, lo, hi)))
+
+    def split(u, data):
+        th, out, o = u[:k], [], k
+        for d in data:
+            S, _, n = d[0].shape
+            out.append(u[o:o + S * 2 * n].reshape(S, 2 * n))
+            o += S * 2 * n
+        return th, out
+
+    def sim(P, x0, us, i):
+        dt, sub = statics[i]
+        return _segment_sim(plant, P, x0, us, dt, sub)
+
+    def residuals(u, base, lo, hi, data):
+        th, Xs = split(u, data)
+        P = params(th, base, lo, hi)
+        out = []
+        for i, (us, y, mask, sigma) in enumerate(data):
+            q, _ = jax.vmap(lambda x0, v, i=i: sim(P, x0, v, i))(Xs[i], us)
+            out.append(((q - y) * mask / sigma).ravel())
+        return jnp.concatenate(out)
+
+    def jacobian(u, base, lo, hi, data):
+        """``(m, k + Σ 2n·S)``: one forward-mode pass per segment with ``k + 2n`` tangents (the
+        parameters and the segment's own state), so the state columns are block diagonal."""
+        th, Xs = split(u, data)
+        Jth, blocks = [], []
+        for i, (us, _, mask, sigma) in enumerate(data):
+            def f(t, x0, v, i=i):
+                return sim(params(t, base, lo, hi), x0, v, i)[0]
+
+            jt, jx = jax.vmap(jax.jacfwd(f, argnums=(0, 1)), in_axes=(None, 0, 0))(th, Xs[i], us)
+            w = (mask / sigma)[..., None]
+            S, L, n, r = jx.shape
+            Jth.append((jt * w).reshape(S * L * n, k))
+            blocks.append(jnp.einsum("slni,st->slnti", jx * w, jnp.eye(S)).reshape(S * L * n,
+                                                                                  S * r))
+        return jnp.concatenate([jnp.concatenate(Jth, axis=0),
+                                jax.scipy.linalg.block_diag(*blocks)], axis=1)
+
+    def update(state, base, lo, hi, data):
+        lm = _lm(lambda v: residuals(v, base, lo, hi, data),
+                 lambda v: jacobian(v, base, lo, hi, data))
+        return lm.update(state)
+
+    return jax.jit(residuals), jax.jit(jacobian), jax.jit(update)
+
+
+def _lm(residuals, jac) -> LevenbergMarquardt:
+    """The one least-squares implementation with identification's settings."""
+    return LevenbergMarquardt(residuals, jac=jac, mu0=1e-3, max_step=2.0, min_step=1e-10)
+
+
+class _Problem:
+    """The least-squares problem of one fit: the fitted names, their bounds, the logs."""
+
+    def __init__(self, spec: PlantSpec, logs, data, fit, start, bounds):
+        self.spec, self.logs, self.data, self.fit = spec, logs, data, tuple(fit)
+        self.start = start
+        self.k = len(fit)
+        self.n = logs[0].n
+        lo, hi = [], []
+        for name in fit:
+            b_lo, b_hi = bounds[name]
+            lo.append(math.log(b_lo))
+            hi.append(math.log(b_hi))
+        self.lo, self.hi = np.array(lo), np.array(hi)
+        self.sizes = [d.x0.size for d in data]
+        self.offsets = np.cumsum([self.k] + self.sizes)[:-1]
+        # every parameter's value, traced in the residuals (held-parameter sensitivities)
+        names = tuple(spec.names)
+        self.base0 = np.array([float(_get(start, n)) for n in names])
+        kind = dict if isinstance(start, Mapping) else type(start)
+        fit_idx = tuple(names.index(n) for n in self.fit)
+        statics = tuple((float(log.dt), int(d.substeps)) for log, d in zip(logs, data,
+                                                                            strict=True))
+        self._res, self._jac, self._update = _kernels(spec.plant, kind, names, fit_idx,
+                                                      statics)
+        self.args = (jnp.asarray(self.lo), jnp.asarray(self.hi),
+                     tuple((jnp.asarray(d.u), jnp.asarray(d.y), jnp.asarray(d.mask),
+                            jnp.asarray(d.sigma)) for d in data))
+
+    def residuals_jit(self, u, base=None):
+        """The compiled residuals at ``u``, the held parameters at ``base`` (all names, in
+        ``spec.names`` order; default: the start values)."""
+        return self._res(u, jnp.asarray(self.base0 if base is None else base), *self.args)
+
+    def jacobian_jit(self, u):
+        return self._jac(u, jnp.asarray(self.base0), *self.args)
+
+    def update(self, state):
+        return self._update(state, jnp.asarray(self.base0), *self.args)
+
+    # parameter maps -------------------------------------------------------------------
+    def logp_np(self, th) -> np.ndarray:
+        return sigmoid_np(th, self.lo, self.hi)
+
+    def dlogp_np(self, th) -> np.ndarray:
+        return sigmoid_grad_np(th, self.lo, self.hi)
+
+    def params_np(self, th):
+        vals = np.exp(self.logp_np(th))
+        return _replace(self.start, {n: float(vals[i]) for i, n in enumerate(self.fit)})
+
+    def split_residuals(self, r: np.ndarray) -> list[np.ndarray]:
+        """The residual vector as per-log blocks ``(S, L, n)``."""
+        sizes = [d.y.size for d in self.data]
+        parts = np.split(np.asarray(r), np.cumsum(sizes)[:-1])
+        return [p.reshape(d.y.shape) for p, d in zip(parts, self.data, strict=True)]
+
+    def theta_of(self, values: Mapping[str, float]) -> np.ndarray:
+        return logit_np(np.log([values[n] for n in self.fit]), self.lo, self.hi, margin=1e-6)
+
+    def split(self, u):
+        th = u[: self.k]
+        Xs = [u[o:o + s].reshape(d.x0.shape) for o, s, d in
+              zip(self.offsets, self.sizes, self.data, strict=True)]
+        return th, Xs
+
+    def u0(self, values, Xs=None) -> np.ndarray:
+        Xs = Xs if Xs is not None else [d.x0 for d in self.data]
+        return np.concatenate([self.theta_of(values)] + [x.ravel() for x in Xs])
