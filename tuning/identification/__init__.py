@@ -48,6 +48,10 @@ are re-exported by :mod:`tuning`)::
     record = result.model_record()           # fpic-model/1 (fpic_jax.save_model)
     overrides = result.overrides()           # {"J": ..., ...}: motor_scenario(**overrides)
 
+The same residuals for another solver (scipy, lmfit): :func:`residual_problem` gives
+``(residuals, z0, bounds, jacobian)`` in ``z = (log p, segment states)``; the fit's segment
+states are ``result.segment_states``.
+
 A user's plant (any :class:`fpic_jax.Plant`, e.g. a :class:`fpic_jax.LagrangianPlant`)::
 
     spec = tuning.PlantSpec(my_plant, {"m": 1.0, "l": 0.5, "g": 9.81}, name="pendulum")
@@ -56,7 +60,7 @@ A user's plant (any :class:`fpic_jax.Plant`, e.g. a :class:`fpic_jax.LagrangianP
 (a runnable example: docs/identify.md, tests/test_identify_lagrangian.py).
 """
 
-from ._fit import identify
+from ._fit import ResidualProblem, identify, residual_problem
 from ._identifiability import (
     Direction,
     choose_to_fix,
@@ -75,6 +79,7 @@ __all__ = [
     "Identification",
     "PlantSpec",
     "Prediction",
+    "ResidualProblem",
     "choose_to_fix",
     "correlation_time",
     "describe_direction",
@@ -84,6 +89,7 @@ __all__ = [
     "predict",
     "profile_out",
     "puma_spec",
+    "residual_problem",
     "simulate_log",
     "weak_directions",
 ]

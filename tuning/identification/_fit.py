@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -88,6 +89,13 @@ def _analyse(prob: _Problem, u, J=None):
 
 
 def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, bar):
+    """The Levenberg–Marquardt loop of one fit from ``u0``: ``(state, steps, converged)``.
+
+    The seam for a shared solver driver: from the problem it takes only the solver
+    (:func:`_lm` of ``prob.residuals_jit``, ``prob.jacobian_jit``: its ``init``) and one
+    compiled step ``prob.update(state) -> (LMState, LMInfo)``; it owns the stop rule below and
+    the progress bar. ``ValueError`` when the start's residuals are not finite.
+    """
     # one compiled update (the residuals and the structured Jacobian inlined, shared by every
     # problem of the same structure); the state's leaves strongly typed: traced once
     lm = _lm(prob.residuals_jit, prob.jacobian_jit)
@@ -121,27 +129,11 @@ def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, bar):
     return state, steps, converged
 
 
-def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
-             fit: Sequence[str] | None = None, start: Mapping[str, float] | None = None,
-             bounds: Mapping[str, tuple[float, float]] | None = None, segment: float = 2.0,
-             noise: float | None = None, max_steps: int = 60, tol: float = 1e-8,
-             max_rel_std: float = 0.5, progress: bool = False) -> Identification:
-    """Fit ``spec``'s parameters ``fit`` (default ``spec.default_fit``) to ``logs``.
-
-    Args:
-        logs: :class:`tuning.ExperimentLog` s (:func:`tuning.load_log`), one joint count.
-        spec: the plant (default :func:`motor_spec`).
-        start: start values by name (default ``spec.params``).
-        bounds: ``{name: (lo, hi)}`` (default ``[p₀/10, 10·p₀]`` ∩ the registry's interval).
-        segment: multiple-shooting segment length [s].
-        noise: measurement standard deviation [rad] (default: the encoder count/√12).
-        max_steps, tol: Levenberg–Marquardt budget and relative-decrease stop.
-        max_rel_std: a direction whose relative standard error exceeds it is undetermined: one
-            of its parameters is held and the fit redone.
-        progress: a tqdm bar on stderr.
-
-    Returns an :class:`Identification`. ``ValueError`` for bad arguments (before any work).
-    """
+def _setup(logs, spec, fit, start, bounds, segment, noise, max_steps=1):
+    """The checked arguments of :func:`identify` and :func:`residual_problem` (which has no
+    ``max_steps``: the default passes), ``ValueError`` before any work: ``(spec, logs, fit,
+    params0, box, data)`` with ``fit`` in the plant's order, ``box`` ``{name: (lo, hi)}`` and
+    ``data`` the logs cut into segments."""
     spec = motor_spec() if spec is None else spec
     logs = list(logs)
     if not logs:
@@ -174,9 +166,35 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
                          f"{', '.join(spec.names)}")
     params0 = _replace(spec.params, {k: float(v) for k, v in (start or {}).items()})
     box = _bounds(spec, fit, params0, bounds)
-    t0 = time.perf_counter()
     data = [_prepare(log, segment, spec.plant_dt, noise) for log in logs]
     _check_jacobian_size(data, len(fit), segment)
+    return spec, logs, fit, params0, box, data
+
+
+def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
+             fit: Sequence[str] | None = None, start: Mapping[str, float] | None = None,
+             bounds: Mapping[str, tuple[float, float]] | None = None, segment: float = 2.0,
+             noise: float | None = None, max_steps: int = 60, tol: float = 1e-8,
+             max_rel_std: float = 0.5, progress: bool = False) -> Identification:
+    """Fit ``spec``'s parameters ``fit`` (default ``spec.default_fit``) to ``logs``.
+
+    Args:
+        logs: :class:`tuning.ExperimentLog` s (:func:`tuning.load_log`), one joint count.
+        spec: the plant (default :func:`motor_spec`).
+        start: start values by name (default ``spec.params``).
+        bounds: ``{name: (lo, hi)}`` (default ``[p₀/10, 10·p₀]`` ∩ the registry's interval).
+        segment: multiple-shooting segment length [s].
+        noise: measurement standard deviation [rad] (default: the encoder count/√12).
+        max_steps, tol: Levenberg–Marquardt budget and relative-decrease stop.
+        max_rel_std: a direction whose relative standard error exceeds it is undetermined: one
+            of its parameters is held and the fit redone.
+        progress: a tqdm bar on stderr.
+
+    Returns an :class:`Identification`. ``ValueError`` for bad arguments (before any work).
+    """
+    t0 = time.perf_counter()
+    spec, logs, fit, params0, box, data = _setup(logs, spec, fit, start, bounds, segment, noise,
+                                                 max_steps)
     held = {k: v for k, v in spec.held.items() if k not in fit}
     for name in spec.names:
         if name not in fit and name not in held:
@@ -256,7 +274,7 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
     statements += _relative_statements(spec, sensitivity)
     return Identification(spec, jax.tree_util.tree_map(float, P), tuple(fit), values, std, rel,
                           corr, held, combos, directions, statements, log_info, fit_info,
-                          [r[1] for r in reports])
+                          [r[1] for r in reports], Xs)
 
 
 def _drop_invisible(spec, logs, data, fit, params0, box, values, held, directions,
@@ -284,3 +302,54 @@ def _drop_invisible(spec, logs, data, fit, params0, box, values, held, direction
         columns.remove(name)
     raise ValueError("identify: no parameter is determined by these logs: "
                      + "; ".join(d.text for d in directions))
+
+
+class ResidualProblem(NamedTuple):
+    """:func:`residual_problem`'s least-squares problem, for any solver.
+
+    ``residuals(z) -> r`` (m,) and ``jacobian(z) -> (m, K)`` (compiled; JAX arrays, traceable),
+    the start ``z0`` (K,) and ``bounds`` ``(lo, hi)``, each (K,). ``z = (log p, X)``: ``z[:k]``
+    the log of the fitted parameters in the plant's order (``[n for n in spec.names if n in
+    fit]``), bounded by the log of their box; then every segment's initial state ``(q, q̇)``,
+    log by log and segment by segment (unbounded: ``±inf``), i.e.
+    :attr:`Identification.segment_states` raveled.
+    """
+
+    residuals: Callable
+    z0: np.ndarray
+    bounds: tuple[np.ndarray, np.ndarray]
+    jacobian: Callable
+
+
+def residual_problem(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
+                     fit: Sequence[str] | None = None, start: Mapping[str, float] | None = None,
+                     bounds: Mapping[str, tuple[float, float]] | None = None,
+                     segment: float = 2.0, noise: float | None = None) -> ResidualProblem:
+    """The weighted residuals that :func:`identify` minimises (``½‖r‖²`` is its
+    ``fit["cost"]``), as a plain least-squares problem for another solver (scipy's
+    ``least_squares``, lmfit, ...): ``(residuals, z0, bounds, jacobian)``, see
+    :class:`ResidualProblem`.
+
+    The arguments and their checks are :func:`identify`'s; ``fit`` is fitted as given (no
+    identifiability analysis: see :attr:`Identification.fitted` for what the logs determine).
+    The held parameters stay at ``start`` (default ``spec.params``). The Jacobian is the fit's
+    structured one (one forward-mode pass per segment), in ``log p``::
+
+        fitted = [n for n in spec.names if n in fit]
+        res, z0, (lo, hi), jac = tuning.identification.residual_problem(logs, spec, fit=fitted)
+        sol = scipy.optimize.least_squares(res, z0, jac=jac, bounds=(lo, hi))
+        values = dict(zip(fitted, np.exp(sol.x[:len(fitted)])))
+    """
+    spec, logs, fit, params0, box, data = _setup(logs, spec, fit, start, bounds, segment, noise)
+    prob = _Problem(spec, logs, data, fit, params0, box, bounded=False)
+    z0 = prob.u0({n: float(_get(params0, n)) for n in fit})
+    inf = np.full(z0.size - prob.k, np.inf)
+    lo, hi = np.concatenate([prob.lo, -inf]), np.concatenate([prob.hi, inf])
+
+    def residuals(z):
+        return prob.residuals_jit(jnp.asarray(z))
+
+    def jacobian(z):
+        return prob.jacobian_jit(jnp.asarray(z))
+
+    return ResidualProblem(residuals, z0, (lo, hi), jacobian)

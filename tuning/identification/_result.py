@@ -32,7 +32,13 @@ class Identification:
         fit: ``{"cost", "steps", "seconds", "converged", "residual_std", "correlation_time",
             "at_bounds", "held_sensitivity": {held: {fitted: d log p̂/d log held}}}``.
         traces: per log ``{"t", "q", "q_fit", "q_sim"}`` arrays (N, n): measured, the fit
-            (re-anchored per segment) and the free run (plots).
+            (re-anchored per segment) and the free run (plots); ``"starts"`` the segments'
+            start times.
+        segment_states: per log the fitted initial states ``(q, q̇)`` of its segments
+            ``(S, 2n)`` (the multiple-shooting unknowns, at ``traces[i]["starts"]``). With the
+            log of ``values`` (``fitted`` order) they are the point ``z`` of
+            :func:`tuning.identification.residual_problem`, where ``½‖r(z)‖²`` is
+            ``fit["cost"]``.
     """
 
     spec: PlantSpec
@@ -49,6 +55,7 @@ class Identification:
     logs: list
     fit: dict
     traces: list = dataclasses.field(default_factory=list)
+    segment_states: list = dataclasses.field(default_factory=list)
 
     def overrides(self) -> dict:
         """Every plant parameter as ``{name: float}`` (``motor_scenario(**overrides)``)."""

@@ -6,8 +6,9 @@ is an unknown, started from a local quadratic fit of the encoder, and the plant 
 from it driven by the logged input (``u[i]`` held over a period, :func:`fpic_jax.integrate` with
 the log's period and ``plant_dt`` sub-steps). Residuals: simulated minus measured position over
 the measurement's standard deviation. The unknowns ``u = (θ, X)``: ``θ`` (k,) maps to ``log p``
-inside the log bounds by :func:`tuning._bijection.logsigmoid`; ``X`` the segment states, log by
-log, ``(S, 2n)`` each.
+inside the log bounds by :func:`tuning._bijection.logsigmoid` (``bounded=True``: the fit's), or
+is ``log p`` itself (``bounded=False``: :func:`tuning.identification.residual_problem`'s, whose
+solver keeps the bounds); ``X`` the segment states, log by log, ``(S, 2n)`` each.
 """
 
 from __future__ import annotations
@@ -106,11 +107,11 @@ def _build_params(kind, names: tuple, values):
 
 
 @functools.lru_cache(maxsize=16)
-def _kernels(plant, kind, names: tuple, fit_idx: tuple, statics: tuple):
+def _kernels(plant, kind, names: tuple, fit_idx: tuple, statics: tuple, bounded: bool):
     """The compiled residuals, Jacobian and Levenberg–Marquardt update of one problem
-    structure (plant, parameter names, fitted indices, each log's ``(dt, substeps)``); the
-    data, bounds and held values are arguments, so identifications of the same structure and
-    shapes share the compiles.
+    structure (plant, parameter names, fitted indices, each log's ``(dt, substeps)``, whether
+    ``θ`` is bounded); the data, bounds and held values are arguments, so identifications of
+    the same structure and shapes share the compiles.
 
     Arguments of each: ``u`` (k + Σ 2n·S) the unknowns, ``base`` (all names) every parameter's
     value (the fitted ones replaced), ``lo``, ``hi`` (k,) the log bounds, ``data`` per log
@@ -120,7 +121,8 @@ def _kernels(plant, kind, names: tuple, fit_idx: tuple, statics: tuple):
     idx = jnp.asarray(fit_idx, jnp.int32) if k else None
 
     def params(th, base, lo, hi):
-        return _build_params(kind, names, base.at[idx].set(logsigmoid(th, lo, hi)))
+        p = logsigmoid(th, lo, hi) if bounded else jnp.exp(th)
+        return _build_params(kind, names, base.at[idx].set(p))
 
     def split(u, data):
         th, out, o = u[:k], [], k
@@ -175,10 +177,12 @@ def _lm(residuals, jac) -> LevenbergMarquardt:
 
 
 class _Problem:
-    """The least-squares problem of one fit: the fitted names, their bounds, the logs."""
+    """The least-squares problem of one fit: the fitted names, their bounds, the logs.
+    ``bounded``: ``θ`` maps into the log bounds (the fit's), else ``θ = log p``."""
 
-    def __init__(self, spec: PlantSpec, logs, data, fit, start, bounds):
+    def __init__(self, spec: PlantSpec, logs, data, fit, start, bounds, bounded: bool = True):
         self.spec, self.logs, self.data, self.fit = spec, logs, data, tuple(fit)
+        self.bounded = bool(bounded)
         self.start = start
         self.k = len(fit)
         self.n = logs[0].n
@@ -198,7 +202,7 @@ class _Problem:
         statics = tuple((float(log.dt), int(d.substeps)) for log, d in zip(logs, data,
                                                                             strict=True))
         self._res, self._jac, self._update = _kernels(spec.plant, kind, names, fit_idx,
-                                                      statics)
+                                                      statics, self.bounded)
         self.args = (jnp.asarray(self.lo), jnp.asarray(self.hi),
                      tuple((jnp.asarray(d.u), jnp.asarray(d.y), jnp.asarray(d.mask),
                             jnp.asarray(d.sigma)) for d in data))
@@ -216,9 +220,13 @@ class _Problem:
 
     # parameter maps -------------------------------------------------------------------
     def logp_np(self, th) -> np.ndarray:
+        if not self.bounded:
+            return np.asarray(th, float)
         return sigmoid_np(th, self.lo, self.hi)
 
     def dlogp_np(self, th) -> np.ndarray:
+        if not self.bounded:
+            return np.ones(np.shape(th))
         return sigmoid_grad_np(th, self.lo, self.hi)
 
     def params_np(self, th):
@@ -232,7 +240,11 @@ class _Problem:
         return [p.reshape(d.y.shape) for p, d in zip(parts, self.data, strict=True)]
 
     def theta_of(self, values: Mapping[str, float]) -> np.ndarray:
-        return logit_np(np.log([values[n] for n in self.fit]), self.lo, self.hi, margin=1e-6)
+        """``θ`` of the fitted ``values`` (inside the bounds: a start on one moves just in)."""
+        logp = np.log([values[n] for n in self.fit])
+        if not self.bounded:
+            return np.clip(logp, self.lo, self.hi)
+        return logit_np(logp, self.lo, self.hi, margin=1e-6)
 
     def split(self, u):
         th = u[: self.k]
