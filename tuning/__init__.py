@@ -57,18 +57,6 @@ from ._gradient import (
     value_and_grad,
     with_checkpoint,
 )
-from ._identify import (
-    Combination,
-    Identification,
-    PlantSpec,
-    Prediction,
-    fit_metrics,
-    identify,
-    motor_spec,
-    predict,
-    puma_spec,
-    simulate_log,
-)
 from ._lsq import LMInfo, LMKernel, LMState, least_squares
 from ._objective import Evaluation, Objective, Task, make_objective
 from ._plots import plot_loss_curves, plot_responses, plot_sweep
@@ -105,6 +93,26 @@ from ._sweep import (
 )
 from ._terms import PENALTIES, RISES, TERMS, TermOptions, term_context, true_metrics
 from ._tune import METHODS, tune
+from .identification import (
+    Combination,
+    Direction,
+    Identification,
+    PlantSpec,
+    Prediction,
+    ResidualProblem,
+    choose_to_fix,
+    correlation_time,
+    describe_direction,
+    fit_metrics,
+    identify,
+    motor_spec,
+    predict,
+    profile_out,
+    puma_spec,
+    residual_problem,
+    simulate_log,
+    weak_directions,
+)
 from .solvers import (
     CMAES,
     LBFGS,
@@ -185,6 +193,14 @@ __all__ = [
     "predict",
     "puma_spec",
     "simulate_log",
+    "ResidualProblem",
+    "residual_problem",
+    "Direction",
+    "choose_to_fix",
+    "correlation_time",
+    "describe_direction",
+    "profile_out",
+    "weak_directions",
     "write_log",
     "Evaluation",
     "GAINS_SCHEMA_VERSION",

@@ -174,7 +174,7 @@ class LMKernel:
 
 def least_squares(residuals: Callable, u0, *, loss: Callable | None = None, steps: int = 50,
                   **options) -> tuple[LMState, list[LMInfo]]:
-    """Run :class:`LevenbergMarquardt` for ``steps`` updates from ``u0`` (one compile).
+    """Run :class:`LMKernel` for ``steps`` updates from ``u0`` (one compile).
 
     Returns the final state (its ``u`` is the best point: only improving steps are taken) and
     the per-step infos. ``ValueError`` if the start is not finite.
@@ -199,8 +199,3 @@ def check_start(state: LMState) -> None:
         bad = int(np.sum(~np.isfinite(r)))
         raise ValueError(f"least squares: the residuals are not finite at the start ({bad} of "
                          f"{r.size} non-finite, loss {loss:g}): start from a working point")
-
-
-#: The kernel's former name (tuning's private callers); the solver object is
-#: :class:`tuning.LevenbergMarquardt`.
-LevenbergMarquardt = LMKernel
