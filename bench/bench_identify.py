@@ -54,7 +54,7 @@ def _wire(samples):
 def emulated_csv(path: str, experiment, kind: str, duration: float, plant: dict,
                  values: dict) -> str:
     """Run ``experiment`` (a rig_model experiment class) and write its telemetry CSV."""
-    from hardware.cli import write_csv_stream
+    from hardware.telemetry import write_csv_stream
 
     exp = experiment(values, kind, duration, LOAD, plant=plant)
 

@@ -9,7 +9,6 @@ exit 1; bad options or values exit 2.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import os
@@ -508,151 +507,19 @@ def cmd_export(args) -> int:
     return 0
 
 
-def write_csv_stream(samples, path: str, duration: float, progress: bool = True) -> int:
-    """Write telemetry ``samples`` to ``path`` (header + one row each); returns the END flags."""
-    from .messages import CSV_COLUMNS
-
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(
-            total=round(duration, 3),
-            unit="s",
-            desc="experiment",
-            file=sys.stderr,
-            bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]",
-        )
-    flags, shown = 0, 0.0
-    with fj.atomic_open(path, "w", newline="", encoding="utf-8") as f:  # whole or absent
-        w = csv.writer(f)
-        w.writerow(CSV_COLUMNS)
-        last_step = -1
-        for s in samples:
-            flags = s.flags
-            if s.step <= last_step:
-                continue  # the END frame of a STOP/ESTOP/watchdog repeats the last sample
-            last_step = s.step
-            w.writerow([repr(float(v)) if isinstance(v, float) else int(v) for v in s])
-            if bar is not None and s.t - shown >= 0.1:
-                bar.update(s.t - shown)
-                shown = s.t
-    if bar is not None:
-        bar.close()
-    return flags
-
-
-def read_csv(path: str) -> dict:
-    """Telemetry CSV -> ``{column: numpy array}``."""
-    import numpy as np
-
-    data = np.genfromtxt(path, delimiter=",", names=True, dtype=float)
-    if data.size == 0:
-        raise RigError(f"{path} holds no telemetry sample")
-    data = np.atleast_1d(data)
-    return {name: np.asarray(data[name]) for name in data.dtype.names}
-
-
-def metrics_from_csv(path: str, experiment: str, window=None) -> dict:
-    """Table III/IV metrics of a telemetry CSV (:func:`fpic_jax.run_metrics`, as a dict; the
-    window by :func:`fpic_jax.default_window` unless given)."""
-    import types
-
-    import numpy as np
-
-    d = read_csv(path)
-    t = d["t"]
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-    if window is None:  # the run lasted len(t) periods (t is float32 on the wire: to 1 µs)
-        period = (float(t[-1]) - float(t[0])) / (len(t) - 1) if len(t) > 1 else dt
-        window = fj.default_window("dc-motor", experiment, round(len(t) * period, 6))
-    col = lambda k: d[k][:, None]
-    traj = types.SimpleNamespace(
-        t=t, e=col("e"), e_meas=col("e"), Q=col("pwm"), angle=d["angle"], q=col("q"),
-        q_nom=col("q_nom"),
-    )
-    m = fj.run_metrics(traj, dt, window, setpoints=experiment == "setpoints")
-    return m.as_dict()
-
-
-def format_metrics(m: dict) -> str:
-    import numpy as np
-
-    from fpic_jax import format_table
-
-    w = m["window"]
-    wtxt = "whole run" if w == [None, None] else f"{w[0]:g}:{w[1]:g} s"
-    lines = [f"tracking metrics (Table IV) over {wtxt}, {m['samples']} samples"]
-    lines.append(
-        format_table(
-            {
-                "shaft": {
-                    "e_max [rad]": float(m["e_max"][0]),
-                    "mu_e [rad]": float(m["mu_e"][0]),
-                    "sigma_e [rad]": float(m["sigma_e"][0]),
-                    "rms PWM": float(m["rms_Q"][0]),
-                    "chatter [PWM/s]": float(m["chattering"][0]),
-                    "max angle [rad]": m["angle_max"],
-                }
-            }
-        )
-    )
-    sp = m.get("setpoints")
-    if sp is not None:
-        rows = {
-            f"set-point {k + 1}": {
-                "level [deg]": float(np.degrees(sp["level"][k])),
-                "t_s [s]": float(sp["t_s"][k]),
-                "overshoot [%]": float(sp["overshoot_pct"][k]),
-                "e_ss [rad]": float(sp["e_ss"][k]),
-            }
-            for k in range(len(sp["t_s"]))
-        }
-        lines += ["", "set-point metrics (Table III; 0.05 rad band)", format_table(rows)]
-    return "\n".join(lines)
-
-
-def plot_csv(path: str, out: str, title: str = "") -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    d = read_csv(path)
-    fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    ax[0].plot(d["t"], d["q_nom"], "k--", lw=1, label="q^N")
-    ax[0].plot(d["t"], d["q"], lw=1, label="q (encoder)")
-    ax[0].set_ylabel("q [rad]")
-    ax[0].legend(loc="upper right")
-    ax[1].plot(d["t"], d["e"], lw=1)
-    ax[1].set_ylabel("e [rad]")
-    ax[2].plot(d["t"], d["pwm"], lw=0.8)
-    ax[2].set_ylabel("PWM")
-    ax[2].set_xlabel("t [s]")
-    if title:
-        ax[0].set_title(title)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-
-
-def run_experiment(client, experiment, duration, csv_path, *, decimation=1, progress=True):
-    """START, stream to ``csv_path`` (heartbeats meanwhile), return the END flags."""
-    client.start(experiment, duration, decimation)
-    try:
-        return write_csv_stream(client.telemetry(), csv_path, duration, progress)
-    except BaseException:
-        try:
-            client.stop()
-        except RigError:
-            pass
-        raise
-
-
 def cmd_run(args) -> int:
     from fpic_jax import parse_window
 
     from .messages import Flag, flag_names
+    from .telemetry import (
+        apply_sets,
+        format_excitation,
+        format_metrics,
+        metrics_from_csv,
+        plot_csv,
+        read_csv,
+        run_experiment,
+    )
 
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration must be a number > 0 s; got {args.duration:g}")
@@ -666,7 +533,7 @@ def cmd_run(args) -> int:
     t0 = time.monotonic()
     with _client(args) as c:
         if excitation:
-            _apply_sets(c, excitation)
+            apply_sets(c, excitation)
         if args.experiment in fj.EXCITATIONS:
             v = c.get()
             print(f"open-loop {args.experiment}: amplitude {v['exc_amp']:g} PWM (clamped to "
@@ -710,30 +577,6 @@ def _excitation_sets(args) -> dict[str, float]:
         raise ValueError(f"--amplitude and --band are for the open-loop experiments "
                          f"({', '.join(fj.EXCITATIONS)}), not {args.experiment}")
     return parse_assignments(items, SCHEMA)
-
-
-def _apply_sets(client, values: dict[str, float]) -> None:
-    """Stage, commit and read back ``values`` (not saved), as ``fpic rig set`` does."""
-    from .gains import export
-    from .params_table import check_all
-
-    target = {**client.get(), **values}
-    check_all(client.schema, [target[p.name] for p in client.schema], client.get_kernel())
-    export(client, target, save=False)
-
-
-def format_excitation(d: dict) -> str:
-    """A summary of an open-loop run's telemetry: what identification gets from it."""
-    import numpy as np
-
-    from fpic_jax import format_table
-
-    q, u = d["q"], d["pwm"]
-    row = {"samples": len(q), "duration [s]": float(d["t"][-1] - d["t"][0]),
-           "PWM rms": float(np.sqrt(np.mean(u**2))), "PWM max": float(np.max(np.abs(u))),
-           "|q| max [rad]": float(np.max(np.abs(q))),
-           "q range [rad]": float(np.max(q) - np.min(q))}
-    return "open-loop excitation (for fpic identify)\n" + format_table({"shaft": row})
 
 
 def _gaps_reported(gaps) -> bool:

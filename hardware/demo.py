@@ -199,23 +199,13 @@ def _gains_record(values: dict, load: str, horizon: float, note: str, before, af
     )
 
 
-def _metric_row(m: dict) -> dict:
-    return {
-        "e_max [rad]": float(m["e_max"][0]),
-        "mu_e [rad]": float(m["mu_e"][0]),
-        "sigma_e [rad]": float(m["sigma_e"][0]),
-        "rms PWM": float(m["rms_Q"][0]),
-        "chatter [PWM/s]": float(m["chattering"][0]),
-    }
-
-
 def _compare_plot(before_csv, after_csv, out, title):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .cli import read_csv
+    from .telemetry import read_csv
 
     b, a = read_csv(before_csv), read_csv(after_csv)
     fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -238,10 +228,10 @@ def run(args: argparse.Namespace) -> int:
         return run_identify(args)
     from fpic_jax import format_table, to_json
 
-    from .cli import metrics_from_csv, plot_csv, run_experiment
     from .client import RigClient, RigError
     from .emulator import RigEmulator
     from .gains import export, format_changes, plan
+    from .telemetry import metric_row, metrics_from_csv, plot_csv, run_experiment
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration"))
     t_start = time.monotonic()
@@ -318,8 +308,8 @@ def run(args: argparse.Namespace) -> int:
     w = results["after"]["window"]
     wtxt = "whole run" if w == [None, None] else f"{w[0]:g}-{w[1]:g} s"
     rows = {
-        "before (paper)": _metric_row(results["before"]),
-        "after (tuned)": _metric_row(results["after"]),
+        "before (paper)": metric_row(results["before"]),
+        "after (tuned)": metric_row(results["after"]),
     }
     summary = {
         "note": note,
@@ -365,10 +355,10 @@ def run_identify(args: argparse.Namespace) -> int:
     import tuning
     from fpic_jax import format_table, save_model
 
-    from .cli import _apply_sets, metrics_from_csv, run_experiment
     from .client import RigClient, RigError
     from .emulator import RigEmulator
     from .gains import export, plan
+    from .telemetry import apply_sets, metrics_from_csv, run_experiment
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration", "chirp"))
     dither = IDENTIFY_DITHER if args.dither is None else args.dither
@@ -393,7 +383,7 @@ def run_identify(args: argparse.Namespace) -> int:
             _say(f"[2/5] excitation: open-loop chirp {args.chirp:g} s ({CHIRP['exc_amp']:g} PWM,"
                  f" {CHIRP['exc_f0']:g}-{CHIRP['exc_f1']:g} Hz), then the trajectory "
                  f"{args.duration:g} s on the factory gains ...")
-            _apply_sets(c, CHIRP)
+            apply_sets(c, CHIRP)
             run_experiment(c, "chirp", args.chirp, path("id-chirp.csv"), progress=progress)
             run_experiment(c, "trajectory", args.duration, path("id-trajectory.csv"),
                            progress=progress)

@@ -4,7 +4,7 @@ tests/test_firmware_qemu_rig.py)."""
 import fpic_jax as fj
 from fpic_jax import cli as core_cli
 from fpic_jax import make_gains_record, save_gains
-from hardware.cli import read_csv
+from hardware.telemetry import read_csv
 
 
 def write_gains(path, **changes) -> str:

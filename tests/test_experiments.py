@@ -16,12 +16,12 @@ import pytest
 import fpic_jax as fj
 from fpic_jax import cli as core_cli
 from hardware import messages
-from hardware.cli import read_csv
 from hardware.emulator import RigEmulator, check_plant_constants
 from hardware.excitation import PRBS_SEED, PRBS_TAPS, Excitation, prbs_bit_steps
 from hardware.messages import Flag
 from hardware.params_table import SCHEMA
 from hardware.rig_model import OpenLoopExperiment
+from hardware.telemetry import read_csv
 
 try:
     from test_firmware_app import App, _commit, _frames, _set, _start, _telemetry

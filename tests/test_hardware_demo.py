@@ -7,7 +7,7 @@ import pytest
 import fpic_jax as fj
 from fpic_jax import cli as core_cli
 from hardware import demo
-from hardware.cli import read_csv
+from hardware.telemetry import read_csv
 
 FILES = (
     "gains.json",

@@ -13,11 +13,11 @@ import serial
 import fpic_jax as fj
 from fpic_jax import cli as core_cli
 from hardware import frames
-from hardware.cli import metrics_from_csv, read_csv
 from hardware.client import RigClient, RigError, RigRefused, RigTimeout, SchemaMismatch
 from hardware.emulator import RigEmulator
 from hardware.messages import Flag
 from hardware.params_table import SCHEMA
+from hardware.telemetry import metrics_from_csv, read_csv
 
 try:
     from _rig_helpers import write_gains as _gains
@@ -276,8 +276,8 @@ def test_lost_replies_are_retried_without_acting_twice(rig):
 
 def test_setpoint_metrics_from_csv(tmp_path):
     """Table III from a telemetry CSV equals the core's metric on the same samples."""
-    from hardware.cli import write_csv_stream
     from hardware.messages import Sample
+    from hardware.telemetry import write_csv_stream
 
     t = np.arange(0, 15, 0.004)
     levels = np.where(t < 5, np.pi / 4, np.where(t < 10, np.pi / 2, -np.pi / 2))
