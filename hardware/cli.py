@@ -374,26 +374,9 @@ def cmd_info(args) -> int:
     return 0
 
 
-def gains_record(values: dict[str, float], port: str, kernel=None) -> dict:
-    """The gains record (``"fpic-gains/1"``) of a rig's applied table ``values`` and kernel
-    (a ``RigKernel``; the paper's, or ``None``: no ``kernel`` field)."""
-    from .gains import RIG_PLANT, RIG_SENSING, kernel_record
-    from .params_table import CONTROLLERS, DEFORMATIONS
-
-    return fj.make_gains_record(
-        controller=CONTROLLERS[int(values["controller"])],
-        deformation=DEFORMATIONS[int(values["deformation"])],
-        plant=RIG_PLANT,
-        dt=values["dt"],
-        params={n: values[n] for n in fj.PARAMS.names("control") if n in values},
-        sensing={n: values[n] for n in RIG_SENSING if n in values},
-        git_commit_sha=None,
-        notes=f"read from the rig on {port}",
-        kernel=None if kernel is None or kernel.kind == "paper" else kernel_record(kernel),
-    )
-
-
 def cmd_get(args) -> int:
+    from .gains import gains_record
+
     with _client(args) as c:
         values, kernel = c.get(), c.get_kernel()
         if args.json:

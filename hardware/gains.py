@@ -82,6 +82,24 @@ def kernel_record(kernel: RigKernel) -> dict:
     return {"kind": "paper"}
 
 
+def gains_record(values: dict[str, float], port: str, kernel=None) -> dict:
+    """The gains record (``"fpic-gains/1"``) of a rig's applied table ``values`` (``{name:
+    table value}``, as :meth:`~.client.RigClient.get` reads it) and kernel (a
+    :class:`~.params_table.RigKernel`; the paper's, or ``None``: no ``kernel`` field), read
+    from the rig on ``port`` (said in its notes): what :func:`plan` takes back."""
+    return fj.make_gains_record(
+        controller=CONTROLLERS[int(values["controller"])],
+        deformation=DEFORMATIONS[int(values["deformation"])],
+        plant=RIG_PLANT,
+        dt=values["dt"],
+        params={n: values[n] for n in fj.PARAMS.names("control") if n in values},
+        sensing={n: values[n] for n in RIG_SENSING if n in values},
+        git_commit_sha=None,
+        notes=f"read from the rig on {port}",
+        kernel=None if kernel is None or kernel.kind == "paper" else kernel_record(kernel),
+    )
+
+
 def plan(record: dict, current: dict[str, float], schema) -> tuple[dict[str, float], list[Change]]:
     """The complete table to apply and what changes; ``ValueError`` listing every problem
     (the record's kernel, :func:`plan_kernel`, is checked with it: the board's cycle)."""

@@ -103,7 +103,7 @@ def test_export_get_save_boot_with_a_kernel(tmp_path):
     """The soe kernel of a gains record: staged with the gains and applied by the same COMMIT,
     read back, saved; ``fpic rig get --json``'s record carries it; a rebooted rig (a new
     emulator on the storage) holds it; the firmware core and the JAX core run it alike."""
-    from hardware.cli import gains_record
+    from hardware.gains import gains_record
 
     storage = str(tmp_path / "rig.bin")
     rec = _record(kernel=SOE)
