@@ -17,6 +17,7 @@ true rig: a table of μ_e and e_max of the three, the model file and the logs.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -228,8 +229,8 @@ def run(args: argparse.Namespace) -> int:
         return run_identify(args)
     from fpic_jax import format_table, to_json
 
-    from .client import RigClient, RigError
-    from .emulator import RigEmulator
+    from .client import RigError
+    from .emulator import emulated_rig
     from .gains import export, format_changes, plan
     from .telemetry import metric_row, metrics_from_csv, plot_csv, run_experiment
 
@@ -260,42 +261,35 @@ def run(args: argparse.Namespace) -> int:
         json.dump(record, f, indent=2)
         f.write("\n")
 
-    storage = path("rig-storage.bin")
-    if os.path.exists(storage):
-        os.remove(storage)  # a fresh board: factory (paper's) gains
-    try:
-        emu = RigEmulator(storage, load=args.load, controller=args.controller)
-    except RuntimeError as exc:  # --controller firmware without g++
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 1
-    try:
-        port = emu.start()
+    with contextlib.ExitStack() as stack:
+        try:  # a fresh board (factory gains: the paper's); the client connected
+            emu, port, c = stack.enter_context(emulated_rig(
+                path("rig-storage.bin"), fresh=True, timeout=2.0, load=args.load,
+                controller=args.controller))
+        except RuntimeError as exc:  # --controller firmware without g++, or no HELLO
+            print(f"{PROG}: error: {exc}", file=sys.stderr)
+            return 1
         _say(
             f"[2/5] emulated rig on {port} (load {args.load}, virtual time, "
             f"{args.controller} controller)"
         )
-        results = {}
         try:
-            with RigClient(port, timeout=2.0) as c:
-                _say(f"[3/5] trajectory experiment, {args.duration:g} s, factory gains ...")
-                run_experiment(
-                    c, "trajectory", args.duration, path("before.csv"), progress=progress
-                )
-                _say("[4/5] exporting the gains over the serial link ...")
-                target, changes = plan(record, c.get(), c.schema)
-                print(format_changes(changes, c.schema))
-                gen = export(c, target)
-                _say(f"      committed, read back and verified, saved (generation {gen})")
-                _say(f"[5/5] trajectory experiment, {args.duration:g} s, exported gains ...")
-                run_experiment(c, "trajectory", args.duration, path("after.csv"), progress=progress)
+            _say(f"[3/5] trajectory experiment, {args.duration:g} s, factory gains ...")
+            run_experiment(c, "trajectory", args.duration, path("before.csv"), progress=progress)
+            _say("[4/5] exporting the gains over the serial link ...")
+            target, changes = plan(record, c.get(), c.schema)
+            print(format_changes(changes, c.schema))
+            gen = export(c, target)
+            _say(f"      committed, read back and verified, saved (generation {gen})")
+            _say(f"[5/5] trajectory experiment, {args.duration:g} s, exported gains ...")
+            run_experiment(c, "trajectory", args.duration, path("after.csv"), progress=progress)
         except RigError as exc:
             print(f"{PROG}: error: {exc}", file=sys.stderr)
             return 1
-    finally:
-        emu.close()
     if _emulator_failed(emu):
         return 1
 
+    results = {}
     for which in ("before", "after"):
         results[which] = metrics_from_csv(path(f"{which}.csv"), "trajectory")
         plot_csv(path(f"{which}.csv"), path(f"{which}.png"), f"rig trajectory, {which}")
@@ -355,8 +349,8 @@ def run_identify(args: argparse.Namespace) -> int:
     import tuning
     from fpic_jax import format_table, save_model
 
-    from .client import RigClient, RigError
-    from .emulator import RigEmulator
+    from .client import RigError
+    from .emulator import emulated_rig
     from .gains import export, plan
     from .telemetry import apply_sets, metrics_from_csv, run_experiment
 
@@ -369,16 +363,12 @@ def run_identify(args: argparse.Namespace) -> int:
     path = lambda name: os.path.join(args.out, name)  # noqa: E731
     progress = not args.no_progress
     truth = true_plant(args.load)
-    storage = path("rig-storage.bin")
-    if os.path.exists(storage):
-        os.remove(storage)
-    emu = RigEmulator(storage, load=args.load, controller=args.controller, plant=truth)
     rows, model = {}, None
     try:
-        port = emu.start()
-        _say(f"[1/5] emulated rig on {port}, load {args.load}, true constants "
-             + ", ".join(f"{k} = {v:.4g} (x{TRUE_SCALES[k]:g})" for k, v in truth.items()))
-        with RigClient(port, timeout=2.0) as c:
+        with emulated_rig(path("rig-storage.bin"), fresh=True, timeout=2.0, load=args.load,
+                          controller=args.controller, plant=truth) as (emu, port, c):
+            _say(f"[1/5] emulated rig on {port}, load {args.load}, true constants "
+                 + ", ".join(f"{k} = {v:.4g} (x{TRUE_SCALES[k]:g})" for k, v in truth.items()))
             factory = c.get()
             _say(f"[2/5] excitation: open-loop chirp {args.chirp:g} s ({CHIRP['exc_amp']:g} PWM,"
                  f" {CHIRP['exc_f0']:g}-{CHIRP['exc_f1']:g} Hz), then the trajectory "
@@ -431,8 +421,6 @@ def run_identify(args: argparse.Namespace) -> int:
     except RigError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 1
-    finally:
-        emu.close()
     if _emulator_failed(emu):
         return 1
     ref = rows["tuned on the true model"]

@@ -16,6 +16,7 @@ The storage file is locked for the emulator's life.
 from __future__ import annotations
 
 import collections
+import contextlib
 import errno
 import math
 import os
@@ -25,6 +26,8 @@ import sys
 import threading
 import time
 import tty
+from collections.abc import Iterator
+from typing import Any, NamedTuple
 
 import fpic_jax as fj
 
@@ -63,6 +66,42 @@ def check_plant_constants(plant) -> dict[str, float]:
         fj.check_param(name, float(value), f"plant.{name}")
         out[name] = float(value)
     return out
+
+
+class EmulatedRig(NamedTuple):
+    """What :func:`emulated_rig` yields."""
+
+    emulator: RigEmulator  #: the board (its ``error``, ``ended``, ``table``, ... for tests)
+    port: str  #: the pseudo-terminal's device path, for :class:`~.client.RigClient`
+    client: Any  #: a :class:`~.client.RigClient` connected to ``port``, or None
+
+
+@contextlib.contextmanager
+def emulated_rig(storage: str, *, fresh: bool = False, timeout: float | None = None,
+                 **options) -> Iterator[EmulatedRig]:
+    """An emulated rig served from a thread on a pseudo-terminal, for the ``with`` block.
+
+    ``storage``: the emulated EEPROM's file (``fresh``: removed first, a board on its factory
+    gains); ``options``: the rest of :class:`RigEmulator`'s arguments (``load``,
+    ``controller``, ``plant``, ...; its ``RuntimeError`` when a firmware controller cannot be
+    built). ``timeout`` [s]: also connect a :class:`~.client.RigClient` with it (HELLO done);
+    None: no client. On exit the client and the emulator are closed (the storage unlocked,
+    the pty released); the emulator thread's failure, if any, is then in ``emulator.error``.
+    """
+    if fresh and os.path.exists(storage):
+        os.remove(storage)
+    emu = RigEmulator(storage, **options)
+    try:
+        port = emu.start()
+        if timeout is None:
+            yield EmulatedRig(emu, port, None)
+            return
+        from .client import RigClient
+
+        with RigClient(port, timeout=timeout) as client:
+            yield EmulatedRig(emu, port, client)
+    finally:
+        emu.close()
 
 
 class RigEmulator:

@@ -249,12 +249,10 @@ def test_good_user_plant_validates_alone_and_in_a_batch():
 
 @pytest.fixture
 def emu(tmp_path):
-    from hardware.emulator import RigEmulator
+    from hardware.emulator import emulated_rig
 
-    e = RigEmulator(str(tmp_path / "eeprom.bin"))
-    e.start()
-    yield e
-    e.close()
+    with emulated_rig(str(tmp_path / "eeprom.bin")) as (e, _, _):
+        yield e
     assert e.error is None, e.error
 
 

@@ -16,7 +16,7 @@ import pytest
 import fpic_jax as fj
 from fpic_jax import cli as core_cli
 from hardware import messages
-from hardware.emulator import RigEmulator, check_plant_constants
+from hardware.emulator import check_plant_constants, emulated_rig
 from hardware.excitation import PRBS_SEED, PRBS_TAPS, Excitation, prbs_bit_steps
 from hardware.messages import Flag
 from hardware.params_table import SCHEMA
@@ -212,9 +212,7 @@ def test_every_plant_constant_sets_the_emulated_rig():
 
 
 def test_fpic_rig_run_chirp_end_to_end(tmp_path, capsys):
-    emu = RigEmulator(str(tmp_path / "e.bin"), load="1", plant={"J": 0.026})
-    port = emu.start()
-    try:
+    with emulated_rig(str(tmp_path / "e.bin"), load="1", plant={"J": 0.026}) as (emu, port, _):
         csv = tmp_path / "id.csv"
         argv = ["rig", "run", "--port", port, "--experiment", "chirp", "--duration", "2",
                 "--amplitude", "80", "--band", "0.5:5", "--csv", str(csv), "--no-progress"]
@@ -230,8 +228,6 @@ def test_fpic_rig_run_chirp_end_to_end(tmp_path, capsys):
                "--band", "1:2", "--csv", str(csv)]
         assert core_cli.main(bad) == 2
         assert "--amplitude and --band are for the open-loop" in capsys.readouterr().err
-    finally:
-        emu.close()
     assert emu.error is None, emu.error
 
 

@@ -21,7 +21,7 @@ import pytest
 import fpic_jax as fj
 from fpic_jax import cli as core_cli
 from hardware.client import RigClient, RigRefused
-from hardware.emulator import RigEmulator
+from hardware.emulator import RigEmulator, emulated_rig
 from hardware.firmware import bindings
 from hardware.messages import ErrorCode, Flag
 from hardware.params_table import CONTROLLERS, DEFORMATIONS, SCHEMA, ParamTable
@@ -192,10 +192,8 @@ def test_unsupported_parameters_named(cache):
 
 @pytest.fixture
 def firmware_rig(cache, tmp_path):
-    emu = RigEmulator(str(tmp_path / "eeprom.bin"), controller="firmware")
-    emu.start()
-    yield emu
-    emu.close()
+    with emulated_rig(str(tmp_path / "eeprom.bin"), controller="firmware") as (emu, _, _):
+        yield emu
     assert emu.error is None, emu.error
 
 

@@ -3,6 +3,7 @@ watchdog, limits, schema refusal. Every emulator runs in a thread and is closed 
 every read has a timeout. One controller configuration (WSPD + rotation, 4 ms, trajectory)
 is used throughout so that the chunk function compiles once."""
 
+import contextlib
 import os
 import time
 
@@ -14,7 +15,7 @@ import fpic_jax as fj
 from fpic_jax import cli as core_cli
 from hardware import frames
 from hardware.client import RigClient, RigError, RigRefused, RigTimeout, SchemaMismatch
-from hardware.emulator import RigEmulator
+from hardware.emulator import RigEmulator, emulated_rig
 from hardware.messages import Flag
 from hardware.params_table import SCHEMA
 from hardware.telemetry import metrics_from_csv, read_csv
@@ -31,17 +32,15 @@ TIMEOUT = 2.0
 def rig(tmp_path):
     """Factory of running emulators on ``tmp_path/eeprom.bin``; all closed at teardown."""
     made = []
+    with contextlib.ExitStack() as stack:
 
-    def start(**kw):
-        kw.setdefault("storage", str(tmp_path / "eeprom.bin"))
-        emu = RigEmulator(**kw)
-        emu.start()
-        made.append(emu)
-        return emu
+        def start(**kw):
+            kw.setdefault("storage", str(tmp_path / "eeprom.bin"))
+            made.append(stack.enter_context(emulated_rig(**kw)).emulator)
+            return made[-1]
 
-    yield start
+        yield start
     for emu in made:
-        emu.close()
         assert emu.error is None, emu.error
 
 
