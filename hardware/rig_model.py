@@ -11,6 +11,9 @@ past ``vel_limit`` or ``pos_limit``, whatever the gains.
 (firmware in the loop): the plant is :class:`MotorPlant`, a plain-float mirror of the core's
 motor and integrator, and the output stage :func:`rig_output_stage`, RigActuator's mirror; both
 are checked against fpic_jax, and the telemetry against :class:`Experiment`'s, in the tests.
+:class:`OpenLoopExperiment` drives the JAX plant with an excitation (chirp, prbs, steps). All
+three are :class:`ChunkedExperiment`: the emulator's ``done``/``advance``/``close`` protocol,
+the chunk loop, and the rig's limit flags (:func:`limit_flags`) written once.
 """
 
 from __future__ import annotations
@@ -154,16 +157,24 @@ def _scenario(values: dict[str, float], experiment: str, duration: float, load: 
     return loop, params, limits
 
 
-def _sample(step: int, r: Telemetry, limits: RigLimits) -> Sample:
-    """The telemetry sample of control step ``step``; flags: the status and the limits hit."""
-    q = r.q_nom - r.e_meas  # what the encoder read
-    flags = int(r.status)
-    if abs(r.qdd_def) > limits.pwm_limit:
+def limit_flags(limits: RigLimits, drive: float, qd: float, q: float) -> int:
+    """The rig's limit flags of one step: PWM_LIMITED when the drive asked for (the output
+    stage's input) exceeds ``pwm_limit``, VEL_LIMITED when the rate ``qd`` [rad/s] exceeds
+    ``vel_limit``, POS_LIMIT when the position ``q`` [rad] exceeds ``pos_limit`` (in size)."""
+    flags = 0
+    if abs(drive) > limits.pwm_limit:
         flags |= Flag.PWM_LIMITED
-    if abs(r.qd_meas) > limits.vel_limit:
+    if abs(qd) > limits.vel_limit:
         flags |= Flag.VEL_LIMITED
     if abs(q) > limits.pos_limit:
         flags |= Flag.POS_LIMIT
+    return int(flags)
+
+
+def _sample(step: int, r: Telemetry, limits: RigLimits) -> Sample:
+    """The telemetry sample of control step ``step``; flags: the status and the limits hit."""
+    q = r.q_nom - r.e_meas  # what the encoder read
+    flags = int(r.status) | limit_flags(limits, r.qdd_def, r.qd_meas, q)
     return Sample(
         step,
         float(r.t),
@@ -180,7 +191,40 @@ def _sample(step: int, r: Telemetry, limits: RigLimits) -> Sample:
     )
 
 
-class Experiment:
+class ChunkedExperiment:
+    """An experiment the emulated rig streams: ``n_steps`` control steps of ``dt`` [s], built
+    from the applied table, run :data:`CHUNK` steps at a time.
+
+    The emulator's protocol: :meth:`advance` while not :attr:`done`, then :meth:`close` (also
+    after a stop). A subclass sets ``dt``, ``n_steps`` and ``limits`` (:class:`RigLimits`) and
+    computes the samples of a chunk in :meth:`_chunk`.
+    """
+
+    dt: float
+    n_steps: int
+    limits: RigLimits
+    i = 0  #: the next control step
+
+    @property
+    def done(self) -> bool:
+        return self.i >= self.n_steps
+
+    def advance(self) -> list[Sample]:
+        """The next chunk of control steps as telemetry samples (fewer at the end)."""
+        count = min(CHUNK, self.n_steps - self.i)
+        out = self._chunk(count)
+        self.i += count
+        return out
+
+    def _chunk(self, count: int) -> list[Sample]:
+        """The samples of control steps ``i`` to ``i + count - 1`` (``count`` ≤ CHUNK)."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Free what the experiment holds (nothing, unless a subclass says otherwise)."""
+
+
+class Experiment(ChunkedExperiment):
     """One experiment on the emulated rig: build from the applied table, then :meth:`advance`.
 
     The JAX core is the controller (``fpic rig emulate --controller jax``, the default).
@@ -194,24 +238,12 @@ class Experiment:
         self.n_steps = loop.n_steps
         self.loop = loop.replace(n_steps=CHUNK)
         self.state = fj.initial_state(self.loop, self.params)
-        self.i = 0
 
-    @property
-    def done(self) -> bool:
-        return self.i >= self.n_steps
-
-    def advance(self) -> list[Sample]:
-        """The next chunk of control steps as telemetry samples (fewer at the end)."""
+    def _chunk(self, count: int) -> list[Sample]:
         start = jnp.asarray(self.i, jnp.int32)
         self.state, telemetry = _run_chunk(self.loop, self.params, self.state, start)
-        count = min(CHUNK, self.n_steps - self.i)
         rows = zip(*(np.asarray(a)[:count].tolist() for a in telemetry), strict=True)
-        out = [_sample(self.i + k, Telemetry(*r), self.limits) for k, r in enumerate(rows)]
-        self.i += count
-        return out
-
-    def close(self) -> None:
-        """Nothing to free (the firmware experiment gives its controller back here)."""
+        return [_sample(self.i + k, Telemetry(*r), self.limits) for k, r in enumerate(rows)]
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -275,7 +307,7 @@ def rig_output_stage(limits: RigLimits, q_meas: float, qd_meas: float, qdd_def: 
     return u
 
 
-class FirmwareExperiment:
+class FirmwareExperiment(ChunkedExperiment):
     """The same experiment with the C++ firmware core as the controller (firmware in the loop).
 
     Each control step: encoder count of the emulated shaft → :class:`FirmwareController`
@@ -304,25 +336,16 @@ class FirmwareExperiment:
         self.qd = float(self.params.qd0[0])
         self.status = 0
         self.controller = FirmwareController(values, self.resolution, lib, kernel=kernel)
-        self.i = 0
 
-    @property
-    def done(self) -> bool:
-        return self.i >= self.n_steps
-
-    def advance(self) -> list[Sample]:
-        """The next chunk of control steps as telemetry samples (fewer at the end)."""
-        count = min(CHUNK, self.n_steps - self.i)
+    def _chunk(self, count: int) -> list[Sample]:
         t, q_nom, qd_nom, qdd_nom = (
             np.asarray(a).tolist()
             for a in _chunk_inputs(self.loop, self.params, jnp.asarray(self.i, jnp.int32))
         )
-        out = [
+        return [
             _sample(self.i + k, self._step(t[k], q_nom[k], qd_nom[k], qdd_nom[k]), self.limits)
             for k in range(count)
         ]
-        self.i += count
-        return out
 
     def _step(self, t: float, q_nom: float, qd_nom: float, qdd_nom: float) -> Telemetry:
         """One control step at ``t`` [s]: its Telemetry (NaN from the stopping step on)."""
@@ -397,7 +420,7 @@ def _open_loop_chunk(loop, params, carry, start, u):
     return jax.lax.scan(one, carry, (i, u))
 
 
-class OpenLoopExperiment:
+class OpenLoopExperiment(ChunkedExperiment):
     """An identification experiment on the emulated rig: the duty from the excitation
     generator (:mod:`hardware.excitation`, the board's ``core/excitation.hpp``) through the
     rig's limits, instead of the controller's; the JAX plant and encoder chain as in
@@ -427,41 +450,21 @@ class OpenLoopExperiment:
         self.carry = (fj.PlantState(zero, zero, zero),
                       loop.sensing.init(params.sensing, n, dtype))
         self.status = 0
-        self.i = 0
 
-    @property
-    def done(self) -> bool:
-        return self.i >= self.n_steps
-
-    def advance(self) -> list[Sample]:
-        """The next chunk of control steps as telemetry samples (fewer at the end)."""
-        count = min(CHUNK, self.n_steps - self.i)
+    def _chunk(self, count: int) -> list[Sample]:
         u = self.generator.next(count)
         padded = np.zeros(CHUNK)
         padded[:count] = u
         self.carry, rec = _open_loop_chunk(self.loop, self.params, self.carry,
                                            jnp.asarray(self.i, jnp.int32), jnp.asarray(padded))
         rows = zip(*(np.asarray(a)[:count].tolist() for a in rec), strict=True)
-        out = []
-        for k, (q, qd, qdd, Q) in enumerate(rows):
-            out.append(self._sample(self.i + k, float(u[k]), q, qd, qdd, Q))
-        self.i += count
-        return out
+        return [self._sample(self.i + k, float(u[k]), q, qd, qdd, Q)
+                for k, (q, qd, qdd, Q) in enumerate(rows)]
 
     def _sample(self, step: int, u: float, q: float, qd: float, qdd: float, Q: float) -> Sample:
         finite = all(math.isfinite(x) for x in (q, qd, qdd, Q))
         self.status |= (0 if finite else int(fj.Status.NONFINITE)) | (
             int(fj.Status.DIVERGED) if abs(q) > self.max_error else 0)
-        lim = self.limits
-        flags = self.status
-        if abs(u) > lim.pwm_limit:
-            flags |= Flag.PWM_LIMITED
-        if abs(qd) > lim.vel_limit:
-            flags |= Flag.VEL_LIMITED
-        if abs(q) > lim.pos_limit:
-            flags |= Flag.POS_LIMIT
+        flags = self.status | limit_flags(self.limits, u, qd, q)
         t = float(step) * self.dt
         return Sample(step, t, 0.0, q, -q, Q, u, u, qd, qdd, 0.0, int(flags))
-
-    def close(self) -> None:
-        """Nothing to free."""
