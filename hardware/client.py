@@ -24,7 +24,7 @@ import serial
 from . import frames, messages
 from .frames import FrameType
 from .messages import ErrorCode, ErrorReply, Hello, Sample
-from .params_table import SCHEMA, Param, decode_schema, schema_hash
+from .params_table import SCHEMA, TableEntry, decode_schema, schema_hash
 
 
 class RigError(RuntimeError):
@@ -168,7 +168,7 @@ class RigClient:
         self._telemetry: collections.deque = collections.deque(maxlen=100_000)
         self._seq = _first_seq()
         self.hello: Hello | None = None
-        self.schema: tuple[Param, ...] = ()
+        self.schema: tuple[TableEntry, ...] = ()
         self._staged = 0  # SETs acknowledged since HELLO, the last COMMIT or a LOAD
         self._run = b""  # the run token of the last START's ACK (HEARTBEATs carry it)
         self.gaps = StepGaps()  #: the telemetry continuity of the last experiment

@@ -26,8 +26,10 @@ DT_CHOICES = fj.PARAMS["dt"].rig_choices
 KINDS = ("float", "int", "enum", "choice")
 
 
-class Param(NamedTuple):
-    """One entry of the table. ``choices``: names (enum) or allowed values (choice)."""
+class TableEntry(NamedTuple):
+    """One entry of the rig's parameter table (not the registry's :class:`fpic_jax.Param`, which
+    it is derived from: :func:`table_entry`). ``choices``: names (enum) or allowed values
+    (choice)."""
 
     name: str
     kind: str
@@ -83,17 +85,17 @@ class Param(NamedTuple):
 _KIND = {"real": "float", "integer": "int", "enum": "enum"}
 
 
-def rig_param(p: fj.Param) -> Param:
+def table_entry(p: fj.Param) -> TableEntry:
     """The table entry of the registry's parameter ``p`` (as the rig states it)."""
     default = float(p.default_for("dc-motor"))
     unit = p.rig_unit or p.unit
     if p.rig_choices:
         choices = tuple(p.rig_choices)
-        return Param(
+        return TableEntry(
             p.name, "choice", unit, min(choices), True, max(choices), True, default, choices
         )
     hi, hi_inc = (p.hi, p.hi_inc) if p.rig_hi is None else (p.rig_hi, True)
-    return Param(
+    return TableEntry(
         p.name,
         _KIND[p.kind],
         unit,
@@ -106,9 +108,9 @@ def rig_param(p: fj.Param) -> Param:
     )
 
 
-def default_schema() -> tuple[Param, ...]:
+def default_schema() -> tuple[TableEntry, ...]:
     """The table of firmware 1.0 (order = parameter index on the wire)."""
-    return tuple(rig_param(p) for p in fj.PARAMS.rig_table())
+    return tuple(table_entry(p) for p in fj.PARAMS.rig_table())
 
 
 SCHEMA = default_schema()
@@ -142,7 +144,7 @@ def encode_schema(schema) -> bytes:
     return bytes(out)
 
 
-def decode_schema(data: bytes) -> tuple[Param, ...]:
+def decode_schema(data: bytes) -> tuple[TableEntry, ...]:
     """Inverse of :func:`encode_schema`; ``ValueError`` on malformed bytes."""
     try:
         pos = 1
@@ -171,7 +173,7 @@ def decode_schema(data: bytes) -> tuple[Param, ...]:
                     choices.append(struct.unpack_from("<d", data, pos)[0])
                     pos += 8
             params.append(
-                Param(
+                TableEntry(
                     name,
                     KINDS[kind],
                     unit,

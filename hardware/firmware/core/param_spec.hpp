@@ -1,4 +1,4 @@
-// One entry of the rig's parameter table (hardware/params_table.py: Param), as the generated
+// One entry of the rig's parameter table (hardware/params_table.py: TableEntry), as the generated
 // params_generated.hpp states the table. No heap.
 #pragma once
 #include <cstdint>

@@ -47,7 +47,7 @@ inline bool integral(double v) {
 }
 }  // namespace detail
 
-// Param.interval(): "{pid, ws}", "{0.001, 0.0015} ", "[1, 350]", "(0, inf)".
+// TableEntry.interval(): "{pid, ws}", "{0.001, 0.0015} ", "[1, 350]", "(0, inf)".
 inline void add_interval(Text& t, const ParamSpec& p) {
     if (p.kind == kKindEnum || p.kind == kKindChoice) {
         t.add('{');
@@ -77,7 +77,7 @@ inline void collapse_double_spaces(Text& t) {
     t.s[w] = 0;
 }
 
-// Param.check: appends why `value` is not acceptable to `reason` and returns false, or true.
+// TableEntry.check: appends why `value` is not acceptable to `reason` and returns false, or true.
 inline bool check_param(const ParamSpec& p, double value, Text& reason) {
     if (!detail::finite(value)) {
         reason.add("must be finite, got ").add_repr(value);
