@@ -20,8 +20,6 @@ import fpic_jax as fj
 BUFFER = int(fj.PARAMS["H"].rig_hi)
 CONTROLLERS = fj.PARAMS["controller"].choices
 DEFORMATIONS = fj.PARAMS["deformation"].choices
-#: Control periods the board's timer supports [s] (the paper: 1.5 ms PID, 4 ms WSPD).
-DT_CHOICES = fj.PARAMS["dt"].rig_choices
 
 KINDS = ("float", "int", "enum", "choice")
 

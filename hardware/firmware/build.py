@@ -306,8 +306,7 @@ SAM_CORE_ENV = "FPIC_ARDUINO_SAM_CORE"
 #: What arduino-cli passes as ``-DARDUINO`` (``runtime.ide.version``).
 ARDUINO_VERSION = "10607"
 #: The Arduino DUE's memories (variants/arduino_due_x/linker_scripts/gcc/flash.ld): 512 KB of
-#: flash in two 256 KB banks, 96 KB of SRAM.
-DUE_FLASH_SIZE = 512 * 1024
+#: flash in two 256 KB banks (the code runs from bank 0), 96 KB of SRAM.
 DUE_FLASH_BANK = 256 * 1024
 DUE_RAM_SIZE = 96 * 1024
 
