@@ -1,10 +1,12 @@
 """``fpic demo``: tune WSPD + rotation on the rig model, export to the emulated rig, run.
 
-On a machine with nothing attached: tune Λ, λ and the IIR cut-off f_c on the motor model (short
-budget, the tuning package's gradient tuner), start the emulated rig on a pseudo-terminal in
-this process, run the paper's trajectory experiment on the rig's factory gains (the paper's),
-export the tuned gains over the serial link (validate, stage, commit, read back, save), run it
-again, and write the CSVs, plots, the gains file and a before/after summary.
+On a machine with nothing attached: tune the rig's controller on the motor model as ``fpic tune``
+does by default (its method, parameters and trajectory objective: ``tuning.DEFAULT_METHOD``,
+``DEFAULT_PARAMS["dc-motor"]``, ``DEFAULT_TERMS["dc-motor"]``; a short budget), start the
+emulated rig on a pseudo-terminal in this process, run the paper's trajectory experiment on the
+rig's factory gains (the paper's), export the tuned gains over the serial link (validate,
+stage, commit, read back, save), run it again, and write the CSVs, plots, the gains file and a
+before/after summary. ``fpic demo --help`` names the method and parameters of this build.
 
 ``fpic demo --identify`` closes the sim-to-real loop instead (issue 15): on an emulated rig whose
 true constants differ from the defaults (:data:`TRUE_SCALES`: J ×1.3, τ_c ×1.5, τ_s ×0.9,
@@ -30,8 +32,22 @@ import tuning as tuning_defaults  # fpic tune's defaults (tuning.DEFAULT_*)
 PROG = "fpic demo"
 
 
+def _description() -> str:
+    """``fpic demo --help``'s text: what :func:`run` does, the tuner as tuning's defaults say."""
+    return (
+        f"On a machine with nothing attached: tune {', '.join(TUNED)} of WSPD + rotation on "
+        f"the motor model with {tuning_defaults.DEFAULT_METHOD} (fpic tune's default method, "
+        f"parameters and trajectory objective, {' + '.join(TERMS)}; for --budget seconds or "
+        "--steps steps, on --tune-horizon runs of --load), start the emulated rig on a "
+        "pseudo-terminal in this process, run the paper's trajectory experiment on the rig's "
+        "factory gains (the paper's), export the tuned gains over the serial link (validate, "
+        "stage, commit, read back, save), run it again, and write the CSVs, plots, the gains "
+        "file and a before/after summary. --identify runs the sim-to-real loop instead (below)."
+    )
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = __doc__.split("\n\n")[1].replace("\n", " ")
+    parser.description = _description()
     a = parser.add_argument
     a("--out", default="fpic-demo", help="output directory (default: ./fpic-demo)")
     a(
@@ -41,8 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="spring load on the rig, for tuning and the runs (default: 1)",
     )
     a("--steps", type=int, default=None,
-      help="tuning populations (CMA-ES, fpic tune's default method; default: until --budget; "
-           f"--identify: {IDENTIFY_GENERATIONS} per model)")
+      help=f"tuning steps of {tuning_defaults.DEFAULT_METHOD}, fpic tune's default method "
+           "(CMA-ES: populations; default: until --budget; --identify: "
+           f"{IDENTIFY_GENERATIONS} CMA-ES populations per model)")
     a(
         "--budget",
         type=float,
