@@ -3,7 +3,8 @@
 Subcommands: ``emulate`` (serve an emulated rig on a pty), ``info``, ``export GAINS.json``,
 ``set NAME=VALUE ...``, ``run``, ``get`` (``--json``: a gains record), ``save``, ``load``,
 ``estop``. Errors on the link print one readable line and
-exit 1; bad options or values exit 2.
+exit 1; bad options or values exit 2. This module parses arguments and prints; what ``run`` does
+with the rig is :mod:`.telemetry`'s, and ``get --json``'s record :func:`.gains.gains_record`.
 """
 
 from __future__ import annotations
