@@ -1,10 +1,12 @@
 """``fpic demo``: tune WSPD + rotation on the rig model, export to the emulated rig, run.
 
-On a machine with nothing attached: tune Λ, λ and the IIR cut-off f_c on the motor model (short
-budget, the tuning package's gradient tuner), start the emulated rig on a pseudo-terminal in
-this process, run the paper's trajectory experiment on the rig's factory gains (the paper's),
-export the tuned gains over the serial link (validate, stage, commit, read back, save), run it
-again, and write the CSVs, plots, the gains file and a before/after summary.
+On a machine with nothing attached: tune the rig's controller on the motor model as ``fpic tune``
+does by default (its method, parameters and trajectory objective: ``tuning.DEFAULT_METHOD``,
+``DEFAULT_PARAMS["dc-motor"]``, ``DEFAULT_TERMS["dc-motor"]``; a short budget), start the
+emulated rig on a pseudo-terminal in this process, run the paper's trajectory experiment on the
+rig's factory gains (the paper's), export the tuned gains over the serial link (validate,
+stage, commit, read back, save), run it again, and write the CSVs, plots, the gains file and a
+before/after summary. ``fpic demo --help`` names the method and parameters of this build.
 
 ``fpic demo --identify`` closes the sim-to-real loop instead (issue 15): on an emulated rig whose
 true constants differ from the defaults (:data:`TRUE_SCALES`: J ×1.3, τ_c ×1.5, τ_s ×0.9,
@@ -17,6 +19,7 @@ true rig: a table of μ_e and e_max of the three, the model file and the logs.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -29,8 +32,22 @@ import tuning as tuning_defaults  # fpic tune's defaults (tuning.DEFAULT_*)
 PROG = "fpic demo"
 
 
+def _description() -> str:
+    """``fpic demo --help``'s text: what :func:`run` does, the tuner as tuning's defaults say."""
+    return (
+        f"On a machine with nothing attached: tune {', '.join(TUNED)} of WSPD + rotation on "
+        f"the motor model with {tuning_defaults.DEFAULT_METHOD} (fpic tune's default method, "
+        f"parameters and trajectory objective, {' + '.join(TERMS)}; for --budget seconds or "
+        "--steps steps, on --tune-horizon runs of --load), start the emulated rig on a "
+        "pseudo-terminal in this process, run the paper's trajectory experiment on the rig's "
+        "factory gains (the paper's), export the tuned gains over the serial link (validate, "
+        "stage, commit, read back, save), run it again, and write the CSVs, plots, the gains "
+        "file and a before/after summary. --identify runs the sim-to-real loop instead (below)."
+    )
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = __doc__.split("\n\n")[1].replace("\n", " ")
+    parser.description = _description()
     a = parser.add_argument
     a("--out", default="fpic-demo", help="output directory (default: ./fpic-demo)")
     a(
@@ -40,8 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="spring load on the rig, for tuning and the runs (default: 1)",
     )
     a("--steps", type=int, default=None,
-      help="tuning populations (CMA-ES, fpic tune's default method; default: until --budget; "
-           f"--identify: {IDENTIFY_GENERATIONS} per model)")
+      help=f"tuning steps of {tuning_defaults.DEFAULT_METHOD}, fpic tune's default method "
+           "(CMA-ES: populations; default: until --budget; --identify: "
+           f"{IDENTIFY_GENERATIONS} CMA-ES populations per model)")
     a(
         "--budget",
         type=float,
@@ -199,23 +217,13 @@ def _gains_record(values: dict, load: str, horizon: float, note: str, before, af
     )
 
 
-def _metric_row(m: dict) -> dict:
-    return {
-        "e_max [rad]": float(m["e_max"][0]),
-        "mu_e [rad]": float(m["mu_e"][0]),
-        "sigma_e [rad]": float(m["sigma_e"][0]),
-        "rms PWM": float(m["rms_Q"][0]),
-        "chatter [PWM/s]": float(m["chattering"][0]),
-    }
-
-
 def _compare_plot(before_csv, after_csv, out, title):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .cli import read_csv
+    from .telemetry import read_csv
 
     b, a = read_csv(before_csv), read_csv(after_csv)
     fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -238,10 +246,10 @@ def run(args: argparse.Namespace) -> int:
         return run_identify(args)
     from fpic_jax import format_table, to_json
 
-    from .cli import metrics_from_csv, plot_csv, run_experiment
-    from .client import RigClient, RigError
-    from .emulator import RigEmulator
+    from .client import RigError
+    from .emulator import emulated_rig
     from .gains import export, format_changes, plan
+    from .telemetry import metric_row, metrics_from_csv, plot_csv, run_experiment
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration"))
     t_start = time.monotonic()
@@ -270,42 +278,35 @@ def run(args: argparse.Namespace) -> int:
         json.dump(record, f, indent=2)
         f.write("\n")
 
-    storage = path("rig-storage.bin")
-    if os.path.exists(storage):
-        os.remove(storage)  # a fresh board: factory (paper's) gains
-    try:
-        emu = RigEmulator(storage, load=args.load, controller=args.controller)
-    except RuntimeError as exc:  # --controller firmware without g++
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 1
-    try:
-        port = emu.start()
+    with contextlib.ExitStack() as stack:
+        try:  # a fresh board (factory gains: the paper's); the client connected
+            emu, port, c = stack.enter_context(emulated_rig(
+                path("rig-storage.bin"), fresh=True, timeout=2.0, load=args.load,
+                controller=args.controller))
+        except RuntimeError as exc:  # --controller firmware without g++, or no HELLO
+            print(f"{PROG}: error: {exc}", file=sys.stderr)
+            return 1
         _say(
             f"[2/5] emulated rig on {port} (load {args.load}, virtual time, "
             f"{args.controller} controller)"
         )
-        results = {}
         try:
-            with RigClient(port, timeout=2.0) as c:
-                _say(f"[3/5] trajectory experiment, {args.duration:g} s, factory gains ...")
-                run_experiment(
-                    c, "trajectory", args.duration, path("before.csv"), progress=progress
-                )
-                _say("[4/5] exporting the gains over the serial link ...")
-                target, changes = plan(record, c.get(), c.schema)
-                print(format_changes(changes, c.schema))
-                gen = export(c, target)
-                _say(f"      committed, read back and verified, saved (generation {gen})")
-                _say(f"[5/5] trajectory experiment, {args.duration:g} s, exported gains ...")
-                run_experiment(c, "trajectory", args.duration, path("after.csv"), progress=progress)
+            _say(f"[3/5] trajectory experiment, {args.duration:g} s, factory gains ...")
+            run_experiment(c, "trajectory", args.duration, path("before.csv"), progress=progress)
+            _say("[4/5] exporting the gains over the serial link ...")
+            target, changes = plan(record, c.get(), c.schema)
+            print(format_changes(changes, c.schema))
+            gen = export(c, target)
+            _say(f"      committed, read back and verified, saved (generation {gen})")
+            _say(f"[5/5] trajectory experiment, {args.duration:g} s, exported gains ...")
+            run_experiment(c, "trajectory", args.duration, path("after.csv"), progress=progress)
         except RigError as exc:
             print(f"{PROG}: error: {exc}", file=sys.stderr)
             return 1
-    finally:
-        emu.close()
     if _emulator_failed(emu):
         return 1
 
+    results = {}
     for which in ("before", "after"):
         results[which] = metrics_from_csv(path(f"{which}.csv"), "trajectory")
         plot_csv(path(f"{which}.csv"), path(f"{which}.png"), f"rig trajectory, {which}")
@@ -318,8 +319,8 @@ def run(args: argparse.Namespace) -> int:
     w = results["after"]["window"]
     wtxt = "whole run" if w == [None, None] else f"{w[0]:g}-{w[1]:g} s"
     rows = {
-        "before (paper)": _metric_row(results["before"]),
-        "after (tuned)": _metric_row(results["after"]),
+        "before (paper)": metric_row(results["before"]),
+        "after (tuned)": metric_row(results["after"]),
     }
     summary = {
         "note": note,
@@ -365,10 +366,10 @@ def run_identify(args: argparse.Namespace) -> int:
     import tuning
     from fpic_jax import format_table, save_model
 
-    from .cli import _apply_sets, metrics_from_csv, run_experiment
-    from .client import RigClient, RigError
-    from .emulator import RigEmulator
+    from .client import RigError
+    from .emulator import emulated_rig
     from .gains import export, plan
+    from .telemetry import apply_sets, metrics_from_csv, run_experiment
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration", "chirp"))
     dither = IDENTIFY_DITHER if args.dither is None else args.dither
@@ -379,21 +380,17 @@ def run_identify(args: argparse.Namespace) -> int:
     path = lambda name: os.path.join(args.out, name)  # noqa: E731
     progress = not args.no_progress
     truth = true_plant(args.load)
-    storage = path("rig-storage.bin")
-    if os.path.exists(storage):
-        os.remove(storage)
-    emu = RigEmulator(storage, load=args.load, controller=args.controller, plant=truth)
     rows, model = {}, None
     try:
-        port = emu.start()
-        _say(f"[1/5] emulated rig on {port}, load {args.load}, true constants "
-             + ", ".join(f"{k} = {v:.4g} (x{TRUE_SCALES[k]:g})" for k, v in truth.items()))
-        with RigClient(port, timeout=2.0) as c:
+        with emulated_rig(path("rig-storage.bin"), fresh=True, timeout=2.0, load=args.load,
+                          controller=args.controller, plant=truth) as (emu, port, c):
+            _say(f"[1/5] emulated rig on {port}, load {args.load}, true constants "
+                 + ", ".join(f"{k} = {v:.4g} (x{TRUE_SCALES[k]:g})" for k, v in truth.items()))
             factory = c.get()
             _say(f"[2/5] excitation: open-loop chirp {args.chirp:g} s ({CHIRP['exc_amp']:g} PWM,"
                  f" {CHIRP['exc_f0']:g}-{CHIRP['exc_f1']:g} Hz), then the trajectory "
                  f"{args.duration:g} s on the factory gains ...")
-            _apply_sets(c, CHIRP)
+            apply_sets(c, CHIRP)
             run_experiment(c, "chirp", args.chirp, path("id-chirp.csv"), progress=progress)
             run_experiment(c, "trajectory", args.duration, path("id-trajectory.csv"),
                            progress=progress)
@@ -441,8 +438,6 @@ def run_identify(args: argparse.Namespace) -> int:
     except RigError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 1
-    finally:
-        emu.close()
     if _emulator_failed(emu):
         return 1
     ref = rows["tuned on the true model"]

@@ -3,6 +3,7 @@ watchdog, limits, schema refusal. Every emulator runs in a thread and is closed 
 every read has a timeout. One controller configuration (WSPD + rotation, 4 ms, trajectory)
 is used throughout so that the chunk function compiles once."""
 
+import contextlib
 import os
 import time
 
@@ -13,11 +14,11 @@ import serial
 import fpic_jax as fj
 from fpic_jax import cli as core_cli
 from hardware import frames
-from hardware.cli import metrics_from_csv, read_csv
 from hardware.client import RigClient, RigError, RigRefused, RigTimeout, SchemaMismatch
-from hardware.emulator import RigEmulator
+from hardware.emulator import RigEmulator, emulated_rig
 from hardware.messages import Flag
 from hardware.params_table import SCHEMA
+from hardware.telemetry import metrics_from_csv, read_csv
 
 try:
     from _rig_helpers import write_gains as _gains
@@ -31,17 +32,15 @@ TIMEOUT = 2.0
 def rig(tmp_path):
     """Factory of running emulators on ``tmp_path/eeprom.bin``; all closed at teardown."""
     made = []
+    with contextlib.ExitStack() as stack:
 
-    def start(**kw):
-        kw.setdefault("storage", str(tmp_path / "eeprom.bin"))
-        emu = RigEmulator(**kw)
-        emu.start()
-        made.append(emu)
-        return emu
+        def start(**kw):
+            kw.setdefault("storage", str(tmp_path / "eeprom.bin"))
+            made.append(stack.enter_context(emulated_rig(**kw)).emulator)
+            return made[-1]
 
-    yield start
+        yield start
     for emu in made:
-        emu.close()
         assert emu.error is None, emu.error
 
 
@@ -276,8 +275,8 @@ def test_lost_replies_are_retried_without_acting_twice(rig):
 
 def test_setpoint_metrics_from_csv(tmp_path):
     """Table III from a telemetry CSV equals the core's metric on the same samples."""
-    from hardware.cli import write_csv_stream
     from hardware.messages import Sample
+    from hardware.telemetry import write_csv_stream
 
     t = np.arange(0, 15, 0.004)
     levels = np.where(t < 5, np.pi / 4, np.where(t < 10, np.pi / 2, -np.pi / 2))
