@@ -42,6 +42,8 @@ __all__ = [
     "chattering",
     "control_effort",
     "format_table",
+    "oscillation_share",
+    "OSCILLATION_HZ",
     "rotation_angle_stats",
     "segment_bounds",
     "setpoint_metrics",
@@ -54,6 +56,11 @@ __all__ = [
 PAPER_TRACKING_WINDOW: tuple[float, float] = (10.0, 45.0)
 #: The settling band of the paper's Table III (rad).
 PAPER_SETPOINT_BAND: float = 0.05
+#: Where oscillation starts [Hz]: the control signal's power above it is a limit cycle or
+#: chattering, not tracking. The paper's references are at most 0.16 Hz (the motor's 0.1 Hz,
+#: the arm's cosines), so 5 Hz sits 30–50× above their bandwidth and below the 10–15 Hz limit
+#: cycles a badly tuned rig loop shows (docs/choices.md, "Oscillation").
+OSCILLATION_HZ: float = 5.0
 
 
 class TrackingMetrics(NamedTuple):
@@ -350,6 +357,42 @@ def control_effort(Q, dt=None) -> jax.Array:
 @jax.jit
 def _tv_core(Q):
     return jnp.sum(jnp.abs(jnp.diff(Q, axis=0)), axis=0)
+
+
+def oscillation_share(Q, dt, f_cut=OSCILLATION_HZ, where=None) -> jax.Array:
+    """The share of the control signal's power above ``f_cut``, per joint, in [0, 1].
+
+    Q's mean over the samples kept is removed, a Hann taper applied over them (so the edges
+    of a window leak no power upwards) and the rest set to 0; the share is
+    ``Σ_{f > f_cut} |Q̂(f)|² / Σ_{f > 0} |Q̂(f)|²`` of the real FFT. A loop that tracks a slow
+    reference puts its control power at the reference's frequencies (a share near 0); a limit
+    cycle or chattering puts it above (the 12-Hz full-scale PWM cycle of an over-rotated rig
+    loop: a share of 0.3). Differentiable (``jnp.fft``), so it is also a tuning term.
+
+    Args:
+      Q: shape ``(N,)`` or ``(N, n)`` [any units].
+      dt: sample time [s].
+      f_cut: the frequency [Hz] above which power counts as oscillation (> 0).
+      where: optional ``(N,)`` bool, the samples to use (a window); default all.
+
+    Returns: shape ``Q.shape[1:]``; NaN when no power is left (a constant signal).
+    """
+    Q = _as_float(Q)
+    one = Q.ndim == 1
+    Q = Q[:, None] if one else Q
+    keep = jnp.ones(Q.shape[0], bool) if where is None else jnp.asarray(where, bool)
+    k = keep[:, None]
+    count = jnp.maximum(jnp.sum(keep), 1)
+    mean = jnp.sum(jnp.where(k, Q, 0.0), axis=0) / count
+    idx = jnp.cumsum(keep) - 1  # a sample's place in the kept run (a window is contiguous)
+    taper = jnp.sin(jnp.pi * idx / jnp.maximum(count - 1, 1)) ** 2
+    x = jnp.where(k, (Q - mean) * taper[:, None], 0.0)
+    power = jnp.abs(jnp.fft.rfft(x, axis=0)) ** 2
+    f = jnp.fft.rfftfreq(Q.shape[0], dt)[:, None]
+    total = jnp.sum(jnp.where(f > 0, power, 0.0), axis=0)
+    high = jnp.sum(jnp.where(f > f_cut, power, 0.0), axis=0)
+    share = jnp.where(total > 0, high / jnp.where(total > 0, total, 1.0), jnp.nan)
+    return share[0] if one else share
 
 
 def chattering(Q, dt=None) -> jax.Array:

@@ -20,9 +20,11 @@ import numpy as np
 
 from ._math import safe_sqrt
 from ._metrics import (
+    OSCILLATION_HZ,
     PAPER_SETPOINT_BAND,
     PAPER_TRACKING_WINDOW,
     _window_bounds,
+    oscillation_share,
     segment_bounds,
     setpoint_metrics,
     tracking_metrics,
@@ -56,6 +58,8 @@ class RunMetrics(NamedTuple):
         rms_Q: RMS of Q per joint ``(n,)`` [N·m or PWM].
         chattering: total variation of Q per second per joint ``(n,)`` [Q units / s].
         angle_max: max |λ_a·φ| [rad].
+        oscillation: the share of Q's power above ``OSCILLATION_HZ`` per joint ``(n,)`` in
+            [0, 1] (:func:`fpic_jax.oscillation_share`): a limit cycle or chattering.
         setpoints: :class:`SetpointRun` of a set-point run (over the whole run), else None.
     """
 
@@ -67,6 +71,7 @@ class RunMetrics(NamedTuple):
     rms_Q: Any
     chattering: Any
     angle_max: Any
+    oscillation: Any = None
     setpoints: SetpointRun | None = None
 
     def pooled(self) -> dict[str, jax.Array]:
@@ -81,6 +86,7 @@ class RunMetrics(NamedTuple):
                                              0.0)),
             "rms_Q": safe_sqrt(jnp.mean(self.rms_Q**2)),
             "chattering": jnp.sum(self.chattering),
+            "oscillation": jnp.max(self.oscillation),
         }
         sp = self.setpoints
         if sp is not None:
@@ -153,7 +159,8 @@ def _setpoint_run(t, traj, q_nom, band) -> SetpointRun:
 
 
 def run_metrics(traj, dt: float, window=None, *, setpoints: bool = False, q_nom=None,
-                band: float = PAPER_SETPOINT_BAND) -> RunMetrics:
+                band: float = PAPER_SETPOINT_BAND,
+                oscillation_hz: float = OSCILLATION_HZ) -> RunMetrics:
     """Metrics of one run (see :class:`RunMetrics`).
 
     Args:
@@ -166,6 +173,7 @@ def run_metrics(traj, dt: float, window=None, *, setpoints: bool = False, q_nom=
         q_nom: the concrete ``(N,)`` reference the segments are found from (default:
             ``traj.q_nom[:, 0]``, which must then be concrete).
         band: Table III settling band [rad].
+        oscillation_hz: where the oscillation share starts [Hz].
     """
     t = jnp.asarray(traj.t)
     e = jnp.asarray(traj.e)
@@ -188,5 +196,6 @@ def run_metrics(traj, dt: float, window=None, *, setpoints: bool = False, q_nom=
         rms_Q=_masked_effort(Q, inside),
         chattering=_masked_chattering(Q, inside, dt),
         angle_max=jnp.where(samples > 0, angle_max, jnp.nan),
+        oscillation=oscillation_share(Q, dt, oscillation_hz, inside),
         setpoints=sp,
     )

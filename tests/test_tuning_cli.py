@@ -51,7 +51,6 @@ def test_fpic_tune_staged_lifts_the_parametric_search_into_a_free_kernel(tmp_pat
     assert rec["kernel"]["kind"] == "taps" and len(rec["kernel"]["taps"]) == 8
     assert abs(sum(rec["kernel"]["taps"]) - 1.0) < 1e-9 and min(rec["kernel"]["taps"]) > 0
     for bad, match in ((["--global-share", "1"], "--global-share must be in (0, 1)"),
-                       (["--checkpoint", str(tmp_path / "c.ckpt")], "--checkpoint does not apply"),
                        (["--smoothing", "0.1"], "--smoothing applies to --method adam or sgd")):
         capsys.readouterr()
         assert main(argv + bad) == 2

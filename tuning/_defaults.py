@@ -26,8 +26,11 @@ DEFAULT_BUDGET = 90.0
 HYBRID_GLOBAL_SHARE = 0.3
 DEFAULT_PARAMS = {"dc-motor": ("Lambda", "lam", "p", "lambda_a", "f_c", "eps", "qdd_max"),
                   "puma3": ("Lambda", "lam", "p", "lambda_a")}
-#: Trajectory terms: tracking, and the PWM may not switch more than with the starting gains.
-DEFAULT_TERMS = {"dc-motor": {"mu_e": 1.0, "e_max": 1.0, "chattering_rise": 100.0},
+#: Trajectory terms: tracking; the PWM may not switch more than with the starting gains, and
+#: (absolutely: the paper's gains limit-cycle on the rig model) at most
+#: ``TermOptions.oscillation_limit`` of its power may lie above 5 Hz.
+DEFAULT_TERMS = {"dc-motor": {"mu_e": 1.0, "e_max": 1.0, "chattering_rise": 100.0,
+                              "oscillation_excess": 100.0},
                  "puma3": {"mu_e": 1.0, "e_max": 1.0}}
 #: Set-point terms: the overshoot may not grow, and settle fast.
 DEFAULT_SETPOINT_TERMS = {"overshoot_rise": 100.0, "settle": 0.2}

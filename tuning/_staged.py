@@ -62,7 +62,7 @@ def lift_values(values: Mapping[str, float], fine: Objective) -> np.ndarray:
 
 #: tune's options, as the refinement's defaults
 _DEFAULTS = dict(learning_rate=0.05, optimizer=None, clip_norm=1.0, mode="auto",
-                 checkpoint="auto", fd_check=False, sigma0=1.0, starts=1, jacobian="auto",
+                 checkpoint="auto", fd_check=False, sigma0=None, starts=1, jacobian="auto",
                  smoothing=None, backtrack=None)
 
 

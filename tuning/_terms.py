@@ -32,6 +32,10 @@ class TermOptions(NamedTuple):
         u_limit: actuator limit of the saturation penalty (PWM 255 on the rig) [Q units].
         rise_limit: the constraint of the ``*_rise`` terms, "term ≤ rise_limit × its value at
             the start" (relative; 0.9 leaves a margin for horizons longer than the tuning one).
+        oscillation_hz: where the ``oscillation`` terms' band starts [Hz]
+            (:data:`fpic_jax.OSCILLATION_HZ`).
+        oscillation_limit: the constraint "oscillation share ≤ limit" of
+            ``oscillation_excess`` (absolute, a share of Q's power in [0, 1]).
     """
 
     emax_rel_temp: float = 0.02
@@ -41,6 +45,8 @@ class TermOptions(NamedTuple):
     band_width: float = 0.005
     u_limit: float = 255.0
     rise_limit: float = 0.9
+    oscillation_hz: float = fj.OSCILLATION_HZ
+    oscillation_limit: float = 0.03
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -167,6 +173,20 @@ def chattering(tr, ctx):
     return tv / (max(int(pairs.sum()), 1) * ctx.dt)
 
 
+def oscillation(tr, ctx):
+    """The largest share over joints of Q's power above ``oscillation_hz`` in the window, in
+    [0, 1] (:func:`fpic_jax.oscillation_share`): a limit cycle or chattering."""
+    share = fj.oscillation_share(tr.Q, ctx.dt, ctx.options.oscillation_hz,
+                                 jnp.asarray(ctx.mask))
+    return jnp.max(jnp.nan_to_num(share, nan=0.0))
+
+
+def oscillation_excess(tr, ctx):
+    """Penalty relu(oscillation − oscillation_limit)²: "no limit cycle", absolute (a start
+    that limit-cycles does not excuse the tuned set, as a relative ``*_rise`` would)."""
+    return jax.nn.relu(oscillation(tr, ctx) - ctx.options.oscillation_limit) ** 2
+
+
 def saturation(tr, ctx):
     """mean of relu(|Q| − u_limit)² over the window [Q units²] (a penalty)."""
     q = jnp.where(_m(ctx, tr.Q), tr.Q, 0.0)
@@ -223,6 +243,8 @@ TERMS: dict[str, Callable] = {
     "effort_excess": effort_excess,
     "chattering": chattering,
     "saturation": saturation,
+    "oscillation": oscillation,
+    "oscillation_excess": oscillation_excess,
     "overshoot": overshoot,
     "overshoot_excess": overshoot_excess,
     "settle": settle,
@@ -233,7 +255,7 @@ TERMS: dict[str, Callable] = {
 #: Terms of a set-point run (they read the reference's segments).
 SETPOINT_TERMS = ("overshoot", "overshoot_excess", "overshoot_rise", "settle")
 #: Penalty terms: zero when satisfied, so never normalised by their initial value.
-PENALTIES = ("saturation", "overshoot_excess")
+PENALTIES = ("saturation", "overshoot_excess", "oscillation_excess")
 #: Relative constraints: ``relu(x / x₀ − rise_limit)²`` of the named term's value x against its
 #: value x₀ at the start ("the motor must not work harder than with the starting gains").
 #: Computed from the raw term and its normalisation scale, zero when satisfied.
@@ -281,6 +303,8 @@ RESIDUALS: dict[str, Callable] = {
     "chattering": _chatter_samples,
     "saturation": lambda tr, ctx: _flat_masked(
         ctx, jax.nn.relu(jnp.abs(tr.Q) - ctx.options.u_limit)),
+    "oscillation": _root(oscillation),
+    "oscillation_excess": _root(oscillation_excess),
     "overshoot": _root(overshoot),
     "overshoot_excess": _root(overshoot_excess),
     "settle": _root(settle),

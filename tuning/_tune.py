@@ -30,7 +30,7 @@ def tune(
     values0=None,
     fd_check: bool = False,
     popsize: int = 8,
-    sigma0: float = 1.0,
+    sigma0: float | None = None,
     seed: int = 0,
     progress=True,
     starts: int = 1,
@@ -56,7 +56,8 @@ def tune(
             reverse mode's remat chunk ("auto" = ⌈√N⌉ for loops over 2000 steps).
         values0: starting values ``(k,)`` (default: the objective's base controller values).
         fd_check: compare the gradient with central differences at the start (``stats``).
-        popsize, sigma0: population size and initial step (in u) of the black-box methods.
+        popsize, sigma0: population size and initial step of the black-box methods (None:
+            the solver's default, see :class:`tuning.CMAES`).
         seed: of every random choice.
         progress: True (a bar on a terminal, a line every 10 s otherwise), False or a meter.
         starts: "lm": rank this many starts (``values0`` and ``starts − 1`` random points) in

@@ -1,4 +1,5 @@
-"""CMA-ES (the ``cma`` package) on the batched objective, with restarts."""
+"""CMA-ES (the ``cma`` package) on the batched objective: box coordinates, restarts that keep
+the basin (IPOP from the best point)."""
 
 from __future__ import annotations
 
@@ -8,12 +9,16 @@ from typing import Any
 
 import numpy as np
 
-from .._blackbox import FAILED_LOSS, sample_uniform
-from ._populations import population_step
-from ._solver import AbstractSolver, Step
+from .._blackbox import finite_losses, sample_uniform
+from ._populations import evaluate_in_chunks, population_step
+from ._solver import AbstractSolver
 
-#: CMA-ES restarts after this many generations without a new best (or on cma's own stop).
+#: The legacy restart rule's patience: generations without a new best.
 CMA_PATIENCE = 12
+COORDINATES = ("box", "u")
+RESTARTS = ("ipop", "halve")
+#: Search-coordinate fractions kept off a bound (u = logit(s) must stay finite).
+_EDGE = 1e-9
 
 
 @dataclasses.dataclass
@@ -24,87 +29,162 @@ class CMAState:
     seed: int
     u0: np.ndarray
     start_loss: float
+    popsize: int
     restarts: int = 0
     since: int = 0
     best: float = math.inf
     best_u: np.ndarray | None = None
 
 
+def _bounded(space) -> np.ndarray:
+    return np.array([k in ("sigmoid", "logsigmoid") for k in space.kinds])
+
+
+def to_search(space, coordinates: str, u) -> np.ndarray:
+    """Unconstrained ``u (..., k)`` -> the search coordinates: a bounded parameter's fraction
+    of its box, σ(u) ∈ (0, 1) (of its log box for a log-sigmoid one), with ``"box"``; else u."""
+    u = np.asarray(u, np.float64)
+    if coordinates == "u":
+        return u
+    return np.where(_bounded(space), 1.0 / (1.0 + np.exp(-u)), u)
+
+
+def from_search(space, coordinates: str, x) -> np.ndarray:
+    """The inverse of :func:`to_search` (a fraction on a bound is moved just inside)."""
+    x = np.asarray(x, np.float64)
+    if coordinates == "u":
+        return x
+    s = np.clip(x, _EDGE, 1 - _EDGE)
+    return np.where(_bounded(space), np.log(s) - np.log1p(-s), x)
+
+
 @dataclasses.dataclass(frozen=True)
 class CMAES(AbstractSolver):
-    """CMA-ES from the start with step size ``sigma0`` in u; ``diagonal``: sep-CMA-ES (a
-    diagonal covariance, O(k) per sample: for many parameters).
-
-    Restarts: after ``patience`` generations without a new best, or when cma stops (tolfun,
-    tolx), a fresh strategy (another seed) starts from the best point so far with half the
-    previous step size; while nothing has beaten the start, from a uniform point of the space
-    with ``sigma0``.
+    """CMA-ES from the start, the start the first mean.
 
     Attributes:
-        popsize: candidates per generation (≥ 2), evaluated in one vmapped batch.
-        sigma0: the initial step in u (> 0).
-        diagonal: sep-CMA-ES.
-        patience: generations without a new best before a restart (≥ 1).
+        popsize: candidates per generation (≥ 2), evaluated in one vmapped batch (a grown
+            IPOP population in batches of this size: one compilation).
+        sigma0: the initial step in the search coordinates (> 0); default 1/6 of a box
+            (``coordinates="box"``, optuna's choice: min range / 6) or 1 in u.
+        coordinates: "box" (default): a bounded parameter is searched as its fraction of its
+            box (of its log box for a log-scaled one), the box a hard bound of the search, so
+            one σ means the same share of every range; "u": the unconstrained coordinates of
+            the objective (a logistic squeeze of each box: one σ is a wide step at the box's
+            middle and a tiny one near its ends).
+        diagonal: sep-CMA-ES (a diagonal covariance, O(k) per sample: for many parameters).
+        restarts: "ipop" (default): when cma stops (tolfun, tolx, stagnation) or after
+            ``patience`` generations without a new best, a fresh strategy starts from the best
+            point so far with ``sigma0`` and the population doubled (IPOP's growth, from the
+            incumbent, so the basin next to a good start is kept); "halve": from the best
+            point with half the previous step at the same population, or, while nothing has
+            beaten the start, from a uniform point (the rule before IPOP).
+        patience: generations without a new best before a restart (≥ 1); default
+            ``10 + ⌈30 k / popsize⌉`` for "ipop" (k parameters), 12 for "halve".
+        max_popsize_factor: IPOP's population grows to at most this multiple of ``popsize``.
     """
 
     popsize: int = 8
-    sigma0: float = 1.0
+    sigma0: float | None = None
+    coordinates: str = "box"
     diagonal: bool = False
-    patience: int = CMA_PATIENCE
+    restarts: str = "ipop"
+    patience: int | None = None
+    max_popsize_factor: int = 16
 
     def __post_init__(self):
         if not (isinstance(self.popsize, int) and self.popsize >= 2):
             raise ValueError(f"popsize must be an integer ≥ 2; got {self.popsize!r}")
-        if not (isinstance(self.sigma0, (int, float)) and math.isfinite(self.sigma0)
-                and self.sigma0 > 0):
-            raise ValueError(f"sigma0 must be > 0 (in u); got {self.sigma0!r}")
-        if not (isinstance(self.patience, int) and self.patience >= 1):
-            raise ValueError(f"patience must be an integer ≥ 1; got {self.patience!r}")
+        if self.sigma0 is not None and not (isinstance(self.sigma0, (int, float))
+                                            and math.isfinite(self.sigma0) and self.sigma0 > 0):
+            raise ValueError(f"sigma0 must be > 0 (in the search coordinates) or None; got "
+                             f"{self.sigma0!r}")
+        if self.coordinates not in COORDINATES:
+            raise ValueError(f"coordinates must be one of {', '.join(COORDINATES)}; got "
+                             f"{self.coordinates!r}")
+        if self.restarts not in RESTARTS:
+            raise ValueError(f"restarts must be one of {', '.join(RESTARTS)}; got "
+                             f"{self.restarts!r}")
+        if self.patience is not None and not (isinstance(self.patience, int)
+                                              and self.patience >= 1):
+            raise ValueError(f"patience must be an integer ≥ 1 or None; got {self.patience!r}")
+        if not (isinstance(self.max_popsize_factor, int) and self.max_popsize_factor >= 1):
+            raise ValueError(f"max_popsize_factor must be an integer ≥ 1; got "
+                             f"{self.max_popsize_factor!r}")
 
     @property
     def name(self) -> str:
         return "sep-cmaes" if self.diagonal else "cmaes"
 
-    def _strategy(self, x, sigma, seed, restarts):
+    def _sigma0(self) -> float:
+        if self.sigma0 is not None:
+            return float(self.sigma0)
+        return 1.0 / 6.0 if self.coordinates == "box" else 1.0
+
+    def _patience(self, k: int) -> int:
+        if self.patience is not None:
+            return self.patience
+        return CMA_PATIENCE if self.restarts == "halve" else 10 + math.ceil(30 * k / self.popsize)
+
+    def _strategy(self, space, u, sigma, popsize, seed, restarts):
         import cma
 
-        x = np.asarray(x, np.float64)
-        opts: dict[str, Any] = {"popsize": int(self.popsize), "verbose": -9,
+        x = to_search(space, self.coordinates, u)
+        opts: dict[str, Any] = {"popsize": int(popsize), "verbose": -9,
                                 "seed": int(seed) + 1 + 1000 * restarts}
         if self.diagonal:
             opts["CMA_diagonal"] = True
+        if self.coordinates == "box":
+            b = _bounded(space)
+            opts["bounds"] = [[0.0 if bj else None for bj in b], [1.0 if bj else None for bj in b]]
         if x.size == 1:  # cma needs ≥ 2 dimensions: pad with a dummy coordinate
-            x = np.concatenate([x, [0.0]])
+            x = np.concatenate([x, [0.5]])
+            if "bounds" in opts:
+                opts["bounds"] = [opts["bounds"][0] + [None], opts["bounds"][1] + [None]]
         return cma.CMAEvolutionStrategy(x, sigma, opts)
 
     def init(self, problem, u0, seed, budget):
+        from ._solver import Step
+
         f0 = float(problem.batch(self.popsize)(np.repeat(u0[None], self.popsize, axis=0))[0])
-        state = CMAState(self._strategy(u0, self.sigma0, seed, 0), seed, np.asarray(u0), f0)
-        return state, Step(np.asarray(u0), f0, 0)
+        es = self._strategy(problem.space, u0, self._sigma0(), self.popsize, seed, 0)
+        return CMAState(es, seed, np.asarray(u0), f0, self.popsize), Step(np.asarray(u0), f0, 0)
 
     def step(self, problem, state, clock):
         X = np.asarray(state.es.ask())
-        U = X[:, : state.u0.size]
-        f = problem.batch(self.popsize)(U)
-        state.es.tell(list(X), list(np.where(np.isfinite(f), f, FAILED_LOSS)))
+        k = state.u0.size
+        U = from_search(problem.space, self.coordinates, X[:, :k])
+        f = evaluate_in_chunks(problem.batch(self.popsize), U, self.popsize)
+        state.es.tell(list(X), list(finite_losses(f)))
         s = population_step(U, f)
         if np.isfinite(s.loss) and s.loss < state.best:
             state.best, state.best_u, state.since = s.loss, s.u, 0
         else:
             state.since += 1
         stop = state.es.stop()
-        if state.since >= self.patience or stop.get("tolfun") or stop.get("tolx"):
-            # restart: from the best point with a finer step, or, while nothing has beaten
-            # the start, from a uniform point of the space with the first step size
-            state.restarts, state.since = state.restarts + 1, 0
-            if state.best < state.start_loss:
-                state.es = self._strategy(state.best_u, self.sigma0 * 0.5 ** state.restarts,
-                                          state.seed, state.restarts)
-            else:
-                rng = np.random.default_rng([int(state.seed), state.restarts])
-                x = sample_uniform(problem.space, state.u0, 1, rng)[0]
-                state.es = self._strategy(x, self.sigma0, state.seed, state.restarts)
-        return state, s._replace(info={"restarts": state.restarts})
+        if state.since >= self._patience(k) or any(stop.get(c) for c in
+                                                   ("tolfun", "tolx", "tolstagnation",
+                                                    "tolflatfitness", "tolupsigma")):
+            self._restart(problem, state)
+        return state, s._replace(info={"restarts": state.restarts, "popsize": state.popsize})
+
+    def _restart(self, problem, state):
+        state.restarts, state.since = state.restarts + 1, 0
+        if self.restarts == "ipop":  # from the incumbent, the population doubled
+            start = state.best_u if state.best_u is not None and state.best <= state.start_loss \
+                else state.u0
+            state.popsize = min(2 * state.popsize, self.max_popsize_factor * self.popsize)
+            state.es = self._strategy(problem.space, start, self._sigma0(), state.popsize,
+                                      state.seed, state.restarts)
+        elif state.best < state.start_loss:  # "halve": the best point with a finer step
+            state.es = self._strategy(problem.space, state.best_u,
+                                      self._sigma0() * 0.5 ** state.restarts, state.popsize,
+                                      state.seed, state.restarts)
+        else:  # nothing has beaten the start: a uniform point of the space
+            rng = np.random.default_rng([int(state.seed), state.restarts])
+            x = sample_uniform(problem.space, state.u0, 1, rng)[0]
+            state.es = self._strategy(problem.space, x, self._sigma0(), state.popsize,
+                                      state.seed, state.restarts)
 
     def stats(self, state):
-        return {"restarts": state.restarts}
+        return {"restarts": state.restarts, "popsize": state.popsize}

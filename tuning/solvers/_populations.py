@@ -16,3 +16,18 @@ def population_step(U, f) -> Step:
     i = int(np.argmin(np.where(ok, f, np.inf)))
     return Step(np.array(U[i]), float(f[i]), len(f), int((~ok).sum()),
                 text=f"failed={int((~ok).sum())}")
+
+
+def evaluate_in_chunks(batch, U, chunk: int) -> np.ndarray:
+    """``batch`` (compiled for ``chunk`` rows) over every row of ``U (P, k)``: blocks of
+    ``chunk`` rows, the last padded with copies of its last row (so one compilation serves
+    any population size)."""
+    U = np.asarray(U, np.float64)
+    out = []
+    for i in range(0, len(U), chunk):
+        block = U[i: i + chunk]
+        pad = chunk - len(block)
+        if pad:
+            block = np.concatenate([block, np.repeat(block[-1:], pad, axis=0)])
+        out.append(np.asarray(batch(block))[: chunk - pad])
+    return np.concatenate(out)
