@@ -217,25 +217,58 @@ def _gains_record(values: dict, load: str, horizon: float, note: str, before, af
     )
 
 
+def _worst_oscillation(t, pwm, span: float = 1.0) -> float:
+    """The start [s] of the ``span``-second stretch where the PWM's sample-to-sample change
+    carries the most energy (where a limit cycle is worst)."""
+    import numpy as np
+
+    d2 = np.diff(np.asarray(pwm, float)) ** 2
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    n = max(1, min(len(d2), int(round(span / dt))))
+    energy = np.convolve(d2, np.ones(n), mode="valid")
+    return float(t[int(np.argmax(energy))]) if len(energy) else float(t[0])
+
+
 def _compare_plot(before_csv, after_csv, out, title):
+    """e and the PWM before and after tuning, and the PWM zoomed to the second where its
+    oscillation is worst (the share of its power above ``fj.OSCILLATION_HZ`` in the legend)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
+
+    import fpic_jax as fj
 
     from .telemetry import read_csv
 
     b, a = read_csv(before_csv), read_csv(after_csv)
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    share = {k: float(fj.oscillation_share(np.asarray(d["pwm"], float),
+                                           float(np.median(np.diff(d["t"])))))
+             for k, d in (("before", b), ("after", a))}
+    lab = {k: f"{k} ({'paper' if k == 'before' else 'tuned'}; {100 * v:.1f} % of PWM power "
+              f"above {fj.OSCILLATION_HZ:g} Hz)" for k, v in share.items()}
+    fig, ax = plt.subplots(3, 1, figsize=(8, 8.5))
     ax[0].plot(b["t"], b["e"], lw=0.8, label="before (paper's gains)")
     ax[0].plot(a["t"], a["e"], lw=0.8, label="after (tuned)")
     ax[0].set_ylabel("e [rad]")
     ax[0].legend(loc="upper right")
     ax[0].set_title(title)
-    ax[1].plot(b["t"], b["pwm"], lw=0.6, label="before")
-    ax[1].plot(a["t"], a["pwm"], lw=0.6, label="after")
+    ax[1].plot(b["t"], b["pwm"], lw=0.6, label=lab["before"])
+    ax[1].plot(a["t"], a["pwm"], lw=0.6, label=lab["after"])
     ax[1].set_ylabel("PWM")
     ax[1].set_xlabel("t [s]")
+    ax[1].legend(loc="upper right", fontsize=8)
+    worse = b if share["before"] >= share["after"] else a  # zoom to where it is worst
+    t0 = _worst_oscillation(worse["t"], worse["pwm"])
+    for d, k in ((b, "before"), (a, "after")):
+        inside = (d["t"] >= t0) & (d["t"] <= t0 + 1.0)
+        ax[2].plot(d["t"][inside], d["pwm"][inside], lw=0.8, label=k)
+    ax[2].set_ylabel("PWM")
+    ax[2].set_xlabel("t [s]")
+    ax[2].set_title(f"zoom: the second where the PWM oscillates most ({t0:.1f}-{t0 + 1:.1f} s)",
+                    fontsize=9)
+    ax[2].legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)

@@ -399,6 +399,19 @@ def _check_tune_memory(args, sets, k: int) -> None:
                       "shorten T (--T), use fewer loads or draws, or a smaller --popsize")
 
 
+def _use_every_core(args) -> None:
+    """One JAX CPU device per core, before JAX starts, so that a population is sharded over
+    the cores (a fused closed loop runs on one thread): unless several processes split the
+    work or ``FPIC_JAX_HOST_DEVICES`` says otherwise."""
+    if fj.HOST_DEVICES_ENV in os.environ or getattr(args, "distributed", False) \
+            or getattr(args, "processes", 1) > 1 or os.environ.get("FPIC_PROCESS_ID"):
+        return
+    try:
+        fj.use_host_devices("auto")
+    except RuntimeError:  # JAX already started in this process (fpic tune called as a library)
+        pass
+
+
 def run_tune(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -411,6 +424,7 @@ def run_tune(args: argparse.Namespace) -> int:
     from ._terms import TermOptions
     from ._tune import tune
 
+    _use_every_core(args)
     # every option is checked before anything runs
     experiments = _csv(args.experiments, "--experiments", _EXPERIMENTS)
     if args.plant == "puma3" and args.experiments == "trajectory,setpoints":
