@@ -74,7 +74,16 @@ def _check_resumed(ref, part, again):
     assert again.values == ref.values and again.loss == ref.loss
     assert again.history["best_loss"] == ref.history["best_loss"]
     assert again.history["evals"] == ref.history["evals"]
-    assert again.stats == ref.stats
+    assert _untimed(again.stats) == _untimed(ref.stats)
+
+
+def _untimed(x):
+    """``x`` without its wall-clock figures (``time`` keys), which no two runs share."""
+    if isinstance(x, dict):
+        return {k: _untimed(v) for k, v in x.items() if k != "time"}
+    if isinstance(x, list):
+        return [_untimed(v) for v in x]
+    return x
 
 
 @pytest.mark.slow
