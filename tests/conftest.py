@@ -1,4 +1,5 @@
-"""Shared test setup: float64 on (fpic_jax does it at import), the repo root importable."""
+"""Shared test setup: float64 on (fpic_jax does it at import), the repo root importable (tests/
+is a package: what several modules share is imported as ``tests.helpers``)."""
 
 import pathlib
 import sys

@@ -22,11 +22,15 @@ from hardware.excitation import PRBS_SEED, PRBS_TAPS, Excitation, prbs_bit_steps
 from hardware.messages import Flag
 from hardware.params_table import SCHEMA
 from hardware.rig_model import OpenLoopExperiment
-
-try:
-    from test_firmware_app import App, _commit, _frames, _set, _start, _telemetry
-except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests.test_firmware_app import App, _commit, _frames, _set, _start, _telemetry
+from tests.helpers_firmware import (
+    App,
+    commit_msg,
+    load_app,
+    read_frames,
+    set_msg,
+    start_run,
+    telemetry_samples,
+)
 
 HAVE_GXX = shutil.which("g++") is not None
 CORE = "hardware/firmware/core"
@@ -145,12 +149,8 @@ def lib():
     from hardware.firmware.bindings import cache_dir
     from hardware.firmware.build import build_host_library
 
-    try:
-        from test_firmware_app import _load
-    except ImportError:
-        from tests.test_firmware_app import _load
     # the firmware's cache (rebuilt only when the core's sources change)
-    return _load(build_host_library(cache_dir()))
+    return load_app(build_host_library(cache_dir()))
 
 
 @pytest.mark.parametrize("name", sorted(REPLAYS))
@@ -163,15 +163,15 @@ def test_open_loop_replays_on_the_firmware_app(lib, name):
     values = _values(**changes)
     with App(lib) as app:
         for k, n in enumerate(NAMES):
-            app.request(k, 0x02, _set(k, values[n]))
-        assert app.request(len(NAMES), 0x03, _commit(len(NAMES)))[0].type == 0x20
-        (ack,) = _start(app, len(NAMES) + 1, kind=fj.RIG_EXPERIMENTS.index(kind),
-                        duration=duration, decimation=1)
+            app.request(k, 0x02, set_msg(k, values[n]))
+        assert app.request(len(NAMES), 0x03, commit_msg(len(NAMES)))[0].type == 0x20
+        (ack,) = start_run(app, len(NAMES) + 1, kind=fj.RIG_EXPERIMENTS.index(kind),
+                           duration=duration, decimation=1)
         assert ack.type == 0x20, ack
         got = []
         for s in want:
             running, pwm = app.tick(round(s.q / RESOLUTION))
-            got += _telemetry(_frames(app.take()))
+            got += telemetry_samples(read_frames(app.take()))
         assert running == 0
     assert [s.step for s in got] == [s.step for s in want]
     end = [s.flags for s in want]

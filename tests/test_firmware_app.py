@@ -36,11 +36,17 @@ from hardware.params_table import (
     values_hash,
 )
 from hardware.storage import SlotStorage, pack_slot, slot_size, unpack_slot
-
-try:
-    from test_hardware_protocol import _bad_payloads
-except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests.test_hardware_protocol import _bad_payloads
+from tests.helpers import bad_payloads
+from tests.helpers_firmware import (
+    App,
+    commit_msg,
+    load_app,
+    read_frames,
+    request_bytes,
+    set_msg,
+    start_run,
+    telemetry_samples,
+)
 
 pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
 
@@ -50,39 +56,11 @@ DEFAULTS = tuple(float(p.default) for p in SCHEMA)
 RESOLUTION = 2 * math.pi / 2096  # the rig's encoder [rad/count]
 
 
-def _load(path):
-    """The host library at ``path`` with the argument types of the application ABI."""
-    so = ctypes.CDLL(str(path))
-    p, n, i, vp = ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_void_p
-    dp = ctypes.POINTER(ctypes.c_double)
-    so.fpic_format_g.argtypes = [ctypes.c_double, vp, n]
-    so.fpic_schema.argtypes = [vp, n]
-    so.fpic_schema_hash.argtypes = [vp]
-    so.fpic_values_hash.argtypes = [dp, vp]
-    so.fpic_param_stage.argtypes = [i, ctypes.c_double, ctypes.POINTER(i), vp, n]
-    so.fpic_param_check_all.argtypes = [dp, ctypes.POINTER(i), vp, n]
-    so.fpic_app_create.argtypes = [p, n]
-    so.fpic_app_create_strided.argtypes = [p, n, n]
-    so.fpic_app_feed.argtypes = [i, p, n]
-    so.fpic_app_take.argtypes = [i, vp, n]
-    so.fpic_app_set_time.argtypes = [i, ctypes.c_ulong]
-    so.fpic_app_set_encoder.argtypes = [i, ctypes.c_int32]
-    so.fpic_app_set_tx_room.argtypes = [i, n]
-    so.fpic_app_tick.argtypes = [i, ctypes.c_int32, dp]
-    so.fpic_app_flash.argtypes = [i, vp, n]
-    so.fpic_app_flash_cut.argtypes = [i, ctypes.c_long]
-    so.fpic_app_applied.argtypes = [i, dp]
-    so.fpic_app_tx_dropped.restype = ctypes.c_uint
-    assert so.fpic_param_count() == N
-    assert so.fpic_slot_size() == slot_size(N)
-    return so
-
-
 @pytest.fixture(scope="module")
 def lib(tmp_path_factory):
     from hardware.firmware.build import build_host_library
 
-    return _load(build_host_library(tmp_path_factory.mktemp("firmware_app")))
+    return load_app(build_host_library(tmp_path_factory.mktemp("firmware_app")))
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +68,7 @@ def lib_float(tmp_path_factory):
     """The build in the DUE's scalar type (-DFPIC_SCALAR=float)."""
     from hardware.firmware.build import build_host_library
 
-    return _load(build_host_library(tmp_path_factory.mktemp("firmware_app_f"), scalar="float"))
+    return load_app(build_host_library(tmp_path_factory.mktemp("firmware_app_f"), scalar="float"))
 
 
 @pytest.fixture(params=["double", "float"])
@@ -101,74 +79,6 @@ def both(request):
 
 def _doubles(values):
     return (ctypes.c_double * len(values))(*values)
-
-
-class App:
-    """One C++ firmware instance on the host board (RAM serial and flash)."""
-
-    def __init__(self, lib, flash: bytes | None = None, stride: int = 0):
-        self.lib = lib
-        n = len(flash) if flash is not None else 0
-        self.h = lib.fpic_app_create_strided(flash, n, stride)
-        assert self.h >= 0, self.h
-        self.boot = self.take()  # the boot HELLO
-
-    def close(self):
-        self.lib.fpic_app_destroy(self.h)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def take(self) -> bytes:
-        out = bytearray()
-        buf = ctypes.create_string_buffer(65536)
-        while True:
-            k = self.lib.fpic_app_take(self.h, buf, len(buf))
-            assert k >= 0
-            out += buf.raw[:k]
-            if k < len(buf):
-                return bytes(out)
-
-    def feed(self, data: bytes) -> bytes:
-        assert self.lib.fpic_app_feed(self.h, data, len(data)) == 0
-        return self.take()
-
-    def request(self, seq, type_, payload=b"", version=frames.PROTOCOL_VERSION) -> list[Frame]:
-        return _frames(self.feed(_wire(seq, type_, payload, version)))
-
-    def tick(self, count: int) -> tuple[int, float]:
-        pwm = ctypes.c_double()
-        r = self.lib.fpic_app_tick(self.h, count, ctypes.byref(pwm))
-        assert r >= 0
-        return r, pwm.value
-
-    def time(self, us: int):
-        self.lib.fpic_app_set_time(self.h, us)
-
-    def flash(self) -> bytes:
-        buf = ctypes.create_string_buffer(4 * slot_size(N))
-        n = self.lib.fpic_app_flash(self.h, buf, len(buf))
-        return buf.raw[:n]
-
-    def applied(self) -> tuple[float, ...]:
-        out = (ctypes.c_double * N)()
-        assert self.lib.fpic_app_applied(self.h, out) == N
-        return tuple(out)
-
-
-def _wire(seq, type_, payload=b"", version=frames.PROTOCOL_VERSION) -> bytes:
-    """A request as the host sends it (a 0x00 first, then the frame)."""
-    return b"\x00" + frames.encode(Frame(seq, type_, payload, version))
-
-
-def _frames(data: bytes) -> list[Frame]:
-    reader = frames.FrameReader()
-    out = reader.feed(data)
-    assert not reader.errors and not reader._buf, reader.errors  # whole, valid frames only
-    return out
 
 
 def _emulator(path):
@@ -366,15 +276,6 @@ def test_cross_checks_and_check_all(lib):
 # -- sessions: the same request frames answered byte for byte --------------------------------
 
 
-def _set(index, value):
-    return struct.pack("<Bd", index, value)
-
-
-def _commit(staged, session=0):
-    """COMMIT's payload: the session (0: none since boot) and the values it staged."""
-    return struct.pack("<HH", session, staged)
-
-
 def _kernel(kind, n, offset, values=(), count=None):
     """A KERNEL payload: kind (0 paper, 1 soe, 2 taps), n, offset, then the values (soe:
     (rate, weight) pairs as f64, taps as f32); ``count`` overrides the header's count."""
@@ -400,11 +301,11 @@ def _kernel_script():
         (65, T.KERNEL, _kernel(1, 3, 0, [(0.9, 1.0), (1.5, 1.0)])),  # a rate > 1
         (66, T.KERNEL, _kernel(1, 3, 0, [(0.9, 1.0), (0.99, 2.0)])),  # staged 1
         (67, T.KERNEL, _kernel(1, 3, 1, [(0.5, 1.0)])),  # not the next offset
-        (68, T.COMMIT, _commit(1, 5)),  # incomplete: CROSS_CHECK
+        (68, T.COMMIT, commit_msg(1, 5)),  # incomplete: CROSS_CHECK
         (69, T.KERNEL, _kernel(1, 3, 2, [(0.5, 1.0), (0.5, 1.0)])),  # passes n
         (70, T.KERNEL, _kernel(1, 3, 2, [(1.0, math.nan)])),  # a weight not finite
         (71, T.KERNEL, _kernel(1, 3, 2, [(1.0, 0.5)])),  # staged 2
-        (72, T.COMMIT, _commit(2, 5)),
+        (72, T.COMMIT, commit_msg(2, 5)),
         (73, T.KERNEL_GET, struct.pack("<H", 0)),
         (74, T.KERNEL_GET, struct.pack("<H", 4)),  # beyond n
         (75, T.KERNEL_GET, b""),
@@ -413,23 +314,23 @@ def _kernel_script():
         (78, T.KERNEL, _kernel(2, 5, 0, [1.0, 2.0, 0.0, -1.0, 1.0])),  # a negative tap
         (79, T.KERNEL, _kernel(2, int(H) + 50, 0, [1.0] * 200)),
         (80, T.KERNEL, _kernel(2, int(H) + 50, 200, [0.5] * int(H - 150))),
-        (81, T.COMMIT, _commit(2, 5)),  # M > H: CROSS_CHECK
+        (81, T.COMMIT, commit_msg(2, 5)),  # M > H: CROSS_CHECK
         (82, T.KERNEL, _kernel(2, 300, 0, taps300[:254])),
         (83, T.KERNEL, _kernel(2, 300, 254, taps300[254:])),
-        (84, T.COMMIT, _commit(4, 5)),
+        (84, T.COMMIT, commit_msg(4, 5)),
         (85, T.KERNEL_GET, struct.pack("<H", 0)),
         (86, T.KERNEL_GET, struct.pack("<H", 254)),
-        (87, T.SET, _set(index_of(SCHEMA, "dt"), 0.001)),
+        (87, T.SET, set_msg(index_of(SCHEMA, "dt"), 0.001)),
         (88, T.KERNEL, _kernel(1, 32, 0, [(0.5 + 0.01 * k, 1.0) for k in range(32)])),
-        (89, T.COMMIT, _commit(2, 5)),  # the board's cycle: CROSS_CHECK naming the limit
+        (89, T.COMMIT, commit_msg(2, 5)),  # the board's cycle: CROSS_CHECK naming the limit
         (90, T.KERNEL, _kernel(2, 3, 0, [0.0, 0.0, 0.0])),
-        (91, T.COMMIT, _commit(3, 5)),  # taps summing to 0
+        (91, T.COMMIT, commit_msg(3, 5)),  # taps summing to 0
         (92, T.LOAD, b""),  # the saved soe set
         (93, T.KERNEL_GET, struct.pack("<H", 0)),
         (94, T.HASH, b""),
         (95, T.HELLO, b""),  # session 6
         (96, T.KERNEL, _kernel(0, 0, 0)),
-        (97, T.COMMIT, _commit(1, 6)),
+        (97, T.COMMIT, commit_msg(1, 6)),
         (98, T.KERNEL_GET, struct.pack("<H", 0)),
         (99, T.HASH, b""),
     ]
@@ -443,34 +344,34 @@ def _session_script():
         (1, T.HELLO, b""),
         (2, T.GET, b""),
         (3, T.HASH, b""),
-        (4, T.SET, _set(i["Lambda"], 30.0)),
-        (5, T.SET, _set(i["H"], 2400.0)),
-        (6, T.SET, _set(i["H"], 12.5)),
-        (7, T.SET, _set(i["controller"], 7.0)),
-        (8, T.SET, _set(i["dt"], 0.003)),
-        (9, T.SET, _set(i["Lambda"], math.nan)),
-        (10, T.SET, _set(i["eps"], -math.inf)),
-        (11, T.SET, _set(99, 1.0)),
+        (4, T.SET, set_msg(i["Lambda"], 30.0)),
+        (5, T.SET, set_msg(i["H"], 2400.0)),
+        (6, T.SET, set_msg(i["H"], 12.5)),
+        (7, T.SET, set_msg(i["controller"], 7.0)),
+        (8, T.SET, set_msg(i["dt"], 0.003)),
+        (9, T.SET, set_msg(i["Lambda"], math.nan)),
+        (10, T.SET, set_msg(i["eps"], -math.inf)),
+        (11, T.SET, set_msg(99, 1.0)),
         (12, T.SET, b"\x04\x00"),
-        (13, T.COMMIT, _commit(1, 1)),  # session 1 staged one value (Lambda)
-        (13, T.COMMIT, _commit(1, 1)),  # a retry: the cached reply
-        (13, T.SET, _set(i["lam"], 50.0)),  # same seq, other type: answered afresh
+        (13, T.COMMIT, commit_msg(1, 1)),  # session 1 staged one value (Lambda)
+        (13, T.COMMIT, commit_msg(1, 1)),  # a retry: the cached reply
+        (13, T.SET, set_msg(i["lam"], 50.0)),  # same seq, other type: answered afresh
         (14, T.GET, b""),
-        (15, T.SET, _set(i["R"], 100.0)),
-        (16, T.COMMIT, _commit(2, 1)),  # R ≤ qdd_max: CROSS_CHECK
-        (17, T.SET, _set(i["R"], 1e6)),
-        (18, T.SET, _set(i["f_c"], 200.0)),
-        (19, T.COMMIT, _commit(4, 1)),  # f_c above Nyquist at dt = 4 ms
+        (15, T.SET, set_msg(i["R"], 100.0)),
+        (16, T.COMMIT, commit_msg(2, 1)),  # R ≤ qdd_max: CROSS_CHECK
+        (17, T.SET, set_msg(i["R"], 1e6)),
+        (18, T.SET, set_msg(i["f_c"], 200.0)),
+        (19, T.COMMIT, commit_msg(4, 1)),  # f_c above Nyquist at dt = 4 ms
         (20, T.HELLO, b""),  # discards the staged set
-        (21, T.COMMIT, _commit(0, 2)),  # session 2, nothing staged
+        (21, T.COMMIT, commit_msg(0, 2)),  # session 2, nothing staged
         (22, T.LOAD, b""),  # nothing stored yet
         (23, T.SAVE, b""),
-        (24, T.SET, _set(i["lam"], 70.0)),
-        (25, T.COMMIT, _commit(1, 2)),
+        (24, T.SET, set_msg(i["lam"], 70.0)),
+        (25, T.COMMIT, commit_msg(1, 2)),
         (26, T.SAVE, b""),
         (27, T.SAVE, b""),
-        (28, T.SET, _set(i["lam"], 80.0)),
-        (29, T.COMMIT, _commit(1, 2)),
+        (28, T.SET, set_msg(i["lam"], 80.0)),
+        (29, T.COMMIT, commit_msg(1, 2)),
         (30, T.LOAD, b""),  # back to lam = 70
         (31, T.GET, b""),
         (32, T.HEARTBEAT, b""),  # no reply
@@ -491,23 +392,23 @@ def _session_script():
         (46, T.HASH, b""),  # same (seq, type): the cached BAD_VERSION reply
         (47, T.HELLO, b""),
         (47, T.HELLO, b""),  # HELLO is always answered afresh
-        (48, T.SET, _set(i["watchdog_ms"], 19.0)),
-        (49, T.SET, _set(i["pos_limit"], 1000.0)),
-        (50, T.COMMIT, _commit(1, 4)),  # sessions 3 and 4: the two HELLOs
+        (48, T.SET, set_msg(i["watchdog_ms"], 19.0)),
+        (49, T.SET, set_msg(i["pos_limit"], 1000.0)),
+        (50, T.COMMIT, commit_msg(1, 4)),  # sessions 3 and 4: the two HELLOs
         (0xFFFF, T.HASH, b""),
         (0, T.GET, b""),
         # sessions (issue 13): a COMMIT applies its own session's whole staging or nothing
-        (51, T.COMMIT, _commit(0, 3)),  # an old session: SESSION
-        (52, T.SET, _set(i["lam"], 60.0)),
-        (53, T.COMMIT, _commit(2, 4)),  # a count that is not the session's: SESSION
-        (54, T.COMMIT, _commit(1, 5)),  # a session not yet opened: SESSION
-        (55, T.COMMIT, _commit(1, 4)),
+        (51, T.COMMIT, commit_msg(0, 3)),  # an old session: SESSION
+        (52, T.SET, set_msg(i["lam"], 60.0)),
+        (53, T.COMMIT, commit_msg(2, 4)),  # a count that is not the session's: SESSION
+        (54, T.COMMIT, commit_msg(1, 5)),  # a session not yet opened: SESSION
+        (55, T.COMMIT, commit_msg(1, 4)),
         (56, T.HEARTBEAT, b"\x01\x00"),  # no experiment: ignored
         (57, T.HEARTBEAT, b"\x01"),  # the wrong length: ignored too
         (58, T.ESTOP, b"\x00"),  # BAD_PAYLOAD (and the motor off, were it running)
     ]
     s += _kernel_script()
-    s += [(100 + k, t, p) for k, (t, p, _) in enumerate(_bad_payloads())]
+    s += [(100 + k, t, p) for k, (t, p, _) in enumerate(bad_payloads())]
     return s
 
 
@@ -556,10 +457,10 @@ def test_scripted_session_byte_for_byte(both, tmp_path):
     replies = 0
     with App(lib) as app:
         for step in _session_script():
-            wire = _wire(*step)
+            wire = request_bytes(*step)
             want, got = _emu_feed(emu, wire), app.feed(wire)
-            assert got == want, (step, _frames(got), _frames(want))
-            replies += len(_frames(want))
+            assert got == want, (step, read_frames(got), read_frames(want))
+            replies += len(read_frames(want))
         assert app.flash() == (tmp_path / "e.bin").read_bytes()  # the same two saved slots
         assert app.applied() == emu.table.applied
     assert replies == sum(step[1] != T.HEARTBEAT for step in _session_script())
@@ -570,7 +471,7 @@ def test_every_request_checks_its_payload_length(both):
     (SAVE + 1 byte wrote the flash); now each type's exact length, as in the emulator."""
     with App(both) as app:
         flash, applied = app.flash(), app.applied()
-        for seq, (t, payload, message) in enumerate(_bad_payloads()):
+        for seq, (t, payload, message) in enumerate(bad_payloads()):
             (r,) = app.request(seq, t, payload)
             err = messages.ErrorReply.unpack(r.payload)
             assert (r.type, err.code, err.request_type) == (T.ERROR, ErrorCode.BAD_PAYLOAD, t)
@@ -585,16 +486,16 @@ def test_commit_needs_its_sessions_whole_staging(lib):
     with App(lib) as app:
         (a,) = app.request(1, T.HELLO)
         a = messages.Hello.unpack(a.payload).session
-        app.request(2, T.SET, _set(index_of(SCHEMA, "f_c"), 20.0))
+        app.request(2, T.SET, set_msg(index_of(SCHEMA, "f_c"), 20.0))
         (b,) = app.request(3, T.HELLO)  # another client
         b = messages.Hello.unpack(b.payload).session
-        app.request(4, T.SET, _set(lam, 70.0))  # a's next value
-        for seq, payload in ((5, _commit(2, a)), (6, _commit(0, b))):
+        app.request(4, T.SET, set_msg(lam, 70.0))  # a's next value
+        for seq, payload in ((5, commit_msg(2, a)), (6, commit_msg(0, b))):
             (r,) = app.request(seq, T.COMMIT, payload)
             err = messages.ErrorReply.unpack(r.payload)
             assert err.code == ErrorCode.SESSION and "nothing applied" in err.message
         assert app.applied() == DEFAULTS and (a, b) == (1, 2)
-        (r,) = app.request(7, T.COMMIT, _commit(1, b))
+        (r,) = app.request(7, T.COMMIT, commit_msg(1, b))
         assert r.type == T.ACK and app.applied() == _valid_set(lam=70.0)
 
 
@@ -612,7 +513,7 @@ def test_a_run_byte_for_byte(lib, tmp_path, monkeypatch):
         (1, T.HELLO, b""),  # session 1
         (2, T.START, start),  # run 2
         (2, T.START, start),  # a retry: the same token, no second start
-        (3, T.COMMIT, _commit(0, 1)),  # BUSY
+        (3, T.COMMIT, commit_msg(0, 1)),  # BUSY
         (4, T.HEARTBEAT, struct.pack("<H", 1)),  # the session's token is not the run's
         (5, T.HEARTBEAT, struct.pack("<H", 2)),
         (6, T.START, start),  # BUSY
@@ -622,8 +523,8 @@ def test_a_run_byte_for_byte(lib, tmp_path, monkeypatch):
     try:
         with App(lib) as app:
             for step in script:
-                wire = _wire(*step)
-                want, got = _frames(_emu_feed(emu, wire)), _frames(app.feed(wire))
+                wire = request_bytes(*step)
+                want, got = read_frames(_emu_feed(emu, wire)), read_frames(app.feed(wire))
                 assert [f for f in got if f.type != T.TELEMETRY] == [
                     f for f in want if f.type != T.TELEMETRY
                 ], step
@@ -635,7 +536,7 @@ def test_a_run_byte_for_byte(lib, tmp_path, monkeypatch):
 
 def test_messages_name_the_parameter_and_range(lib):
     with App(lib) as app:
-        (r,) = app.request(5, T.SET, _set(3, 2400.0))
+        (r,) = app.request(5, T.SET, set_msg(3, 2400.0))
     assert r.seq == 5 and r.type == T.ERROR
     err = messages.ErrorReply.unpack(r.payload)
     assert (err.code, err.request_type, err.index) == (ErrorCode.BAD_PARAM, T.SET, 3)
@@ -660,8 +561,8 @@ def test_python_image_boots_in_cpp_and_back(lib, tmp_path):
     store.save(schema_hash(SCHEMA), b)
     with App(lib, path.read_bytes()) as app:
         assert app.applied() == b  # booted on the newest slot
-        (r,) = app.request(1, T.SET, _set(index_of(SCHEMA, "Lambda"), 40.0))
-        (r,) = app.request(2, T.COMMIT, _commit(1))
+        (r,) = app.request(1, T.SET, set_msg(index_of(SCHEMA, "Lambda"), 40.0))
+        (r,) = app.request(2, T.COMMIT, commit_msg(1))
         (r,) = app.request(3, T.SAVE)
         gen, h = messages.STORED.unpack(r.payload[1:])
         image = app.flash()
@@ -702,8 +603,8 @@ def test_cut_at_every_byte_of_a_save(both, tmp_path):
         done = k >= used  # a cut in the 0xFF padding: the new slot is whole already
         with App(lib, good) as app:
             assert app.applied() == second
-            app.request(1, T.SET, _set(index_of(SCHEMA, "Lambda"), 32.0))
-            app.request(2, T.COMMIT, _commit(1))
+            app.request(1, T.SET, set_msg(index_of(SCHEMA, "Lambda"), 32.0))
+            app.request(2, T.COMMIT, commit_msg(1))
             app.lib.fpic_app_flash_cut(app.h, k)
             (r,) = app.request(3, T.SAVE)
             assert r.type == T.ERROR and r.payload[0] == ErrorCode.STORAGE, k
@@ -719,8 +620,8 @@ def test_cut_at_every_byte_of_a_save(both, tmp_path):
         with App(lib, cut) as app:  # and a reboot on the cut image takes the last good set
             assert app.applied() == (third if done else second), k
     with App(lib, good) as app:
-        app.request(1, T.SET, _set(index_of(SCHEMA, "Lambda"), 32.0))
-        app.request(2, T.COMMIT, _commit(1))
+        app.request(1, T.SET, set_msg(index_of(SCHEMA, "Lambda"), 32.0))
+        app.request(2, T.COMMIT, commit_msg(1))
         (r,) = app.request(3, T.SAVE)
         assert messages.STORED.unpack(r.payload[1:])[0] == 2
         path.write_bytes(app.flash())
@@ -734,8 +635,8 @@ def test_page_aligned_slots(lib):
     stride = -(-size // 256) * 256
     with App(lib, b"\xff" * (2 * stride), stride=stride) as app:
         for seq, lam in ((1, 50.0), (4, 60.0), (7, 70.0)):
-            app.request(seq, T.SET, _set(index_of(SCHEMA, "lam"), lam))
-            app.request(seq + 1, T.COMMIT, _commit(1))
+            app.request(seq, T.SET, set_msg(index_of(SCHEMA, "lam"), lam))
+            app.request(seq + 1, T.COMMIT, commit_msg(1))
             app.request(seq + 2, T.SAVE)
         image = app.flash()
     assert image[size:stride] == b"\xff" * (stride - size)
@@ -767,17 +668,9 @@ def test_bts7960_split(lib):
 # -- experiments (C++ side) ------------------------------------------------------------------
 
 
-def _telemetry(frames_):
-    return [messages.Sample.unpack(f.payload) for f in frames_ if f.type == T.TELEMETRY]
-
-
 def _track(t):
     """Encoder count of a shaft exactly on the trajectory 4π·cos(0.2πt), relative to START."""
     return round(4 * math.pi * math.cos(0.2 * math.pi * t) / RESOLUTION) - 4192
-
-
-def _start(app, seq, kind=0, duration=0.2, decimation=5):
-    return app.request(seq, T.START, struct.pack("<BfH", kind, duration, decimation))
 
 
 def _run_token(replies) -> int:
@@ -789,20 +682,20 @@ def _run_token(replies) -> int:
 
 def test_experiment_telemetry_and_end(lib):
     with App(lib) as app:
-        (ack,) = _start(app, 1, duration=0.2, decimation=5)  # 50 steps at dt = 4 ms
+        (ack,) = start_run(app, 1, duration=0.2, decimation=5)  # 50 steps at dt = 4 ms
         assert ack.type == T.ACK and ack.payload == bytes([T.START]) + struct.pack("<H", 1)
         for cmd in (T.COMMIT, T.LOAD, T.START):
-            payload = {T.COMMIT: _commit(0), T.START: struct.pack("<BfH", 0, 1.0, 1)}
+            payload = {T.COMMIT: commit_msg(0), T.START: struct.pack("<BfH", 0, 1.0, 1)}
             (r,) = app.request(2, cmd, payload.get(cmd, b""))
             assert r.type == T.ERROR and r.payload[0] == ErrorCode.BUSY
         out = []
         for i in range(60):
             running, pwm = app.tick(_track(i * 0.004))
-            out += _frames(app.take())
+            out += read_frames(app.take())
             assert abs(pwm) <= 255
             if not running:
                 break
-        samples = _telemetry(out)
+        samples = telemetry_samples(out)
         assert [s.step for s in samples] == list(range(0, 50, 5)) + [49]
         assert [s.flags & Flag.END for s in samples] == [0] * 10 + [Flag.END]
         assert samples[-1].flags & messages.FAULTS == 0
@@ -815,24 +708,24 @@ def test_experiment_telemetry_and_end(lib):
 def test_stop_estop_watchdog_repeat_the_last_sample(both, reason):
     lib = both
     with App(lib) as app:
-        run = _run_token(_start(app, 1, duration=10.0, decimation=1))
+        run = _run_token(start_run(app, 1, duration=10.0, decimation=1))
         for i in range(20):
             app.time(i * 4000)
             app.tick(_track(i * 0.004))
             if i % 5 == 0:
-                app.feed(_wire(100 + i, T.HEARTBEAT, struct.pack("<H", run)))
-        sent = _telemetry(_frames(app.take()))
+                app.feed(request_bytes(100 + i, T.HEARTBEAT, struct.pack("<H", run)))
+        sent = telemetry_samples(read_frames(app.take()))
         assert sent[-1].step == 19 and all(s.flags & Flag.END == 0 for s in sent)
         if reason == "watchdog":
             app.time(19 * 4000 + 500_001)  # watchdog_ms = 500 since the last frame (step 15)
             app.tick(_track(0.08))
-            out = _frames(app.take())
+            out = read_frames(app.take())
             flag = Flag.WATCHDOG
         else:
             out = app.request(9, T.STOP if reason == "stop" else T.ESTOP)
             assert out[-1].type == T.ACK and out[-1].seq == 9
             flag = Flag.STOPPED if reason == "stop" else Flag.ESTOP
-        (end,) = _telemetry(out)
+        (end,) = telemetry_samples(out)
         assert end.step == 19 and end.flags & (Flag.END | flag) == Flag.END | flag
         assert end._replace(flags=0) == sent[-1]._replace(flags=0)
         assert app.tick(0) == (0, 0.0)
@@ -842,21 +735,21 @@ def test_watchdog_is_fed_only_by_the_run_owner(lib):
     """Issue 13: another process's HEARTBEATs kept the motor running after the run client was
     killed; only those carrying START's run token feed the watchdog now."""
     with App(lib) as app:
-        run = _run_token(_start(app, 1, duration=10.0, decimation=50))
+        run = _run_token(start_run(app, 1, duration=10.0, decimation=50))
         out = b""
         for k, payload in enumerate([b"", struct.pack("<H", run + 1), b"\x00" * 3] * 40):
             app.time(k * 20_000)  # 20 ms apart: 2.4 s of foreign heartbeats
-            out += app.feed(_wire(50 + k, T.HEARTBEAT, payload))
+            out += app.feed(request_bytes(50 + k, T.HEARTBEAT, payload))
             app.tick(_track(k * 0.004))
             if not app.lib.fpic_app_running(app.h):
                 break
         assert k * 20_000 == 520_000  # 500 ms after START, whatever arrived meanwhile
-        end = _telemetry(_frames(out + app.take()))[-1]
+        end = telemetry_samples(read_frames(out + app.take()))[-1]
         assert end.flags & (Flag.END | Flag.WATCHDOG) == Flag.END | Flag.WATCHDOG
-        run = _run_token(_start(app, 2, duration=10.0, decimation=50))
+        run = _run_token(start_run(app, 2, duration=10.0, decimation=50))
         for k in range(120):  # the owner's heartbeats keep it running
             app.time(600_000 + k * 20_000)
-            app.feed(_wire(200 + k, T.HEARTBEAT, struct.pack("<H", run)))
+            app.feed(request_bytes(200 + k, T.HEARTBEAT, struct.pack("<H", run)))
             app.tick(_track(k * 0.004))
         assert app.lib.fpic_app_running(app.h) == 1
 
@@ -865,18 +758,18 @@ def test_limits_cut_the_drive(both):
     lib = both
     i = {p.name: k for k, p in enumerate(SCHEMA)}
     with App(lib) as app:
-        app.request(1, T.SET, _set(i["pwm_limit"], 50.0))
-        app.request(2, T.SET, _set(i["pos_limit"], 13.0))
-        app.request(3, T.COMMIT, _commit(2))
-        _start(app, 4, duration=5.0, decimation=1)
+        app.request(1, T.SET, set_msg(i["pwm_limit"], 50.0))
+        app.request(2, T.SET, set_msg(i["pos_limit"], 13.0))
+        app.request(3, T.COMMIT, commit_msg(2))
+        start_run(app, 4, duration=5.0, decimation=1)
         # the shaft 0.5 rad behind the trajectory: a large push, limited to 50
         _, pwm = app.tick(_track(0.0) - round(0.5 / RESOLUTION))
-        (s,) = _telemetry(_frames(app.take()))
+        (s,) = telemetry_samples(read_frames(app.take()))
         assert pwm == pytest.approx(50.0) and s.pwm == pytest.approx(50.0)
         assert s.flags & Flag.PWM_LIMITED and abs(s.qdd_def) > 50
         # the shaft beyond pos_limit (13 rad > 4π): END | POS_LIMIT, motor off
         running, pwm = app.tick(_track(0.004) + round(1.0 / RESOLUTION))
-        (s,) = _telemetry(_frames(app.take()))
+        (s,) = telemetry_samples(read_frames(app.take()))
         assert (running, pwm) == (0, 0.0)
         assert s.flags & (Flag.END | Flag.POS_LIMIT) == Flag.END | Flag.POS_LIMIT and s.step == 1
 
@@ -884,18 +777,18 @@ def test_limits_cut_the_drive(both):
 def test_slow_link_keeps_replies_whole_and_the_end_frame(lib):
     with App(lib) as app:
         lib.fpic_app_set_tx_room(app.h, 7)  # the link takes 7 bytes per write
-        first = app.feed(_wire(1, T.HELLO))
+        first = app.feed(request_bytes(1, T.HELLO))
         assert 0 < len(first) < 30  # three polls of 7 bytes
-        (r,) = _frames(first + b"".join(app.take() for _ in range(200)))
+        (r,) = read_frames(first + b"".join(app.take() for _ in range(200)))
         assert r.type == T.HELLO and r.payload == messages.Hello.unpack(r.payload).pack()
         lib.fpic_app_set_tx_room(app.h, 0)  # blocked: telemetry fills the buffer, then drops
-        _start(app, 2, duration=5.0, decimation=1)
+        start_run(app, 2, duration=5.0, decimation=1)
         for i in range(500):
             app.tick(_track(i * 0.004))
         app.request(3, T.STOP)
         lib.fpic_app_set_tx_room(app.h, 1 << 20)
-        out = _frames(app.take())
-        samples = _telemetry(out)
+        out = read_frames(app.take())
+        samples = telemetry_samples(out)
         assert lib.fpic_app_tx_dropped(app.h) > 0 and 50 < len(samples) < 500
         assert samples[-1].flags & Flag.STOPPED and samples[-1].step == 499
         assert [s.step for s in samples[:-1]] == list(range(len(samples) - 1))
@@ -904,17 +797,17 @@ def test_slow_link_keeps_replies_whole_and_the_end_frame(lib):
 
 def test_stop_before_the_first_step_reports_step_zero_at_rest(lib):
     with App(lib) as app:
-        _start(app, 1)
+        start_run(app, 1)
         out = app.request(2, T.STOP)
-        (end,) = _telemetry(out)
+        (end,) = telemetry_samples(out)
         assert end == messages.Sample(0, *([0.0] * 10), int(Flag.END | Flag.STOPPED))
 
 
 def test_unsupported_controller_is_refused_at_start(lib):
     with App(lib) as app:
-        app.request(1, T.SET, _set(0, 1.0))  # ws
-        app.request(2, T.COMMIT, _commit(1))
-        (r,) = _start(app, 3)
+        app.request(1, T.SET, set_msg(0, 1.0))  # ws
+        app.request(2, T.COMMIT, commit_msg(1))
+        (r,) = start_run(app, 3)
         err = messages.ErrorReply.unpack(r.payload)
         assert err.code == ErrorCode.BAD_PARAM and "controller ws" in err.message
 
@@ -944,13 +837,13 @@ _frame = st.tuples(
     st.sampled_from(REQUESTS),
     st.one_of(
         st.binary(max_size=12),
-        st.builds(_set, st.integers(0, 25), st.floats(allow_nan=True, allow_infinity=True)),
+        st.builds(set_msg, st.integers(0, 25), st.floats(allow_nan=True, allow_infinity=True)),
         st.builds(
-            _set,
+            set_msg,
             st.integers(0, N - 1),
             st.sampled_from([0.0, 1.0, 2.0, 350.0, 0.004, 1e6, 255.0, 500.0]),
         ),
-        st.builds(_commit, st.integers(0, 3), st.integers(0, 3)),  # sessions 0-3
+        st.builds(commit_msg, st.integers(0, 3), st.integers(0, 3)),  # sessions 0-3
     ),
     st.sampled_from([_V, _V, _V, _V, 0, _V - 1]),  # version
     st.binary(max_size=3),  # garbage before it
@@ -964,7 +857,7 @@ def test_fuzzed_sessions_answered_as_the_emulator(lib, script):
         emu = _emulator(f"{d}/e.bin")
         with App(lib) as app:
             for seq, type_, payload, version, garbage in script:
-                wire = garbage + _wire(seq, type_, payload, version)
+                wire = garbage + request_bytes(seq, type_, payload, version)
                 want, got = _emu_feed(emu, wire), app.feed(wire)
                 assert got == want
             assert app.applied() == emu.table.applied
@@ -1053,13 +946,13 @@ def test_experiment_replays_the_emulators_rig(request, name, scalar, tol):
     q0 = 4192 if experiment == "trajectory" else 0
     with App(lib) as app:
         for k, x in enumerate(values):
-            app.request(k, T.SET, _set(k, x))
-        assert app.request(N, T.COMMIT, _commit(N))[0].type == T.ACK
-        _start(app, N + 1, kind=kind, duration=duration, decimation=1)
+            app.request(k, T.SET, set_msg(k, x))
+        assert app.request(N, T.COMMIT, commit_msg(N))[0].type == T.ACK
+        start_run(app, N + 1, kind=kind, duration=duration, decimation=1)
         got = []
         for s in want:
             running, _ = app.tick(round(s.q / RESOLUTION) - q0)
-            got += _telemetry(_frames(app.take()))
+            got += telemetry_samples(read_frames(app.take()))
         assert running == 0
     assert [s.step for s in got] == [s.step for s in want]
     end = [s.flags for s in want]

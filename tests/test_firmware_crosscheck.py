@@ -17,7 +17,8 @@ import pytest
 
 import fpic_jax
 from fpic_jax import BlockInput, ControlParams, ramp_gains
-from hardware.firmware.bindings import BLOCKS, Output, Params, declare_controller_abi
+from hardware.firmware.bindings import declare_controller_abi
+from tests.helpers_firmware import Controller, make_params, rel_diffs, run_rig
 
 pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
 
@@ -49,29 +50,6 @@ def lib(tmp_path_factory):
 @pytest.fixture(scope="module")
 def lib32(tmp_path_factory):
     return load(tmp_path_factory, "float")
-
-
-def make_params(control: ControlParams, block: str, dt: float, deformation: int = 1, **sens):
-    """``fpic_params`` of the firmware's reals (fpic_jax.PARAMS): from ``control``, ``sens`` or the
-    rig's defaults."""
-    reals = {}
-    for p in fpic_jax.PARAMS.firmware_reals():
-        if p.name in control._fields:
-            reals[p.name] = float(getattr(control, p.name))
-        else:
-            reals[p.name] = float(sens.get(p.name, p.default_for("dc-motor")))
-    reals["dt"] = dt
-    return Params(block=BLOCKS[block], deformation=deformation, H=int(control.H), **reals)
-
-
-class Controller:
-    def __init__(self, lib, params: Params):
-        self.lib = lib
-        self.h = lib.fpic_create(ctypes.byref(params))
-        assert self.h >= 0, f"fpic_create returned {self.h}"
-
-    def close(self):
-        self.lib.fpic_destroy(self.h)
 
 
 def test_weights_match(lib):
@@ -153,69 +131,6 @@ def test_rotation_matches_jax(lib):
     # the guard: |A| ≥ R flags, and the result stays finite
     assert lib.fpic_rotate(30.0, 1.0, 1.0, 20.0, 1.0, 1e-12, ctypes.byref(oc), None) == 1
     assert np.isfinite(oc.value)
-
-
-def run_rig(lib, controller, T=0.5, count=False, replay=False):
-    """The rig scenario with the C++ controller: returns (rollout trajectory, C++ records).
-
-    The controller reads the plant position in rad (quantised inside), or with ``count`` the
-    integer encoder count (the board's input). The loop is closed (the Python plant driven by the
-    C++ PWM) unless ``replay``: then the JAX rollout's plant positions are replayed, so the
-    controller alone is compared, step by step.
-    """
-    loop, params = fpic_jax.motor_scenario(controller, "rotation", load="1", T=T)
-    run = fpic_jax.rollout(loop, params)
-    assert int(run.status) & int(fpic_jax.ERROR_MASK) == 0
-    ref = run.trajectory
-    xs = fpic_jax.step_inputs(loop, params)
-    sens = params.sensing
-    res = float(sens.resolution)
-    ctl = Controller(
-        lib,
-        make_params(
-            params.control,
-            controller,
-            loop.dt,
-            f_c=float(sens.f_c),
-            resolution=res,
-            pwm_limit=float(params.plant.u_max),
-        ),
-    )
-    integrate = jax.jit(
-        lambda s, Q: fpic_jax.integrate(loop.plant, params.plant, s, Q, loop.dt, loop.substeps)
-    )
-    state = fpic_jax.PlantState(
-        jnp.asarray(params.q0, jnp.float64), jnp.asarray(params.qd0, jnp.float64), jnp.zeros(1)
-    )
-    q_nom, qd_nom, qdd_nom = (np.asarray(a)[:, 0] for a in (xs.q_nom, xs.qd_nom, xs.qdd_nom))
-    q_ref = np.asarray(ref.q)[:, 0]
-    N = loop.n_steps
-    out = Output()
-    rec = {k: np.empty(N) for k in ("e", "Q", "qdd_def", "qdd_des", "angle")}
-    for i in range(N):
-        first = int(i == 0)
-        q = q_ref[i] if replay else float(state.q[0])
-        nominal = (q_nom[i], qd_nom[i], qdd_nom[i], first, out)
-        if count:
-            assert lib.fpic_step_count(ctl.h, int(np.round(q / res)), *nominal) == 0
-        else:
-            assert lib.fpic_step(ctl.h, q, *nominal) == 0
-        if not replay:
-            state = integrate(state, jnp.array([out.pwm]))
-        assert out.status & 7 == 0
-        for k, v in (("e", q_nom[i] - q), ("Q", out.pwm), ("qdd_def", out.qdd_def)):
-            rec[k][i] = v
-        rec["qdd_des"][i], rec["angle"][i] = out.qdd_des, out.angle
-    ctl.close()
-    return ref, rec
-
-
-def rel_diffs(ref, rec):
-    diffs = {}
-    for name, got in rec.items():
-        want = np.asarray(getattr(ref, name)).reshape(got.shape)
-        diffs[name] = np.max(np.abs(got - want)) / max(np.max(np.abs(want)), 1e-300)
-    return diffs
 
 
 @pytest.mark.parametrize("controller", ["wspd", "pid"])

@@ -33,11 +33,7 @@ from hardware.rig_model import (
     RigLimits,
     rig_output_stage,
 )
-
-try:
-    from _rig_helpers import export_and_run
-except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests._rig_helpers import export_and_run
+from tests.helpers import export_and_run
 
 needs_gxx = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
 TIMEOUT = 2.0

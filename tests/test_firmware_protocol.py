@@ -1,10 +1,10 @@
 """The C++ protocol codec (hardware/firmware/core: crc.hpp, cobs.hpp, frames.hpp) against the
 Python one (hardware/crc.py, cobs.py, frames.py), through the host build's C ABI.
 
-The golden frames of tests/test_hardware_protocol.py, the CRC check value, random payloads
-byte for byte, and random or mutated byte streams fed to both stream readers (the C++ reader
-must never crash, and must yield exactly the frames, and drop exactly the chunks, that the
-Python reader does). Skipped when there is no host ``g++``.
+The golden frames (tests/helpers.py), the CRC check value, random payloads byte for byte, and
+random or mutated byte streams fed to both stream readers (the C++ reader must never crash, and
+must yield exactly the frames, and drop exactly the chunks, that the Python reader does).
+Skipped when there is no host ``g++``.
 """
 
 from __future__ import annotations
@@ -19,11 +19,7 @@ import pytest
 from hardware import cobs, frames
 from hardware.crc import CHECK_VALUE, crc16
 from hardware.frames import Frame, FrameType
-
-try:
-    from test_hardware_protocol import GOLDEN
-except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests.test_hardware_protocol import GOLDEN
+from tests.helpers import GOLDEN
 
 pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
 

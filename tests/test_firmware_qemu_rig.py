@@ -23,11 +23,7 @@ from hardware.emulator import RigEmulator
 from hardware.firmware import build
 from hardware.messages import Flag
 from hardware.params_table import SCHEMA, schema_hash, values_hash
-
-try:
-    from _rig_helpers import export_and_run
-except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests._rig_helpers import export_and_run
+from tests.helpers import export_and_run
 
 pytestmark = pytest.mark.skipif(
     shutil.which("qemu-system-arm") is None or shutil.which("arm-none-eabi-g++") is None,

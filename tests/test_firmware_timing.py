@@ -22,11 +22,7 @@ import pytest
 
 from hardware.firmware import build, timing
 from hardware.firmware.bindings import Output, Params, declare_controller_abi
-
-try:
-    from test_firmware_crosscheck import rel_diffs, run_rig
-except ImportError:  # run from elsewhere
-    from tests.test_firmware_crosscheck import rel_diffs, run_rig
+from tests.helpers_firmware import rel_diffs, run_rig
 
 needs_gxx = pytest.mark.skipif(build.compiler() is None, reason="no host g++")
 needs_image = pytest.mark.skipif(
@@ -115,7 +111,7 @@ def load_fixed(tmp_path_factory, scalar):
     so = ctypes.CDLL(str(build.build_variant_library(tmp_path_factory.mktemp("fx"), scalar)))
     declare_controller_abi(so, "fpicx")
     assert so.fpicx_scalar_size() == {"double": 8, "float": 4}[scalar]
-    # the names run_rig (test_firmware_crosscheck) drives
+    # the names run_rig (tests/helpers_firmware.py) drives
     return types.SimpleNamespace(
         fpic_create=so.fpicx_create,
         fpic_destroy=so.fpicx_destroy,

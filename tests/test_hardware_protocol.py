@@ -27,6 +27,7 @@ from hardware.params_table import (
     schema_hash,
 )
 from hardware.storage import SlotStorage, pack_slot
+from tests.helpers import GOLDEN, bad_payloads
 
 T = FrameType
 
@@ -52,46 +53,6 @@ def test_crc_check_value():
 @settings(max_examples=100, deadline=None)
 def test_crc_matches_definition(data):
     assert crc16(data) == _crc_bitwise(data)
-
-
-# Golden frames of protocol 2 (the framing is unchanged in 3: these carry version 2): bytes on
-# the wire, written out by hand-checked construction (the CRC by _crc_bitwise's definition).
-GOLDEN = [
-    # GET, seq 5: body 02 05 00 04, CRC 0xC2DC (LE DC C2) -> COBS 03 02 05 | 04 04 DC C2 | 00
-    (Frame(5, T.GET, version=2), "0302050404dcc200"),
-    # SET Lambda (index 4) = 30.0, seq 0x1234
-    (
-        Frame(0x1234, T.SET, struct.pack("<Bd", 4, 30.0), version=2),
-        "0602341202040101010101053e405b2f00",
-    ),
-    # SET H (index 3) = 0.0, seq 7: zeros everywhere in the payload
-    (
-        Frame(7, T.SET, struct.pack("<Bd", 3, 0.0), version=2),
-        "03020703020301010101010101034f5900",
-    ),
-    # ERROR BAD_PARAM to a SET of H, seq 0x1234
-    (
-        Frame(0x1234, T.ERROR, bytes([4, 2, 3]) + b"H must be in [1, 350] steps, got 400",
-              version=2),
-        "2e0234122104020348206d75737420626520696e205b312c203335305d2073746570732c20676f7420"
-        "3430302da400",
-    ),
-    # ACK of COMMIT with a table hash, seq 9
-    (
-        Frame(9, T.ACK, bytes([3]) + bytes.fromhex("f94bd37bb1fe17ff"), version=2),
-        "0302090d2003f94bd37bb1fe17ff164c00",
-    ),
-    # START trajectory, 45 s, decimation 10, seq 2
-    (
-        Frame(2, T.START, struct.pack("<BfH", 0, 45.0, 10), version=2),
-        "030202020801010434420a03f2ce00",
-    ),
-    # COMMIT of session 1 with 2 staged values, seq 12: body 02 0C 00 03 01 00 02 00
-    (Frame(12, T.COMMIT, struct.pack("<HH", 1, 2), version=2), "03020c030301020203f71200"),
-    # ACK of START with run token 7, seq 3; the HEARTBEAT carrying it, seq 4
-    (Frame(3, T.ACK, bytes([8]) + struct.pack("<H", 7), version=2), "0302030420080703b55800"),
-    (Frame(4, T.HEARTBEAT, struct.pack("<H", 7), version=2), "0302040311070392e100"),
-]
 
 
 @pytest.mark.parametrize("frame,wire", GOLDEN)
@@ -344,33 +305,11 @@ def test_blank_and_corrupt_storage(tmp_path):
 
 # -- resilience (issue 13): payload lengths, sessions, tokens ---------------------------------
 
-#: Every request's payload length (PROTOCOL.md), HEARTBEAT's included (it gets no reply).
-PAYLOAD_SIZES = {
-    T.HELLO: 0,
-    T.SET: 9,
-    T.COMMIT: 4,
-    T.GET: 0,
-    T.SAVE: 0,
-    T.LOAD: 0,
-    T.HASH: 0,
-    T.START: 7,
-    T.STOP: 0,
-    T.ESTOP: 0,
-}
-
-
-def _bad_payloads():
-    """(type, wrong payload, expected message) for every request: one byte more, one less."""
-    for t, n in PAYLOAD_SIZES.items():
-        for m in sorted({n + 1, n - 1} - {-1}):
-            yield t, bytes(m), f"{T(t).name} payload must be {n} bytes, got {m}"
-
-
 def test_every_request_checks_its_payload_length():
     emu = _emulator()
     image, before = open(emu.storage.path, "rb").read(), emu.table.applied
     emu._out.clear()
-    for seq, (t, payload, message) in enumerate(_bad_payloads()):
+    for seq, (t, payload, message) in enumerate(bad_payloads()):
         _feed(emu, frames.make(seq, t, payload))
         (reply,) = _replies(emu)
         err = messages.ErrorReply.unpack(reply.payload)

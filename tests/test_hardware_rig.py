@@ -18,11 +18,7 @@ from hardware.client import RigClient, RigError, RigRefused, RigTimeout, SchemaM
 from hardware.emulator import RigEmulator
 from hardware.messages import Flag
 from hardware.params_table import SCHEMA
-
-try:
-    from _rig_helpers import write_gains as _gains
-except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests._rig_helpers import write_gains as _gains
+from tests.helpers import write_gains
 
 TIMEOUT = 2.0
 
@@ -72,7 +68,7 @@ def test_end_to_end(rig, tmp_path, capsys):
     defaults = RigClient(emu.path, timeout=TIMEOUT).get()
     assert defaults == {p.name: p.default for p in SCHEMA}
 
-    gains = _gains(tmp_path / "gains.json", Lambda=30.0, lam=80.0, H=200.0)
+    gains = write_gains(tmp_path / "gains.json", Lambda=30.0, lam=80.0, H=200.0)
     assert _fpic("export", gains, "--port", emu.path, "--dry-run") == 0
     assert "Lambda" in capsys.readouterr().out
     with _client(emu) as c:
@@ -257,7 +253,7 @@ def test_bad_gains_file_exit_2(rig, tmp_path, capsys):
     path.write_text('{"schema": "fpic-gains/1"}')
     assert _fpic("export", path, "--port", emu.path) == 2
     assert "gains record" in capsys.readouterr().err
-    gains = _gains(tmp_path / "g.json", H=350.0, R=100.0)  # R < qdd_max on the rig
+    gains = write_gains(tmp_path / "g.json", H=350.0, R=100.0)  # R < qdd_max on the rig
     assert _fpic("export", gains, "--port", emu.path) == 2
     assert "R/qdd_max" in capsys.readouterr().err
 

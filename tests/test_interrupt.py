@@ -16,12 +16,8 @@ import fpic_jax as fj
 import tuning
 from fpic_jax.cli import main
 from sims import cache
+from tests.helpers import StopAfter
 from tuning._checkpoint import using
-
-try:
-    from _stop_helpers import StopAfter
-except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests._stop_helpers import StopAfter
 
 ENV = dict(os.environ)
 

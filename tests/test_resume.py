@@ -15,13 +15,9 @@ import pytest
 
 import tuning
 from sims import cache
+from tests.helpers import StopAfter
 from tuning._blackbox import cmaes, random_search
 from tuning._checkpoint import Checkpointer, interruptible, parse_every, using
-
-try:
-    from _stop_helpers import StopAfter
-except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests._stop_helpers import StopAfter
 
 ENV = dict(os.environ)
 
