@@ -59,6 +59,7 @@ def _run(script, **env):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_sharded_batch_equals_unsharded_bit_for_bit_on_two_host_devices():
     flags = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
     r = _run(_SHARDED, XLA_FLAGS=flags)
@@ -67,6 +68,7 @@ def test_sharded_batch_equals_unsharded_bit_for_bit_on_two_host_devices():
     assert r["ok"] == 5
 
 
+@pytest.mark.slow
 def test_host_devices_from_the_environment_variable():
     script = "import jax, fpic_jax; print(len(jax.devices()))"
     out = subprocess.run(
@@ -87,6 +89,7 @@ def test_use_host_devices_after_jax_started():
             fj.use_host_devices(bad)
 
 
+@pytest.mark.slow
 def test_only_the_varying_leaves_are_vmapped_and_equal_the_full_vmap():
     loop, params = fj.puma_scenario("wspd", "rotation", T=0.05)
     items = [fj.with_overrides(params, Lambda=9.0 + b, p=1.5 + 0.5 * b) for b in range(3)]
@@ -151,6 +154,7 @@ class CheckedNoisy(fj.NoisySensing):
         return super().measure(params, state, plant_state, noise, first, dt, aux)
 
 
+@pytest.mark.slow
 def test_noisy_sensing_prepares_once_and_equals_the_unprepared_filter():
     loop, params = fj.puma_scenario("wspd", "rotation", T=0.05, noise_sigma=1e-4)
     key = jax.random.key(1)
@@ -182,6 +186,7 @@ class ScaledSensing:
         return state, fj.Measurement(plant_state.q * aux, plant_state.qd, plant_state.qdd)
 
 
+@pytest.mark.slow
 def test_a_users_sensing_prepare_runs_once_and_reaches_measure():
     loop, params = fj.puma_scenario("wspd", "rotation", T=0.05)
     loop = loop.replace(sensing=ScaledSensing())

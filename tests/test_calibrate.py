@@ -73,6 +73,7 @@ def _run(T=0.6, iir_order=2.0, delay=0.0, traced=True):
     return fj.simulate(loop, p).trajectory
 
 
+@pytest.mark.slow
 def test_sensing_options_default_to_the_chain_as_before_and_act():
     loop, p = fj.motor_scenario("wspd", "rotation", load="1", T=0.6)
     base = fj.simulate(loop, p).trajectory  # the registry's defaults, as Python floats

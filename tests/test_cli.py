@@ -120,6 +120,7 @@ def test_no_command_is_a_usage_error(capsys):
     assert rc == 2 and "command is required" in err
 
 
+@pytest.mark.slow
 def test_console_script_help_does_not_load_commands():
     code = (
         "import sys; from fpic_jax.cli import main; rc = main(['--help']); "
@@ -142,6 +143,7 @@ def test_registry_lists_only_available_commands(monkeypatch):
 # a good run
 
 
+@pytest.mark.slow
 def test_puma_run_succeeds_and_prints_report(puma_run):
     assert puma_run["rc"] == 0, puma_run["err"]
     out = puma_run["out"]
@@ -165,6 +167,7 @@ def test_puma_run_succeeds_and_prints_report(puma_run):
     assert "joint 4" not in out
 
 
+@pytest.mark.slow
 def test_npz_keys_shapes_status(puma_run):
     N, n = round(T_SHORT / DT_PUMA), 3
     with np.load(puma_run["npz"], allow_pickle=False) as z:
@@ -183,12 +186,14 @@ def test_npz_keys_shapes_status(puma_run):
     assert config["control"]["Lambda"] == PUMA_CONTROL.Lambda
 
 
+@pytest.mark.slow
 def test_npz_error_is_nominal_minus_position(puma_run):
     with np.load(puma_run["npz"]) as z:
         np.testing.assert_allclose(z["e"], z["q_nom"] - z["q"], rtol=0, atol=1e-15)
         assert np.max(np.abs(z["e"])) > 0.1  # the run starts off the trajectory
 
 
+@pytest.mark.slow
 def test_json_metrics_match_the_trajectory(puma_run):
     data = json.loads(puma_run["json"].read_text())
     m = data["metrics"]
@@ -205,6 +210,7 @@ def test_json_metrics_match_the_trajectory(puma_run):
     assert data["config"]["status"] == 0
 
 
+@pytest.mark.slow
 def test_window_restricts_the_metrics(capsys, tmp_path, puma_run):
     js = tmp_path / "w.json"
     rc, out, _ = _run(
@@ -222,6 +228,7 @@ def test_window_restricts_the_metrics(capsys, tmp_path, puma_run):
 # the motor rig
 
 
+@pytest.mark.slow
 def test_dc_motor_load_1_setpoints_runs_and_reports_table_iii(capsys, tmp_path):
     npz, js = tmp_path / "m.npz", tmp_path / "m.json"
     rc, out, err = _run(
@@ -304,6 +311,7 @@ def test_argparse_choice_error_exits_2(capsys):
 # a failing run: exit 1
 
 
+@pytest.mark.slow
 def test_ws_without_deformation_diverges(capsys, tmp_path):
     npz = tmp_path / "ws.npz"
     base = [
@@ -345,6 +353,7 @@ def test_ws_without_deformation_diverges(capsys, tmp_path):
 # noise
 
 
+@pytest.mark.slow
 def test_noise_is_reproducible_from_the_seed(capsys, tmp_path):
     def run(seed):
         npz = tmp_path / f"n{seed}_{len(list(tmp_path.iterdir()))}.npz"

@@ -132,6 +132,7 @@ def test_absurd_numbers_exit_2(capsys, argv, pattern):
     assert time.monotonic() - t0 < 20
 
 
+@pytest.mark.slow
 def test_sweep_chunk_larger_than_the_grid_is_clamped(capsys, tmp_path):
     rc, out, err = _fpic(capsys, "sweep", "--grid", "Lambda=20:30:2", "--chunk", BIG, "--T", "0.05",
                          "--loads", "none", "--out", tmp_path / "s.npz", "--no-progress")
@@ -343,6 +344,7 @@ def _readme_test_command() -> str:
     return block.strip()
 
 
+@pytest.mark.slow
 def test_readme_test_command_is_ci_and_prints_the_summary(tmp_path):
     command = _readme_test_command()
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").strip().splitlines()[-1]

@@ -18,11 +18,11 @@ FIELDS = ("e", "Q", "qdd_des", "qdd_def", "qdd")
 @pytest.mark.parametrize(
     "controller,deformation,ramp",
     [
-        ("pid", "rotation", 0.0),
-        ("ws", "rotation", 0.0),
-        ("wspd", "rotation", 0.0),
-        ("wspd", "none", 0.0),
-        ("foctc", "linear", 0.0),
+        pytest.param("pid", "rotation", 0.0, marks=pytest.mark.slow),
+        pytest.param("ws", "rotation", 0.0, marks=pytest.mark.slow),
+        ("wspd", "rotation", 0.0),  # the paper's controller stays in the fast loop
+        pytest.param("wspd", "none", 0.0, marks=pytest.mark.slow),
+        pytest.param("foctc", "linear", 0.0, marks=pytest.mark.slow),
         ("wspd", "rotation", 120.0),
     ],
 )
@@ -92,6 +92,7 @@ def test_pid_error_has_triple_pole_at_minus_Lambda():
     np.testing.assert_allclose(e, analytic, atol=5e-3)
 
 
+@pytest.mark.slow
 def test_foctc_with_alpha_one_is_pid():
     loop_f, params = fj.puma_scenario("foctc", "rotation", T=T_SHORT, fo_alpha=1.0)
     loop_p, _ = fj.puma_scenario("pid", "rotation", T=T_SHORT)
@@ -100,6 +101,7 @@ def test_foctc_with_alpha_one_is_pid():
     np.testing.assert_allclose(a.Q, b.Q, rtol=1e-12, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_ws_without_deformation_diverges_and_is_reported_not_nan():
     loop, params = fj.puma_scenario("ws", "none", T=0.1)
     out = fj.simulate(loop, params, throw=False)
@@ -112,6 +114,7 @@ def test_ws_without_deformation_diverges_and_is_reported_not_nan():
     assert info.value.step == k and "t = " in str(info.value)
 
 
+@pytest.mark.slow
 def test_small_R_is_reported_as_R_exceeded():
     loop, params = fj.puma_scenario("ws", "rotation", T=0.1, R=1e4, qdd_max=1e3)
     out = fj.simulate(loop, params, throw=False)
@@ -121,6 +124,7 @@ def test_small_R_is_reported_as_R_exceeded():
         fj.simulate(loop, params)
 
 
+@pytest.mark.slow
 def test_vmap_batch_equals_single_runs_and_keeps_per_element_status():
     loop, base = fj.puma_scenario("ws", "rotation", T=0.1)
     sets = [
@@ -138,6 +142,7 @@ def test_vmap_batch_equals_single_runs_and_keeps_per_element_status():
     assert list(fj.is_error(batch.status)) == [False, False, True]
 
 
+@pytest.mark.slow
 def test_no_retrace_for_new_parameter_values():
     loop, params = fj.puma_scenario("wspd", "rotation", T=0.05)
     fj.simulate(loop, params)
@@ -168,6 +173,7 @@ def grad_problem():
     return loop, params, g0, rev
 
 
+@pytest.mark.slow
 def test_gradients_match_central_finite_differences(grad_problem):
     loop, params, g0, grad = grad_problem
     loss = jax.jit(_tracking_loss(loop, params))
@@ -180,6 +186,7 @@ def test_gradients_match_central_finite_differences(grad_problem):
         assert abs(float(grad[k])) > 0
 
 
+@pytest.mark.slow
 def test_forward_reverse_and_checkpointed_gradients_agree(grad_problem):
     loop, params, g0, rev = grad_problem
     fwd = jax.jit(jax.jacfwd(_tracking_loss(loop, params)))(g0)
@@ -190,6 +197,7 @@ def test_forward_reverse_and_checkpointed_gradients_agree(grad_problem):
         np.testing.assert_allclose(ckpt[k], rev[k], rtol=1e-10, err_msg=k)
 
 
+@pytest.mark.slow
 def test_checkpointed_rollout_equals_plain():
     loop, params = fj.puma_scenario("pid", "rotation", T=0.123)
     a = fj.simulate(loop, params).trajectory
@@ -197,6 +205,7 @@ def test_checkpointed_rollout_equals_plain():
     np.testing.assert_array_equal(a.e, b.e)
 
 
+@pytest.mark.slow
 def test_simulate_under_jit_grad_and_vmap():
     loop, params = fj.puma_scenario("pid", "none", T=0.05)
 
@@ -210,6 +219,7 @@ def test_simulate_under_jit_grad_and_vmap():
     np.testing.assert_allclose(jax.vmap(f)(jnp.array([12.0, 10.0]))[0], v, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_noisy_sensing_is_reproducible_from_its_key():
     loop, params = fj.puma_scenario("wspd", "rotation", T=0.1, noise_sigma=1e-6, ramp_steps=120.0)
     assert loop.sensing.name == "noisy"
@@ -224,6 +234,7 @@ def test_noisy_sensing_is_reproducible_from_its_key():
 
 
 @pytest.mark.parametrize("experiment", ["setpoints", "trajectory"])
+@pytest.mark.slow
 def test_motor_rig_runs_with_encoder_sensing(experiment):
     loop, params = fj.motor_scenario("wspd", "none", load="1", experiment=experiment, T=1.0)
     assert loop.substeps == 8 and loop.h_max == 350
@@ -235,6 +246,7 @@ def test_motor_rig_runs_with_encoder_sensing(experiment):
     assert abs(q[-1]) > 0.3  # it moved towards the first set-point / the trajectory
 
 
+@pytest.mark.slow
 def test_gradient_reaches_gains_through_the_encoder():
     loop, params = fj.motor_scenario("wspd", "rotation", load="1", T=0.4)
     params = params._replace(q0=jnp.array([4 * jnp.pi]))  # start on the trajectory: no saturation
@@ -247,6 +259,7 @@ def test_gradient_reaches_gains_through_the_encoder():
     assert np.isfinite(g) and g != 0.0
 
 
+@pytest.mark.slow
 def test_float32_option_runs_in_single_precision():
     loop, params = fj.puma_scenario("pid", "none", T=0.1, dtype="float32")
     out = fj.simulate(loop, params)
@@ -262,6 +275,7 @@ def test_throw_under_jit_raises_through_host_callback():
         jax.block_until_ready(jax.jit(lambda p: fj.simulate(loop, p).status)(params))
 
 
+@pytest.mark.slow
 def test_streaming_in_chunks_equals_one_rollout():
     """initial_state + step_inputs(start, length) + step, chunk by chunk, is the same run."""
     loop, params = fj.motor_scenario("wspd", "rotation", load="1", T=0.4)
@@ -287,6 +301,7 @@ def test_streaming_in_chunks_equals_one_rollout():
     ],
     ids=["arm", "motor", "arm-diverging"],
 )
+@pytest.mark.slow
 def test_rollout_resumed_from_its_state_equals_one_rollout(make, sensing):
     """rollout(state=, start=) in chunks, jitted with a traced start (one compile for every
     chunk), gives one rollout's records, status and final state, bit for bit."""
@@ -318,6 +333,7 @@ def test_rollout_resumed_from_its_state_equals_one_rollout(make, sensing):
         np.testing.assert_array_equal(joined, getattr(eager, k), k)
 
 
+@pytest.mark.slow
 def test_gradient_truncation_cuts_only_the_carried_derivative():
     loop, params = fj.puma_scenario("wspd", "rotation", T=0.12)
     K = 10

@@ -23,6 +23,7 @@ def test_true_plant_scales_the_loads_defaults():
     assert "D_s" not in true_plant("none")  # no spring: nothing to scale
 
 
+@pytest.mark.slow
 def test_demo_identify_small(tmp_path, capsys):
     out = tmp_path / "demo"
     argv = ["demo", "--identify", "--no-tune", "--out", str(out), "--chirp", "2",

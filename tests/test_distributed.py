@@ -51,6 +51,7 @@ def _fpic(*args, timeout=180):
                           text=True, timeout=timeout, env=ENV)
 
 
+@pytest.mark.slow
 def test_four_processes_join_and_a_dead_worker_is_named_not_waited_for(capfd, monkeypatch):
     monkeypatch.setenv("FPIC_HEARTBEAT_TIMEOUT", "60")  # the launcher, not the heartbeat, acts
     cmd = [sys.executable, "-c", WORKER]
@@ -66,6 +67,7 @@ def test_four_processes_join_and_a_dead_worker_is_named_not_waited_for(capfd, mo
     assert "stopped the other 1 worker(s)" in err
 
 
+@pytest.mark.slow
 def test_two_process_sweep_equals_one_process_bit_for_bit(tmp_path):
     args = ["sweep", "--grid", "Lambda=5:80:5", "--grid", "lam=20:160:2", "--T", "1",
             "--loads", "none,1", "--chunk", "3", "--no-progress"]
@@ -82,6 +84,7 @@ def test_two_process_sweep_equals_one_process_bit_for_bit(tmp_path):
     assert (tmp_path / "s1.csv").read_text() == (tmp_path / "s2.csv").read_text()
 
 
+@pytest.mark.slow
 def test_two_process_population_equals_one_process(tmp_path):
     args = ["tune", "--method", "cmaes", "--steps", "3", "--popsize", "5", "--params",
             "Lambda,lam", "--T", "0.1", "--loads", "1", "--experiments", "trajectory",

@@ -52,6 +52,7 @@ def test_fj_jit_raises_the_eager_error_with_a_short_traceback(diverging):
     assert len(traceback.extract_tb(info.value.__traceback__)) <= 3
 
 
+@pytest.mark.slow
 def test_fj_jit_of_grad_raises(diverging):
     loop, params, expected = diverging
     with pytest.raises(fj.SimulationError) as info:
@@ -59,6 +60,7 @@ def test_fj_jit_of_grad_raises(diverging):
     _assert_same(info.value, expected)
 
 
+@pytest.mark.slow
 def test_vmap_in_fj_jit_raises_the_first_failing_elements_error(diverging):
     loop, params, _ = diverging
     first = fj.with_overrides(params, Lambda=5.0)  # fails one step later than Λ = 12
@@ -73,6 +75,7 @@ def test_vmap_in_fj_jit_raises_the_first_failing_elements_error(diverging):
         _assert_same(info.value, expected.value)
 
 
+@pytest.mark.slow
 def test_plain_grad_without_jit_raises(diverging):
     loop, params, expected = diverging
     with pytest.raises(fj.SimulationError) as info:
@@ -93,6 +96,7 @@ def test_simulation_errors_translates_plain_jit(diverging):
     assert info.value is not stale and _jit._pending[-1][1] is stale  # this call's own error
 
 
+@pytest.mark.slow
 def test_stable_run_under_fj_jit_matches_and_never_retraces(stable):
     loop, params = stable
     traces = []

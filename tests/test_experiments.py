@@ -76,6 +76,7 @@ def harness(tmp_path_factory):
 
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: f"{c[0]}-{c[3]:g}Hz-{c[4]:g}s")
+@pytest.mark.slow
 def test_the_board_generates_the_same_samples(harness, case):
     kind, A, f0, f1, dt, n = case
     args = [str(fj.EXCITATIONS.index(kind)), repr(A), repr(f0), repr(f1), repr(dt), str(n)]
@@ -154,6 +155,7 @@ def lib():
 
 
 @pytest.mark.parametrize("name", sorted(REPLAYS))
+@pytest.mark.slow
 def test_open_loop_replays_on_the_firmware_app(lib, name):
     """The emulator's open-loop run; the C++ app, fed each step's encoder count, sends the same
     telemetry: steps and flags identical, every f32 field within 1e-6 of its scale; the
@@ -211,6 +213,7 @@ def test_every_plant_constant_sets_the_emulated_rig():
     assert qa.shape == qb.shape and np.max(np.abs(qa - qb)) > 10 * RESOLUTION
 
 
+@pytest.mark.slow
 def test_fpic_rig_run_chirp_end_to_end(tmp_path, capsys):
     emu = RigEmulator(str(tmp_path / "e.bin"), load="1", plant={"J": 0.026})
     port = emu.start()
@@ -235,6 +238,7 @@ def test_fpic_rig_run_chirp_end_to_end(tmp_path, capsys):
     assert emu.error is None, emu.error
 
 
+@pytest.mark.slow
 def test_start_refuses_an_unknown_experiment(lib):
     with App(lib) as app:
         (r,) = app.request(1, 0x08, struct.pack("<BfH", 5, 1.0, 1))

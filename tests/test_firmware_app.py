@@ -48,7 +48,9 @@ from tests.helpers_firmware import (
     telemetry_samples,
 )
 
-pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
+# slow: each module builds its own host library of the firmware (a few s of g++)
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")]
 
 T = FrameType
 N = len(SCHEMA)

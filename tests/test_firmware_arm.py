@@ -39,6 +39,7 @@ def test_the_translation_units_include_every_core_header():
 
 @pytest.mark.skipif(shutil.which(ARM_CXX) is None, reason=f"no {ARM_CXX} on PATH")
 @pytest.mark.parametrize("scalar", ["float", "double"])
+@pytest.mark.slow
 def test_core_builds_for_cortex_m3(tmp_path, scalar):
     obj = build_arm_object(tmp_path, scalar=scalar)
     elf = obj.read_bytes()

@@ -20,7 +20,9 @@ from fpic_jax import BlockInput, ControlParams, ramp_gains
 from hardware.firmware.bindings import declare_controller_abi
 from tests.helpers_firmware import Controller, make_params, rel_diffs, run_rig
 
-pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
+# slow: each module builds its own host library of the firmware (a few s of g++)
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")]
 
 H_MAX = 2000  # core/weights.hpp kMaxHistory (the rig: H ≤ 2000)
 

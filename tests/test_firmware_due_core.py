@@ -80,12 +80,14 @@ def _macros(cxx: str, flags: list[str], header: str) -> dict[str, str]:
 
 
 @needs_a_compiler
+@pytest.mark.slow
 def test_the_stub_defines_the_cores_colliding_macros():
     cxx, flags = _cxx()
     assert _macros(cxx, [*flags, f"-I{STUB.parent}"], "Arduino.h") == COLLIDING
 
 
 @needs_a_compiler
+@pytest.mark.slow
 def test_the_stub_macros_behave_as_the_cores():
     """After the stub (as after the core's Arduino.h) the macros are in force for every header
     that follows, <cmath> and <cstdlib> included: ``round`` gives a long, ``true`` an int."""
@@ -117,6 +119,7 @@ COLLISIONS = {
 
 @needs_a_compiler
 @pytest.mark.parametrize("snippet", COLLISIONS.values(), ids=COLLISIONS.keys())
+@pytest.mark.slow
 def test_code_that_collides_fails_against_the_stub(snippet):
     cxx, flags = _cxx()
     source = f"#include <cmath>\n#include <limits>\n{snippet}\n"
@@ -130,6 +133,7 @@ def test_code_that_collides_fails_against_the_stub(snippet):
 
 @needs_a_compiler
 @pytest.mark.parametrize("defines", [(), ("FPIC_ENCODER_ISR",)], ids=["qdec", "pin-isr"])
+@pytest.mark.slow
 def test_the_sketch_compiles_against_the_stub_macros(tmp_path, defines):
     """The staged sketch with every core header under the core's macros: compiled for the
     Cortex-M3 (warnings as errors), or without the ARM compiler a host ``g++ -fsyntax-only``."""
@@ -197,6 +201,7 @@ def _defined(elf) -> set[str]:
 
 @needs_real_core
 @pytest.mark.parametrize("name", VARIANTS)
+@pytest.mark.slow
 def test_the_sketch_builds_against_the_real_core_without_warnings_of_ours(firmware, name):
     fw = firmware[name]
     assert fw.bin.is_file() and fw.flash == fw.bin.stat().st_size > 0
@@ -206,6 +211,7 @@ def test_the_sketch_builds_against_the_real_core_without_warnings_of_ours(firmwa
 
 @needs_real_core
 @pytest.mark.parametrize("name", VARIANTS)
+@pytest.mark.slow
 def test_the_image_fits_the_due(firmware, name):
     """Code and data in flash bank 0 (the storage pages at the end of bank 1 are programmed
     while the code runs from bank 0), static RAM with room for the stack."""
@@ -215,6 +221,7 @@ def test_the_image_fits_the_due(firmware, name):
 
 
 @needs_real_core
+@pytest.mark.slow
 def test_the_assert_handler_keeps_stdio_and_malloc_out(firmware):
     """libsam's PWM driver asserts; with newlib's __assert_func the image carries fiprintf and
     malloc (measured with arduino:sam 1.6.12 and gcc 12.2.1: .bin 58 980 B, RAM 19 996 B);

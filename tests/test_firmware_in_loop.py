@@ -110,6 +110,7 @@ def test_output_stage_matches_rig_actuator():
         (dict(Lambda=1e6, lam=1e6, R=1e100, pwm_limit=100.0, vel_limit=3.0), "trajectory", 1, "1"),
     ],
 )
+@pytest.mark.slow
 def test_firmware_experiment_equals_jax(cache, changes, experiment, T, load):
     v = values(**changes)
     ref, ref_flags = run_all(Experiment(v, experiment, T, load))
@@ -137,6 +138,7 @@ DUE_STEP_RTOL, DUE_METRIC_RTOL = 1e-3, 0.02
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_due_build_in_the_loop_tracks_like_jax(cache):
     v = values()
     lib = bindings.load_library(variant="due")
@@ -159,6 +161,7 @@ def test_due_build_in_the_loop_tracks_like_jax(cache):
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_controller_reset_and_pool(cache):
     v = values()
     res = float(fj.SensingParams().resolution)
@@ -176,6 +179,7 @@ def test_controller_reset_and_pool(cache):
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_unsupported_parameters_named(cache):
     for changes, name, choice in (
         (dict(controller="ws"), "controller", "ws"),
@@ -196,6 +200,7 @@ def firmware_rig(cache, tmp_path):
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_export_run_round_trip_on_the_pty(firmware_rig, tmp_path, capsys):
     emu = firmware_rig
     d = export_and_run(emu.path, tmp_path, capsys)
@@ -211,6 +216,7 @@ def test_export_run_round_trip_on_the_pty(firmware_rig, tmp_path, capsys):
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_unsupported_parameter_is_an_error_reply(firmware_rig):
     emu = firmware_rig
     with RigClient(emu.path, timeout=TIMEOUT) as c:

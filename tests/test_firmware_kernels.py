@@ -24,7 +24,9 @@ import fpic_jax
 from hardware.firmware import build
 from hardware.firmware.bindings import BLOCKS, Output, Params, declare_controller_abi
 
-pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
+# slow: each module builds its own host library of the firmware (a few s of g++)
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")]
 
 D, I, PD = ctypes.c_double, ctypes.c_int, ctypes.POINTER(ctypes.c_double)
 H_MAX = 2000

@@ -21,7 +21,9 @@ from hardware.crc import CHECK_VALUE, crc16
 from hardware.frames import Frame, FrameType
 from tests.helpers import GOLDEN
 
-pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
+# slow: each module builds its own host library of the firmware (a few s of g++)
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")]
 
 REASONS = ("oversized", "cobs", "short", "crc")  # fpic::FrameStatus 1..4
 MAX_DECODED_BODY = frames.MAX_ENCODED - 1

@@ -25,10 +25,13 @@ from hardware.messages import Flag
 from hardware.params_table import SCHEMA, schema_hash, values_hash
 from tests.helpers import export_and_run
 
-pytestmark = pytest.mark.skipif(
-    shutil.which("qemu-system-arm") is None or shutil.which("arm-none-eabi-g++") is None,
-    reason="needs qemu-system-arm and arm-none-eabi-g++",
-)
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        shutil.which("qemu-system-arm") is None or shutil.which("arm-none-eabi-g++") is None,
+        reason="needs qemu-system-arm and arm-none-eabi-g++",
+    ),
+]
 needs_gxx = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
 
 TIMEOUT = 2.0  # s per reply (qemu's pty backend takes up to 1 s to notice a reopened pty)

@@ -56,6 +56,7 @@ def host_runs(tmp_path_factory):
 
 @needs_image
 @pytest.mark.parametrize("opt", build.IMAGE_OPTS)
+@pytest.mark.slow
 def test_image_under_qemu_matches_host(tmp_path_factory, host_runs, opt):
     elf = build.build_timing_image(tmp_path_factory.mktemp("timing_arm"), opt=opt)
     arm = timing.parse(timing.run_image(elf))
@@ -84,6 +85,7 @@ APP_RTOL = 1e-4
 
 @needs_image
 @pytest.mark.parametrize("program", ["app", "app_fixed"])
+@pytest.mark.slow
 def test_app_tick_under_qemu_matches_host(tmp_path, program):
     """App<float> (core/app.hpp) on a fake board, with the float or the integer weighted sum
     (the DUE sketch's): START (trajectory, 2 s, telemetry every tick) runs the experiment
@@ -128,6 +130,7 @@ def load_fixed(tmp_path_factory, scalar):
         ("float", FIXED_F32_REPLAY_RTOL, FIXED_F32_LOOP_RTOL),
     ],
 )
+@pytest.mark.slow
 def test_fixed_variant_matches_jax(tmp_path_factory, scalar, replay_rtol, closed_rtol):
     lib = load_fixed(tmp_path_factory, scalar)
     replay = rel_diffs(*run_rig(lib, "wspd", count=True, replay=True))
@@ -146,6 +149,7 @@ FIXED_F32_METRIC_RTOL = 1e-3
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_fixed_variant_float_over_2s_keeps_the_metrics(tmp_path_factory):
     lib = load_fixed(tmp_path_factory, "float")
     ref, rec = run_rig(lib, "wspd", T=2.0, count=True)
@@ -158,6 +162,7 @@ def test_fixed_variant_float_over_2s_keeps_the_metrics(tmp_path_factory):
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_fixed_variant_flags_an_error_beyond_its_range(tmp_path_factory):
     """|e| beyond 2048 rad cannot be held in Q11.20: the sample is clipped and DIVERGED set."""
     lib = load_fixed(tmp_path_factory, "double")
@@ -192,6 +197,7 @@ def test_image_build_refuses_an_unknown_opt(tmp_path):
 
 @pytest.mark.skipif(build.arm_compiler() is None, reason=f"no {build.ARM_CXX} on PATH")
 @pytest.mark.parametrize("defines", [(), ("FPIC_ENCODER_ISR",)], ids=["qdec", "pin-isr"])
+@pytest.mark.slow
 def test_due_sketch_compiles_against_the_stubs(tmp_path, defines):
     """The DUE sketch (staged with the core headers in src/fpic) compiles for the Cortex-M3
     with the SAM core's flags (C++17) against due/stubs/Arduino.h, needs no heap or C++ runtime

@@ -20,6 +20,7 @@ FILES = (
 )
 
 
+@pytest.mark.slow
 def test_demo_tunes_exports_and_runs(tmp_path, capsys):
     out = tmp_path / "demo"
     rc = core_cli.main(
@@ -56,6 +57,7 @@ def test_demo_tunes_exports_and_runs(tmp_path, capsys):
     assert summary["gains"]["f_c"] == gains["sensing"]["f_c"]
 
 
+@pytest.mark.slow
 def test_demo_without_tuning_says_so(tmp_path, capsys):
     rc = core_cli.main(
         [
@@ -84,6 +86,7 @@ def _tuning_raises(monkeypatch, exc):
     monkeypatch.setattr(tuning, "tune", tune)
 
 
+@pytest.mark.slow
 def test_a_bug_in_tuning_propagates(monkeypatch):
     _tuning_raises(monkeypatch, TypeError("a bug in the tuner"))
     with pytest.raises(TypeError, match="a bug in the tuner"):
@@ -95,6 +98,7 @@ def test_a_bug_in_tuning_propagates(monkeypatch):
     [ValueError("learning_rate must be > 0; got -1"), fj.SimulationError(2, 7, 0.004)],
     ids=["bad-setting", "failing-run"],
 )
+@pytest.mark.slow
 def test_an_expected_tuning_failure_falls_back_loudly(monkeypatch, capsys, tmp_path, exc):
     _tuning_raises(monkeypatch, exc)
     values, note, before, after = demo.tune_gains("none", 1, 1.0, 0.5, False)

@@ -49,6 +49,7 @@ def _fpic(*argv):
     return core_cli.main(["rig", *map(str, argv)])
 
 
+@pytest.mark.slow
 def test_end_to_end(rig, tmp_path, capsys):
     emu = rig()
     # garbage, a truncated and an oversized frame, a wrong CRC, an unknown type: all survived
@@ -164,6 +165,7 @@ def _set(c, **values):
     c.commit()
 
 
+@pytest.mark.slow
 def test_watchdog_stops_the_motor(rig):
     emu = rig()
     with _client(emu) as c:
@@ -270,6 +272,7 @@ def test_lost_replies_are_retried_without_acting_twice(rig):
             c.get()
 
 
+@pytest.mark.slow
 def test_setpoint_metrics_from_csv(tmp_path):
     """Table III from a telemetry CSV equals the core's metric on the same samples."""
     from hardware.cli import write_csv_stream
@@ -419,6 +422,7 @@ def test_export_restores_the_previous_set_on_a_readback_mismatch():
     assert client.get() == before
 
 
+@pytest.mark.slow
 def test_telemetry_gaps_fail_the_run(rig, tmp_path, capsys):
     emu = rig()
     emu.drop_telemetry = set(range(10, 250, 25))  # the link loses 10 samples, one at a time
@@ -502,6 +506,7 @@ def test_corrupt_storage_is_logged_on_stderr(tmp_path, capsys):
     assert "rig emulator: warning: storage" in err and "booted on the defaults" in err
 
 
+@pytest.mark.slow
 def test_link_lost_during_save_says_outcome_unknown(rig):
     emu = rig()
     with RigClient(emu.path, timeout=0.3, retries=1) as c:

@@ -31,6 +31,7 @@ def fitted():
     return spec, truth, log, tuning.identify([log], spec)
 
 
+@pytest.mark.slow
 def test_combinations_within_tolerance_and_3_sigma(fitted):
     spec, truth, _, result = fitted
     assert result.fit["converged"]
@@ -43,6 +44,7 @@ def test_combinations_within_tolerance_and_3_sigma(fitted):
         assert c["std_error"] > 0
 
 
+@pytest.mark.slow
 def test_held_parameters_and_anchor(fitted):
     spec, truth, _, result = fitted
     assert result.fitted == ("J", "omega0", "tau_c", "D_s")  # the plant's order
@@ -61,6 +63,7 @@ def test_held_parameters_and_anchor(fitted):
     assert not any(s.startswith("relative to the held u_max") for s in result.statements)
 
 
+@pytest.mark.slow
 def test_fit_metrics_and_prediction(fitted):
     spec, truth, log, result = fitted
     (info,) = result.logs
@@ -72,6 +75,7 @@ def test_fit_metrics_and_prediction(fitted):
     assert tuning.predict(result, held_out).metrics["nrmse_q"] < 0.2 * nominal
 
 
+@pytest.mark.slow
 def test_model_record_round_trip(fitted, tmp_path):
     _, _, _, result = fitted
     record = result.model_record()
@@ -85,6 +89,7 @@ def test_model_record_round_trip(fitted, tmp_path):
         fj.model_overrides(back, "puma3")
 
 
+@pytest.mark.slow
 def test_unidentifiable_directions_are_found_and_held():
     """Asked to fit every torque, both inertias and ω₀, the logs' blind directions are found
     (J + θ_w only as a sum, b against ω₀, the common scale) and one parameter of each held."""

@@ -30,6 +30,7 @@ class _Ran(Exception):
     pass
 
 
+@pytest.mark.slow
 def test_identify_writes_a_model_and_the_table(chirp_csv, tmp_path, capsys, monkeypatch):
     path, truth = chirp_csv
     out, png = tmp_path / "model.json", tmp_path / "fit.png"

@@ -10,6 +10,7 @@ import fpic_jax as fj
 import tuning
 
 
+@pytest.mark.slow
 def test_pendulum_from_python():
     # a damped pendulum M(q)·q̈ + h(q, q̇) = Q: M = m·l², h = m·g·l·sin q + c·q̇
     pendulum = fj.LagrangianPlant(

@@ -85,6 +85,7 @@ def test_an_interrupted_reproduction_never_mixes_old_and_new_results(tmp_path):
     assert os.listdir(tmp_path) == ["report"]
 
 
+@pytest.mark.slow
 def test_a_stopped_sweep_returns_and_writes_the_points_done_marked_partial(tmp_path):
     s = tuning.motor_scenarios(loads=("none",), T=0.2)
     names, points = tuning.grid_points({"Lambda": np.linspace(5, 80, 9)})
@@ -97,6 +98,7 @@ def test_a_stopped_sweep_returns_and_writes_the_points_done_marked_partial(tmp_p
     assert bool(z["partial"]) and int(z["points_total"]) == 9 and z["points"].shape == (4, 1)
 
 
+@pytest.mark.slow
 def test_sigint_stops_fpic_tune_partial_and_resume_ends_as_an_uninterrupted_run(tmp_path):
     out, ck = tmp_path / "g.json", tmp_path / "ck"
     args = ["tune", "--method", "random", "--popsize", "2", "--params", "Lambda", "--T", "0.1",

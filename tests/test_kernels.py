@@ -44,6 +44,7 @@ class LegacyWSPD:
         return WSPDState(hist), inp.qdd_nom + (lam + L) * ed_term + L * lam * e_term
 
 
+@pytest.mark.slow
 def test_exact_is_the_default_and_bit_identical_to_the_ring_buffer():
     loop, params = fj.motor_scenario(T=0.6, H=40)
     assert fj.block_kernel(loop.block) == fj.Exact() and params.kernel == ()
@@ -60,6 +61,7 @@ def _literal(c, xs):
     return np.einsum("l,ilk->ik", c, xs[idx])
 
 
+@pytest.mark.slow
 def test_soe_kernel_equals_the_windowed_sum_for_p_0_to_4_and_the_fo_ctc():
     """The state recursion is the windowed sum, padding included, across laws, p and H."""
     rng = np.random.default_rng(1)
@@ -99,6 +101,7 @@ def _batched(loop, params, ps, Hs):
     return jax.jit(jax.vmap(lambda b: fj.rollout(loop, b).trajectory.e, in_axes=(axes,)))(batch)
 
 
+@pytest.mark.slow
 def test_soe_closed_loop_within_1e_9_rad_of_exact_on_the_arm():
     """Table II arm (WSPD + rotation), p across 0–4 and H from 1 to h_max, one vmapped run."""
     loop, params = fj.puma_scenario("wspd", "rotation", T=0.5, h_max=300)
@@ -111,6 +114,7 @@ def test_soe_closed_loop_within_1e_9_rad_of_exact_on_the_arm():
 
 
 @pytest.mark.parametrize("controller", ["ws", "wspd", "foctc"])
+@pytest.mark.slow
 def test_soe_on_the_rig_within_1e_9_rad_of_exact(controller):
     """The rig (encoder, PWM deformation, H = 350), every block with a weighted sum."""
     loop, params = fj.motor_scenario(controller, T=0.6)
@@ -144,6 +148,7 @@ def _smooth_rig(**kw):
     return loop.replace(sensing=fj.SENSING["exact"]), params._replace(q0=params.q0 + 0.05)
 
 
+@pytest.mark.slow
 def test_soe_gradients_reverse_forward_and_finite_differences():
     """grad w.r.t. Λ, p, ε through soe: reverse = forward mode, and = central differences."""
     loop, params = _smooth_rig(T=0.4, H=60, kernel="soe", soe_K=40)
@@ -160,6 +165,7 @@ def test_soe_gradients_reverse_forward_and_finite_differences():
     assert np.all(rev != 0)
 
 
+@pytest.mark.slow
 def test_taps_paper_logits_are_exact_and_gradients_with_checkpointing_equal_forward_mode():
     """taps(16) with the paper's logits is the exact kernel (H = 16); its gradient w.r.t. the
     16 logits through a checkpointed scan equals forward mode and finite differences."""
@@ -206,6 +212,7 @@ def _per_step_residual_bytes(kernel, H, T=0.2):
     return total / N
 
 
+@pytest.mark.slow
 def test_soe_reverse_pass_stores_O_K_per_step_not_the_history():
     soe50, soe400 = _per_step_residual_bytes("soe", 50), _per_step_residual_bytes("soe", 400)
     exact50, exact400 = (_per_step_residual_bytes("exact", H) for H in (50, 400))
@@ -240,6 +247,7 @@ def test_kernel_choice_errors_are_loud():
         fj.simulate(*fj.motor_scenario(T=0.1, H=20, kernel="taps", taps_M=40))
 
 
+@pytest.mark.slow
 def test_kernel_is_selected_from_the_registry_and_the_cli(tmp_path):
     from fpic_jax import cli
 

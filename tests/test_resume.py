@@ -50,6 +50,7 @@ CASES = {
 
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", list(CASES))
 def test_a_resumed_tuner_ends_as_an_uninterrupted_one(objective, method, tmp_path):
     options, stop = CASES[method]
@@ -134,6 +135,7 @@ def _sweep_cmd(out, ck, extra=()):
             "--checkpoint", str(ck), "--checkpoint-every", "0", *extra]
 
 
+@pytest.mark.slow
 def test_a_sweep_killed_by_sigkill_resumes_to_the_same_result(tmp_path):
     ck, out = tmp_path / "sweep.ck", tmp_path / "s.npz"
     proc = subprocess.Popen(_sweep_cmd(out, ck), stdout=subprocess.DEVNULL,

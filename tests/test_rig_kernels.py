@@ -99,6 +99,7 @@ def test_host_refuses_a_kernel_that_misses_the_cycle(tmp_path):
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_export_get_save_boot_with_a_kernel(tmp_path):
     """The soe kernel of a gains record: staged with the gains and applied by the same COMMIT,
     read back, saved; ``fpic rig get --json``'s record carries it; a rebooted rig (a new
@@ -139,6 +140,7 @@ def test_export_get_save_boot_with_a_kernel(tmp_path):
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_soe_fitted_on_the_host_and_a_commit_that_fails_applies_nothing(tmp_path):
     """``{"kind": "soe", "K": 16}``: the host fits the 16 terms (fpic_jax.Soe) to p, ε, H; a
     COMMIT the rig refuses (taps M > H) leaves the gains and the kernel as they were."""

@@ -57,6 +57,7 @@ def _claims(res):
     return {c.id: c for c in res["claims"]}
 
 
+@pytest.mark.slow
 def test_every_scenario_runs_end_to_end(run):
     _, res = run
     names = [s.name for s in scenarios.all_scenarios(quick=True)]
@@ -75,6 +76,7 @@ def test_set_point_runs_share_the_trajectory_loops():
         "motor_setpoints_pid", "motor_pid_none"]
 
 
+@pytest.mark.slow
 def test_set_point_rows_are_cut_at_their_horizon(run):
     _, res = run
     r = res["results"]["motor_setpoints_wspd"]
@@ -84,6 +86,7 @@ def test_set_point_rows_are_cut_at_their_horizon(run):
     np.testing.assert_allclose(np.sort(levels), np.sort(np.ravel(fj.RIG_SETPOINTS.levels)))
 
 
+@pytest.mark.slow
 def test_claims_stated_as_holding_hold(run):
     _, res = run
     got = _claims(res)
@@ -94,6 +97,7 @@ def test_claims_stated_as_holding_hold(run):
         assert got[i].verdict == C.FAILS, got[i].evidence
 
 
+@pytest.mark.slow
 def test_ws_without_deformation_diverges_on_table_i_and_chatters_near_the_limit(run):
     _, res = run
     ms = res["measures"]["puma_ws_none"]
@@ -107,6 +111,7 @@ def test_ws_without_deformation_diverges_on_table_i_and_chatters_near_the_limit(
     assert _claims(res)["puma-ws-chatter"].verdict == C.CONDITIONAL
 
 
+@pytest.mark.slow
 def test_ws_rotation_needs_a_large_R(run):
     _, res = run
     ms = res["measures"]["puma_ws_rotation"]
@@ -114,6 +119,7 @@ def test_ws_rotation_needs_a_large_R(run):
     assert ms["nominal"]["ok"] and ms["R=1e+07"]["ok"]
 
 
+@pytest.mark.slow
 def test_linear_fpi_winds_up_while_rotation_stays_in_the_pwm_range(run):
     _, res = run
     lin = res["measures"]["motor_wspd_linear"]["No load"]
@@ -122,6 +128,7 @@ def test_linear_fpi_winds_up_while_rotation_stays_in_the_pwm_range(run):
     assert rot["Q_max"][0] <= 255
 
 
+@pytest.mark.slow
 def test_rotation_makes_the_rig_pwm_chatter(run):
     _, res = run
     M = res["measures"]
@@ -130,6 +137,7 @@ def test_rotation_makes_the_rig_pwm_chatter(run):
         assert rot > 3 * M[f"motor_{c}_none"]["No load"]["chattering"][0]
 
 
+@pytest.mark.slow
 def test_figures_are_written_and_non_empty(run):
     out, res = run
     assert len(res["figures"]) == 12
@@ -138,6 +146,7 @@ def test_figures_are_written_and_non_empty(run):
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, name
 
 
+@pytest.mark.slow
 def test_tables_hold_ours_beside_the_papers(run):
     out, res = run
     with open(out / "tables" / "table_iii.csv", encoding="utf-8") as f:
@@ -152,6 +161,7 @@ def test_tables_hold_ours_beside_the_papers(run):
     assert (out / "tables" / "table_iv.md").read_text(encoding="utf-8").startswith("| controller")
 
 
+@pytest.mark.slow
 def test_report_is_generated_from_the_computed_numbers(run):
     out, res = run
     text = (out / "REPORT.md").read_text(encoding="utf-8")
@@ -167,6 +177,7 @@ def test_report_is_generated_from_the_computed_numbers(run):
     assert "123.5" in changed and "123.5" not in text
 
 
+@pytest.mark.slow
 def test_machine_readable_outputs(run):
     out, res = run
     results = json.loads((out / "results.json").read_text(encoding="utf-8"))

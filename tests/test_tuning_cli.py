@@ -1,6 +1,8 @@
 """`fpic tune` end to end at CI size: a short rig run, the gains record it writes, and the rig
 export's reading of it."""
 
+import pytest
+
 from fpic_jax import load_gains
 from fpic_jax.cli import main
 from hardware.gains import plan
@@ -8,6 +10,7 @@ from hardware.params_table import SCHEMA, ParamTable
 from tuning.cli import default_method
 
 
+@pytest.mark.slow
 def test_fpic_tune_writes_a_record_the_rig_export_accepts(tmp_path, capsys):
     out = tmp_path / "gains.json"
     argv = ["tune", "--plant", "dc-motor", "--experiments", "trajectory", "--loads", "1",
@@ -26,6 +29,7 @@ def test_fpic_tune_writes_a_record_the_rig_export_accepts(tmp_path, capsys):
     assert {"f_c", "Lambda"} <= {c.name for c in changes}
 
 
+@pytest.mark.slow
 def test_fpic_tune_least_squares(tmp_path):
     out = tmp_path / "gains_lm.json"
     argv = ["tune", "--plant", "dc-motor", "--experiments", "trajectory", "--loads", "1",
@@ -39,6 +43,7 @@ def test_fpic_tune_least_squares(tmp_path):
     assert main(argv[:-2] + ["--starts", "0", "--out", str(out)]) == 2
 
 
+@pytest.mark.slow
 def test_fpic_tune_staged_lifts_the_parametric_search_into_a_free_kernel(tmp_path, capsys):
     out = tmp_path / "gains_staged.json"
     argv = ["tune", "--plant", "dc-motor", "--experiments", "trajectory", "--loads", "1",

@@ -44,6 +44,7 @@ def test_taps_names_set_the_kernel_logits(problem):
                               [tuning.Task(plain, {"mu_e": 1.0})])
 
 
+@pytest.mark.slow
 def test_regulariser_in_the_loss_and_the_residuals(problem):
     s, obj = problem
     v0 = obj.space.initial(obj.base_knobs[0])
@@ -64,6 +65,7 @@ def test_regulariser_in_the_loss_and_the_residuals(problem):
                               regularization={"taps_roughness": 1.0})
 
 
+@pytest.mark.slow
 def test_reverse_mode_with_checkpointing_equals_forward_mode_on_16_taps(problem):
     s, obj = problem
     u0, _ = obj.space.initial_u(obj.space.initial(obj.base_knobs[0]))

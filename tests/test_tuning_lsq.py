@@ -21,6 +21,7 @@ def test_converges_to_the_known_minimum(jacobian):
     assert losses == sorted(losses, reverse=True)  # every accepted step lowers the loss
 
 
+@pytest.mark.slow
 def test_a_step_that_raises_the_true_loss_is_refused():
     # The least-squares model points at (1, 1), but the true loss fails (NaN) past x = 0.5 and
     # rises steeply past x = 0.3: the method must never take a step across either.
@@ -39,6 +40,7 @@ def test_a_step_that_raises_the_true_loss_is_refused():
             assert not np.isfinite(float(i.loss)) or float(i.loss) >= float(state.loss)
 
 
+@pytest.mark.slow
 def test_damping_falls_on_good_steps_and_grows_on_refused_ones():
     lm = tuning.LevenbergMarquardt(rosenbrock, loss=lambda u: jnp.asarray(jnp.nan))
     s0 = lm.init(jnp.array([-1.2, 1.0]))

@@ -57,6 +57,7 @@ def test_soft_overshoot_bounds_true_overshoot():
         assert (excess == 0.0) if a == 0.0 else (a < 0.01 or excess > 1.0)
 
 
+@pytest.mark.slow
 def test_measured_overshoot_reads_the_quantised_position():
     ctx = _ctx(segments=((0, 400, 1.0, 1.0),))
     res = 0.01
@@ -79,6 +80,7 @@ def test_settle_proxy_tracks_time_outside_band():
     assert proxy == pytest.approx(exact, abs=3e-3)
 
 
+@pytest.mark.slow
 def test_tracking_terms_values_and_fd_gradients():
     ctx = _ctx(window=(0.1, 0.399))
     t = jnp.arange(400) * 1e-3
@@ -173,6 +175,7 @@ def test_objective_normalised_at_start(problem):
     assert sc.labels == ("nominal", "heavy") and np.all(np.asarray(ev.status[0]) & 7 == 0)
 
 
+@pytest.mark.slow
 def test_adam_lowers_loss_and_gradient_matches_fd(problem):
     space, sc, obj = problem
     r = tuning.tune(obj, method="adam", steps=4, learning_rate=0.1, mode="forward",
@@ -305,6 +308,7 @@ def test_bad_objectives(problem):
         tuning.make_objective(space, [tuning.Task(sc, {"mu_e": 1.0}, "cvar", alpha=1.0)])
 
 
+@pytest.mark.slow
 def test_reverse_mode_with_checkpointing_matches_finite_differences():
     # a smaller loop than the fixture's (no deformation, 60 steps): two compilations here
     sc = _pendulum_set()
@@ -324,6 +328,7 @@ def test_reverse_mode_with_checkpointing_matches_finite_differences():
     assert tuning.resolve_mode("auto", 7) == "reverse"
 
 
+@pytest.mark.slow
 def test_effort_excess_is_zero_for_the_ideal_force_and_reported_on_the_arm():
     sc = tuning.puma_scenarios(T=0.3)
     ctx = tuning.term_context(sc)
@@ -342,6 +347,7 @@ def test_effort_excess_is_zero_for_the_ideal_force_and_reported_on_the_arm():
     np.testing.assert_allclose(ctx.ideal[0, :3], want, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_least_squares_tuner_lowers_the_true_loss_with_multistart(problem):
     space, sc, obj = problem
     u0 = space.initial_u(space.initial(sc.knobs))[0]
@@ -368,6 +374,7 @@ def test_least_squares_tuner_lowers_the_true_loss_with_multistart(problem):
         tuning.tune(obj, method="newton", steps=2, progress=False)
 
 
+@pytest.mark.slow
 def test_rise_constraint_is_relative_to_the_start_and_in_the_residuals():
     space = tuning.param_space(["Lambda", "lam"])
     sc = _pendulum_set()
@@ -395,6 +402,7 @@ def test_rise_constraint_is_relative_to_the_start_and_in_the_residuals():
     np.testing.assert_allclose(0.5 * np.sum(r[n_mu:] ** 2), np.mean(expect), rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_smoothed_adam_logs_the_estimators_cosine(problem):
     space, sc, obj = problem
     sm = tuning.Smoothing(sigma=0.02, samples=2)
@@ -409,6 +417,7 @@ def test_smoothed_adam_logs_the_estimators_cosine(problem):
         tuning.tune(obj, method="adam", steps=1, smoothing=(0.1, 1), progress=False)
 
 
+@pytest.mark.slow
 def test_lbfgs_with_its_line_search_lowers_the_loss(problem):
     space, sc, obj = problem
     r = tuning.tune(obj, method="lbfgs", steps=3, mode="forward", progress=False)

@@ -38,6 +38,7 @@ def _estimates(vg, u, sigma, samples, n=300):
     return est(jax.random.split(jax.random.key(0), n))
 
 
+@pytest.mark.slow
 def test_blended_estimate_matches_the_smoothed_gradient_on_a_quantised_loss():
     # encoder-like quantisation with a straight-through slope (what the sensing does): the
     # blend's mean equals a 400 000-sample zeroth-order estimate of the smoothed gradient
@@ -55,6 +56,7 @@ def test_blended_estimate_matches_the_smoothed_gradient_on_a_quantised_loss():
         jnp.mean(jnp.var(out.zeroth_order, axis=0)))
 
 
+@pytest.mark.slow
 def test_bias_check_rejects_a_confidently_wrong_first_order_estimate():
     # a plain round: AD sees a flat staircase (gradient 0, variance 0) where the smoothed loss
     # slopes; inverse variance alone would trust it, the bias check must not
@@ -68,6 +70,7 @@ def test_bias_check_rejects_a_confidently_wrong_first_order_estimate():
     assert np.linalg.norm(mean - ref) < 0.5 * np.linalg.norm(ref)  # far nearer than AD's 0
 
 
+@pytest.mark.slow
 def test_pure_blends_and_failed_points():
     vg, _ = _toy(True)
     u, key = jnp.array([0.05, 0.12]), jax.random.key(1)

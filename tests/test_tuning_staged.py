@@ -36,6 +36,7 @@ def test_lift_copies_shared_names_and_makes_the_paper_kernel_of_p_and_eps(object
     np.testing.assert_allclose(tuning.lift_values({}, fine), base, rtol=1e-14)
 
 
+@pytest.mark.slow
 def test_staged_refines_the_lifted_global_best_on_the_fine_clock(objectives):
     coarse, fine = objectives
     r = tuning.tune_staged(coarse, fine, steps=6, global_share=0.34, popsize=4,

@@ -57,6 +57,7 @@ def sharded(tmp_path_factory):
     return out, json.loads((out / "r.json").read_text())
 
 
+@pytest.mark.slow
 def test_sharded_equals_unsharded(sharded):
     _, r = sharded
     assert r["devices"] == 4
@@ -64,6 +65,7 @@ def test_sharded_equals_unsharded(sharded):
     assert r["max_diff"] <= 1e-12  # relative (same XLA program per shard: bit-level agreement)
 
 
+@pytest.mark.slow
 def test_diverging_corner_reported_rest_kept(sharded):
     out, r = sharded
     status = np.array(r["status"])  # (6 points, 2 scenarios); Lambda = 1e6 are points 4, 5

@@ -24,6 +24,7 @@ def test_weights_match_eq34_literally():
     np.testing.assert_allclose(forgetting_weights(p, eps, H, H), w / w.sum(), rtol=1e-13)
 
 
+@pytest.mark.slow
 def test_mask_H_under_vmap_equals_separate_buffers():
     Hs = jnp.array([1.0, 5.0, 37.0])
     batched = jax.vmap(lambda H: forgetting_weights(2.0, 0.1, H, 40))(Hs)
@@ -56,6 +57,7 @@ def test_fractional_weights_closed_form():
     np.testing.assert_allclose(fractional_weights(a, dt, 8, 8), ref, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_ring_buffer_equals_literal_filled_history():
     rng = np.random.default_rng(0)
     h_max, n, steps = 7, 2, 20
