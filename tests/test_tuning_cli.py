@@ -23,7 +23,7 @@ def test_fpic_tune_writes_a_record_the_rig_export_accepts(tmp_path, capsys):
     assert rec["sensing"]["f_c"] != 15.0 and rec["params"]["Lambda"] != 25.0  # both moved
     assert "trajectory/load 1" in rec["metrics_after"] and "f_c" in printed
     loss0, loss1 = (float(x) for x in rec["notes"].split(";")[0].split()[1::2])  # "loss a -> b"
-    assert loss1 <= loss0  # the tuner returns its best point, never a worse one
+    assert loss1 < 0.9 * loss0, (loss0, loss1)  # lowered from the defaults (measured 0.81 ×)
     target, changes = plan(rec, ParamTable(SCHEMA).as_dict(), SCHEMA)
     assert target["f_c"] == rec["sensing"]["f_c"] and target["Lambda"] == rec["params"]["Lambda"]
     assert {"f_c", "Lambda"} <= {c.name for c in changes}
@@ -39,7 +39,7 @@ def test_fpic_tune_least_squares(tmp_path):
     rec = load_gains(str(out))
     assert rec["method"] == "lm"
     loss0, loss1 = (float(x) for x in rec["notes"].split(";")[0].split()[1::2])
-    assert loss1 <= loss0
+    assert loss1 < 0.85 * loss0, (loss0, loss1)  # measured 0.75 ×
     assert main(argv[:-2] + ["--starts", "0", "--out", str(out)]) == 2
 
 

@@ -167,6 +167,11 @@ def problem():
     return space, sc, obj
 
 
+def _loss_at(obj, values):
+    """The objective recomputed at a result's ``values`` (a dict by name)."""
+    return float(obj.jit_evaluate_values(np.array([values[n] for n in obj.space.names]))[0])
+
+
 def test_objective_normalised_at_start(problem):
     space, sc, obj = problem
     loss, ev = obj.jit_evaluate_values(space.initial(sc.knobs))
@@ -192,9 +197,9 @@ def test_black_box_harness_on_the_same_objective(problem):
     space, sc, obj = problem
     r = tuning.tune(obj, method="random", steps=2, popsize=3, progress=False)
     assert r.history["evals"] == [3, 6]
-    assert r.loss <= r.initial_loss  # the start is the first candidate
-    loss, _ = obj.jit_evaluate_values(np.array([r.values[n] for n in space.names]))
-    assert float(loss) == pytest.approx(r.loss, rel=1e-9)  # same objective as the gradient path
+    start = dict(zip(space.names, space.initial(sc.knobs), strict=True))
+    assert r.initial_loss == pytest.approx(_loss_at(obj, start), rel=1e-9)  # the start's loss
+    assert _loss_at(obj, r.values) == pytest.approx(r.loss, rel=1e-9)  # as the gradient path's
 
 
 def test_cmaes_and_random_on_a_quadratic_with_a_failing_region():
@@ -356,17 +361,18 @@ def test_least_squares_tuner_lowers_the_true_loss_with_multistart(problem):
     r = np.asarray(obj.with_residual_scales(u0).residuals(jnp.asarray(u0)))
     assert r.size > 100  # every sample of the window, per scenario, for the tracking terms
     # the residuals model the loss, normalised at the start: ½‖r‖² = the mean weighted cost
-    _, ev = obj.jit_evaluate_values(space.initial(sc.knobs))
+    loss0, ev = obj.jit_evaluate_values(space.initial(sc.knobs))
     assert 0.5 * np.sum(r**2) == pytest.approx(float(np.mean(ev.costs[0])), rel=1e-9)
     res = tuning.tune(obj, method="lm", steps=3, starts=3, progress=False)
     assert res.method == "lm" and res.mode == "dense" and len(res.history["loss"]) == 3
     assert res.loss < res.initial_loss
     best = [b for b, a in zip(res.history["best_loss"], res.history["accepted"], strict=True)]
     assert best == sorted(best, reverse=True)
-    loss, _ = obj.jit_evaluate_values(np.array([res.values[n] for n in space.names]))
-    assert float(loss) == pytest.approx(res.loss, rel=1e-9)  # the reported loss is the true one
+    assert _loss_at(obj, res.values) == pytest.approx(res.loss, rel=1e-9)  # the true loss
     hy = tuning.tune(obj, method="hybrid", steps=3, popsize=3, progress=False)
-    assert hy.method == "hybrid" and hy.loss <= hy.initial_loss
+    assert hy.method == "hybrid" and hy.initial_loss == pytest.approx(float(loss0), rel=1e-9)
+    assert hy.loss < 0.75 * hy.initial_loss  # measured 0.49 ×
+    assert _loss_at(obj, hy.values) == pytest.approx(hy.loss, rel=1e-9)
     assert len(hy.history["time"]) == 3 and hy.history["accepted"][0] is None
     with pytest.raises(ValueError, match="starts must be an integer ≥ 1"):
         tuning.tune(obj, method="lm", steps=2, starts=0, progress=False)
@@ -410,7 +416,8 @@ def test_smoothed_adam_logs_the_estimators_cosine(problem):
     assert r.history["evals"] == [5, 10]  # u and 2 antithetic pairs per step
     assert all(-1.0 <= c <= 1.0 for c in r.history["cosine"])
     assert all(0.0 <= a <= 1.0 for a in r.history["fo_weight"])
-    assert r.loss <= r.initial_loss
+    assert r.loss < 0.95 * r.initial_loss  # measured 0.86 ×
+    assert _loss_at(obj, r.values) == pytest.approx(r.loss, rel=1e-9)
     with pytest.raises(ValueError, match="smoothing applies to the gradient methods"):
         tuning.tune(obj, method="lm", steps=1, smoothing=sm, progress=False)
     with pytest.raises(ValueError, match="samples must be an integer"):

@@ -52,7 +52,11 @@ def test_staged_refines_the_lifted_global_best_on_the_fine_clock(objectives):
     assert r.history["time"][0] >= g.history["time"][-1]
     assert np.all(np.diff(r.history["time"]) >= 0)
     assert r.history["evals"][0] == g.history["evals"][-1] + local.history["evals"][0]
-    assert r.loss <= r.initial_loss and r.loss == local.loss
+    assert r.loss == local.loss
+    # the start is the lifted point, and the loss is fine's at the values returned
+    at = lambda v: float(fine.jit_evaluate_values(np.asarray(v))[0])
+    assert r.initial_loss == pytest.approx(at(fine.space.to_values(u)), rel=1e-9)
+    assert at([r.values[n] for n in fine.space.names]) == pytest.approx(r.loss, rel=1e-9)
     assert r.compile_time == pytest.approx(g.compile_time + local.compile_time)
     assert np.isfinite(r.loss) and set(r.values) == set(fine.space.names)
 
