@@ -22,11 +22,15 @@ from hardware.messages import Flag
 from hardware.params_table import SCHEMA
 from hardware.rig_model import OpenLoopExperiment
 from hardware.telemetry import read_csv
-
-try:
-    from test_firmware_app import App, _commit, _frames, _set, _start, _telemetry
-except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests.test_firmware_app import App, _commit, _frames, _set, _start, _telemetry
+from tests.helpers_firmware import (
+    App,
+    commit_msg,
+    load_app,
+    read_frames,
+    set_msg,
+    start_run,
+    telemetry_samples,
+)
 
 HAVE_GXX = shutil.which("g++") is not None
 CORE = "hardware/firmware/core"
@@ -72,6 +76,7 @@ def harness(tmp_path_factory):
 
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: f"{c[0]}-{c[3]:g}Hz-{c[4]:g}s")
+@pytest.mark.slow
 def test_the_board_generates_the_same_samples(harness, case):
     kind, A, f0, f1, dt, n = case
     args = [str(fj.EXCITATIONS.index(kind)), repr(A), repr(f0), repr(f1), repr(dt), str(n)]
@@ -145,15 +150,12 @@ def lib():
     from hardware.firmware.bindings import cache_dir
     from hardware.firmware.build import build_host_library
 
-    try:
-        from test_firmware_app import _load
-    except ImportError:
-        from tests.test_firmware_app import _load
     # the firmware's cache (rebuilt only when the core's sources change)
-    return _load(build_host_library(cache_dir()))
+    return load_app(build_host_library(cache_dir()))
 
 
 @pytest.mark.parametrize("name", sorted(REPLAYS))
+@pytest.mark.slow
 def test_open_loop_replays_on_the_firmware_app(lib, name):
     """The emulator's open-loop run; the C++ app, fed each step's encoder count, sends the same
     telemetry: steps and flags identical, every f32 field within 1e-6 of its scale; the
@@ -163,15 +165,15 @@ def test_open_loop_replays_on_the_firmware_app(lib, name):
     values = _values(**changes)
     with App(lib) as app:
         for k, n in enumerate(NAMES):
-            app.request(k, 0x02, _set(k, values[n]))
-        assert app.request(len(NAMES), 0x03, _commit(len(NAMES)))[0].type == 0x20
-        (ack,) = _start(app, len(NAMES) + 1, kind=fj.RIG_EXPERIMENTS.index(kind),
-                        duration=duration, decimation=1)
+            app.request(k, 0x02, set_msg(k, values[n]))
+        assert app.request(len(NAMES), 0x03, commit_msg(len(NAMES)))[0].type == 0x20
+        (ack,) = start_run(app, len(NAMES) + 1, kind=fj.RIG_EXPERIMENTS.index(kind),
+                           duration=duration, decimation=1)
         assert ack.type == 0x20, ack
         got = []
         for s in want:
             running, pwm = app.tick(round(s.q / RESOLUTION))
-            got += _telemetry(_frames(app.take()))
+            got += telemetry_samples(read_frames(app.take()))
         assert running == 0
     assert [s.step for s in got] == [s.step for s in want]
     end = [s.flags for s in want]
@@ -211,6 +213,7 @@ def test_every_plant_constant_sets_the_emulated_rig():
     assert qa.shape == qb.shape and np.max(np.abs(qa - qb)) > 10 * RESOLUTION
 
 
+@pytest.mark.slow
 def test_fpic_rig_run_chirp_end_to_end(tmp_path, capsys):
     with emulated_rig(str(tmp_path / "e.bin"), load="1", plant={"J": 0.026}) as (emu, port, _):
         csv = tmp_path / "id.csv"
@@ -231,6 +234,7 @@ def test_fpic_rig_run_chirp_end_to_end(tmp_path, capsys):
     assert emu.error is None, emu.error
 
 
+@pytest.mark.slow
 def test_start_refuses_an_unknown_experiment(lib):
     with App(lib) as app:
         (r,) = app.request(1, 0x08, struct.pack("<BfH", 5, 1.0, 1))

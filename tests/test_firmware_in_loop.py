@@ -33,11 +33,7 @@ from hardware.rig_model import (
     RigLimits,
     rig_output_stage,
 )
-
-try:
-    from _rig_helpers import export_and_run
-except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests._rig_helpers import export_and_run
+from tests.helpers import export_and_run
 
 needs_gxx = pytest.mark.skipif(shutil.which("g++") is None, reason="no host g++")
 TIMEOUT = 2.0
@@ -114,6 +110,7 @@ def test_output_stage_matches_rig_actuator():
         (dict(Lambda=1e6, lam=1e6, R=1e100, pwm_limit=100.0, vel_limit=3.0), "trajectory", 1, "1"),
     ],
 )
+@pytest.mark.slow
 def test_firmware_experiment_equals_jax(cache, changes, experiment, T, load):
     v = values(**changes)
     ref, ref_flags = run_all(Experiment(v, experiment, T, load))
@@ -141,6 +138,7 @@ DUE_STEP_RTOL, DUE_METRIC_RTOL = 1e-3, 0.02
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_due_build_in_the_loop_tracks_like_jax(cache):
     v = values()
     lib = bindings.load_library(variant="due")
@@ -163,6 +161,7 @@ def test_due_build_in_the_loop_tracks_like_jax(cache):
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_controller_reset_and_pool(cache):
     v = values()
     res = float(fj.SensingParams().resolution)
@@ -180,6 +179,7 @@ def test_controller_reset_and_pool(cache):
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_unsupported_parameters_named(cache):
     for changes, name, choice in (
         (dict(controller="ws"), "controller", "ws"),
@@ -198,6 +198,7 @@ def firmware_rig(cache, tmp_path):
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_export_run_round_trip_on_the_pty(firmware_rig, tmp_path, capsys):
     emu = firmware_rig
     d = export_and_run(emu.path, tmp_path, capsys)
@@ -213,6 +214,7 @@ def test_export_run_round_trip_on_the_pty(firmware_rig, tmp_path, capsys):
 
 
 @needs_gxx
+@pytest.mark.slow
 def test_unsupported_parameter_is_an_error_reply(firmware_rig):
     emu = firmware_rig
     with RigClient(emu.path, timeout=TIMEOUT) as c:

@@ -19,11 +19,7 @@ from hardware.emulator import RigEmulator, emulated_rig
 from hardware.messages import Flag
 from hardware.params_table import SCHEMA
 from hardware.telemetry import metrics_from_csv, read_csv
-
-try:
-    from _rig_helpers import write_gains as _gains
-except ImportError:  # pytest's importlib mode: tests/ is not on sys.path
-    from tests._rig_helpers import write_gains as _gains
+from tests.helpers import write_gains
 
 TIMEOUT = 2.0
 
@@ -52,6 +48,7 @@ def _fpic(*argv):
     return core_cli.main(["rig", *map(str, argv)])
 
 
+@pytest.mark.slow
 def test_end_to_end(rig, tmp_path, capsys):
     emu = rig()
     # garbage, a truncated and an oversized frame, a wrong CRC, an unknown type: all survived
@@ -71,7 +68,7 @@ def test_end_to_end(rig, tmp_path, capsys):
     defaults = RigClient(emu.path, timeout=TIMEOUT).get()
     assert defaults == {p.name: p.default for p in SCHEMA}
 
-    gains = _gains(tmp_path / "gains.json", Lambda=30.0, lam=80.0, H=200.0)
+    gains = write_gains(tmp_path / "gains.json", Lambda=30.0, lam=80.0, H=200.0)
     assert _fpic("export", gains, "--port", emu.path, "--dry-run") == 0
     assert "Lambda" in capsys.readouterr().out
     with _client(emu) as c:
@@ -167,6 +164,7 @@ def _set(c, **values):
     c.commit()
 
 
+@pytest.mark.slow
 def test_watchdog_stops_the_motor(rig):
     emu = rig()
     with _client(emu) as c:
@@ -256,7 +254,7 @@ def test_bad_gains_file_exit_2(rig, tmp_path, capsys):
     path.write_text('{"schema": "fpic-gains/1"}')
     assert _fpic("export", path, "--port", emu.path) == 2
     assert "gains record" in capsys.readouterr().err
-    gains = _gains(tmp_path / "g.json", H=350.0, R=100.0)  # R < qdd_max on the rig
+    gains = write_gains(tmp_path / "g.json", H=350.0, R=100.0)  # R < qdd_max on the rig
     assert _fpic("export", gains, "--port", emu.path) == 2
     assert "R/qdd_max" in capsys.readouterr().err
 
@@ -273,6 +271,7 @@ def test_lost_replies_are_retried_without_acting_twice(rig):
             c.get()
 
 
+@pytest.mark.slow
 def test_setpoint_metrics_from_csv(tmp_path):
     """Table III from a telemetry CSV equals the core's metric on the same samples."""
     from hardware.messages import Sample
@@ -422,6 +421,7 @@ def test_export_restores_the_previous_set_on_a_readback_mismatch():
     assert client.get() == before
 
 
+@pytest.mark.slow
 def test_telemetry_gaps_fail_the_run(rig, tmp_path, capsys):
     emu = rig()
     emu.drop_telemetry = set(range(10, 250, 25))  # the link loses 10 samples, one at a time
@@ -505,6 +505,7 @@ def test_corrupt_storage_is_logged_on_stderr(tmp_path, capsys):
     assert "rig emulator: warning: storage" in err and "booted on the defaults" in err
 
 
+@pytest.mark.slow
 def test_link_lost_during_save_says_outcome_unknown(rig):
     emu = rig()
     with RigClient(emu.path, timeout=0.3, retries=1) as c:

@@ -1,6 +1,8 @@
 """`fpic tune` end to end at CI size: a short rig run, the gains record it writes, and the rig
 export's reading of it."""
 
+import pytest
+
 from fpic_jax import load_gains
 from fpic_jax.cli import main
 from hardware.gains import plan
@@ -8,6 +10,7 @@ from hardware.params_table import SCHEMA, ParamTable
 from tuning.cli import default_method
 
 
+@pytest.mark.slow
 def test_fpic_tune_writes_a_record_the_rig_export_accepts(tmp_path, capsys):
     out = tmp_path / "gains.json"
     argv = ["tune", "--plant", "dc-motor", "--experiments", "trajectory", "--loads", "1",
@@ -20,12 +23,13 @@ def test_fpic_tune_writes_a_record_the_rig_export_accepts(tmp_path, capsys):
     assert rec["sensing"]["f_c"] != 15.0 and rec["params"]["Lambda"] != 25.0  # both moved
     assert "trajectory/load 1" in rec["metrics_after"] and "f_c" in printed
     loss0, loss1 = (float(x) for x in rec["notes"].split(";")[0].split()[1::2])  # "loss a -> b"
-    assert loss1 <= loss0  # the tuner returns its best point, never a worse one
+    assert loss1 < 0.9 * loss0, (loss0, loss1)  # lowered from the defaults (measured 0.81 ×)
     target, changes = plan(rec, ParamTable(SCHEMA).as_dict(), SCHEMA)
     assert target["f_c"] == rec["sensing"]["f_c"] and target["Lambda"] == rec["params"]["Lambda"]
     assert {"f_c", "Lambda"} <= {c.name for c in changes}
 
 
+@pytest.mark.slow
 def test_fpic_tune_least_squares(tmp_path):
     out = tmp_path / "gains_lm.json"
     argv = ["tune", "--plant", "dc-motor", "--experiments", "trajectory", "--loads", "1",
@@ -35,10 +39,11 @@ def test_fpic_tune_least_squares(tmp_path):
     rec = load_gains(str(out))
     assert rec["method"] == "lm"
     loss0, loss1 = (float(x) for x in rec["notes"].split(";")[0].split()[1::2])
-    assert loss1 <= loss0
+    assert loss1 < 0.85 * loss0, (loss0, loss1)  # measured 0.75 ×
     assert main(argv[:-2] + ["--starts", "0", "--out", str(out)]) == 2
 
 
+@pytest.mark.slow
 def test_fpic_tune_staged_lifts_the_parametric_search_into_a_free_kernel(tmp_path, capsys):
     out = tmp_path / "gains_staged.json"
     argv = ["tune", "--plant", "dc-motor", "--experiments", "trajectory", "--loads", "1",

@@ -57,6 +57,7 @@ def test_soft_overshoot_bounds_true_overshoot():
         assert (excess == 0.0) if a == 0.0 else (a < 0.01 or excess > 1.0)
 
 
+@pytest.mark.slow
 def test_measured_overshoot_reads_the_quantised_position():
     ctx = _ctx(segments=((0, 400, 1.0, 1.0),))
     res = 0.01
@@ -79,6 +80,7 @@ def test_settle_proxy_tracks_time_outside_band():
     assert proxy == pytest.approx(exact, abs=3e-3)
 
 
+@pytest.mark.slow
 def test_tracking_terms_values_and_fd_gradients():
     ctx = _ctx(window=(0.1, 0.399))
     t = jnp.arange(400) * 1e-3
@@ -165,6 +167,11 @@ def problem():
     return space, sc, obj
 
 
+def _loss_at(obj, values):
+    """The objective recomputed at a result's ``values`` (a dict by name)."""
+    return float(obj.jit_evaluate_values(np.array([values[n] for n in obj.space.names]))[0])
+
+
 def test_objective_normalised_at_start(problem):
     space, sc, obj = problem
     loss, ev = obj.jit_evaluate_values(space.initial(sc.knobs))
@@ -173,6 +180,7 @@ def test_objective_normalised_at_start(problem):
     assert sc.labels == ("nominal", "heavy") and np.all(np.asarray(ev.status[0]) & 7 == 0)
 
 
+@pytest.mark.slow
 def test_adam_lowers_loss_and_gradient_matches_fd(problem):
     space, sc, obj = problem
     r = tuning.tune(obj, method="adam", steps=4, learning_rate=0.1, mode="forward",
@@ -189,9 +197,9 @@ def test_black_box_harness_on_the_same_objective(problem):
     space, sc, obj = problem
     r = tuning.tune(obj, method="random", steps=2, popsize=3, progress=False)
     assert r.history["evals"] == [3, 6]
-    assert r.loss <= r.initial_loss  # the start is the first candidate
-    loss, _ = obj.jit_evaluate_values(np.array([r.values[n] for n in space.names]))
-    assert float(loss) == pytest.approx(r.loss, rel=1e-9)  # same objective as the gradient path
+    start = dict(zip(space.names, space.initial(sc.knobs), strict=True))
+    assert r.initial_loss == pytest.approx(_loss_at(obj, start), rel=1e-9)  # the start's loss
+    assert _loss_at(obj, r.values) == pytest.approx(r.loss, rel=1e-9)  # as the gradient path's
 
 
 def test_cmaes_and_random_on_a_quadratic_with_a_failing_region():
@@ -305,6 +313,7 @@ def test_bad_objectives(problem):
         tuning.make_objective(space, [tuning.Task(sc, {"mu_e": 1.0}, "cvar", alpha=1.0)])
 
 
+@pytest.mark.slow
 def test_reverse_mode_with_checkpointing_matches_finite_differences():
     # a smaller loop than the fixture's (no deformation, 60 steps): two compilations here
     sc = _pendulum_set()
@@ -324,6 +333,7 @@ def test_reverse_mode_with_checkpointing_matches_finite_differences():
     assert tuning.resolve_mode("auto", 7) == "reverse"
 
 
+@pytest.mark.slow
 def test_effort_excess_is_zero_for_the_ideal_force_and_reported_on_the_arm():
     sc = tuning.puma_scenarios(T=0.3)
     ctx = tuning.term_context(sc)
@@ -342,6 +352,7 @@ def test_effort_excess_is_zero_for_the_ideal_force_and_reported_on_the_arm():
     np.testing.assert_allclose(ctx.ideal[0, :3], want, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_least_squares_tuner_lowers_the_true_loss_with_multistart(problem):
     space, sc, obj = problem
     u0 = space.initial_u(space.initial(sc.knobs))[0]
@@ -350,7 +361,7 @@ def test_least_squares_tuner_lowers_the_true_loss_with_multistart(problem):
     r = np.asarray(obj.with_residual_scales(u0).residuals(jnp.asarray(u0)))
     assert r.size > 100  # every sample of the window, per scenario, for the tracking terms
     # the residuals model the loss, normalised at the start: ½‖r‖² = the mean weighted cost
-    _, ev = obj.jit_evaluate_values(space.initial(sc.knobs))
+    loss0, ev = obj.jit_evaluate_values(space.initial(sc.knobs))
     assert 0.5 * np.sum(r**2) == pytest.approx(float(np.mean(ev.costs[0])), rel=1e-9)
     res = tuning.tune(obj, method="lm", steps=3, starts=3, progress=False)
     assert res.method == "lm" and res.stats["jacobian"] == "dense"
@@ -358,10 +369,11 @@ def test_least_squares_tuner_lowers_the_true_loss_with_multistart(problem):
     assert res.loss < res.initial_loss
     best = [b for b, a in zip(res.history["best_loss"], res.history["accepted"], strict=True)]
     assert best == sorted(best, reverse=True)
-    loss, _ = obj.jit_evaluate_values(np.array([res.values[n] for n in space.names]))
-    assert float(loss) == pytest.approx(res.loss, rel=1e-9)  # the reported loss is the true one
+    assert _loss_at(obj, res.values) == pytest.approx(res.loss, rel=1e-9)  # the true loss
     hy = tuning.tune(obj, method="hybrid", steps=3, popsize=3, progress=False)
-    assert hy.method == "hybrid" and hy.loss <= hy.initial_loss
+    assert hy.method == "hybrid" and hy.initial_loss == pytest.approx(float(loss0), rel=1e-9)
+    assert hy.loss < 0.75 * hy.initial_loss  # measured 0.49 ×
+    assert _loss_at(obj, hy.values) == pytest.approx(hy.loss, rel=1e-9)
     assert len(hy.history["time"]) == 3 and hy.history["accepted"][0] is None
     with pytest.raises(ValueError, match="starts must be an integer ≥ 1"):
         tuning.tune(obj, method="lm", steps=2, starts=0, progress=False)
@@ -369,6 +381,7 @@ def test_least_squares_tuner_lowers_the_true_loss_with_multistart(problem):
         tuning.tune(obj, method="newton", steps=2, progress=False)
 
 
+@pytest.mark.slow
 def test_rise_constraint_is_relative_to_the_start_and_in_the_residuals():
     space = tuning.param_space(["Lambda", "lam"])
     sc = _pendulum_set()
@@ -396,6 +409,7 @@ def test_rise_constraint_is_relative_to_the_start_and_in_the_residuals():
     np.testing.assert_allclose(0.5 * np.sum(r[n_mu:] ** 2), np.mean(expect), rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_smoothed_adam_logs_the_estimators_cosine(problem):
     space, sc, obj = problem
     sm = tuning.Smoothing(sigma=0.02, samples=2)
@@ -403,13 +417,15 @@ def test_smoothed_adam_logs_the_estimators_cosine(problem):
     assert r.history["evals"] == [5, 10]  # u and 2 antithetic pairs per step
     assert all(-1.0 <= c <= 1.0 for c in r.history["cosine"])
     assert all(0.0 <= a <= 1.0 for a in r.history["fo_weight"])
-    assert r.loss <= r.initial_loss
+    assert r.loss < 0.95 * r.initial_loss  # measured 0.86 ×
+    assert _loss_at(obj, r.values) == pytest.approx(r.loss, rel=1e-9)
     with pytest.raises(ValueError, match="smoothing applies to the gradient methods"):
         tuning.tune(obj, method="lm", steps=1, smoothing=sm, progress=False)
     with pytest.raises(ValueError, match="samples must be an integer"):
         tuning.tune(obj, method="adam", steps=1, smoothing=(0.1, 1), progress=False)
 
 
+@pytest.mark.slow
 def test_lbfgs_with_its_line_search_lowers_the_loss(problem):
     space, sc, obj = problem
     r = tuning.tune(obj, method="lbfgs", steps=3, mode="forward", progress=False)
