@@ -9,25 +9,9 @@ import numpy as np
 import pytest
 
 import tuning
-from tuning._checkpoint import Checkpointer, StopFlag, using
+from tests.helpers import StopAfter
+from tuning._checkpoint import Checkpointer, using
 from tuning.solvers import Problem
-
-
-class StopAfter(StopFlag):
-    """A stop request that arrives at the driver's (n+1)-th budget check (as a Ctrl-C)."""
-
-    def __init__(self, n):
-        self.n = n
-        super().__init__()
-
-    @property
-    def requested(self):
-        self.n -= 1
-        return self.n < 0
-
-    @requested.setter
-    def requested(self, value):
-        pass
 
 
 #: id -> solver: every solver of tuning.solvers, and the compositions
