@@ -13,7 +13,6 @@ from tests.helpers import StopAfter
 from tuning._checkpoint import Checkpointer, using
 from tuning.solvers import Problem
 
-
 #: id -> solver: every solver of tuning.solvers, and the compositions
 SOLVERS = {
     "adam": tuning.Adam(0.1),
