@@ -74,21 +74,19 @@ def _objective(names, T_train, with_setpoints, limit, args_w=1.0, settle_w=0.2, 
     (the tuner's start: a free kernel's taps then start from that p and ε); ``train_draws``
     model-mismatch draws per load (seed 0; the held-out check draws with seed 1)."""
     overrides = {**(kernel or {}), **(start or {})}  # scenario keywords
-    if plant == "dc-motor":  # q̈_max below the share of R the rig accepts, as fpic tune does
-        bounds = tuning.qdd_max_bounds(dict(bounds or {}), names, float(fj.MOTOR_CONTROL.R))
-    space = tuning.param_space(names, bounds)
-    opts = tuning.TermOptions(overshoot_limit=limit, overshoot_temp=5e-5)
+    sets = {"trajectory": _scenarios(plant, T_train, (10.0, T_train), overrides, noise,
+                                     dither_draws=dither, mismatch_draws=train_draws)}
+    if with_setpoints:
+        sets["setpoints"] = tuning.motor_scenarios(experiment="setpoints", **overrides)
     terms = {"mu_e": 1.0, "e_max": 1.0}
     if effort:  # the arm: the effort beyond the ideal force; the rig: the PWM's variation
         terms["effort_excess" if plant == "puma3" else "chattering"] = effort
-    tasks = [tuning.Task(_scenarios(plant, T_train, (10.0, T_train), overrides, noise,
-                                    dither_draws=dither, mismatch_draws=train_draws),
-                         terms, "smooth_max", options=opts)]
-    if with_setpoints:
-        tasks.append(tuning.Task(tuning.motor_scenarios(experiment="setpoints", **overrides),
-                                 {"overshoot_excess": args_w, "settle": settle_w}, "smooth_max",
-                                 options=opts))
-    return tuning.make_objective(space, tasks, normalize=normalize, regularization=regularization)
+    # fpic tune's recipe (q̈_max below the share of R the rig accepts) with this bench's terms
+    return tuning.default_objective(
+        plant, scenarios=sets, params=names, terms=terms,
+        setpoint_terms={"overshoot_excess": args_w, "settle": settle_w}, overshoot_limit=limit,
+        term_options={"overshoot_temp": 5e-5}, bounds=bounds, regularization=regularization,
+        normalize=normalize)
 
 
 def _evaluate(values: dict, limit: float, draws: int = 0, kernel=None) -> dict:

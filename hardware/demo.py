@@ -125,6 +125,16 @@ TERMS = tuning_defaults.DEFAULT_TERMS["dc-motor"]
 IDENTIFY_GENERATIONS = 30
 
 
+def tuning_objective(load: str, horizon: float, plant=None, dither: int = 0):
+    """The demo's objective: ``fpic tune``'s recipe (:func:`tuning.default_objective`) on one
+    load's trajectory over ``horizon`` s (a mean over the dither phases), h_max = 350."""
+    import tuning
+
+    return tuning.default_objective(params=TUNED, terms=dict(TERMS), loads=(load,), T=horizon,
+                                    experiments=("trajectory",), aggregation="mean", h_max=350,
+                                    dither_draws=dither, **dict(plant or {}))
+
+
 def tune_gains(load: str, steps: int | None, budget: float | None, horizon: float,
                progress: bool, plant=None, method: str = tuning_defaults.DEFAULT_METHOD,
                dither: int = 0):
@@ -141,12 +151,7 @@ def tune_gains(load: str, steps: int | None, budget: float | None, horizon: floa
     from fpic_jax import SimulationError
 
     try:
-        scen = tuning.motor_scenarios("wspd", "rotation", loads=(load,), T=horizon, h_max=350,
-                                      dither_draws=dither, **dict(plant or {}))
-        R = float(scen.knobs.control.R)
-        space = tuning.param_space(TUNED, tuning.qdd_max_bounds({}, TUNED, R))
-        options = tuning.TermOptions(rise_limit=tuning.DEFAULT_RISE_LIMIT)
-        obj = tuning.make_objective(space, [tuning.Task(scen, dict(TERMS), options=options)])
+        obj = tuning_objective(load, horizon, plant, dither)
         res = tuning.tune(
             obj,
             method=method,

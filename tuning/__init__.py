@@ -30,12 +30,16 @@ from ._aggregate import AGGREGATIONS, aggregate
 from ._blackbox import cmaes, random_search, sample_uniform
 from ._checkpoint import Checkpointer, StopFlag, interruptible
 from ._defaults import (
+    DEFAULT_AGGREGATION,
     DEFAULT_BUDGET,
+    DEFAULT_EXPERIMENTS,
     DEFAULT_METHOD,
     DEFAULT_METHOD_FREE_KERNEL,
+    DEFAULT_OVERSHOOT_LIMIT,
     DEFAULT_PARAMS,
     DEFAULT_RISE_LIMIT,
     DEFAULT_SETPOINT_TERMS,
+    DEFAULT_T,
     DEFAULT_TERMS,
     HYBRID_GLOBAL_SHARE,
     QDD_MAX_SHARE_OF_R,
@@ -68,6 +72,7 @@ from ._logs import ExperimentLog, LogError, load_log, make_log, write_log
 from ._lsq import LevenbergMarquardt, LMInfo, LMState, least_squares
 from ._objective import Evaluation, Objective, Task, make_objective
 from ._plots import plot_loss_curves, plot_responses, plot_sweep
+from ._recipe import default_objective, default_scenarios, default_space, tuned_names
 from ._scenarios import ScenarioSet, motor_scenarios, puma_scenarios
 from ._smoothing import BLENDS, SmoothedGradient, Smoothing, smoothed_gradient
 from ._space import (
@@ -105,6 +110,14 @@ __all__ = [
     "DEFAULT_TERMS",
     "QDD_MAX_SHARE_OF_R",
     "qdd_max_bounds",
+    "DEFAULT_AGGREGATION",
+    "DEFAULT_EXPERIMENTS",
+    "DEFAULT_OVERSHOOT_LIMIT",
+    "DEFAULT_T",
+    "default_objective",
+    "default_scenarios",
+    "default_space",
+    "tuned_names",
     "Checkpointer",
     "StopFlag",
     "interruptible",

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import math
 import os
 import sys
@@ -114,8 +113,8 @@ def _add_scenario_arguments(a, *, multi_experiment: bool):
 
 
 def _scenario_sets(args, experiments):
-    """{experiment: ScenarioSet} from the shared options."""
-    from ._scenarios import motor_scenarios, puma_scenarios
+    """{experiment: ScenarioSet} from the shared options (:func:`tuning.default_scenarios`)."""
+    from ._recipe import default_scenarios
 
     sets = parse_sets(args.sets, args.plant)
     springs = 1.0
@@ -137,40 +136,21 @@ def _scenario_sets(args, experiments):
     if args.plant == "puma3":
         if args.noise_sigma < 0:
             raise ValueError("--noise-sigma must be ≥ 0 rad")
-        if experiments != ("trajectory",):
-            raise ValueError("puma3 has the trajectory experiment only (use --experiments "
-                             "trajectory)")
         seeds = _seeds(args.noise_seeds, "--noise-seeds")
-        return {"trajectory": _built(functools.partial(
-            puma_scenarios, args.controller, args.deformation, T=T or 10.0, window=window,
-            noise_sigma=args.noise_sigma, noise_seeds=seeds, mismatch_spread=args.mismatch_spread,
-            seed=args.seed, **sets), args.mismatch_draws)}
-    if args.noise_sigma:
-        raise ValueError("--noise-sigma applies to --plant puma3 only")
-    loads = _csv(args.loads, "--loads", _LOADS)
-    out = {}
-    for e in experiments:
-        out[e] = _built(functools.partial(
-            motor_scenarios, args.controller, args.deformation, loads=loads, experiment=e,
-            T=T if e == "trajectory" else None, window=window if e == "trajectory" else None,
-            mismatch_spread=args.mismatch_spread, seed=args.seed, **sets), args.mismatch_draws)
-        if springs != 1.0:
-            p = out[e].params
-            out[e] = dataclasses.replace(out[e], params=p._replace(
+    else:
+        seeds = (0,)
+    out = default_scenarios(
+        args.plant, args.controller, args.deformation, experiments=experiments,
+        loads=_csv(args.loads, "--loads", _LOADS) if args.plant == "dc-motor" else (),
+        T=T, window=window, mismatch_draws=args.mismatch_draws,
+        mismatch_spread=args.mismatch_spread, noise_sigma=args.noise_sigma, noise_seeds=seeds,
+        seed=args.seed, **sets)
+    if springs != 1.0:
+        for e, s in out.items():
+            p = s.params
+            out[e] = dataclasses.replace(s, params=p._replace(
                 plant=p.plant._replace(D_s=p.plant.D_s * springs)))
     return out
-
-
-def _built(build, draws: int):
-    """``build(mismatch_draws=draws)``, refused first (``ValueError``) when the set cannot fit:
-    the set without draws gives the loop and the runs each draw adds."""
-    base = build(mismatch_draws=0)
-    if not draws:
-        return base
-    runs = base.size * (1 + draws)
-    fj.check_memory(base.loop, batch=runs,
-                    what=f"{runs:.3g} scenario runs ({base.size} x {1 + draws:.3g} plants)")
-    return build(mismatch_draws=draws)
 
 
 # ------------------------------------------------------------------------------------------
@@ -340,37 +320,30 @@ def _responses(sets, before, after, space, path, title):
     plot_responses(path, panels, title)
 
 
-def _tune_space(args, sets, names):
-    """The space of ``names`` with ``--bounds``, q̈_max kept below its share of the scenarios'
-    R (the rig's limit)."""
-    import numpy as np
+def _tune_objective(args, sets, names, weights, regularization):
+    """``fpic tune``'s objective over ``names`` on ``sets`` ({experiment: ScenarioSet}) with the
+    shared options: :func:`tuning.default_objective`."""
+    from ._recipe import default_objective
+    from ._space import parse_bounds
 
-    from ._space import param_space, parse_bounds
-
-    R = float(np.asarray(next(iter(sets.values())).knobs.control.R))
-    return param_space(names, _defaults.qdd_max_bounds(parse_bounds(args.bounds), names, R))
-
-
-def _tune_tasks(args, sets, weights, options):
-    """One task per experiment of ``sets`` ({experiment: ScenarioSet}) with the shared options."""
-    from ._objective import Task
-
-    return [Task(s, weights[e], args.aggregation, args.temperature, args.alpha, options)
-            for e, s in sets.items()]
+    return default_objective(
+        args.plant, scenarios=sets, params=names, terms=weights["trajectory"],
+        setpoint_terms=weights["setpoints"], aggregation=args.aggregation,
+        temperature=args.temperature, alpha=args.alpha, rise_limit=args.rise_limit,
+        overshoot_limit=args.overshoot_limit, bounds=parse_bounds(args.bounds),
+        regularization=regularization)
 
 
-def _coarse_objective(args, experiments, weights, options, regularization, names):
+def _coarse_objective(args, experiments, weights, regularization, names):
     """``--method staged``'s global objective: the same scenarios and terms with the paper's
     kernel (``--set kernel``/``taps_M`` dropped) over ``names`` with p and ε in place of a free
     kernel's logits (``taps@j``), normalised at its own start."""
-    from ._objective import make_objective
     from ._staged import parametric_names
 
     kept = [s for s in args.sets if s.partition("=")[0].strip() not in ("kernel", "taps_M")]
     sets = _scenario_sets(argparse.Namespace(**{**vars(args), "sets": kept}), experiments)
     reg = {k: w for k, w in regularization.items() if k != "taps_roughness"}
-    return make_objective(_tune_space(args, sets, parametric_names(names)),
-                          _tune_tasks(args, sets, weights, options), regularization=reg or None)
+    return _tune_objective(args, sets, parametric_names(names), weights, reg or None)
 
 
 def _check_tune_memory(args, sets, k: int) -> None:
@@ -406,11 +379,10 @@ def run_tune(args: argparse.Namespace) -> int:
 
     from fpic_jax import format_table, make_gains_record, save_gains
 
-    from ._objective import make_objective
     from ._plots import plot_loss_curves
+    from ._recipe import tuned_names
     from ._space import expand_joints, kernel_record, param_space, parse_bounds
     from ._staged import tune_staged
-    from ._terms import TermOptions
     from ._tune import tune
 
     # every option is checked before anything runs
@@ -440,7 +412,6 @@ def run_tune(args: argparse.Namespace) -> int:
         raise ValueError(f"--out must name a .json file; got {args.out!r}")
     if not (math.isfinite(args.rise_limit) and args.rise_limit > 0):
         raise ValueError(f"--rise-limit must be a finite ratio > 0; got {args.rise_limit:g}")
-    options = TermOptions(overshoot_limit=args.overshoot_limit, rise_limit=args.rise_limit)
     smoothing = None
     if args.smoothing:
         from ._smoothing import Smoothing
@@ -470,12 +441,9 @@ def run_tune(args: argparse.Namespace) -> int:
 
     sets = _scenario_sets(args, experiments)
     first = next(iter(sets.values()))
-    kernel = getattr(first.loop.block, "kernel", None)
-    names = expand_joints(names, fj.PLANT_JOINTS[args.plant], getattr(kernel, "M", None))
-    space = _tune_space(args, sets, names)
-    _check_tune_memory(args, sets, len(space.names))
-    objective = make_objective(space, _tune_tasks(args, sets, weights, options),
-                               regularization=regularization)
+    names = tuned_names(names, sets)
+    _check_tune_memory(args, sets, len(names))
+    objective = _tune_objective(args, sets, names, weights, regularization)
     space = objective.space  # with the plant's joint count (per-joint gains)
     launched = dist.launch_if_asked(args)
     if launched is not None:
@@ -485,7 +453,7 @@ def run_tune(args: argparse.Namespace) -> int:
                   popsize=args.popsize, seed=args.seed, progress=not args.no_progress,
                   backtrack=args.backtrack)
     if args.method == "staged":  # Ctrl-C: the best so far, partial
-        coarse = _coarse_objective(args, experiments, weights, options, regularization, names)
+        coarse = _coarse_objective(args, experiments, weights, regularization, names)
         result = ckpt.run_command(args, "tune", tune_staged)(
             coarse, objective, global_share=args.global_share, **common)
     else:
