@@ -71,6 +71,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 PEERS = ("optuna-cmaes", "optuna-tpe", "ngopt", "ngopt8")
 #: Points per batch where a peer's API allows it.
 BATCH = 8
+#: What a peer is told for a failed (non-finite) evaluation (tuning's CMA-ES ranks it so too).
+FAILED = 1e30
 #: Points kept of each run's curve in the output.
 CURVE_POINTS = 200
 #: The environment of a single-threaded process (set before jax and numpy are imported).
@@ -151,19 +153,19 @@ def _ratio(a, b) -> float:
 
 def targets(summary: dict, ours: str = "cmaes", at=(10.0, 40.0)) -> dict:
     """The issue's targets as ratios (< 1: ours better): our median over optuna CMA-ES's and
-    TPE's at ``at`` s, our worst seed over optuna CMA-ES's median, and the held-out medians."""
+    TPE's at ``at`` s (those of the budgets run; all budgets if none is), our worst seed over
+    optuna CMA-ES's median, and the held-out medians."""
     out = {}
     if ours not in summary:
         return out
     me = summary[ours]
+    at = [b for b in at if f"{b:g}" in me["cost_at"]] or [float(b) for b in me["cost_at"]]
     for peer in ("optuna-cmaes", "optuna-tpe"):
         if peer not in summary:
             continue
         other = summary[peer]
         for b in at:
             key = f"{b:g}"
-            if key not in me["cost_at"] or key not in other["cost_at"]:
-                continue
             out[f"{ours}/{peer} median at {key} s"] = _ratio(me["cost_at"][key]["median"],
                                                             other["cost_at"][key]["median"])
             if peer == "optuna-cmaes":
@@ -318,10 +320,12 @@ class Evaluator:
                          for P in (1, BATCH)}
         self.compile_s = time.perf_counter() - t0
         self.start_loss = float(self(self.u0[None])[0])
-        t0 = time.perf_counter()
-        for _ in range(3):
-            self(np.repeat(self.u0[None], BATCH, 0))
-        self.throughput = 3 * BATCH / (time.perf_counter() - t0)  # evals/s, batches of 8
+        self.throughput = {}  # evals/s in batches of P
+        for P in (1, BATCH):
+            t0 = time.perf_counter()
+            for _ in range(3):
+                self(np.repeat(self.u0[None], P, 0))
+            self.throughput[P] = 3 * P / (time.perf_counter() - t0)
 
     def __call__(self, U):
         import jax.numpy as jnp
@@ -376,7 +380,7 @@ def _run_optuna(kind, ev, box, seed, budget):
         U = box.to_u([[t.params[n] for n in box.space.names] for t in trials])
         f = ev(U)
         for t, y in zip(trials, f, strict=True):
-            study.tell(t, float(y) if math.isfinite(y) else float("inf"))
+            study.tell(t, float(y) if math.isfinite(y) else FAILED)
         rec.add(U, f)
         batch = BATCH
     return rec
@@ -390,7 +394,7 @@ def _run_ngopt(workers, ev, box, seed, budget):
     param = ng.p.Dict(**{n: (ng.p.Log if log else ng.p.Scalar)(init=start[n], lower=lo, upper=hi)
                          for n, lo, hi, log in box.rows})
     param.random_state = np.random.RandomState(seed)
-    evals = max(100, int(ev.throughput * budget))  # NGOpt picks its algorithm from this
+    evals = max(100, int(ev.throughput[workers] * budget))  # NGOpt picks its algorithm by it
     opt = ng.optimizers.NGOpt(parametrization=param, budget=evals, num_workers=workers)
     opt.suggest(start)
     rec, batch = Record(ev.start_loss), 1
@@ -399,10 +403,10 @@ def _run_ngopt(workers, ev, box, seed, budget):
         U = box.to_u([[c.value[n] for n in box.space.names] for c in cands])
         f = ev(U)
         for c, y in zip(cands, f, strict=True):
-            opt.tell(c, float(y) if math.isfinite(y) else 1e30)
+            opt.tell(c, float(y) if math.isfinite(y) else FAILED)
         rec.add(U, f)
         batch = workers
-    rec.choice = str(opt._select_optimizer_cls())[:200]
+    rec.choice = str(getattr(getattr(opt, "optim", None), "name", "?"))[:200]  # its pick
     return rec
 
 
@@ -474,7 +478,8 @@ def run(args) -> int:
     setup = time.perf_counter() - t0
     print(f"objective {len(objective.space.names)} parameters ({', '.join(objective.space.names)})"
           f", start loss {ev.start_loss:.4g}; compiled in {ev.compile_s:.1f} s, "
-          f"{ev.throughput:.0f} evals/s in batches of {BATCH}; setup {setup:.0f} s", flush=True)
+          f"{ev.throughput[BATCH]:.0f} evals/s in batches of {BATCH}, {ev.throughput[1]:.0f} "
+          f"one at a time; setup {setup:.0f} s", flush=True)
 
     runs = []
     for method, seed in plan(methods, seeds, shard):

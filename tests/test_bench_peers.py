@@ -79,7 +79,7 @@ def test_quick_run_end_to_end(tmp_path, monkeypatch):
     rep = json.loads(out.read_text())
     assert {r["method"] for r in rep["runs"]} == {"cmaes", "optuna-cmaes", "ngopt8"}
     assert all(not r.get("error") and r["heldout_ratio"] > 0 for r in rep["runs"])
-    assert "cmaes/optuna-cmaes median at 10 s" in rep["targets"]
+    assert "cmaes/optuna-cmaes median at 1 s" in rep["targets"]  # the budget run
     merged = tmp_path / "merged.json"
     assert bp.main(["merge", str(out), "--out", str(merged)]) == 0
     assert json.loads(merged.read_text())["summary"] == rep["summary"]
