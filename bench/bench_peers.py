@@ -78,6 +78,8 @@ CURVE_POINTS = 200
 #: The environment of a single-threaded process (set before jax and numpy are imported).
 SINGLE_THREAD = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
                  "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+#: The settings of a real run, and of ``--quick`` (a smoke run); an option given wins.
+DEFAULTS = {"T": 20.0, "seeds": "0,1,2,3,4", "budgets": "10,40,120", "heldout_draws": 3}
 QUICK = {"T": 11.0, "seeds": "0", "budgets": "3", "heldout_draws": 1}
 
 
@@ -441,8 +443,8 @@ def _run_ours(method, objective, seed, budget, popsize) -> dict:
 
 
 def run(args) -> int:
-    if args.quick:
-        for k, v in QUICK.items():
+    for k, v in (QUICK if args.quick else DEFAULTS).items():
+        if getattr(args, k) is None:
             setattr(args, k, v)
     ours = [m.strip() for m in args.methods.split(",") if m.strip()]
     peers = [m.strip() for m in args.peers.split(",") if m.strip()]
@@ -461,6 +463,7 @@ def run(args) -> int:
     loadavg = {"start": list(os.getloadavg())}
 
     import jax
+    import numpy as np
 
     jax.config.update("jax_compilation_cache_dir", os.path.join(HERE, "out", "jax_cache"))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
@@ -490,6 +493,8 @@ def run(args) -> int:
                 out = _run_ours(method, objective, seed, budgets[-1], args.popsize)
             values = objective.space.as_dict(objective.space.to_values(
                 jax.numpy.asarray(out["u"])))
+            # the same function for all: the final point's loss by the shared evaluator
+            out["final_loss_reevaluated"] = float(ev(np.asarray([out["u"]]))[0])
             held = heldout(values)
             out["heldout_ratio"] = max(held[k][m] / paper[k][m] for k in held
                                        for m in ("mu_e", "e_max"))
@@ -549,22 +554,23 @@ def main(argv=None) -> int:
     r.add_argument("--objective", choices=("default", "rig5"), default="default",
                    help="fpic tune's default objective (7 parameters) or the 5-parameter rig "
                         "objective of docs/tuning.md (default: default)")
-    r.add_argument("--T", type=float, default=20.0, help="training horizon [s] (default: 20)")
+    r.add_argument("--T", type=float, default=None, help="training horizon [s] (default: 20)")
     r.add_argument("--methods", default="cmaes",
                    help="our methods (tuning.tune), comma-separated (default: cmaes)")
     r.add_argument("--peers", default=",".join(PEERS),
                    help=f"peers, comma-separated (default: {','.join(PEERS)}; '' for none)")
-    r.add_argument("--seeds", default="0,1,2,3,4")
-    r.add_argument("--budgets", default="10,40,120",
+    r.add_argument("--seeds", default=None, help="comma-separated (default: 0,1,2,3,4)")
+    r.add_argument("--budgets", default=None,
                    help="wall seconds after compilation at which the best loss is read; each "
                         "run lasts the largest (default: 10,40,120)")
     r.add_argument("--popsize", type=int, default=BATCH, help="our CMA-ES/random population")
-    r.add_argument("--heldout-draws", type=int, default=3, dest="heldout_draws",
+    r.add_argument("--heldout-draws", type=int, default=None, dest="heldout_draws",
                    help="unseen mismatch draws per load of the held-out check (default: 3)")
     r.add_argument("--shard", default="0/1", help="I/N: run every N-th run from the I-th")
     r.add_argument("--cpu", type=int, default=None, help="pin this process to core C")
     r.add_argument("--quick", action="store_true",
-                   help="smoke run: T = 11 s, seed 0, a 3-s budget, 1 held-out draw")
+                   help="smoke run: T = 11 s, seed 0, a 3-s budget, 1 held-out draw (an "
+                        "option given explicitly wins)")
     r.add_argument("--out", default="bench/out/peers.json")
     r.add_argument("--md", default=None, help="also write the Markdown table here")
     m = sub.add_parser("merge", help="combine shard reports into one")
