@@ -49,8 +49,9 @@ The rules, and the choices made where the issue left one:
   worst μ_e or e_max ratio to the paper's gains.
 * **Overhead**: each peer's own ask/tell time per point (the objective's time apart).
 * **Fairness**: each process single-threaded (``XLA_FLAGS=--xla_cpu_multi_thread_eigen=false
-  intra_op_parallelism_threads=1``, ``OMP_NUM_THREADS`` etc. = 1, set before jax and numpy are
-  imported) and, with ``--cpu C``, pinned to core C; ``--shard I/N`` runs every N-th (method,
+  intra_op_parallelism_threads=1``, ``OMP_NUM_THREADS`` etc. = 1, one JAX device, set before
+  jax and numpy are imported; an environment variable already set wins, and the output records
+  them) and, with ``--cpu C``, pinned to core C; ``--shard I/N`` runs every N-th (method,
   seed) run, so that N processes split the work, one per core. The load average at start and
   end is recorded.
 """
@@ -77,7 +78,10 @@ FAILED = 1e30
 CURVE_POINTS = 200
 #: The environment of a single-threaded process (set before jax and numpy are imported).
 SINGLE_THREAD = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
-                 "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+                 "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+                 # one JAX CPU device: no population sharded over several cores (fpic_jax's
+                 # host-devices setting, where the checkout has it)
+                 "FPIC_JAX_HOST_DEVICES": "1"}
 #: The settings of a real run, and of ``--quick`` (a smoke run); an option given wins.
 DEFAULTS = {"T": 20.0, "seeds": "0,1,2,3,4", "budgets": "10,40,120", "heldout_draws": 3}
 QUICK = {"T": 11.0, "seeds": "0", "budgets": "3", "heldout_draws": 1}
@@ -345,7 +349,7 @@ class Record:
 
     def __init__(self, start_loss):
         self.curve = {"time": [0.0], "best_loss": [start_loss], "evals": [0]}
-        self.best, self.best_u, self.evals = start_loss, None, 0
+        self.best, self.best_u, self.evals, self.failed = start_loss, None, 0, 0
         self.t0 = time.perf_counter()
 
     def clock(self):
@@ -354,6 +358,7 @@ class Record:
     def add(self, U, f):
         import numpy as np
 
+        self.failed += int((~np.isfinite(f)).sum())
         f = np.where(np.isfinite(f), f, np.inf)
         self.evals += len(f)
         i = int(np.argmin(f))
@@ -376,15 +381,22 @@ def _run_optuna(kind, ev, box, seed, budget):
                    if kind == "cmaes" else optuna.samplers.TPESampler(seed=seed))
     study = optuna.create_study(sampler=sampler)
     study.enqueue_trial(start)
-    rec, batch = Record(ev.start_loss), 1
+    return _ask_tell(lambda: study.ask(dists), study.tell, lambda t: t.params, ev, box, budget,
+                     BATCH)
+
+
+def _ask_tell(ask, tell, point, ev, box, budget, batch) -> Record:
+    """The start alone (the peer's first point), then batches of ``batch`` until ``budget`` s:
+    ask each point, evaluate them in one compiled call, tell each its loss."""
+    rec, size = Record(ev.start_loss), 1
     while rec.clock() < budget:
-        trials = [study.ask(dists) for _ in range(batch)]
-        U = box.to_u([[t.params[n] for n in box.space.names] for t in trials])
+        asked = [ask() for _ in range(size)]
+        U = box.to_u([[point(a)[n] for n in box.space.names] for a in asked])
         f = ev(U)
-        for t, y in zip(trials, f, strict=True):
-            study.tell(t, float(y) if math.isfinite(y) else FAILED)
+        for a, y in zip(asked, f, strict=True):
+            tell(a, float(y) if math.isfinite(y) else FAILED)
         rec.add(U, f)
-        batch = BATCH
+        size = batch
     return rec
 
 
@@ -399,15 +411,7 @@ def _run_ngopt(workers, ev, box, seed, budget):
     evals = max(100, int(ev.throughput[workers] * budget))  # NGOpt picks its algorithm by it
     opt = ng.optimizers.NGOpt(parametrization=param, budget=evals, num_workers=workers)
     opt.suggest(start)
-    rec, batch = Record(ev.start_loss), 1
-    while rec.clock() < budget:
-        cands = [opt.ask() for _ in range(batch)]
-        U = box.to_u([[c.value[n] for n in box.space.names] for c in cands])
-        f = ev(U)
-        for c, y in zip(cands, f, strict=True):
-            opt.tell(c, float(y) if math.isfinite(y) else FAILED)
-        rec.add(U, f)
-        batch = workers
+    rec = _ask_tell(opt.ask, opt.tell, lambda c: c.value, ev, box, budget, workers)
     rec.choice = str(getattr(getattr(opt, "optim", None), "name", "?"))[:200]  # its pick
     return rec
 
@@ -422,7 +426,7 @@ def _run_peer(method, ev, box, seed, budget) -> dict:
     u = ev.u0 if rec.best_u is None else rec.best_u
     out = {"curve": rec.curve, "final_loss": rec.best, "u": [float(x) for x in u],
            "overhead_s_per_point": (wall - (ev.spent - spent0)) / max(rec.evals, 1),
-           "compile_s": 0.0}
+           "compile_s": 0.0, "failed_evals": rec.failed}
     if getattr(rec, "choice", None):
         out["ngopt_choice"] = rec.choice
     return out
@@ -439,7 +443,8 @@ def _run_ours(method, objective, seed, budget, popsize) -> dict:
                                                      for b in h["best_loss"])],
              "evals": [0, *map(int, h["evals"])]}
     return {"curve": curve, "final_loss": float(r.loss), "u": [float(x) for x in r.u],
-            "overhead_s_per_point": None, "compile_s": float(r.compile_time)}
+            "overhead_s_per_point": None, "compile_s": float(r.compile_time),
+            "failed_evals": int(r.n_rejected)}
 
 
 def run(args) -> int:
@@ -509,13 +514,16 @@ def run(args) -> int:
             print(f"{method} seed {seed}: FAILED {out['error']}", flush=True)
         else:
             at = "  ".join(f"{b:g}s {best_at(out['curve'], b):.4g}" for b in budgets)
-            print(f"{method} seed {seed}: {at}; {out['curve']['evals'][-1]} evals; held-out "
-                  f"{out['heldout_ratio']:.3f}", flush=True)
+            print(f"{method} seed {seed}: {at}; {out['curve']['evals'][-1]} evals "
+                  f"({out['failed_evals']} failed); held-out {out['heldout_ratio']:.3f}",
+                  flush=True)
     loadavg["end"] = list(os.getloadavg())
     settings = {"objective": args.objective, "T": args.T, "methods": methods, "seeds": seeds,
                 "budgets": budgets, "heldout_draws": args.heldout_draws, "popsize": args.popsize,
                 "shard": args.shard, "cpu": args.cpu, "quick": args.quick,
-                "env": {k: os.environ.get(k) for k in SINGLE_THREAD}}
+                "env": {k: os.environ.get(k) for k in SINGLE_THREAD},
+                "jax_devices": len(jax.devices()),
+                "affinity": sorted(os.sched_getaffinity(0))}
     report = build_report(runs, settings, loadavg, {
         "throughput_evals_per_s": ev.throughput, "compile_s": ev.compile_s,
         "start_loss": ev.start_loss, "paper_heldout": paper, "nevergrad_shim": shim,
