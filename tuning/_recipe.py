@@ -105,11 +105,11 @@ def default_objective(
     loads: Sequence[str] | None = None,
     T: float | None = None,
     window=None,
-    mismatch_draws: int = 0,
-    mismatch_spread: float = 0.1,
-    noise_sigma: float = 0.0,
-    noise_seeds: Sequence[int] = (0,),
-    seed: int = 0,
+    mismatch_draws: int | None = None,
+    mismatch_spread: float | None = None,
+    noise_sigma: float | None = None,
+    noise_seeds: Sequence[int] | None = None,
+    seed: int | None = None,
     aggregation: str = _defaults.DEFAULT_AGGREGATION,
     temperature: float = 0.05,
     alpha: float = 0.5,
@@ -131,8 +131,8 @@ def default_objective(
         terms, setpoint_terms: ``{term: weight}`` of the trajectory and set-point tasks (default
             :data:`tuning.DEFAULT_TERMS` of the plant, :data:`tuning.DEFAULT_SETPOINT_TERMS`).
         experiments, loads, T, window, mismatch_draws, mismatch_spread, noise_sigma,
-            noise_seeds, seed, overrides: the scenario sets (:func:`default_scenarios`; loads
-            default none, 1, 2; T default :data:`tuning.DEFAULT_T` of the plant).
+            noise_seeds, seed, overrides: the scenario sets (:func:`default_scenarios`; None:
+            its default; T default :data:`tuning.DEFAULT_T` of the plant).
         aggregation, temperature, alpha: of every task over its scenarios.
         rise_limit, overshoot_limit, term_options: the :class:`TermOptions` (``term_options``:
             its other fields, e.g. ``{"overshoot_temp": 5e-5}``).
@@ -142,12 +142,9 @@ def default_objective(
             (``ValueError`` if both are given).
     """
     scenario_kw = dict(experiments=experiments, loads=loads, window=window,
-                       mismatch_draws=mismatch_draws or None,
-                       mismatch_spread=None if mismatch_spread == 0.1 else mismatch_spread,
-                       noise_sigma=noise_sigma or None,
-                       noise_seeds=None if tuple(noise_seeds) == (0,) else noise_seeds,
-                       seed=seed or None, **overrides)
-    scenario_kw = {k: v for k, v in scenario_kw.items() if v is not None}
+                       mismatch_draws=mismatch_draws, mismatch_spread=mismatch_spread,
+                       noise_sigma=noise_sigma, noise_seeds=noise_seeds, seed=seed, **overrides)
+    scenario_kw = {k: v for k, v in scenario_kw.items() if v is not None}  # None: the default
     if scenarios is None:
         T = _defaults.DEFAULT_T[plant] if T is None else T
         scenarios = default_scenarios(plant, controller, deformation, T=T, **scenario_kw)
