@@ -22,14 +22,6 @@ DEFAULT_BUDGET = 90.0
 HYBRID_GLOBAL_SHARE = 0.3
 DEFAULT_PARAMS = {"dc-motor": ("Lambda", "lam", "p", "lambda_a", "f_c", "eps", "qdd_max"),
                   "puma3": ("Lambda", "lam", "p", "lambda_a")}
-#: Tuning horizon of the trajectory [s] (dc-motor: one period after the 10 s transient).
-DEFAULT_T = {"dc-motor": 20.0, "puma3": 10.0}
-#: Experiments, each a task of the objective.
-DEFAULT_EXPERIMENTS = {"dc-motor": ("trajectory", "setpoints"), "puma3": ("trajectory",)}
-#: Over the scenarios of each experiment.
-DEFAULT_AGGREGATION = "smooth_max"
-#: The constraint "overshoot ≤ limit" [%] of the overshoot_excess term.
-DEFAULT_OVERSHOOT_LIMIT = 0.5
 #: Trajectory terms: tracking, and the PWM may not switch more than with the starting gains.
 DEFAULT_TERMS = {"dc-motor": {"mu_e": 1.0, "e_max": 1.0, "chattering_rise": 100.0},
                  "puma3": {"mu_e": 1.0, "e_max": 1.0}}
@@ -39,6 +31,16 @@ DEFAULT_SETPOINT_TERMS = {"overshoot_rise": 100.0, "settle": 0.2}
 DEFAULT_RISE_LIMIT = 0.95
 #: The rig takes q̈_max < R only; above this share of R the tanh limit does nothing anyway.
 QDD_MAX_SHARE_OF_R = 0.9
+
+# the rest of tuning.default_objective's recipe (tuning/_recipe.py)
+#: Tuning horizon of the trajectory [s] (dc-motor: one period after the 10 s transient).
+DEFAULT_T = {"dc-motor": 20.0, "puma3": 10.0}
+#: Experiments, each a task of the objective.
+DEFAULT_EXPERIMENTS = {"dc-motor": ("trajectory", "setpoints"), "puma3": ("trajectory",)}
+#: Over the scenarios of each experiment.
+DEFAULT_AGGREGATION = "smooth_max"
+#: The constraint "overshoot ≤ limit" [%] of the overshoot_excess term.
+DEFAULT_OVERSHOOT_LIMIT = 0.5
 
 
 def weights_text(weights: dict[str, float]) -> str:
