@@ -444,7 +444,13 @@ def _run_ours(method, objective, seed, budget, popsize) -> dict:
              "evals": [0, *map(int, h["evals"])]}
     return {"curve": curve, "final_loss": float(r.loss), "u": [float(x) for x in r.u],
             "overhead_s_per_point": None, "compile_s": float(r.compile_time),
-            "failed_evals": int(r.n_rejected)}
+            "failed_evals": _failed(r)}
+
+
+def _failed(result) -> int | None:
+    """Evaluations that were not finite (``stats["failed"]``; older: ``n_rejected``)."""
+    stats = getattr(result, "stats", None)
+    return stats.get("failed") if isinstance(stats, dict) else getattr(result, "n_rejected", None)
 
 
 def run(args) -> int:
