@@ -39,6 +39,16 @@ DEFAULT_RISE_LIMIT = 0.95
 #: The rig takes q̈_max < R only; above this share of R the tanh limit does nothing anyway.
 QDD_MAX_SHARE_OF_R = 0.9
 
+# the rest of tuning.default_objective's recipe (tuning/_recipe.py)
+#: Tuning horizon of the trajectory [s] (dc-motor: one period after the 10 s transient).
+DEFAULT_T = {"dc-motor": 20.0, "puma3": 10.0}
+#: Experiments, each a task of the objective.
+DEFAULT_EXPERIMENTS = {"dc-motor": ("trajectory", "setpoints"), "puma3": ("trajectory",)}
+#: Over the scenarios of each experiment.
+DEFAULT_AGGREGATION = "smooth_max"
+#: The constraint "overshoot ≤ limit" [%] of the overshoot_excess term.
+DEFAULT_OVERSHOOT_LIMIT = 0.5
+
 
 def weights_text(weights: dict[str, float]) -> str:
     """``{"mu_e": 1.0}`` -> ``"mu_e=1"`` (the CLI's syntax)."""
