@@ -8,6 +8,7 @@ import os
 import sys
 
 import pytest
+
 from tests.conftest import ROOT
 
 sys.path.insert(0, str(ROOT / "bench"))
