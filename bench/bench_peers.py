@@ -48,10 +48,10 @@ The rules, and the choices made where the issue left one:
   unseen mismatch draws, seed 1), 45 s runs, window 10–45 s (``bench_tuning._heldout``): the
   worst μ_e or e_max ratio to the paper's gains.
 * **Overhead**: each peer's own ask/tell time per point (the objective's time apart).
-* **Fairness**: each process single-threaded (``XLA_FLAGS=--xla_cpu_multi_thread_eigen=false
-  intra_op_parallelism_threads=1``, ``OMP_NUM_THREADS`` etc. = 1, one JAX device, set before
+* **Fairness**: each process on one JAX device with ``OMP_NUM_THREADS`` etc. = 1 (set before
   jax and numpy are imported; an environment variable already set wins, and the output records
-  them) and, with ``--cpu C``, pinned to core C; ``--shard I/N`` runs every N-th (method,
+  them) and, with ``--cpu C``, pinned to core C (XLA's ``--xla_cpu_multi_thread_eigen=false``
+  is not set: it doubled the objective's cost here); ``--shard I/N`` runs every N-th (method,
   seed) run, so that N processes split the work, one per core. The load average at start and
   end is recorded.
 """
@@ -76,9 +76,10 @@ BATCH = 8
 FAILED = 1e30
 #: Points kept of each run's curve in the output.
 CURVE_POINTS = 200
-#: The environment of a single-threaded process (set before jax and numpy are imported).
-SINGLE_THREAD = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
-                 "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+#: The environment of a single-threaded process (set before jax and numpy are imported). Not
+#: XLA's --xla_cpu_multi_thread_eigen=false: measured here, it doubles the objective's cost
+#: (67 against 33 ms a point, both pinned to one core); one device and ``--cpu`` pin the work.
+SINGLE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
                  # one JAX CPU device: no population sharded over several cores (fpic_jax's
                  # host-devices setting, where the checkout has it)
                  "FPIC_JAX_HOST_DEVICES": "1"}

@@ -4,7 +4,8 @@ Runs the first tuning command of the README exactly as a new user types it (no e
 then re-simulates every load over the paper's 10–45 s window at T = 45 s against the paper's
 gains (Λ = 25, λ = 95, p = 1, λ_a = 1) and reports, per load, tuned/paper ratios of μ_e and
 e_max (the bar: ≤ 0.70 on every load and metric) and of the PWM's total variation per second
-(the bar: ≤ 1.00, the motor must not work harder), plus the command's wall time.
+(the bar: ≤ 1.00, the motor must not work harder) and the tuned PWM's share of power above
+5 Hz (the bar: ≤ 5 %, no limit cycle), plus the command's wall time.
 
     python bench/bench_tune_default.py [--out DIR] [--extra "--method cmaes ..."]
 
@@ -26,6 +27,8 @@ COMMAND = ("fpic tune --plant dc-motor --controller wspd --deformation rotation 
            "--loads none,1,2 --out {out}")
 PAPER = {"Lambda": 25.0, "lam": 95.0, "p": 1.0, "lambda_a": 1.0}
 LOADS = ("none", "1", "2")
+#: The tuned PWM's share of power above 5 Hz may not exceed this (issue 21: no limit cycle).
+OSCILLATION_BAR = 0.05
 
 
 def evaluate(values: dict, sensing: dict | None = None) -> dict:
@@ -47,7 +50,7 @@ def evaluate(values: dict, sensing: dict | None = None) -> dict:
     for b, load in enumerate(LOADS):
         one = jax.tree_util.tree_map(lambda a, b=b: np.asarray(a)[b], tr)
         m = fj.run_metrics(one, s.loop.dt, s.window).pooled()
-        out[load] = {k: float(m[k]) for k in ("mu_e", "e_max", "chattering")}
+        out[load] = {k: float(m[k]) for k in ("mu_e", "e_max", "chattering", "oscillation")}
     return out
 
 
@@ -69,11 +72,14 @@ def main(argv=None) -> int:
     rows, ok = {}, True
     for load in LOADS:
         r = {k: tuned[load][k] / paper[load][k] for k in ("mu_e", "e_max", "chattering")}
-        passed = r["mu_e"] <= 0.70 and r["e_max"] <= 0.70 and r["chattering"] <= 1.0
+        osc = tuned[load]["oscillation"]
+        passed = (r["mu_e"] <= 0.70 and r["e_max"] <= 0.70 and r["chattering"] <= 1.0
+                  and osc <= OSCILLATION_BAR)
         ok &= passed
         rows[load] = {"paper": paper[load], "tuned": tuned[load], "ratio": r, "pass": passed}
         print(f"load {load:>4}: mu_e x{r['mu_e']:.3f}  e_max x{r['e_max']:.3f}  "
-              f"PWM TV x{r['chattering']:.3f}  {'ok' if passed else 'MISSED'}")
+              f"PWM TV x{r['chattering']:.3f}  PWM power above 5 Hz {100 * osc:.1f} % (paper's "
+              f"{100 * paper[load]['oscillation']:.1f} %)  {'ok' if passed else 'MISSED'}")
     print(f"command: {' '.join(cmd)}\nwall time {wall:.1f} s; bar {'met' if ok else 'missed'}")
     report = {"command": cmd, "wall_s": wall, "params": record["params"],
               "sensing": record.get("sensing"), "loads": rows, "met": ok}

@@ -162,3 +162,14 @@ def test_a_non_terminal_log_gets_a_line_every_few_seconds_not_a_redraw_per_step(
                     progress=AutoProgress(every=3600, file=log))
     lines = log.getvalue().splitlines()
     assert len(lines) == 1 and lines[0].startswith("tune cmaes: step 50/50")
+
+
+def test_a_checkpointed_objective_has_its_own_compiled_functions(objective):
+    """``with_checkpoint`` derives an objective with other loops: it must not reuse the first
+    one's jit cache (which would run the first one's loops)."""
+    objective.shared.setdefault("evaluate", object())  # as if the original had compiled
+    derived = tuning.with_checkpoint(objective, 10)
+    assert derived.shared == {} and derived.shared is not objective.shared
+    assert derived.tasks[0].scenarios.loop.checkpoint == 10
+    assert objective.tasks[0].scenarios.loop.checkpoint != 10
+    objective.shared.pop("evaluate")

@@ -168,34 +168,10 @@ class StopFlag:
         return stop
 
 
-def stop_flag() -> StopFlag | None:
-    """The stop flag of the running command (None outside :func:`interruptible`)."""
-    return _stop.get()
-
-
 def stopped() -> bool:
     """Whether a stop request has ended a loop of the running command."""
     s = _stop.get()
     return s is not None and s.stopped
-
-
-def resumable(tune_fn: Callable) -> Callable:
-    """Give ``tune_fn`` a keyword ``checkpointer`` (made current while it runs) and mark its
-    result ``partial=True`` when a stop request ended it early."""
-
-    @functools.wraps(tune_fn)
-    def wrapper(*args, checkpointer: Checkpointer | None = None, **kwargs):
-        with using(checkpointer):
-            result = tune_fn(*args, **kwargs)
-        return result._replace(partial=True) if stopped() else result
-
-    wrapper.__doc__ = (wrapper.__doc__ or "") + (
-        "\n    ``checkpointer``: a :class:`tuning.Checkpointer` the tuner saves its whole state to"
-        "\n    (parameters, optimiser state, RNG, best so far, history) and, made with"
-        "\n    ``resume=True``, continues from: with a step budget the result equals an"
-        "\n    uninterrupted run's. Under :func:`tuning.interruptible` a Ctrl-C ends the run at"
-        "\n    the next step with the best so far, ``partial=True``.\n")
-    return wrapper
 
 
 def should_stop() -> bool:

@@ -89,7 +89,8 @@ def with_checkpoint(objective: Objective, chunk: int | None = None) -> Objective
         n = t.scenarios.loop.n_steps
         k = chunk if chunk is not None else max(1, math.ceil(math.sqrt(n)))
         tasks.append(dataclasses.replace(t, scenarios=t.scenarios.with_loop(checkpoint=int(k))))
-    return dataclasses.replace(objective, tasks=tuple(tasks))
+    # its own compiled functions: the loops differ, so the original's cache would run them wrong
+    return dataclasses.replace(objective, tasks=tuple(tasks), shared={})
 
 
 def _worst(ev) -> tuple[dict[str, Any], ...]:

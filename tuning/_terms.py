@@ -164,8 +164,10 @@ def effort_excess(tr, ctx):
     return jnp.sqrt(jnp.sum(d * d) / (ctx.mask.sum() * tr.Q.shape[-1]) + 1e-300)
 
 
-def chattering(tr, ctx):
-    """Total variation of Q per second over the window [Q units / s]."""
+def smooth_variation(tr, ctx):
+    """The ``chattering`` term: the total variation of Q per second over the window, summed
+    over joints, each |ΔQ| smoothed at 1e-6 so that it is differentiable at 0 [Q units / s]
+    (:func:`fpic_jax.chattering` is the exact per-joint figure)."""
     pairs = ctx.mask[1:] & ctx.mask[:-1]
     m = jnp.asarray(pairs)[:, None]
     d = jnp.where(m, jnp.diff(jnp.where(_m(ctx, tr.Q), tr.Q, 0.0), axis=0), 0.0)
@@ -241,14 +243,14 @@ TERMS: dict[str, Callable] = {
     "e_max": e_max,
     "effort": effort,
     "effort_excess": effort_excess,
-    "chattering": chattering,
+    "chattering": smooth_variation,
     "saturation": saturation,
     "oscillation": oscillation,
     "oscillation_excess": oscillation_excess,
     "overshoot": overshoot,
     "overshoot_excess": overshoot_excess,
     "settle": settle,
-    "chattering_rise": chattering,
+    "chattering_rise": smooth_variation,
     "effort_rise": effort,
     "overshoot_rise": overshoot,
 }
@@ -309,7 +311,7 @@ RESIDUALS: dict[str, Callable] = {
     "overshoot_excess": _root(overshoot_excess),
     "settle": _root(settle),
     # relative constraints: the raw scalar; Objective.residuals applies relu(x/x0 - limit)
-    "chattering_rise": lambda tr, ctx: chattering(tr, ctx)[None],
+    "chattering_rise": lambda tr, ctx: smooth_variation(tr, ctx)[None],
     "effort_rise": lambda tr, ctx: effort(tr, ctx)[None],
     "overshoot_rise": lambda tr, ctx: overshoot(tr, ctx)[None],
 }
