@@ -5,6 +5,8 @@ and a run stopped and resumed from its checkpoint ends exactly where an uninterr
 A new solver gets these checks by being added to :data:`SOLVERS` (and, when it takes no
 gradient, to :data:`BLACK_BOX`)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -167,9 +169,8 @@ def test_a_non_terminal_log_gets_a_line_every_few_seconds_not_a_redraw_per_step(
 def test_a_checkpointed_objective_has_its_own_compiled_functions(objective):
     """``with_checkpoint`` derives an objective with other loops: it must not reuse the first
     one's jit cache (which would run the first one's loops)."""
-    objective.shared.setdefault("evaluate", object())  # as if the original had compiled
-    derived = tuning.with_checkpoint(objective, 10)
-    assert derived.shared == {} and derived.shared is not objective.shared
+    original = dataclasses.replace(objective, shared={"evaluate": object()})  # as if compiled
+    derived = tuning.with_checkpoint(original, 10)
+    assert derived.shared == {} and derived.shared is not original.shared
     assert derived.tasks[0].scenarios.loop.checkpoint == 10
-    assert objective.tasks[0].scenarios.loop.checkpoint != 10
-    objective.shared.pop("evaluate")
+    assert original.tasks[0].scenarios.loop.checkpoint != 10
