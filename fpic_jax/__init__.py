@@ -115,8 +115,24 @@ from ._memory import (
     memory_limit,
     require_memory,
 )
-from ._metrics import *  # noqa: F403
-from ._metrics import __all__ as _metrics_all
+from ._metrics import (
+    OSCILLATION_HZ,
+    PAPER_SETPOINT_BAND,
+    PAPER_TRACKING_WINDOW,
+    RotationStats,
+    SetpointMetrics,
+    TrackingMetrics,
+    chattering,
+    control_effort,
+    format_table,
+    oscillation_share,
+    rotation_angle_stats,
+    segment_bounds,
+    setpoint_metrics,
+    smooth_max,
+    soft_overshoot,
+    tracking_metrics,
+)
 from ._model import Affine, AffineParams, Identity, InverseDynamics
 from ._model_file import (
     MODEL_SCHEMA_VERSION,
@@ -360,5 +376,20 @@ __all__ = [
     "check_param",
     "validate_sensing",
     "with_overrides",
-    *_metrics_all,
+    "OSCILLATION_HZ",
+    "PAPER_SETPOINT_BAND",
+    "PAPER_TRACKING_WINDOW",
+    "RotationStats",
+    "SetpointMetrics",
+    "TrackingMetrics",
+    "chattering",
+    "control_effort",
+    "format_table",
+    "oscillation_share",
+    "rotation_angle_stats",
+    "segment_bounds",
+    "setpoint_metrics",
+    "smooth_max",
+    "soft_overshoot",
+    "tracking_metrics",
 ]
