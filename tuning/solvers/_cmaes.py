@@ -17,6 +17,10 @@ from ._solver import AbstractSolver
 CMA_PATIENCE = 12
 COORDINATES = ("box", "u")
 RESTARTS = ("ipop", "halve")
+#: The default initial step in box coordinates: a third of every box. Measured on fpic tune's
+#: default objective (3 seeds, 40 s; docs/tuning.md, "issue 21"): 1/6 (optuna's min range / 6)
+#: stayed at the start for 10 s on one seed of three, 1/3 left it on every seed and ended level.
+BOX_SIGMA0 = 1.0 / 3.0
 #: Search-coordinate fractions kept off a bound (u = logit(s) must stay finite).
 _EDGE = 1e-9
 
@@ -65,8 +69,8 @@ class CMAES(AbstractSolver):
     Attributes:
         popsize: candidates per generation (≥ 2), evaluated in one vmapped batch (a grown
             IPOP population in batches of this size: one compilation).
-        sigma0: the initial step in the search coordinates (> 0); default 1/6 of a box
-            (``coordinates="box"``, optuna's choice: min range / 6) or 1 in u.
+        sigma0: the initial step in the search coordinates (> 0); default
+            :data:`BOX_SIGMA0` (a third of each box) with ``coordinates="box"``, 1 in u.
         coordinates: "box" (default): a bounded parameter is searched as its fraction of its
             box (of its log box for a log-scaled one), the box a hard bound of the search, so
             one σ means the same share of every range; "u": the unconstrained coordinates of
@@ -119,7 +123,7 @@ class CMAES(AbstractSolver):
     def _sigma0(self) -> float:
         if self.sigma0 is not None:
             return float(self.sigma0)
-        return 1.0 / 6.0 if self.coordinates == "box" else 1.0
+        return BOX_SIGMA0 if self.coordinates == "box" else 1.0
 
     def _patience(self, k: int) -> int:
         if self.patience is not None:
