@@ -30,8 +30,12 @@ SOLVERS = {
     "cmaes-then-adam": tuning.Staged(tuning.CMAES(popsize=4), tuning.Adam(0.1), share=0.5),
     "multistart-lm": tuning.MultiStart(tuning.LevenbergMarquardt(), starts=3),
     "multistart-cmaes": tuning.MultiStart(tuning.CMAES(popsize=4), starts=4, runs=2),
+    "random-then-multistart": tuning.Staged(
+        tuning.RandomSearch(popsize=4), tuning.MultiStart(tuning.CMAES(popsize=4), starts=3,
+                                                          runs=2), share=0.3),
 }
-BLACK_BOX = ("cmaes", "sep-cmaes", "cmaes-u-halve", "random", "multistart-cmaes")
+BLACK_BOX = ("cmaes", "sep-cmaes", "cmaes-u-halve", "random", "multistart-cmaes",
+             "random-then-multistart")
 STEPS, STOP = 6, 3
 
 
@@ -106,6 +110,21 @@ def test_every_black_box_solver_on_a_host_function(name, tmp_path):
     u = space.to_unconstrained(np.array([ref.values[n] for n in space.names]))
     assert float(batch(u[None])[0]) == pytest.approx(ref.loss, rel=1e-9)
     _check_resumed(ref, part, again)
+
+
+def test_a_multistart_inside_a_staged_run_splits_what_is_left_of_the_budget():
+    space = tuning.ParamSpace(("x", "y"), (-3.0, -3.0), (3.0, 3.0), ("sigmoid", "sigmoid"))
+    problem = tuning.HostProblem(lambda U: _rippled_bowl(np.asarray(space.to_values(U))), space,
+                                 np.array([-2.0, 2.0]))
+    solver = tuning.Staged(tuning.RandomSearch(popsize=4),
+                           tuning.MultiStart(tuning.CMAES(popsize=4), starts=3, runs=2),
+                           share=0.2)
+    r = tuning.minimise(problem, solver, budget=tuning.Budget(20), progress=False)
+    stage, run = r.history["stage"], r.history["run"]
+    assert stage.count(0) == 4 and r.stats["steps"] == 20  # 20 % of 20 steps
+    # the switch (ranking the starts) takes step 5; of the 16 steps left, the first run takes
+    # its half (steps 6-13), the second the rest: its start, then steps 15-20
+    assert run.count(0) == 8 and run.count(1) == 7
 
 
 def test_the_method_table_names_every_method_the_cli_offers():

@@ -41,13 +41,15 @@ class Budget:
         return ((self.steps is None or step < self.steps)
                 and (self.seconds is None or seconds < self.seconds))
 
-    def share(self, fraction: float, *, spent: Clock | None = None) -> Budget:
+    def left(self, spent: Clock) -> Budget:
+        """What is left of this budget after ``spent`` (at least 1 step and 1 ns)."""
+        steps = None if self.steps is None else max(1, self.steps - spent.steps)
+        seconds = None if self.seconds is None else max(self.seconds - spent.seconds, 1e-9)
+        return Budget(steps, seconds)
+
+    def share(self, fraction: float) -> Budget:
         """``fraction`` of this budget (steps rounded, at least 1), e.g. a phase of a staged
-        run; with ``spent``, the part of this budget left after it."""
-        if spent is not None:
-            steps = None if self.steps is None else max(1, self.steps - spent.steps)
-            seconds = None if self.seconds is None else max(self.seconds - spent.seconds, 1e-9)
-            return Budget(steps, seconds)
+        run."""
         steps = None if self.steps is None else max(1, round(fraction * self.steps))
         seconds = None if self.seconds is None else fraction * self.seconds
         return Budget(steps, seconds)

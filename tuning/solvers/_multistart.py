@@ -21,8 +21,9 @@ class MultiStartState:
     inner: Any
     seed: int
     budget: Budget
-    began: Clock
+    began: Clock | None  #: the driver's clock at this run's first step (None before it)
     run_stats: list
+    origin: Clock | None = None  #: the driver's clock at the first step of the first run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,7 +57,8 @@ class MultiStart(AbstractSolver):
 
     def _run_budget(self, state: MultiStartState) -> Budget:
         left = self.runs - state.run
-        rest = state.budget.share(0, spent=state.began)
+        spent = Clock() if state.began is None else state.began.since(state.origin)
+        rest = state.budget.left(spent)
         return rest.share(1.0 / left) if left > 1 else rest
 
     def init(self, problem, u0, seed, budget):
@@ -72,11 +74,13 @@ class MultiStart(AbstractSolver):
                               int((~np.isfinite(f)).sum())))
             order = np.argsort(np.where(np.isfinite(f), f, np.inf), kind="stable")
             U = U[order[: self.runs]] if np.isfinite(f).any() else U[:1]
-        state = MultiStartState(U, 0, None, seed, budget, Clock(), [])
+        state = MultiStartState(U, 0, None, seed, budget, None, [])
         state.inner, s = self.solver.init(problem, U[0], seed, self._run_budget(state))
         return state, steps + as_steps(s)
 
     def step(self, problem, state, clock):
+        if state.began is None:  # inside a staged run the clock did not start at 0
+            state.began = state.origin = clock
         run_budget = self._run_budget(state)
         done = (not run_budget.allows(*_since(clock, state.began))
                 or self.solver.terminate(state.inner))

@@ -129,7 +129,7 @@ class Staged(AbstractSolver):
                 state.best_u = state.u0
             state.lifted = self._start_of_then(problem, state)
             state.inner, s = self.then.init(problem, state.lifted, state.seed,
-                                            state.budget.share(0, spent=clock))
+                                            state.budget.left(clock))
             if s:
                 return state, self._tag_then(state, s)
         state.inner, s = self.then.step(problem, state.inner, clock)
