@@ -139,7 +139,6 @@ def test_the_method_table_names_every_method_the_cli_offers():
     (lambda: tuning.CMAES(coordinates="x"), "coordinates must be one of box, u"),
     (lambda: tuning.CMAES(restarts="bipop"), "restarts must be one of ipop, halve"),
     (lambda: tuning.CMAES(patience=0), "patience must be an integer ≥ 1"),
-    (lambda: tuning.CMAES(start_patience=0), "start_patience must be an integer ≥ 1"),
     (lambda: tuning.Adam(-1.0), "learning_rate must be > 0"),
     (lambda: tuning.GradientDescent("adam"), "optimizer must be an optax"),
     (lambda: tuning.Adam(0.1, clip_norm=0.0), "clip_norm must be > 0"),

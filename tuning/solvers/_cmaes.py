@@ -36,14 +36,8 @@ class CMAState:
     popsize: int
     restarts: int = 0
     since: int = 0
-    best: float = math.inf  #: the incumbent: the start until a candidate beats it
+    best: float = math.inf
     best_u: np.ndarray | None = None
-    sigma: float = 0.0  #: the current strategy's initial step
-
-
-def _beaten(state: CMAState) -> bool:
-    """Whether a candidate has beaten the start (any finite one, when the start failed)."""
-    return state.best_u is not None and not state.best >= state.start_loss
 
 
 def _bounded(space) -> np.ndarray:
@@ -91,9 +85,6 @@ class CMAES(AbstractSolver):
             beaten the start, from a uniform point (the rule before IPOP).
         patience: generations without a new best before a restart (≥ 1); default
             ``10 + ⌈30 k / popsize⌉`` for "ipop" (k parameters), 12 for "halve".
-        start_patience: "ipop": generations in which nothing beats the start before a restart
-            from the start with twice the step (and population): the start's neighbourhood at
-            this step is worse everywhere (≥ 1).
         max_popsize_factor: IPOP's population grows to at most this multiple of ``popsize``.
     """
 
@@ -103,7 +94,6 @@ class CMAES(AbstractSolver):
     diagonal: bool = False
     restarts: str = "ipop"
     patience: int | None = None
-    start_patience: int = 10
     max_popsize_factor: int = 16
 
     def __post_init__(self):
@@ -122,9 +112,6 @@ class CMAES(AbstractSolver):
         if self.patience is not None and not (isinstance(self.patience, int)
                                               and self.patience >= 1):
             raise ValueError(f"patience must be an integer ≥ 1 or None; got {self.patience!r}")
-        if not (isinstance(self.start_patience, int) and self.start_patience >= 1):
-            raise ValueError(f"start_patience must be an integer ≥ 1; got "
-                             f"{self.start_patience!r}")
         if not (isinstance(self.max_popsize_factor, int) and self.max_popsize_factor >= 1):
             raise ValueError(f"max_popsize_factor must be an integer ≥ 1; got "
                              f"{self.max_popsize_factor!r}")
@@ -165,10 +152,7 @@ class CMAES(AbstractSolver):
 
         f0 = float(problem.batch(self.popsize)(np.repeat(u0[None], self.popsize, axis=0))[0])
         es = self._strategy(problem.space, u0, self._sigma0(), self.popsize, seed, 0)
-        state = CMAState(es, seed, np.asarray(u0), f0, self.popsize, sigma=self._sigma0())
-        if np.isfinite(f0):
-            state.best, state.best_u = f0, np.asarray(u0)
-        return state, Step(np.asarray(u0), f0, 0)
+        return CMAState(es, seed, np.asarray(u0), f0, self.popsize), Step(np.asarray(u0), f0, 0)
 
     def step(self, problem, state, clock):
         X = np.asarray(state.es.ask())
@@ -182,10 +166,7 @@ class CMAES(AbstractSolver):
         else:
             state.since += 1
         stop = state.es.stop()
-        at_start = not _beaten(state)
-        patience = self.start_patience if at_start and self.restarts == "ipop" \
-            else self._patience(k)
-        if state.since >= patience or any(stop.get(c) for c in
+        if state.since >= self._patience(k) or any(stop.get(c) for c in
                                                    ("tolfun", "tolx", "tolstagnation",
                                                     "tolflatfitness", "tolupsigma")):
             self._restart(problem, state)
@@ -194,13 +175,10 @@ class CMAES(AbstractSolver):
     def _restart(self, problem, state):
         state.restarts, state.since = state.restarts + 1, 0
         if self.restarts == "ipop":  # from the incumbent, the population doubled
-            at_start = not _beaten(state)
-            start = state.u0 if at_start else state.best_u
-            # nothing beat the start: widen the step (to half a box at most); else σ₀ again
-            state.sigma = min(2 * state.sigma, 0.5 if self.coordinates == "box" else 4.0) \
-                if at_start else self._sigma0()
+            start = state.best_u if state.best_u is not None and state.best <= state.start_loss \
+                else state.u0
             state.popsize = min(2 * state.popsize, self.max_popsize_factor * self.popsize)
-            state.es = self._strategy(problem.space, start, state.sigma, state.popsize,
+            state.es = self._strategy(problem.space, start, self._sigma0(), state.popsize,
                                       state.seed, state.restarts)
         elif state.best < state.start_loss:  # "halve": the best point with a finer step
             state.es = self._strategy(problem.space, state.best_u,
