@@ -185,7 +185,7 @@ def tune_gains(load: str, steps: int | None, budget: float | None, horizon: floa
         return None, note, None, None
     note = (
         f"tuned {', '.join(TUNED)} with {method}: {len(res.history['loss'])} steps, objective "
-        f"(mu_e + e_max + PWM-rise, normalised) {res.initial_loss:.4g} -> {res.loss:.4g}, "
+        f"({' + '.join(TERMS)}, normalised) {res.initial_loss:.4g} -> {res.loss:.4g}, "
         f"compile {res.compile_time:.0f} s"
     )
     return dict(res.values), note, res.initial_loss, res.loss
@@ -364,10 +364,8 @@ def run(args: argparse.Namespace) -> int:
         "note": note,
         "load": args.load,
         "duration": args.duration,
-        "gains": {
-            **{k: record["params"][k] for k in ("Lambda", "lam")},
-            "f_c": record["sensing"]["f_c"],
-        },
+        "gains": {k: record["params"].get(k, record["sensing"].get(k)) for k in TUNED
+                  if k in record["params"] or k in record["sensing"]},
         "metrics": to_json(results),
     }
     with open(path("summary.json"), "w", encoding="utf-8") as f:

@@ -82,6 +82,7 @@ def write_csv_stream(samples, path: str, duration: float, progress: bool = True)
             unit="s",
             desc="experiment",
             file=sys.stderr,
+            disable=None,  # no bar when stderr is not a terminal (a log gets no redraws)
             bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]",
         )
     flags, shown = 0, 0.0
@@ -142,7 +143,8 @@ def metrics_from_csv(path: str, experiment: str, window=None) -> dict:
 
 def metric_row(m: dict) -> dict[str, float]:
     """The Table IV row of metrics ``m`` (:func:`metrics_from_csv`): ``{"e_max [rad]": ...,
-    "mu_e [rad]", "sigma_e [rad]", "rms PWM", "chatter [PWM/s]"}``, for
+    "mu_e [rad]", "sigma_e [rad]", "rms PWM", "chatter [PWM/s]", "PWM > 5 Hz [%]"}`` (the last:
+    the share of the PWM's power above ``fj.OSCILLATION_HZ``), for
     :func:`fpic_jax.format_table`."""
     return {
         "e_max [rad]": float(m["e_max"][0]),
@@ -150,6 +152,7 @@ def metric_row(m: dict) -> dict[str, float]:
         "sigma_e [rad]": float(m["sigma_e"][0]),
         "rms PWM": float(m["rms_Q"][0]),
         "chatter [PWM/s]": float(m["chattering"][0]),
+        f"PWM > {fj.OSCILLATION_HZ:g} Hz [%]": 100 * float(m["oscillation"][0]),
     }
 
 

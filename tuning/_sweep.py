@@ -270,7 +270,8 @@ def sweep(
     if progress and dist.is_primary():
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=P, initial=done, desc="sweep", file=sys.stderr, dynamic_ncols=True)
+        bar = tqdm(total=P, initial=done, desc="sweep", file=sys.stderr, dynamic_ncols=True,
+                   mininterval=0.1 if sys.stderr.isatty() else 10.0)  # a log: every 10 s
     stopped = False
     for s in range(done, P, call):
         if ckpt.should_stop():

@@ -206,7 +206,8 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
         import sys
 
         from tqdm import tqdm
-        bar = tqdm(total=max_steps, desc="identify", unit="step", file=sys.stderr)
+        bar = tqdm(total=max_steps, desc="identify", unit="step", file=sys.stderr,
+                   mininterval=0.1 if sys.stderr.isatty() else 10.0)  # a log: every 10 s
     try:
         # before the fit: what the logs cannot see at the start values (noise model σ)
         fit, prob = _drop_invisible(spec, logs, data, fit, params0, box, values, held, directions,
