@@ -3,8 +3,8 @@
 ``bench/bench_tune_default.py`` runs ``fpic tune --plant dc-motor --controller wspd --deformation
 rotation --loads none,1,2`` with nothing else and checks, against the paper's gains over the
 paper's 10–45 s window at T = 45 s, every load: μ_e and e_max ≥ 30 % better, the PWM's total
-variation no higher; docs/tuning.md has the figures. ``fpic demo`` tunes with the same method and
-objective (one load, a shorter budget).
+variation no higher, at most 5 % of its power above 5 Hz; docs/tuning.md has the figures. ``fpic
+demo`` tunes with the same method and objective (one load's 10-s runs, 40 s).
 """
 
 from __future__ import annotations
@@ -19,8 +19,9 @@ DEFAULT_METHOD_FREE_KERNEL = "staged"
 #: the two), here so that the CLI lists them without importing JAX.
 METHOD_NAMES = ("adam", "sgd", "adabelief", "lbfgs", "lm", "hybrid", "cmaes", "sep-cmaes",
                 "random")
-#: Wall seconds after compilation.
-DEFAULT_BUDGET = 90.0
+#: Wall seconds after compilation: on 2 cores CMA-ES meets the bar here on 3 of 3 seeds, better
+#: than the former 90-s default on each (docs/tuning_results/tune_default_30s_seed*.json).
+DEFAULT_BUDGET = 30.0
 #: Share of the budget the global phase (CMA-ES) of ``method="hybrid"`` and of
 #: :func:`tuning.tune_staged` takes.
 HYBRID_GLOBAL_SHARE = 0.3

@@ -190,7 +190,7 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = (
         "examples:\n"
-        "  fpic tune --out gains.json            # the defaults: CMA-ES, 90 s, 7 parameters\n"
+        "  fpic tune --out gains.json            # the defaults: CMA-ES, 30 s, 7 parameters\n"
         "  fpic tune --method adam --steps 40 --params Lambda,lam,p,lambda_a --out gains.json\n"
         "  fpic tune --plant puma3 --params Lambda,lam --T 2 --terms e_max=1,effort=0.2"
     )
