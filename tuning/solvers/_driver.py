@@ -176,8 +176,10 @@ def _run(objective, solver, budget, values0, seed, meter):
         while not solver.terminate(state) and agreed(rec.steps, now()):
             state, out = solver.step(problem, state, Clock(rec.steps, now()))
             rec.steps += 1
-            for s in as_steps(out):
+            steps = as_steps(out)
+            for s in steps:
                 rec.append(s, now())
+            s = steps[-1] if steps else Step(None, float("nan"), 0)
             meter.update(f"loss={fmt(s.loss)} best={fmt(rec.best_loss)} "
                          + (f"{s.text} " if s.text else "") + f"evals={rec.evals}")
             check.save(PART, rec.steps, snap)
@@ -186,11 +188,11 @@ def _run(objective, solver, budget, values0, seed, meter):
         meter.close()
     for last in as_steps(solver.final(problem, state)):
         rec.see(last, ties=True)
+    initial = float(rec.initial_loss) if rec.initial_loss is not None else float("nan")
     best_u = rec.best_u if rec.best_u is not None else u0
-    loss = rec.best_loss if rec.best_u is not None else float(rec.initial_loss or np.nan)
+    loss = rec.best_loss if rec.best_u is not None else initial  # nothing finite: the start
     stats = {**solver.stats(state), "failed": rec.failed, "steps": rec.steps,
              "evals": rec.evals}
     values = problem.space.as_dict(problem.space.to_values(best_u))
-    initial = float(rec.initial_loss) if rec.initial_loss is not None else float("nan")
     return TuneResult(values, np.asarray(best_u), float(loss), initial, rec.hist, solver.name,
                       stats, problem.compile_seconds, moved)
