@@ -15,6 +15,9 @@ def test_fpic_tune_writes_a_record_the_rig_export_accepts(tmp_path, capsys):
     out = tmp_path / "gains.json"
     argv = ["tune", "--plant", "dc-motor", "--experiments", "trajectory", "--loads", "1",
             "--T", "1.2", "--window", "0.6:1.2", "--params", "Lambda,f_c", "--steps", "3",
+            # the tracking terms without the oscillation constraint, which a 0.6-s window
+            # cannot judge (its lowest bins are 1.7 Hz apart) and 3 adam steps cannot meet
+            "--terms", "mu_e=1,e_max=1,chattering_rise=100",
             "--method", "adam", "--no-progress", "--no-plots", "--out", str(out)]
     assert main(argv) == 0
     printed = capsys.readouterr().out

@@ -50,7 +50,9 @@ def test_staged_refines_the_lifted_global_best_on_the_fine_clock(objectives):
     coarse_best = coarse.jit_evaluate_values(
         np.array([g["values"][n] for n in coarse.space.names]))[0]
     assert float(coarse_best) == pytest.approx(g["loss"], rel=1e-12)
-    assert g["loss"] == min(r.history["loss"][:2])
+    u0c = tuning.solvers.Problem(coarse).start(None)[0]  # the global phase's start
+    start = float(coarse.jit_evaluate_values(coarse.space.to_values(u0c))[0])
+    assert g["loss"] == min(start, *r.history["loss"][:2])  # the start counts as a point
     # the refinement started from the lift of the global phase's best point
     u, moved = fine.space.initial_u(tuning.lift_values(g["values"], fine))
     assert moved == ("lambda_a",)  # λ_a = 1 is its bound: moved inside, as tune does
