@@ -75,10 +75,16 @@ class GradientDescent(AbstractSolver):
         return self.label
 
     def _tuner(self, problem, seed) -> tuple[str, GradientTuner]:
-        mode, objective = self.gradients.resolve(problem.objective)
-        return mode, GradientTuner(objective, self.optimizer, mode, self.clip_norm,
-                                   self.smoothing, seed, line_search=self.line_search,
-                                   backtrack=self.backtrack)
+        """``(mode, tuner)``, built once per problem and seed (resolving the gradients may
+        derive a checkpointed objective: not a thing to redo every step)."""
+
+        def build():
+            mode, objective = self.gradients.resolve(problem.objective)
+            return mode, GradientTuner(objective, self.optimizer, mode, self.clip_norm,
+                                       self.smoothing, seed, line_search=self.line_search,
+                                       backtrack=self.backtrack)
+
+        return problem.memo(("gradient-tuner", self, seed), build)
 
     def _update(self, problem, seed, state):
         _, tuner = self._tuner(problem, seed)
