@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from .._blackbox import finite_losses, sample_uniform
-from ._populations import evaluate_in_chunks, population_step
+from ._populations import evaluate_in_chunks, evaluate_start, population_step
 from ._solver import AbstractSolver
 
 #: The legacy restart rule's patience: generations without a new best.
@@ -148,11 +148,9 @@ class CMAES(AbstractSolver):
         return cma.CMAEvolutionStrategy(x, sigma, opts)
 
     def init(self, problem, u0, seed, budget):
-        from ._solver import Step
-
-        f0 = float(problem.batch(self.popsize)(np.repeat(u0[None], self.popsize, axis=0))[0])
+        start = evaluate_start(problem, u0, self.popsize)
         es = self._strategy(problem.space, u0, self._sigma0(), self.popsize, seed, 0)
-        return CMAState(es, seed, np.asarray(u0), f0, self.popsize), Step(np.asarray(u0), f0, 0)
+        return CMAState(es, seed, np.asarray(u0), start.loss, self.popsize), start
 
     def step(self, problem, state, clock):
         X = np.asarray(state.es.ask())

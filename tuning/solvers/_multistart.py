@@ -9,7 +9,7 @@ import numpy as np
 
 from .._blackbox import sample_uniform
 from ._budget import Budget, Clock
-from ._solver import AbstractSolver, Step, as_steps
+from ._solver import AbstractSolver, Step, as_steps, tagged
 
 
 @dataclasses.dataclass
@@ -90,9 +90,9 @@ class MultiStart(AbstractSolver):
             state.inner, s = self.solver.init(problem, state.starts[state.run],
                                               state.seed + state.run, self._run_budget(state))
             if s:
-                return state, _tagged(s, state.run)
+                return state, tagged(s, run=state.run)
         state.inner, s = self.solver.step(problem, state.inner, clock)
-        return state, _tagged(s, state.run)
+        return state, tagged(s, run=state.run)
 
     def terminate(self, state):
         return state.run + 1 >= len(state.starts) and self.solver.terminate(state.inner)
@@ -110,7 +110,3 @@ class MultiStart(AbstractSolver):
 def _since(clock: Clock, began: Clock) -> tuple[int, float]:
     d = clock.since(began)
     return d.steps, d.seconds
-
-
-def _tagged(out, run: int) -> list[Step]:
-    return [s._replace(info={**s.info, "run": run}) for s in as_steps(out)]

@@ -7,6 +7,13 @@ import numpy as np
 from ._solver import Step
 
 
+def evaluate_start(problem, u0, popsize: int) -> Step:
+    """The start's loss from the population's compiled batch (``popsize`` copies: no second
+    compilation for one point), as an uncounted evaluation (it precedes the clock)."""
+    f0 = float(problem.batch(popsize)(np.repeat(np.asarray(u0)[None], popsize, axis=0))[0])
+    return Step(np.asarray(u0), f0, 0)
+
+
 def population_step(U, f) -> Step:
     """The best finite member of a generation ``U (P, k)`` with losses ``f (P,)``."""
     f = np.asarray(f, dtype=np.float64)

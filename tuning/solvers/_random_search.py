@@ -8,8 +8,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .._blackbox import sample_uniform
-from ._populations import population_step
-from ._solver import AbstractSolver, Step
+from ._populations import evaluate_start, population_step
+from ._solver import AbstractSolver
 
 
 class RandomState(NamedTuple):
@@ -35,9 +35,8 @@ class RandomSearch(AbstractSolver):
         return "random"
 
     def init(self, problem, u0, seed, budget):
-        f0 = float(problem.batch(self.popsize)(np.repeat(u0[None], self.popsize, axis=0))[0])
         return (RandomState(np.random.default_rng(seed), np.asarray(u0), True),
-                Step(np.asarray(u0), f0, 0))
+                evaluate_start(problem, u0, self.popsize))
 
     def step(self, problem, state, clock):
         n = self.popsize - 1 if state.first else self.popsize

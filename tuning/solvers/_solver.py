@@ -51,6 +51,12 @@ def as_steps(out) -> list[Step]:
     return [out] if isinstance(out, Step) else list(out)
 
 
+def tagged(out, **info) -> list[Step]:
+    """A solver's report (see :func:`as_steps`) with ``info`` added to every step's (e.g. the
+    phase of a composed solver)."""
+    return [s._replace(info={**s.info, **info}) for s in as_steps(out)]
+
+
 def fmt(x) -> str:
     """A number for a progress line (4 significant digits)."""
     return format(float(x), ".4g")

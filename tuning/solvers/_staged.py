@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ._budget import Budget, Clock
-from ._solver import AbstractSolver, Step, as_steps
+from ._solver import AbstractSolver, Step, as_steps, tagged
 
 
 @dataclasses.dataclass
@@ -81,9 +81,9 @@ class Staged(AbstractSolver):
                             lambda: problem.derive(self.coarse))
 
     def _tag(self, out, phase: int) -> list[Step]:
-        return [s._replace(info={**s.info, "stage": phase},
-                           comparable=s.comparable and (phase == 1 or self.coarse is None))
-                for s in as_steps(out)]
+        comparable = phase == 1 or self.coarse is None  # a coarse phase's loss is another's
+        return [s._replace(comparable=s.comparable and comparable)
+                for s in tagged(out, stage=phase)]
 
     def init(self, problem, u0, seed, budget):
         p1 = self._first_problem(problem)
