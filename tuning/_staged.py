@@ -21,7 +21,7 @@ from ._defaults import HYBRID_GLOBAL_SHARE
 from ._objective import Objective
 from ._space import TAPS, split_joint
 from .solvers import Budget, Staged, TuneResult, minimise
-from .solvers._table import solver_for
+from .solvers._table import DEFAULT_OPTIONS, solver_for
 
 #: Methods of the global phase (no gradient) and of the refinement (a gradient or residuals).
 GLOBAL_METHODS = ("cmaes", "sep-cmaes", "random")
@@ -60,12 +60,6 @@ def lift_values(values: Mapping[str, float], fine: Objective) -> np.ndarray:
     return out
 
 
-#: tune's options, as the refinement's defaults
-_DEFAULTS = dict(learning_rate=0.05, optimizer=None, clip_norm=1.0, mode="auto",
-                 checkpoint="auto", fd_check=False, sigma0=None, starts=1, jacobian="auto",
-                 smoothing=None, backtrack=None)
-
-
 def staged_solver(coarse: Objective | None, *, global_share: float = HYBRID_GLOBAL_SHARE,
                   global_method: str = "cmaes", local_method: str = "adam",
                   lift: Callable | None = None, popsize: int = 8, **local_options) -> Staged:
@@ -81,12 +75,12 @@ def staged_solver(coarse: Objective | None, *, global_share: float = HYBRID_GLOB
     for key in ("method", "values0", "steps", "time_budget"):
         if key in local_options:
             raise ValueError(f"tune_staged sets the refinement's {key!r} itself")
-    unknown = sorted(set(local_options) - set(_DEFAULTS))
+    unknown = sorted(set(local_options) - set(DEFAULT_OPTIONS))
     if unknown:
         raise ValueError(f"unknown keyword(s) of the refinement: {', '.join(unknown)} (tune's "
                          "keywords)")
-    first = solver_for(global_method, **{**_DEFAULTS, "popsize": popsize})
-    then = solver_for(local_method, **{**_DEFAULTS, "popsize": popsize, **local_options})
+    first = solver_for(global_method, popsize=popsize)
+    then = solver_for(local_method, popsize=popsize, **local_options)
     return Staged(first, then, share=global_share, coarse=coarse, lift=lift or lift_values)
 
 

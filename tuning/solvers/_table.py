@@ -57,14 +57,23 @@ METHODS: dict[str, Callable[[dict], AbstractSolver]] = {
     "sep-cmaes": lambda o: CMAES(o["popsize"], o["sigma0"], diagonal=True),
     "random": lambda o: RandomSearch(o["popsize"]),
 }
+#: ``tune``'s options and their defaults (what :func:`solver_for` fills in when not given).
+DEFAULT_OPTIONS = dict(learning_rate=0.05, optimizer=None, clip_norm=1.0, mode="auto",
+                       checkpoint="auto", fd_check=False, popsize=8, sigma0=None, starts=1,
+                       jacobian="auto", smoothing=None, backtrack=None)
 #: The methods that take ``smoothing`` and ``backtrack`` (plain first-order optax steps).
 SMOOTHABLE = ("adam", "sgd", "adabelief")
 
 
 def solver_for(method: str, **options) -> AbstractSolver:
-    """The solver of ``method`` with ``tune``'s options (``ValueError`` for a bad one)."""
+    """The solver of ``method`` with ``tune``'s options (``ValueError`` for a bad one; those
+    not given: :data:`DEFAULT_OPTIONS`)."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+    unknown = sorted(set(options) - set(DEFAULT_OPTIONS))
+    if unknown:
+        raise ValueError(f"unknown option(s) of tune: {', '.join(unknown)}")
+    options = {**DEFAULT_OPTIONS, **options}
     for name in ("smoothing", "backtrack"):
         if options.get(name) is not None and method not in SMOOTHABLE:
             raise ValueError(f"{name} applies to the gradient methods "
