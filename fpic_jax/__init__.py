@@ -39,7 +39,18 @@ from ._batch import (
 from ._batch import apply_host_devices_env as _apply_host_devices_env
 from ._commands import Command
 from ._commands import register as register_command
-from ._dc_motor import LOADS, DCMotor, MotorParams, dc_motor, motor_params, spring_torque
+from ._dc_motor import (
+    LOADS,
+    DCMotor,
+    MotorParams,
+    MotorSide,
+    dc_motor,
+    dc_motor_backlash,
+    friction,
+    motor_params,
+    spring_torque,
+)
+from ._effects import contact, drive_current, soft_clip, soft_deadzone, stribeck
 from ._deformation import (
     DEFORMATIONS,
     DeformationStep,
@@ -146,7 +157,7 @@ from ._model_file import (
 from ._options import MAX_SEED, PROG, parse_sets, parse_window, set_keys, set_keys_help
 from ._params import ControlParams, LoopParams, SensingParams
 from ._parts import Block, Deformation, Model, Plant, Reference, Sensing
-from ._plant import LagrangianPlant, PlantState, integrate
+from ._plant import LagrangianPlant, PlantState, integrate, plant_state
 from ._provenance import git_commit, package_version, utc_timestamp
 from ._puma3 import PUMA_APPROX, PUMA_EXACT, PumaParams, puma3
 from ._reference import (
@@ -168,6 +179,7 @@ from ._scenarios import (
     DEFORMATION_NAMES,
     MOTOR_CONTROL,
     PUMA_CONTROL,
+    motor_plant,
     motor_scenario,
     puma_scenario,
     with_kernel_choice,
@@ -354,7 +366,17 @@ __all__ = [
     "integrate",
     "is_error",
     "motor_params",
+    "motor_plant",
     "motor_scenario",
+    "MotorSide",
+    "dc_motor_backlash",
+    "friction",
+    "contact",
+    "drive_current",
+    "soft_clip",
+    "soft_deadzone",
+    "stribeck",
+    "plant_state",
     "puma3",
     "puma_scenario",
     "quantise",

@@ -15,11 +15,15 @@ with Load 1 the worst point needs ≈ 96 % (tested), so the default rig can foll
 from __future__ import annotations
 
 import dataclasses
+from typing import Any, NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
+from ._effects import contact, drive_current, soft_deadzone, stribeck
 from ._params import params_tuple
 from ._spec import LOAD_NAMES
+from ._validation import _concrete
 
 #: Rig parameters (SI units at the output shaft); fields and defaults from fpic_jax.PARAMS.
 MotorParams = params_tuple(
@@ -45,37 +49,115 @@ def spring_torque(P: MotorParams, q):
     return P.D_s * P.l_e * P.l_t * jnp.sin(q) * (1.0 - P.l_r0 / L)
 
 
+def friction(P: MotorParams, qd):
+    """Friction torque at the speed ``q̇`` [N·m]: viscous, Coulomb (``tanh`` at ``v_s``) and the
+    static excess of :func:`fpic_jax._effects.stribeck` (0 when ``τ_st`` = 0)."""
+    t = jnp.tanh(qd / P.v_s)
+    return P.b * qd + P.tau_c * t + stribeck(P, qd, t)
+
+
+class MotorSide(NamedTuple):
+    """The backlash plant's motor side: angle ``q_m`` and speed ``q̇_m`` ``(1,)`` [rad, rad/s],
+    at the output shaft's scale (after the gear ratio)."""
+
+    q: Any
+    qd: Any
+
+
 @dataclasses.dataclass(frozen=True)
 class DCMotor:
-    """The rig as a plant: one joint, input PWM duty, saturation at ``±u_max``."""
+    """The rig as a plant: one joint, input PWM duty, saturation at ``±u_max``.
+
+    ``backlash`` (static): False, the rigid drive train of the module docstring (the effects
+    deadband, τ_st, sag and i_lim act in it as traced values, 0 = off); True, the two-mass
+    plant of :meth:`substep` (motor side ``J``, output shaft ``θ_w`` with the encoder and the
+    spring, coupled through a gear mesh with play β). :func:`fpic_jax.motor_scenario` picks it
+    when ``backlash`` > 0.
+    """
 
     n: int = 1
     name: str = "dc-motor"
+    backlash: bool = False
 
     def accel(self, P: MotorParams, q, qd, u):
-        """``q̈`` ``(1,)`` for duty ``u`` ``(1,)`` (saturated here, as the bridge does)."""
+        """``q̈`` ``(1,)`` for duty ``u`` ``(1,)`` (saturated here, as the bridge does) of the
+        rigid drive train (``backlash`` = False)."""
         u = jnp.clip(u, -P.u_max, P.u_max)
+        t = jnp.tanh(qd / P.v_s)
         torque = (
-            P.tau_s * (u / P.u_max - qd / P.omega0)
+            P.tau_s * drive_current(P, u, qd)
             - P.b * qd
-            - P.tau_c * jnp.tanh(qd / P.v_s)
+            - P.tau_c * t
+            - stribeck(P, qd, t)
             - spring_torque(P, q)
         )
         return torque / (P.J + P.theta_w)
 
     def inverse(self, P: MotorParams, q, qd, qdd):
-        """Duty needed for ``q̈`` at ``(q, q̇)`` without saturation (torque–speed margin checks)."""
-        torque = (
-            (P.J + P.theta_w) * qdd
-            + P.b * qd
-            + P.tau_c * jnp.tanh(qd / P.v_s)
-            + spring_torque(P, q)
-        )
+        """Duty needed for ``q̈`` at ``(q, q̇)`` without saturation (torque–speed margin checks;
+        friction included, the actuator's deadband, sag and current limit not)."""
+        torque = (P.J + P.theta_w) * qdd + friction(P, qd) + spring_torque(P, q)
         return P.u_max * (torque / P.tau_s + qd / P.omega0)
 
     def saturated(self, P: MotorParams, u):
         """Whether the duty request is beyond the bridge's range."""
         return jnp.any(jnp.abs(u) > P.u_max)
 
+    # -- the backlash plant (backlash = True) ---------------------------------------------
+
+    def init_internal(self, P: MotorParams, q, qd):
+        """The motor side at the output's angle and speed (the mesh centred in its play), or
+        ``()`` for the rigid drive train."""
+        return MotorSide(q, qd) if self.backlash else ()
+
+    def substep(self, P: MotorParams, q, qd, side, u, h):
+        """One semi-implicit Euler step ``h`` [s] of the two-mass plant: ``(q, q̇, side)``.
+
+        ``J·q̈_m = τ_s·i(u, q̇_m) − friction(q̇_m) − τ_g``, ``θ_w·q̈ = τ_g − K(q)`` with the mesh
+        torque ``τ_g = k_g·dz(q_m − q, β/2) + c_g·c(q_m − q)·(q̇_m − q̇)`` (``dz`` the smooth dead
+        zone, ``c`` ∈ [0, 1] its contact indicator, sharpness κ)."""
+        u = jnp.clip(u, -P.u_max, P.u_max)
+        gap, half = side.q - q, 0.5 * P.backlash
+        mesh = P.k_g * soft_deadzone(gap, half, P.sharpness) + P.c_g * contact(
+            gap, half, P.sharpness) * (side.qd - qd)
+        qdd_m = (P.tau_s * drive_current(P, u, side.qd) - friction(P, side.qd) - mesh) / P.J
+        qdd = (mesh - spring_torque(P, q)) / P.theta_w
+        qd_m, qd = side.qd + h * qdd_m, qd + h * qdd
+        return q + h * qd, qd, MotorSide(side.q + h * qd_m, qd_m)
+
+    def validate(self, P: MotorParams, loop, batch_dims: int = 0) -> None:
+        """Backlash needs the two-mass plant, and its mesh must be stable at the sub-step:
+        ``ValueError`` naming ``backlash``, ``theta_w``, ``k_g`` or ``c_g`` otherwise."""
+        values = {k: _concrete(getattr(P, k)) for k in ("backlash", "k_g", "c_g", "J",
+                                                         "theta_w")}
+        beta = values["backlash"]
+        if beta is not None and not self.backlash and np.any(beta > 0):
+            raise ValueError(
+                f"backlash (gearbox backlash β [rad]) = {np.max(beta):g} needs the two-mass "
+                "plant: build the scenario with it (fj.motor_scenario(..., backlash=β), "
+                "--set backlash=β) or use fj.DCMotor(backlash=True)")
+        if not self.backlash or any(v is None for v in values.values()):
+            return
+        theta = values["theta_w"]
+        if np.any(theta <= 0):
+            raise ValueError("theta_w (coupling inertia θ_w [kg·m²]) must be in (0, inf) in the "
+                             f"backlash plant (the output shaft's inertia); got {np.min(theta):g}")
+        h = loop.dt / loop.substeps
+        m = values["J"] * theta / (values["J"] + theta)
+        k_hi, c_hi = np.min(m) * (MESH_STABLE / h) ** 2, np.min(m) * MESH_STABLE / (2.0 * h)
+        if np.any(values["k_g"] >= k_hi):
+            raise ValueError(f"k_g (gear mesh stiffness [N·m/rad]) must be in (0, {k_hi:.4g}) "
+                             f"at the plant step {h:g} s (stability); got {np.max(values['k_g']):g}")
+        if np.any(values["c_g"] >= c_hi):
+            raise ValueError(f"c_g (gear mesh damping [N·m·s/rad]) must be in [0, {c_hi:.4g}) "
+                             f"at the plant step {h:g} s (stability); got {np.max(values['c_g']):g}")
+
+
+#: Largest ``ω_n·h`` (and ``c_g·h/m``·2) the mesh of the backlash plant may reach (the
+#: semi-implicit Euler step is stable below 2; 1.5 keeps a margin).
+MESH_STABLE = 1.5
+
 
 dc_motor = DCMotor()
+#: The two-mass plant with gearbox backlash (``fpic_jax.motor_scenario(backlash=β)`` picks it).
+dc_motor_backlash = DCMotor(backlash=True)

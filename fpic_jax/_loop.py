@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from ._kinematic import BlockInput, prepare_block, ramp_gains
 from ._params import LoopParams, as_dtype
 from ._parts import CONTRACTS, Block, Deformation, Model, Plant, Reference, Sensing, check_part
-from ._plant import PlantState, integrate
+from ._plant import PlantState, integrate, plant_state
 from ._reference import sample
 from ._sensing import measure, prepare_sensing
 from ._status import ERROR_MASK, Status
@@ -136,7 +136,7 @@ def initial_state(loop: ClosedLoop, params: LoopParams) -> LoopState:
     q0 = jnp.broadcast_to(jnp.asarray(params.q0, dtype), (n,))
     qd0 = jnp.broadcast_to(jnp.asarray(params.qd0, dtype), (n,))
     return LoopState(
-        plant=PlantState(q0, qd0, jnp.zeros((n,), dtype)),
+        plant=plant_state(loop.plant, params.plant, q0, qd0),
         sensing=loop.sensing.init(params.sensing, n, dtype),
         block=loop.block.init(n, loop.h_max, dtype),
         deformation=loop.deformation.init(n, dtype),

@@ -16,11 +16,21 @@ import numpy as np
 
 
 class PlantState(NamedTuple):
-    """Plant state: ``q``, ``qd`` ``(n,)`` and ``qdd``, the acceleration realised last step."""
+    """Plant state: ``q``, ``qd`` ``(n,)`` and ``qdd``, the acceleration realised last step;
+    ``internal``: a plant's hidden state (``()`` for most; the backlash plant's motor side)."""
 
     q: Any
     qd: Any
     qdd: Any
+    internal: Any = ()
+
+
+def plant_state(plant, params, q, qd) -> PlantState:
+    """The plant's state at ``(q, q̇)`` ``(n,)`` at rest in its hidden state: ``internal`` from
+    the plant's ``init_internal(params, q, qd)`` when it has one, else ``()``."""
+    init = getattr(plant, "init_internal", None)
+    internal = () if init is None else init(params, q, qd)
+    return PlantState(q, qd, jnp.zeros_like(q), internal)
 
 
 def solve_spd(M, b):
@@ -113,8 +123,12 @@ def integrate(plant, params, state: PlantState, Q, dt: float, substeps: int) -> 
 
     ``q̇ ← q̇ + h·q̈``, ``q ← q + h·q̇`` with ``h = dt/substeps``. The returned ``qdd`` is the
     acceleration realised over the period, ``(q̇_end − q̇_start)/dt`` (exactly ``q̈`` if one substep).
+    A plant with hidden state (``state.internal`` not ``()``) steps through its own
+    ``substep(params, q, qd, internal, Q, h) -> (q, qd, internal)`` instead of ``accel``.
     """
     h = dt / substeps
+    if getattr(plant, "substep", None) is not None and jax.tree_util.tree_leaves(state.internal):
+        return _integrate_internal(plant, params, state, Q, dt, substeps)
     if substeps == 1:
         qdd = plant.accel(params, state.q, state.qd, Q)
         qd = state.qd + h * qdd
@@ -127,3 +141,15 @@ def integrate(plant, params, state: PlantState, Q, dt: float, substeps: int) -> 
 
     (q, qd), _ = jax.lax.scan(sub, (state.q, state.qd), None, length=substeps)
     return PlantState(q, qd, (qd - state.qd) / dt)
+
+
+def _integrate_internal(plant, params, state: PlantState, Q, dt: float, substeps: int):
+    """:func:`integrate` of a plant with hidden state: ``substeps`` calls of its ``substep``."""
+    h = dt / substeps
+
+    def sub(carry, _):
+        return plant.substep(params, *carry, Q, h), None
+
+    (q, qd, internal), _ = jax.lax.scan(sub, (state.q, state.qd, state.internal), None,
+                                        length=substeps)
+    return PlantState(q, qd, (qd - state.qd) / dt, internal)
