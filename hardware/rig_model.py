@@ -252,11 +252,22 @@ def _chunk_inputs(loop, params, i0):
     return xs.t, xs.q_nom[:, 0], xs.qd_nom[:, 0], xs.qdd_nom[:, 0]
 
 
+def _softplus(x: float) -> float:
+    """``jax.nn.softplus`` (``logaddexp(x, 0)``) in plain floats."""
+    return max(x, 0.0) + math.log1p(math.exp(-abs(x)))
+
+
+def _sigmoid(x: float) -> float:
+    return 1.0 / (1.0 + math.exp(-x))
+
+
 class MotorPlant:
-    """Plain-float mirror of :class:`fpic_jax.DCMotor` and :func:`fpic_jax.integrate` (one joint).
+    """Plain-float mirror of :class:`fpic_jax.DCMotor` and :func:`fpic_jax.integrate` (one joint),
+    the bench's effects (``fpic_jax._effects``) and the two-mass backlash plant included.
 
     Same expressions in the same order; only the transcendental functions (libm here, XLA's
-    there) may differ in the last bit. ``params``: a :class:`fpic_jax.MotorParams`.
+    there) may differ in the last bit. ``params``: a :class:`fpic_jax.MotorParams`; the
+    backlash plant when ``params.backlash`` > 0 (as :func:`fpic_jax.motor_plant` picks it).
     """
 
     def __init__(self, params, dt: float, substeps: int):
@@ -267,29 +278,82 @@ class MotorPlant:
         self._spring = P["D_s"] * P["l_e"] * P["l_t"]
         self._l2 = P["l_e"] * P["l_e"] + P["l_t"] * P["l_t"]
         self._2lelt = 2.0 * P["l_e"] * P["l_t"]
+        self.backlash = P["backlash"] > 0
+        #: the backlash plant's motor side (q_m, q̇_m), set by :meth:`home` and carried
+        self.q_m = self.qd_m = 0.0
+
+    def home(self, q: float, qd: float = 0.0) -> None:
+        """The motor side at the output's (q, q̇): the mesh centred in its play."""
+        self.q_m, self.qd_m = q, qd
+
+    def _soft_clip(self, x: float, d: float) -> float:
+        k = self.P["sharpness"] / (d if d > 0 else 1.0)
+        return (_softplus(k * (x + d)) - _softplus(k * (x - d))) / k - d
+
+    def _contact(self, x: float, d: float) -> float:
+        k = self.P["sharpness"] / (d if d > 0 else 1.0)
+        return _sigmoid(k * (x - d)) + _sigmoid(-k * (x + d))
+
+    def _spring_torque(self, q: float) -> float:
+        L = math.sqrt(self._l2 - self._2lelt * math.cos(q))
+        return self._spring * math.sin(q) * (1.0 - self.P["l_r0"] / L)
+
+    def _current(self, u: float, qd: float) -> float:
+        """``fpic_jax.drive_current``: deadband, supply sag, current limit."""
+        P = self.P
+        a = (u - self._soft_clip(u, P["deadband"])) / P["u_max"]
+        w = qd / P["omega0"]
+        i0 = a - w
+        volts = 1.0 - P["sag"] * abs(a * i0)
+        i = a * volts - w
+        if P["i_lim"] > 0:
+            i = min(max(i, -P["i_lim"]), P["i_lim"])
+        return i
+
+    def _stribeck(self, qd: float, t: float) -> float:
+        r = qd / self.P["v_st"]
+        return self.P["tau_st"] * math.exp(-(r * r)) * t
 
     def accel(self, q: float, qd: float, u: float) -> float:
         """q̈ [rad/s²] at (q, q̇) for the duty ``u`` (saturated at ±u_max, as the bridge does)."""
         P = self.P
         u = min(max(u, -P["u_max"]), P["u_max"])
-        L = math.sqrt(self._l2 - self._2lelt * math.cos(q))
-        spring = self._spring * math.sin(q) * (1.0 - P["l_r0"] / L)
+        t = math.tanh(qd / P["v_s"])
         torque = (
-            P["tau_s"] * (u / P["u_max"] - qd / P["omega0"])
+            P["tau_s"] * self._current(u, qd)
             - P["b"] * qd
-            - P["tau_c"] * math.tanh(qd / P["v_s"])
-            - spring
+            - P["tau_c"] * t
+            - self._stribeck(qd, t)
+            - self._spring_torque(q)
         )
         return torque / self._inertia
+
+    def _substep(self, q: float, qd: float, u: float) -> tuple[float, float]:
+        """``fpic_jax.DCMotor.substep``: one step of the two-mass plant (motor side carried)."""
+        P, h = self.P, self.h
+        u = min(max(u, -P["u_max"]), P["u_max"])
+        gap, half = self.q_m - q, 0.5 * P["backlash"]
+        mesh = P["k_g"] * (gap - self._soft_clip(gap, half)) + P["c_g"] * self._contact(gap, half) * (self.qd_m - qd)
+        t = math.tanh(self.qd_m / P["v_s"])
+        friction = P["b"] * self.qd_m + P["tau_c"] * t + self._stribeck(self.qd_m, t)
+        qdd_m = (P["tau_s"] * self._current(u, self.qd_m) - friction - mesh) / P["J"]
+        qdd = (mesh - self._spring_torque(q)) / P["theta_w"]
+        qd_m, qd = self.qd_m + h * qdd_m, qd + h * qdd
+        self.q_m, self.qd_m = self.q_m + h * qd_m, qd_m
+        return q + h * qd, qd
 
     def integrate(self, q: float, qd: float, u: float) -> tuple[float, float, float]:
         """One control period with ``u`` held: ``(q, q̇, q̈ realised over the period)``."""
         h = self.h
+        qd0 = qd
+        if self.backlash:
+            for _ in range(self.substeps):
+                q, qd = self._substep(q, qd, u)
+            return q, qd, (qd - qd0) / self.dt
         if self.substeps == 1:
             qdd = self.accel(q, qd, u)
             qd = qd + h * qdd
             return q + h * qd, qd, qdd
-        qd0 = qd
         for _ in range(self.substeps):
             qd = qd + h * self.accel(q, qd, u)
             q = q + h * qd
@@ -334,6 +398,7 @@ class FirmwareExperiment(ChunkedExperiment):
         self.u_max = float(self.params.plant.u_max)
         self.q = float(self.params.q0[0])
         self.qd = float(self.params.qd0[0])
+        self.plant.home(self.q, self.qd)
         self.status = 0
         self.controller = FirmwareController(values, self.resolution, lib, kernel=kernel)
 
@@ -447,7 +512,7 @@ class OpenLoopExperiment(ChunkedExperiment):
         n = loop.n
         dtype = jnp.dtype(loop.dtype)
         zero = jnp.zeros((n,), dtype)
-        self.carry = (fj.PlantState(zero, zero, zero),
+        self.carry = (fj.plant_state(loop.plant, params.plant, zero, zero),
                       loop.sensing.init(params.sensing, n, dtype))
         self.status = 0
 

@@ -85,6 +85,33 @@ def test_plant_mirror_matches_fpic_jax():
                 assert abs(g - float(r[0])) <= 1e-13 * max(1.0, abs(float(r[0]))), (g, r)
 
 
+@pytest.mark.parametrize("effects", [
+    dict(deadband=12.0, tau_st=0.024, sag=0.1, i_lim=0.6),
+    dict(deadband=12.0, tau_st=0.024, sag=0.1, i_lim=0.6, backlash=0.02),
+])
+def test_plant_mirror_matches_fpic_jax_with_the_effects(effects):
+    """The bench's effects (issue 24) in the mirror, the backlash plant's motor side carried
+    over 30 periods."""
+    rng = np.random.default_rng(1)
+    dt, substeps = 0.004, 8
+    P = fj.motor_params("1", **effects)
+    plant = fj.motor_plant(P)
+    mirror = MotorPlant(P, dt, substeps)
+    step = jax.jit(lambda s, u: fj.integrate(plant, P, s, u, dt, substeps))
+    state = fj.plant_state(plant, P, jnp.array([0.3]), jnp.array([0.0]))
+    q, qd = 0.3, 0.0
+    mirror.home(q, qd)
+    for _ in range(30):
+        u = rng.normal(0, 120)
+        state = step(state, jnp.array([u]))
+        got = mirror.integrate(q, qd, u)
+        q, qd = got[0], got[1]
+        for g, r in zip(got, (state.q, state.qd, state.qdd), strict=True):
+            assert abs(g - float(r[0])) <= 1e-11 * max(1.0, abs(float(r[0]))), (g, r)
+    if plant.backlash:
+        assert abs(mirror.q_m - float(state.internal.q[0])) <= 1e-11
+
+
 def test_output_stage_matches_rig_actuator():
     limits = RigLimits(100.0, 3.0, 12.0)
     act = RigActuator()

@@ -77,7 +77,7 @@ def test_plant_constants_are_fpic_jax_motor_params():
     body = re.search(r"return \{(.*?)\};", text, re.S).group(1)
     items = [s.strip() for s in body.split(",")]
     fields = list(fj.motor_params("none")._asdict())
-    assert len(items) == len(fields) == 12
+    assert len(items) == len(fields) == 21
     for load, flag in build.QEMU_RIG_LOADS.items():
         want = {k: float(v) for k, v in fj.motor_params(load)._asdict().items()}
         for name, item in zip(fields, items, strict=True):
@@ -268,3 +268,47 @@ def test_launchers_print_the_port_serve_and_stop_on_a_signal(rig, launcher, stop
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+_PLANT_DRIVER = r"""
+#include <cstdio>
+#include "plant.hpp"
+int main() {
+    qemu_rig::MotorParams p = qemu_rig::motor_params(1);
+    p.deadband = 12.0; p.tau_st = 0.024; p.sag = 0.1; p.i_lim = 0.6; p.backlash = %s;
+    qemu_rig::MotorPlant plant(p);
+    plant.configure(0.004);
+    plant.home(0.3);
+    double u;
+    while (std::scanf("%%lf", &u) == 1) {
+        plant.integrate(u);
+        std::printf("%%.17g %%.17g\n", plant.q(), plant.qd());
+    }
+}
+"""
+
+
+@needs_gxx
+@pytest.mark.parametrize("backlash", [0.0, 0.02])
+def test_plant_effects_match_fpic_jax(tmp_path, backlash):
+    """plant.hpp with every effect of issue 24 on (a host build) follows fpic_jax's plant."""
+    import jax
+    import jax.numpy as jnp
+
+    src = tmp_path / "driver.cpp"
+    src.write_text(_PLANT_DRIVER % repr(backlash))
+    exe = tmp_path / "driver"
+    subprocess.run(["g++", "-std=c++17", "-O2", "-Wall", "-Wextra", "-Werror",
+                    f"-I{build.QEMU_RIG}", str(src), "-o", str(exe)], check=True)
+    u = np.random.default_rng(2).normal(0, 120, 40)
+    out = subprocess.run([str(exe)], input="\n".join(map(repr, u.tolist())), text=True,
+                         capture_output=True, check=True).stdout
+    got = np.array([[float(x) for x in line.split()] for line in out.splitlines()])
+    P = fj.motor_params("1", deadband=12.0, tau_st=0.024, sag=0.1, i_lim=0.6, backlash=backlash)
+    plant = fj.motor_plant(P)
+    state = fj.plant_state(plant, P, jnp.array([0.3]), jnp.array([0.0]))
+    step = jax.jit(lambda s, ui: fj.integrate(plant, P, s, ui, 0.004, 8))
+    for k, uk in enumerate(u):
+        state = step(state, jnp.array([uk]))
+        assert abs(got[k, 0] - float(state.q[0])) <= 1e-11, k
+        assert abs(got[k, 1] - float(state.qd[0])) <= 1e-10 * max(1, abs(float(state.qd[0]))), k

@@ -94,7 +94,7 @@ def _segment_sim(plant, P, x0, u, dt: float, substeps: int):
         new = fj.integrate(plant, P, state, ui, dt, substeps)
         return new, (state.q, state.qd)
 
-    s0 = fj.PlantState(x0[:n], x0[n:], jnp.zeros(n, x0.dtype))
+    s0 = fj.plant_state(plant, P, x0[:n], x0[n:])
     _, (q, qd) = jax.lax.scan(body, s0, u)
     return q, qd
 

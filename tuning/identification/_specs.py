@@ -105,12 +105,24 @@ MOTOR_HELD = {
     "l_e": "known geometry", "l_t": "known geometry", "l_r0": "known geometry",
     "u_max": "the PWM full scale (known)",
     "D_s": "no spring mounted (D_s = 0)",
+    # the bench's actuator effects (issue 24): fitted when asked (--params deadband,...) from a
+    # start value > 0 (--set deadband=8): the fit works in log space
+    "deadband": "effect not fitted (--params deadband with a start --set deadband=… > 0)",
+    "tau_st": "effect not fitted (--params tau_st with a start --set tau_st=… > 0)",
+    "v_st": "the Stribeck speed: fitted only with tau_st",
+    "sag": "effect not fitted (--params sag with a start --set sag=… > 0)",
+    "i_lim": "the driver's current limit (known from its datasheet, 0 = none)",
+    "backlash": "effect not fitted (--params backlash with a start --set backlash=… > 0)",
+    "k_g": "the gear mesh's stiffness: a smoothing of the backlash plant, below what the "
+           "encoder resolves",
+    "c_g": "the gear mesh's damping: a smoothing of the backlash plant",
+    "sharpness": "the effects' smoothing (a model choice, not a property of the rig)",
 }
 
 
 def motor_spec(load: str = "none", **overrides) -> PlantSpec:
-    """The rig (:class:`fpic_jax.DCMotor`) with ``load`` mounted, start values from the
-    registry (``overrides``: MotorParams fields). Fits ``J, omega0, tau_c`` (and ``D_s`` when a
+    """The rig (:class:`fpic_jax.DCMotor`; the two-mass plant when ``backlash`` > 0) with
+    ``load`` mounted, start values from the registry (``overrides``: MotorParams fields). Fits ``J, omega0, tau_c`` (and ``D_s`` when a
     spring is mounted); see the module docstring for why the others are held."""
     params = fj.motor_params(load, **overrides)
     fit = ("J", "omega0", "tau_c") + (("D_s",) if float(params.D_s) > 0 else ())
@@ -118,9 +130,10 @@ def motor_spec(load: str = "none", **overrides) -> PlantSpec:
     combos = tuple(c for c in MOTOR_COMBINATIONS
                    if float(params.D_s) > 0 or not c.name.startswith("D_s"))
     return PlantSpec(
-        fj.dc_motor, params, "dc-motor", default_fit=fit,
+        fj.motor_plant(params), params, "dc-motor", default_fit=fit,
         fix_priority=("theta_w", "tau_s", "b", "u_max", "v_s", "l_r0", "l_t", "l_e",
-                      "omega0", "D_s", "tau_c", "J"),
+                      "sharpness", "c_g", "k_g", "i_lim", "v_st", "sag", "tau_st",
+                      "deadband", "backlash", "omega0", "D_s", "tau_c", "J"),
         held=held, combinations=combos, plant_dt=float(fj.PARAMS["plant_dt"].default),
         u_limit=float(params.u_max), resolution=float(fj.SensingParams().resolution),
         extras={"load": str(load)}, known=("u_max",),

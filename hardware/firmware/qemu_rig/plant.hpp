@@ -1,8 +1,10 @@
 // The emulated motor inside the qemu rig image: a C++ port of hardware/rig_model.py MotorPlant
 // (itself the plain-float mirror of fpic_jax's DCMotor and integrate), one joint, in double,
-// the same expressions in the same order. Loads as fpic_jax.motor_params("none" | "1" | "2"):
-// only the spring stiffness D_s differs (0, 1611, 822 N/m); the test checks every constant
-// against fpic_jax.
+// the same expressions in the same order, the bench's effects of issue 24 included (deadband,
+// Stribeck, supply sag, current limit; the two-mass plant when backlash > 0). Loads as
+// fpic_jax.motor_params("none" | "1" | "2"): only the spring stiffness D_s differs (0, 1611,
+// 822 N/m), the effects off; the test checks every constant against fpic_jax, and a host build
+// of this header against fpic_jax with every effect on.
 #pragma once
 #include <cmath>
 
@@ -10,14 +12,22 @@ namespace qemu_rig {
 
 struct MotorParams {
     double J, tau_s, omega0, b, tau_c, v_s, theta_w, D_s, l_e, l_t, l_r0, u_max;
+    double deadband, tau_st, v_st, sag, i_lim, backlash, k_g, c_g, sharpness;
 };
 
 constexpr MotorParams motor_params(int load) {
-    // J, tau_s, omega0, b, tau_c, v_s, theta_w, D_s, l_e, l_t, l_r0, u_max
+    // J, tau_s, omega0, b, tau_c, v_s, theta_w, D_s, l_e, l_t, l_r0, u_max,
+    // deadband, tau_st, v_st, sag, i_lim, backlash, k_g, c_g, sharpness
     return {0.02,  4.41, 8.69, 0.005, 0.03, 0.05,
             0.002, load == 1 ? 1611.0 : load == 2 ? 822.0 : 0.0,
-            0.01,  0.05, 0.04, 255.0};
+            0.01,  0.05, 0.04, 255.0,
+            0.0,   0.0,  0.5,  0.0,   0.0,  0.0,
+            2000.0, 0.5, 20.0};
 }
+
+// jax.nn.softplus (logaddexp(x, 0)) and the logistic sigmoid.
+inline double softplus(double x) { return (x > 0.0 ? x : 0.0) + std::log1p(std::exp(-std::fabs(x))); }
+inline double sigmoid(double x) { return 1.0 / (1.0 + std::exp(-x)); }
 
 // fpic_jax.motor_scenario's plant step: substeps = max(1, round(dt / kPlantDt)).
 constexpr double kPlantDt = 5e-4;
@@ -47,25 +57,86 @@ public:
         h_ = dt / substeps_;
     }
 
-    // The shaft at q [rad], at rest (the bench homes it before an experiment).
-    void home(double q) {
+    // The shaft at q [rad] with speed qd (the bench homes it at rest before an experiment),
+    // the backlash plant's motor side centred in its play.
+    void home(double q, double qd = 0.0) {
         q_ = q;
-        qd_ = 0.0;
+        qd_ = qd;
+        q_m_ = q;
+        qd_m_ = qd;
     }
 
-    // q̈ at (q, q̇) for the duty u, saturated at ±u_max as the bridge does.
-    double accel(double q, double qd, double u) const {
-        if (u < -P.u_max) u = -P.u_max;  // min(max(u, -u_max), u_max)
-        if (u > P.u_max) u = P.u_max;
+    // fpic_jax.soft_clip, contact: the smooth clip(x, -d, d) and its dead zone's slope.
+    double soft_clip(double x, double d) const {
+        const double k = P.sharpness / (d > 0.0 ? d : 1.0);
+        return (softplus(k * (x + d)) - softplus(k * (x - d))) / k - d;
+    }
+    double contact(double x, double d) const {
+        const double k = P.sharpness / (d > 0.0 ? d : 1.0);
+        return sigmoid(k * (x - d)) + sigmoid(-k * (x + d));
+    }
+
+    double spring_torque(double q) const {
         const double L = std::sqrt(l2_ - two_lelt_ * std::cos(q));
-        const double spring = spring_ * std::sin(q) * (1.0 - P.l_r0 / L);
-        const double torque = P.tau_s * (u / P.u_max - qd / P.omega0) - P.b * qd -
-                              P.tau_c * std::tanh(qd / P.v_s) - spring;
+        return spring_ * std::sin(q) * (1.0 - P.l_r0 / L);
+    }
+
+    // fpic_jax.drive_current: the armature current / stall current (deadband, sag, limit).
+    double current(double u, double qd) const {
+        const double a = (u - soft_clip(u, P.deadband)) / P.u_max;
+        const double w = qd / P.omega0;
+        const double i0 = a - w;
+        const double volts = 1.0 - P.sag * std::fabs(a * i0);
+        double i = a * volts - w;
+        if (P.i_lim > 0.0) {
+            if (i < -P.i_lim) i = -P.i_lim;
+            if (i > P.i_lim) i = P.i_lim;
+        }
+        return i;
+    }
+
+    double stribeck(double qd, double t) const {
+        const double r = qd / P.v_st;
+        return P.tau_st * std::exp(-(r * r)) * t;
+    }
+
+    static double saturate(double u, double u_max) {
+        if (u < -u_max) u = -u_max;  // min(max(u, -u_max), u_max)
+        if (u > u_max) u = u_max;
+        return u;
+    }
+
+    // q̈ at (q, q̇) for the duty u, saturated at ±u_max as the bridge does (rigid drive train).
+    double accel(double q, double qd, double u) const {
+        u = saturate(u, P.u_max);
+        const double t = std::tanh(qd / P.v_s);
+        const double torque = P.tau_s * current(u, qd) - P.b * qd - P.tau_c * t -
+                              stribeck(qd, t) - spring_torque(q);
         return torque / inertia_;
+    }
+
+    // fpic_jax.DCMotor.substep: one step h of the two-mass plant with backlash.
+    void substep(double u) {
+        u = saturate(u, P.u_max);
+        const double gap = q_m_ - q_, half = 0.5 * P.backlash;
+        const double mesh =
+            P.k_g * (gap - soft_clip(gap, half)) + P.c_g * contact(gap, half) * (qd_m_ - qd_);
+        const double t = std::tanh(qd_m_ / P.v_s);
+        const double friction = P.b * qd_m_ + P.tau_c * t + stribeck(qd_m_, t);
+        const double qdd_m = (P.tau_s * current(u, qd_m_) - friction - mesh) / P.J;
+        const double qdd = (mesh - spring_torque(q_)) / P.theta_w;
+        qd_m_ = qd_m_ + h_ * qdd_m;
+        qd_ = qd_ + h_ * qdd;
+        q_m_ = q_m_ + h_ * qd_m_;
+        q_ = q_ + h_ * qd_;
     }
 
     // One control period with u held (semi-implicit Euler sub-steps).
     void integrate(double u) {
+        if (P.backlash > 0.0) {
+            for (int k = 0; k < substeps_; ++k) substep(u);
+            return;
+        }
         if (substeps_ == 1) {
             const double qdd = accel(q_, qd_, u);
             qd_ = qd_ + h_ * qdd;
@@ -80,6 +151,7 @@ public:
 
     double q() const { return q_; }
     double qd() const { return qd_; }
+    double q_m() const { return q_m_; }
 
 private:
     MotorParams P;
@@ -87,6 +159,7 @@ private:
     double h_ = 0.0005;
     int substeps_ = 8;
     double q_ = 0.0, qd_ = 0.0;
+    double q_m_ = 0.0, qd_m_ = 0.0;  // the backlash plant's motor side
 };
 
 }  // namespace qemu_rig
