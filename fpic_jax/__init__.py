@@ -46,11 +46,20 @@ from ._dc_motor import (
     MotorSide,
     dc_motor,
     dc_motor_backlash,
+    dc_motor_effects,
     friction,
     motor_params,
+    motor_plant,
     spring_torque,
 )
-from ._effects import contact, drive_current, soft_clip, soft_deadzone, stribeck
+from ._effects import (
+    contact,
+    deadzone_and_contact,
+    drive_current,
+    soft_clip,
+    soft_deadzone,
+    stribeck,
+)
 from ._deformation import (
     DEFORMATIONS,
     DeformationStep,
@@ -179,7 +188,6 @@ from ._scenarios import (
     DEFORMATION_NAMES,
     MOTOR_CONTROL,
     PUMA_CONTROL,
-    motor_plant,
     motor_scenario,
     puma_scenario,
     with_kernel_choice,
@@ -370,8 +378,10 @@ __all__ = [
     "motor_scenario",
     "MotorSide",
     "dc_motor_backlash",
+    "dc_motor_effects",
     "friction",
     "contact",
+    "deadzone_and_contact",
     "drive_current",
     "soft_clip",
     "soft_deadzone",

@@ -20,7 +20,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from ._effects import contact, drive_current, soft_deadzone, stribeck
+from ._effects import deadzone_and_contact, drive_current, stribeck
 from ._params import params_tuple
 from ._spec import LOAD_NAMES
 from ._validation import _concrete
@@ -64,25 +64,42 @@ class MotorSide(NamedTuple):
     qd: Any
 
 
+#: The memoryless effects the rigid plant runs when ``DCMotor.effects`` (traced; 0 = off).
+MEMORYLESS_EFFECTS = ("deadband", "tau_st", "sag", "i_lim")
+
+
 @dataclasses.dataclass(frozen=True)
 class DCMotor:
     """The rig as a plant: one joint, input PWM duty, saturation at ``±u_max``.
 
-    ``backlash`` (static): False, the rigid drive train of the module docstring (the effects
-    deadband, τ_st, sag and i_lim act in it as traced values, 0 = off); True, the two-mass
-    plant of :meth:`substep` (motor side ``J``, output shaft ``θ_w`` with the encoder and the
-    spring, coupled through a gear mesh with play β). :func:`fpic_jax.motor_scenario` picks it
-    when ``backlash`` > 0.
+    Static structure (:func:`fpic_jax.motor_plant` picks it from the parameters):
+
+    * ``effects`` False: Eq. 37 as in the module docstring, today's arithmetic; True: with
+      the bench's memoryless effects (deadband, τ_st, sag, i_lim of :mod:`fpic_jax._effects`),
+      traced magnitudes whose 0 leaves that arithmetic unchanged (so a batch may mix effects
+      on and off in this one structure);
+    * ``backlash`` True: the two-mass plant of :meth:`substep` (motor side ``J``, output shaft
+      ``θ_w`` with the encoder and the spring, coupled through a gear mesh with play β), the
+      effects included.
     """
 
     n: int = 1
     name: str = "dc-motor"
+    effects: bool = False
     backlash: bool = False
 
     def accel(self, P: MotorParams, q, qd, u):
         """``q̈`` ``(1,)`` for duty ``u`` ``(1,)`` (saturated here, as the bridge does) of the
-        rigid drive train (``backlash`` = False)."""
+        rigid drive train."""
         u = jnp.clip(u, -P.u_max, P.u_max)
+        if not self.effects:
+            torque = (
+                P.tau_s * (u / P.u_max - qd / P.omega0)
+                - P.b * qd
+                - P.tau_c * jnp.tanh(qd / P.v_s)
+                - spring_torque(P, q)
+            )
+            return torque / (P.J + P.theta_w)
         t = jnp.tanh(qd / P.v_s)
         torque = (
             P.tau_s * drive_current(P, u, qd)
@@ -118,8 +135,8 @@ class DCMotor:
         zone, ``c`` ∈ [0, 1] its contact indicator, sharpness κ)."""
         u = jnp.clip(u, -P.u_max, P.u_max)
         gap, half = side.q - q, 0.5 * P.backlash
-        mesh = P.k_g * soft_deadzone(gap, half, P.sharpness) + P.c_g * contact(
-            gap, half, P.sharpness) * (side.qd - qd)
+        dz, touch = deadzone_and_contact(gap, half, P.sharpness)
+        mesh = P.k_g * dz + P.c_g * touch * (side.qd - qd)
         qdd_m = (P.tau_s * drive_current(P, u, side.qd) - friction(P, side.qd) - mesh) / P.J
         qdd = (mesh - spring_torque(P, q)) / P.theta_w
         qd_m, qd = side.qd + h * qdd_m, qd + h * qdd
@@ -135,7 +152,15 @@ class DCMotor:
             raise ValueError(
                 f"backlash (gearbox backlash β [rad]) = {np.max(beta):g} needs the two-mass "
                 "plant: build the scenario with it (fj.motor_scenario(..., backlash=β), "
-                "--set backlash=β) or use fj.DCMotor(backlash=True)")
+                "--set backlash=β) or use fj.motor_plant(params)")
+        if not self.effects:
+            for name in MEMORYLESS_EFFECTS:
+                value = _concrete(getattr(P, name))
+                if value is not None and np.any(value != 0):
+                    raise ValueError(
+                        f"{name} = {np.max(value):g} needs the plant with the bench's effects: "
+                        f"build the scenario with it (fj.motor_scenario(..., {name}=…), --set "
+                        f"{name}=…) or use fj.motor_plant(params)")
         if not self.backlash or any(v is None for v in values.values()):
             return
         theta = values["theta_w"]
@@ -159,5 +184,21 @@ MESH_STABLE = 1.5
 
 
 dc_motor = DCMotor()
-#: The two-mass plant with gearbox backlash (``fpic_jax.motor_scenario(backlash=β)`` picks it).
-dc_motor_backlash = DCMotor(backlash=True)
+#: The rigid plant with the bench's memoryless effects (traced; 0 = off, bit for bit).
+dc_motor_effects = DCMotor(effects=True)
+#: The two-mass plant with gearbox backlash, every effect included.
+dc_motor_backlash = DCMotor(effects=True, backlash=True)
+
+
+def motor_plant(P: MotorParams) -> DCMotor:
+    """The DC motor plant for the rig parameters ``P`` (concrete values): the two-mass plant
+    when ``backlash`` > 0, the rigid one with the effects when any of
+    :data:`MEMORYLESS_EFFECTS` ≠ 0, else today's model. A traced ``P`` gets today's model,
+    whose ``validate`` refuses an effect it does not run, naming it."""
+    def on(name):
+        value = _concrete(getattr(P, name))
+        return value is not None and bool(np.any(value != 0))
+
+    if on("backlash"):
+        return dc_motor_backlash
+    return dc_motor_effects if any(on(k) for k in MEMORYLESS_EFFECTS) else dc_motor

@@ -6,20 +6,28 @@ Each is *off* at magnitude 0 with the arithmetic of the model without it unchang
 plain model bit for bit while every magnitude stays a traced value (``grad``, ``identify``,
 ``vmap`` over it). The hard effects are the limits of the smooth ones as the sharpness κ grows
 (the transition is ``magnitude/κ`` wide): ``soft_clip → clip``, ``soft_deadzone → u − clip``.
+The dead zones smooth ``|y|`` to ``√(y² + ε²)``: a square root where a softplus form would cost
+an ``exp`` and a ``log1p`` (the backlash plant evaluates four per sub-step).
 """
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
 
+def _hyperbolas(x, d, sharpness):
+    """``√((x ± d)² + ε²)`` with ``ε = d/κ`` (``κ`` = ``sharpness``; ε = 1 at d = 0, where the
+    two are equal and their difference exactly 0, its gradient finite)."""
+    eps = jnp.where(d > 0, d / sharpness, 1.0)
+    e2 = eps * eps
+    return jnp.sqrt((x + d) ** 2 + e2), jnp.sqrt((x - d) ** 2 + e2)
+
+
 def soft_clip(x, d, sharpness):
-    """Smooth ``clip(x, −d, d)`` for ``d ≥ 0``: ``(softplus(k(x+d)) − softplus(k(x−d)))/k − d``
-    with ``k = κ/d`` (``κ`` = ``sharpness``; error ≤ ``d·log 2/κ``). Exactly 0 at ``d = 0``."""
-    on = d > 0
-    k = sharpness / jnp.where(on, d, 1.0)
-    return (jax.nn.softplus(k * (x + d)) - jax.nn.softplus(k * (x - d))) / k - d
+    """Smooth ``clip(x, −d, d) = (|x + d| − |x − d|)/2`` for ``d ≥ 0``, each ``|y|`` smoothed to
+    ``√(y² + ε²)``, ``ε = d/κ`` (error ≤ ε). Exactly 0 at ``d = 0``."""
+    a, b = _hyperbolas(x, d, sharpness)
+    return 0.5 * (a - b)
 
 
 def soft_deadzone(x, d, sharpness):
@@ -28,10 +36,16 @@ def soft_deadzone(x, d, sharpness):
     return x - soft_clip(x, d, sharpness)
 
 
+def deadzone_and_contact(x, d, sharpness):
+    """:func:`soft_deadzone` and its slope ``contact`` ∈ [0, 1] (0 inside the gap ``|x| < d``,
+    1 in contact) from the same two square roots."""
+    a, b = _hyperbolas(x, d, sharpness)
+    return x - 0.5 * (a - b), 1.0 - 0.5 * ((x + d) / a - (x - d) / b)
+
+
 def contact(x, d, sharpness):
-    """``d soft_deadzone/dx`` ∈ [0, 1]: 0 inside the gap ``|x| < d``, 1 in contact."""
-    k = sharpness / jnp.where(d > 0, d, 1.0)
-    return jax.nn.sigmoid(k * (x - d)) + jax.nn.sigmoid(-k * (x + d))
+    """The slope ``d soft_deadzone/dx`` ∈ [0, 1] of :func:`deadzone_and_contact`."""
+    return deadzone_and_contact(x, d, sharpness)[1]
 
 
 def stribeck(P, qd, t):

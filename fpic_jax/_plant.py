@@ -151,5 +151,5 @@ def _integrate_internal(plant, params, state: PlantState, Q, dt: float, substeps
         return plant.substep(params, *carry, Q, h), None
 
     (q, qd, internal), _ = jax.lax.scan(sub, (state.q, state.qd, state.internal), None,
-                                        length=substeps)
+                                        length=substeps, unroll=True)
     return PlantState(q, qd, (qd - state.qd) / dt, internal)

@@ -10,9 +10,8 @@ import math
 import warnings
 
 import jax.numpy as jnp
-import numpy as np
 
-from ._dc_motor import DCMotor, dc_motor, dc_motor_backlash, motor_params
+from ._dc_motor import motor_params, motor_plant
 from ._deformation import DEFORMATIONS
 from ._kernels import make_kernel
 from ._kinematic import BLOCKS, default_kernel_params, with_kernel
@@ -31,7 +30,7 @@ from ._reference import (
 )
 from ._sensing import SENSING
 from ._spec import EXPERIMENTS, PARAMS
-from ._validation import _concrete, check_param
+from ._validation import check_param
 
 CONTROLLERS = tuple(BLOCKS)
 DEFORMATION_NAMES = tuple(DEFORMATIONS)
@@ -162,14 +161,6 @@ def puma_scenario(
     return with_kernel_choice(loop, params, kernel, soe_K=soe_K, soe_tol=soe_tol, taps_M=taps_M)
 
 
-def motor_plant(P) -> DCMotor:
-    """The DC motor plant for the rig parameters ``P``: the two-mass plant with backlash when
-    ``P.backlash`` > 0 (a concrete value; a traced one keeps the rigid drive train, whose
-    ``validate`` then refuses backlash > 0 loudly), else the rigid one (today's model)."""
-    beta = _concrete(P.backlash)
-    return dc_motor_backlash if beta is not None and np.any(beta > 0) else dc_motor
-
-
 def motor_scenario(
     controller: str = "wspd",
     deformation: str = "rotation",
@@ -193,8 +184,8 @@ def motor_scenario(
     ``experiment`` is ``"trajectory"`` (4π·cos(0.2πt), 45 s, starting on the trajectory at
     q(0) = 4π) or ``"setpoints"`` (45°, 90°, −90°, 5 s each, from q(0) = 0). δt defaults to the
     paper's cycle (1.5 ms PID, 4 ms otherwise); the plant is integrated at ``plant_dt`` (rounded
-    to a whole number of sub-steps). ``kernel``: as in :func:`puma_scenario`. The plant is the
-    two-mass one when ``backlash`` > 0 (:func:`motor_plant`). Returns ``(loop, params)``.
+    to a whole number of sub-steps). ``kernel``: as in :func:`puma_scenario`. The plant's
+    structure follows the effects given (:func:`fpic_jax.motor_plant`). Returns ``(loop, params)``.
     """
     _check_choice("controller", controller, CONTROLLERS)
     _check_choice("deformation", deformation, DEFORMATION_NAMES)

@@ -322,7 +322,7 @@ PARAMS = Registry(
         _plant("l_r0", "l_r0", "m", "spring rest length", 0.040, "dc-motor", lo_inc=True),
         _plant("u_max", "u_max", "1", "PWM full scale", 255.0, "dc-motor"),
         # -- issue 24: the bench's actuator effects (fpic_jax._effects; 0 = off, bit for bit) --
-        _plant("deadband", "d_u", "PWM", "bridge deadband: no drive below |u| ≤ d_u", 0.0,
+        _plant("deadband", "d_u", "PWM", "bridge deadband (no drive for |u| below it)", 0.0,
                "dc-motor", lo_inc=True, hi=255.0),
         _plant("tau_st", "τ_st", "N·m", "static friction above Coulomb (breakaway τ_c + τ_st)",
                0.0, "dc-motor", lo_inc=True),

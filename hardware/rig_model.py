@@ -252,15 +252,6 @@ def _chunk_inputs(loop, params, i0):
     return xs.t, xs.q_nom[:, 0], xs.qd_nom[:, 0], xs.qdd_nom[:, 0]
 
 
-def _softplus(x: float) -> float:
-    """``jax.nn.softplus`` (``logaddexp(x, 0)``) in plain floats."""
-    return max(x, 0.0) + math.log1p(math.exp(-abs(x)))
-
-
-def _sigmoid(x: float) -> float:
-    return 1.0 / (1.0 + math.exp(-x))
-
-
 class MotorPlant:
     """Plain-float mirror of :class:`fpic_jax.DCMotor` and :func:`fpic_jax.integrate` (one joint),
     the bench's effects (``fpic_jax._effects``) and the two-mass backlash plant included.
@@ -286,13 +277,15 @@ class MotorPlant:
         """The motor side at the output's (q, q̇): the mesh centred in its play."""
         self.q_m, self.qd_m = q, qd
 
-    def _soft_clip(self, x: float, d: float) -> float:
-        k = self.P["sharpness"] / (d if d > 0 else 1.0)
-        return (_softplus(k * (x + d)) - _softplus(k * (x - d))) / k - d
+    def _hyperbolas(self, x: float, d: float) -> tuple[float, float]:
+        """``fpic_jax._effects._hyperbolas``: ``√((x ± d)² + ε²)``, ``ε = d/κ``."""
+        eps = d / self.P["sharpness"] if d > 0 else 1.0
+        e2 = eps * eps
+        return math.sqrt((x + d) ** 2 + e2), math.sqrt((x - d) ** 2 + e2)
 
-    def _contact(self, x: float, d: float) -> float:
-        k = self.P["sharpness"] / (d if d > 0 else 1.0)
-        return _sigmoid(k * (x - d)) + _sigmoid(-k * (x + d))
+    def _soft_clip(self, x: float, d: float) -> float:
+        a, b = self._hyperbolas(x, d)
+        return 0.5 * (a - b)
 
     def _spring_torque(self, q: float) -> float:
         L = math.sqrt(self._l2 - self._2lelt * math.cos(q))
@@ -333,7 +326,9 @@ class MotorPlant:
         P, h = self.P, self.h
         u = min(max(u, -P["u_max"]), P["u_max"])
         gap, half = self.q_m - q, 0.5 * P["backlash"]
-        mesh = P["k_g"] * (gap - self._soft_clip(gap, half)) + P["c_g"] * self._contact(gap, half) * (self.qd_m - qd)
+        a, b = self._hyperbolas(gap, half)
+        touch = 1.0 - 0.5 * ((gap + half) / a - (gap - half) / b)
+        mesh = P["k_g"] * (gap - 0.5 * (a - b)) + P["c_g"] * touch * (self.qd_m - qd)
         t = math.tanh(self.qd_m / P["v_s"])
         friction = P["b"] * self.qd_m + P["tau_c"] * t + self._stribeck(self.qd_m, t)
         qdd_m = (P["tau_s"] * self._current(u, self.qd_m) - friction - mesh) / P["J"]

@@ -3,7 +3,10 @@ the rig's gains files and export → run round trip, a stop request for the inte
 tests, and the protocol's golden frames and wrong payload lengths. The firmware's host-library
 ABIs are in tests/helpers_firmware.py."""
 
+import dataclasses
 import struct
+
+import jax.numpy as jnp
 
 import fpic_jax as fj
 from fpic_jax import cli as core_cli
@@ -146,3 +149,27 @@ def bad_payloads():
     for t, n in PAYLOAD_SIZES.items():
         for m in sorted({n + 1, n - 1} - {-1}):
             yield t, bytes(m), f"{T(t).name} payload must be {n} bytes, got {m}"
+
+
+# -- the DC motor before the bench's effects (test_rig_effects, bench/bench_rig_effects.py) ----
+
+
+@dataclasses.dataclass(frozen=True)
+class TodaysMotor:
+    """The DC motor as it was before issue 24's effects (a verbatim copy of its ``accel``): the
+    reference that "effects off" must equal bit for bit, and the speed baseline."""
+
+    n: int = 1
+    name: str = "dc-motor"
+
+    def accel(self, P, q, qd, u):
+        u = jnp.clip(u, -P.u_max, P.u_max)
+        torque = (P.tau_s * (u / P.u_max - qd / P.omega0) - P.b * qd
+                  - P.tau_c * jnp.tanh(qd / P.v_s) - fj.spring_torque(P, q))
+        return torque / (P.J + P.theta_w)
+
+    def inverse(self, P, q, qd, qdd):
+        return fj.dc_motor.inverse(P, q, qd, qdd)
+
+    def saturated(self, P, u):
+        return jnp.any(jnp.abs(u) > P.u_max)

@@ -25,10 +25,6 @@ constexpr MotorParams motor_params(int load) {
             2000.0, 0.5, 20.0};
 }
 
-// jax.nn.softplus (logaddexp(x, 0)) and the logistic sigmoid.
-inline double softplus(double x) { return (x > 0.0 ? x : 0.0) + std::log1p(std::exp(-std::fabs(x))); }
-inline double sigmoid(double x) { return 1.0 / (1.0 + std::exp(-x)); }
-
 // fpic_jax.motor_scenario's plant step: substeps = max(1, round(dt / kPlantDt)).
 constexpr double kPlantDt = 5e-4;
 
@@ -66,14 +62,18 @@ public:
         qd_m_ = qd;
     }
 
-    // fpic_jax.soft_clip, contact: the smooth clip(x, -d, d) and its dead zone's slope.
-    double soft_clip(double x, double d) const {
-        const double k = P.sharpness / (d > 0.0 ? d : 1.0);
-        return (softplus(k * (x + d)) - softplus(k * (x - d))) / k - d;
+    // fpic_jax._effects: sqrt((x + d)^2 + eps^2), sqrt((x - d)^2 + eps^2), eps = d / sharpness
+    // (1 at d = 0), and the smooth clip(x, -d, d) = (a - b) / 2.
+    void hyperbolas(double x, double d, double& a, double& b) const {
+        const double eps = d > 0.0 ? d / P.sharpness : 1.0;
+        const double e2 = eps * eps;
+        a = std::sqrt((x + d) * (x + d) + e2);
+        b = std::sqrt((x - d) * (x - d) + e2);
     }
-    double contact(double x, double d) const {
-        const double k = P.sharpness / (d > 0.0 ? d : 1.0);
-        return sigmoid(k * (x - d)) + sigmoid(-k * (x + d));
+    double soft_clip(double x, double d) const {
+        double a, b;
+        hyperbolas(x, d, a, b);
+        return 0.5 * (a - b);
     }
 
     double spring_torque(double q) const {
@@ -119,8 +119,10 @@ public:
     void substep(double u) {
         u = saturate(u, P.u_max);
         const double gap = q_m_ - q_, half = 0.5 * P.backlash;
-        const double mesh =
-            P.k_g * (gap - soft_clip(gap, half)) + P.c_g * contact(gap, half) * (qd_m_ - qd_);
+        double a, b;
+        hyperbolas(gap, half, a, b);
+        const double touch = 1.0 - 0.5 * ((gap + half) / a - (gap - half) / b);
+        const double mesh = P.k_g * (gap - 0.5 * (a - b)) + P.c_g * touch * (qd_m_ - qd_);
         const double t = std::tanh(qd_m_ / P.v_s);
         const double friction = P.b * qd_m_ + P.tau_c * t + stribeck(qd_m_, t);
         const double qdd_m = (P.tau_s * current(u, qd_m_) - friction - mesh) / P.J;

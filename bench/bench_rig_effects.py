@@ -1,0 +1,144 @@
+#!/usr/bin/env python
+"""The bench's actuator effects (issue 24): what a rollout with them costs, and what the
+armature inductance (not in the model) would change.
+
+1. **Speed**: the motor rig's closed loop (WSPD + rotation, Load 1, δt = 4 ms, 8 plant
+   sub-steps) for T seconds, side by side in one process: today's code (a verbatim copy of
+   the plant before the effects, ``tests.helpers.TodaysMotor``), the plant with every effect
+   off, the rigid plant with deadband, Stribeck, sag and current limit on, and
+   the two-mass backlash plant with every effect on. Warm ``jit(rollout)`` wall-clock, min and
+   median over repeats taken round robin; the ratio of the mins to today's (target ≤ 1.5×).
+2. **Inductance**: an armature with electrical time constant τ_e = L/R (the current lags its
+   steady state ``i_ss = drive_current(u, q̇)``; exact step ``i ← i_ss + (i − i_ss)·e^{−h/τ_e}``)
+   through the plant protocol's ``substep`` (a bench-local plant, not shipped), closed loop on
+   the paper's gains, Table IV's trajectory and Table III's set-points: μ_e and e_max against
+   τ_e = 0, in encoder counts.
+
+Usage::
+
+    python bench/bench_rig_effects.py [--T 10] [--repeats 5] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import fpic_jax as fj
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))  # the repository root: tests.helpers
+
+from tests.helpers import TodaysMotor  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+
+MEMORYLESS = dict(deadband=12.0, tau_st=0.024, sag=0.1, i_lim=0.8)
+EVERY = dict(MEMORYLESS, backlash=0.02)
+
+
+def speed(T: float, repeats: int) -> dict:
+    """Warm wall-clock of each variant's ``jit(rollout)``, the repeats interleaved (round robin)
+    so a shared machine's load falls on every variant alike; min and median."""
+    loop, params = fj.motor_scenario("wspd", "rotation", load="1", T=T)
+    cases = {"today's code (before the effects)": (loop.replace(plant=TodaysMotor()), params)}
+    for name, sets in (("effects off", {}), ("memoryless effects", MEMORYLESS),
+                       ("every effect (backlash plant)", EVERY)):
+        cases[name] = fj.motor_scenario("wspd", "rotation", load="1", T=T, **sets)
+    run = jax.jit(fj.rollout, static_argnums=0)
+    compile_s, times = {}, {name: [] for name in cases}
+    for name, (lp, pp) in cases.items():
+        t0 = time.perf_counter()
+        jax.block_until_ready(run(lp, pp))
+        compile_s[name] = time.perf_counter() - t0
+    for _ in range(repeats):
+        for name, (lp, pp) in cases.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(run(lp, pp))
+            times[name].append(time.perf_counter() - t0)
+    base = min(times["today's code (before the effects)"])
+    return {name: {"first_call_s": compile_s[name], "min_s": min(t),
+                   "median_s": float(np.median(t)), "ratio": min(t) / base}
+            for name, t in times.items()}
+
+
+class ElectricMotor(fj.DCMotor):
+    """The rigid DC motor with an armature time constant ``tau_e`` [s] (static, bench only):
+    hidden state the current (a fraction of the stall current)."""
+
+    tau_e: float = 1e-3
+
+    def init_internal(self, P, q, qd):
+        return fj.drive_current(P, jnp.zeros_like(q), qd)
+
+    def substep(self, P, q, qd, i, u, h):
+        u = jnp.clip(u, -P.u_max, P.u_max)
+        i_ss = fj.drive_current(P, u, qd)
+        i = i_ss + (i - i_ss) * np.exp(-h / self.tau_e)
+        t = jnp.tanh(qd / P.v_s)
+        torque = (P.tau_s * i - P.b * qd - P.tau_c * t - fj.stribeck(P, qd, t)
+                  - fj.spring_torque(P, q))
+        qd = qd + h * torque / (P.J + P.theta_w)
+        return q + h * qd, qd, i
+
+
+def inductance(taus=(0.0, 5e-4, 1e-3, 2e-3)) -> dict:
+    res = float(fj.SensingParams().resolution)
+    out = {}
+    for experiment in ("trajectory", "setpoints"):
+        for controller, deformation in (("wspd", "rotation"), ("pid", "none")):
+            loop, params = fj.motor_scenario(controller, deformation, load="1",
+                                             experiment=experiment)
+            rows = {}
+            for tau in taus:
+                lp = loop if tau == 0 else loop.replace(plant=ElectricMotor(tau_e=tau))
+                r = fj.simulate(lp, params)
+                m = fj.run_metrics(r.trajectory, loop.dt,
+                                   fj.default_window("dc-motor", experiment, loop.n_steps * loop.dt))
+                rows[f"{tau * 1e3:g} ms"] = {"mu_e": float(m.mu_e[0]), "e_max": float(m.e_max[0])}
+            base = rows["0 ms"]
+            for row in rows.values():
+                row["d_mu_e_counts"] = (row["mu_e"] - base["mu_e"]) / res
+                row["d_e_max_counts"] = (row["e_max"] - base["e_max"]) / res
+            out[f"{experiment} {controller}"] = rows
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--T", type=float, default=10.0)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--no-inductance", action="store_true")
+    ap.add_argument("--json")
+    args = ap.parse_args(argv)
+    result = {"speed": speed(args.T, args.repeats)}
+    print(f"rollout, WSPD + rotation, Load 1, T = {args.T:g} s ({round(args.T / 0.004)} steps, "
+          f"8 sub-steps), {jax.devices()[0].platform}")
+    for name, row in result["speed"].items():
+        print(f"  {name:32s} min {row['min_s'] * 1e3:8.1f} ms  median "
+              f"{row['median_s'] * 1e3:8.1f} ms  first call {row['first_call_s']:5.1f} s  "
+              f"{row['ratio']:.2f}×")
+    if not args.no_inductance:
+        result["inductance"] = inductance()
+        print("armature inductance τ_e (closed loop, paper's gains, Load 1): Δ vs τ_e = 0 in counts")
+        for case, rows in result["inductance"].items():
+            cells = "  ".join(f"{k}: Δμ_e {v['d_mu_e_counts']:+.3f} Δe_max {v['d_e_max_counts']:+.2f}"
+                              for k, v in rows.items() if k != "0 ms")
+            print(f"  {case:22s} μ_e {rows['0 ms']['mu_e']:.4f} e_max {rows['0 ms']['e_max']:.4f}  "
+                  + cells)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(result, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
