@@ -14,9 +14,16 @@ armature inductance (not in the model) would change.
    the paper's gains, Table IV's trajectory and Table III's set-points: μ_e and e_max against
    τ_e = 0, in encoder counts.
 
+3. **Tuning that survives them**: the paper's gains and a default ``fpic tune`` set (stored,
+   ``--tuned``: default docs/tuning_results/tune_default_30s_seed0.json) on the trajectory
+   (45 s, window 10–45 s), per load, on the idealised rig, on a rig with the effects at
+   :data:`BENCH_RIG` (deadband 12 PWM, breakaway 1.8·τ_c, sag 5 %, backlash 0.02 rad) and at
+   twice those: μ_e, e_max and the PWM's total variation per second.
+
 Usage::
 
     python bench/bench_rig_effects.py [--T 10] [--repeats 5] [--json out.json]
+        [--no-inductance] [--no-tuning] [--tuned SET.json]
 """
 
 from __future__ import annotations
@@ -70,6 +77,7 @@ def speed(T: float, repeats: int) -> dict:
             for name, t in times.items()}
 
 
+@dataclasses.dataclass(frozen=True)
 class ElectricMotor(fj.DCMotor):
     """The rigid DC motor with an armature time constant ``tau_e`` [s] (static, bench only):
     hidden state the current (a fraction of the stall current)."""
@@ -112,16 +120,49 @@ def inductance(taus=(0.0, 5e-4, 1e-3, 2e-3)) -> dict:
     return out
 
 
+#: A bench-like rig: the identification target's effects (issue 24) and a 5 % supply sag.
+BENCH_RIG = dict(deadband=12.0, tau_st=0.024, sag=0.05, backlash=0.02)
+DEFAULT_TUNED = os.path.join(os.path.dirname(HERE), "docs", "tuning_results",
+                             "tune_default_30s_seed0.json")
+
+
+def surviving(tuned_path: str) -> dict:
+    """μ_e, e_max, PWM TV/s of the paper's gains and the tuned set per load and rig."""
+    with open(tuned_path) as f:
+        record = json.load(f)
+    tuned = {**record["params"], **{k: v for k, v in record["sensing"].items()
+                                    if k in ("f_c", "iir_order", "delay")}}
+    rigs = {"idealised": {}, "effects": BENCH_RIG,
+            "effects ×2": {k: 2 * v for k, v in BENCH_RIG.items()}}
+    out = {}
+    for rig, effects in rigs.items():
+        for load in fj.LOAD_NAMES:
+            for name, gains in (("paper", {}), ("tuned", tuned)):
+                loop, params = fj.motor_scenario("wspd", "rotation", load=load, **effects,
+                                                 **gains)
+                r = fj.simulate(loop, params, throw=False)
+                m = fj.run_metrics(r.trajectory, loop.dt,
+                                   fj.default_window("dc-motor", "trajectory",
+                                                     loop.n_steps * loop.dt))
+                out[f"{rig} / load {load} / {name}"] = {
+                    "mu_e": float(m.mu_e[0]), "e_max": float(m.e_max[0]),
+                    "pwm_tv": float(m.chattering[0]), "status": int(r.status)}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--T", type=float, default=10.0)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--no-inductance", action="store_true")
+    ap.add_argument("--no-tuning", action="store_true")
+    ap.add_argument("--no-speed", action="store_true")
+    ap.add_argument("--tuned", default=DEFAULT_TUNED)
     ap.add_argument("--json")
     args = ap.parse_args(argv)
-    result = {"speed": speed(args.T, args.repeats)}
+    result = {"speed": {} if args.no_speed else speed(args.T, args.repeats)}
     print(f"rollout, WSPD + rotation, Load 1, T = {args.T:g} s ({round(args.T / 0.004)} steps, "
-          f"8 sub-steps), {jax.devices()[0].platform}")
+          f"8 sub-steps), {jax.devices()[0].platform}", flush=True)
     for name, row in result["speed"].items():
         print(f"  {name:32s} min {row['min_s'] * 1e3:8.1f} ms  median "
               f"{row['median_s'] * 1e3:8.1f} ms  first call {row['first_call_s']:5.1f} s  "
@@ -134,6 +175,19 @@ def main(argv=None) -> int:
                               for k, v in rows.items() if k != "0 ms")
             print(f"  {case:22s} μ_e {rows['0 ms']['mu_e']:.4f} e_max {rows['0 ms']['e_max']:.4f}  "
                   + cells)
+    if not args.no_tuning:
+        result["tuning"] = surviving(args.tuned)
+        print(f"paper's gains vs {os.path.basename(args.tuned)} (WSPD + rotation, trajectory, "
+              "window 10–45 s): μ_e, e_max [rad], PWM TV [PWM/s]; ratio tuned/paper")
+        rows = result["tuning"]
+        for key in rows:
+            if not key.endswith("/ paper"):
+                continue
+            p, t = rows[key], rows[key[: -len("paper")] + "tuned"]
+            print(f"  {key[: -len(' / paper')]:28s} μ_e {p['mu_e']:.4f} → {t['mu_e']:.5f} "
+                  f"({t['mu_e'] / p['mu_e']:.3f})  e_max {p['e_max']:.4f} → {t['e_max']:.4f} "
+                  f"({t['e_max'] / p['e_max']:.3f})  TV {p['pwm_tv']:.0f} → {t['pwm_tv']:.0f}"
+                  f"  status {p['status']}/{t['status']}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, indent=1)

@@ -155,3 +155,30 @@ def test_loud_checks_of_the_effects():
         fj.simulate(loop_b, fj.with_overrides(params_b, k_g=1e5))
     with pytest.raises(ValueError, match=r"theta_w .* must be in \(0, inf\) in the backlash"):
         fj.simulate(loop_b, fj.with_overrides(params_b, theta_w=0.0))
+
+
+def test_scenario_sets_draw_the_effects_over_their_ranges(capsys):
+    import tuning
+    from fpic_jax import cli as core_cli
+
+    s = tuning.motor_scenarios("wspd", "rotation", loads=("none", "1"), T=0.1, effect_draws=3,
+                               seed=4)
+    assert s.size == 8 and s.labels[1] == "load none / effects 1"
+    assert s.loop.plant == fj.dc_motor_backlash  # backlash is drawn
+    P = s.params.plant
+    for name, hi in tuning.EFFECT_RANGES.items():
+        v = np.asarray(getattr(P, name))
+        assert v[0] == 0 and v[4] == 0  # the loads' own rigs: effects off
+        assert np.all((v >= 0) & (v <= hi)) and len(set(v.tolist())) == 7, name
+    assert np.all(s.rollout().status == 0)
+    rigid = tuning.motor_scenarios("wspd", "rotation", loads=("1",), T=0.1, effect_draws=1,
+                                   effect_ranges={"deadband": 20.0, "tau_st": 0.03})
+    assert rigid.loop.plant == fj.dc_motor_effects
+    with pytest.raises(ValueError, match="'k_g' is not a drawn effect"):
+        tuning.motor_scenarios(loads=("1",), T=0.1, effect_draws=1, effect_ranges={"k_g": 1.0})
+    with pytest.raises(ValueError, match=r"sag.* must be in \[0, 1\)"):
+        tuning.motor_scenarios(loads=("1",), T=0.1, effect_draws=1, effect_ranges={"sag": 2.0})
+    assert core_cli.main(["tune", "--plant", "puma3", "--effect-draws", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "--effect-draws must be ≥ 0, and applies to --plant dc-motor only" in err
+    assert len(err.strip().splitlines()) == 1

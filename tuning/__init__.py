@@ -65,7 +65,7 @@ from ._lsq import LMInfo, LMKernel, LMState, least_squares
 from ._objective import Evaluation, Objective, Task, make_objective
 from ._plots import plot_loss_curves, plot_responses, plot_sweep
 from ._recipe import default_objective, default_scenarios, default_space, tuned_names
-from ._scenarios import ScenarioSet, motor_scenarios, puma_scenarios
+from ._scenarios import EFFECT_RANGES, ScenarioSet, motor_scenarios, puma_scenarios
 from ._smoothing import BLENDS, SmoothedGradient, Smoothing, smoothed_gradient
 from ._space import (
     DEFAULT_BOUNDS,
@@ -241,6 +241,7 @@ __all__ = [
     "make_gains_record",
     "make_objective",
     "motor_scenarios",
+    "EFFECT_RANGES",
     "param_space",
     "parse_bounds",
     "parse_grid",

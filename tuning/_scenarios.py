@@ -26,6 +26,12 @@ MISMATCH_FIELDS = {
 }
 
 
+#: Plausible magnitudes of the bench's effects (issue 24) for a tuner's draws: each drawn
+#: uniformly in [0, hi] (deadband [PWM], τ_st [N·m]: a breakaway up to 2× the default τ_c,
+#: supply sag [1], backlash [rad]); the current limit is a datasheet value, not drawn.
+EFFECT_RANGES = {"deadband": 20.0, "tau_st": 0.03, "sag": 0.1, "backlash": 0.03}
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class ScenarioSet:
     """A batch of B scenarios sharing one closed loop.
@@ -93,6 +99,25 @@ def _mismatch(plant_params, plant: str, spread: float, key):
     return plant_params._replace(**new)
 
 
+def _effect_ranges(ranges) -> dict[str, float]:
+    """``ranges`` (None: :data:`EFFECT_RANGES`) checked: effect names of the DC motor, each
+    upper end a valid value of its parameter (``ValueError`` naming it)."""
+    ranges = dict(EFFECT_RANGES if ranges is None else ranges)
+    for name, hi in ranges.items():
+        if name not in EFFECT_RANGES:
+            raise ValueError(f"effect_ranges: {name!r} is not a drawn effect; valid: "
+                             f"{', '.join(EFFECT_RANGES)}")
+        fj.check_param(name, float(hi), f"effect_ranges[{name!r}]")
+    return {k: float(v) for k, v in ranges.items()}
+
+
+def _effects(plant_params, ranges: dict[str, float], key):
+    """``plant_params`` with each effect of ``ranges`` drawn uniformly in ``[0, hi]``."""
+    u = np.asarray(jax.random.uniform(key, (len(ranges),)))
+    return plant_params._replace(**{k: hi * float(x)
+                                    for (k, hi), x in zip(ranges.items(), u, strict=True)})
+
+
 def _check_draws(mismatch_draws: int, mismatch_spread: float):
     if not (isinstance(mismatch_draws, int) and mismatch_draws >= 0):
         raise ValueError(f"mismatch_draws must be an integer ≥ 0; got {mismatch_draws!r}")
@@ -114,9 +139,12 @@ def motor_scenarios(
     h_max: int | None = None,
     checkpoint: int = 0,
     dither_draws: int = 0,
+    effect_draws: int = 0,
+    effect_ranges=None,
     **overrides,
 ) -> ScenarioSet:
-    """The rig under each of ``loads`` (and ``mismatch_draws`` perturbed plants per load).
+    """The rig under each of ``loads`` (and ``mismatch_draws`` perturbed plants per load, and
+    ``effect_draws`` rigs with the bench's effects per load).
 
     ``window`` defaults to :func:`fpic_jax.default_window` (10–45 s cut at the horizon for the
     trajectory, the whole run for set-points). ``mismatch_spread``
@@ -125,6 +153,11 @@ def motor_scenarios(
     ``(k + ½)/K − ½`` counts (stratified over one count: where the rig's count boundaries fall
     relative to the shaft is arbitrary), so a mean over the set is an expectation over the
     phase, continuous in the gains where one quantised run is not.
+    ``effect_draws = K > 0`` adds, per load, K rigs with the bench's effects (issue 24) drawn
+    uniformly in ``[0, hi]`` of ``effect_ranges`` (default :data:`EFFECT_RANGES`); the set's
+    one loop then runs the plant those need (:func:`fpic_jax.motor_plant` at the ranges' upper
+    ends: the two-mass plant when backlash is drawn, where the other scenarios' β = 0 is the
+    stiff mesh without play, within an encoder count of the rigid plant).
     """
     loads = tuple(str(x) for x in loads)
     if not loads:
@@ -132,6 +165,9 @@ def motor_scenarios(
     _check_draws(mismatch_draws, mismatch_spread)
     if not (isinstance(dither_draws, int) and dither_draws >= 0):
         raise ValueError(f"dither_draws must be an integer ≥ 0; got {dither_draws!r}")
+    if not (isinstance(effect_draws, int) and effect_draws >= 0):
+        raise ValueError(f"effect_draws must be an integer ≥ 0; got {effect_draws!r}")
+    ranges = _effect_ranges(effect_ranges) if effect_draws else {}
     items, labels = [], []
     loop = None
     key = jax.random.key(seed)
@@ -153,6 +189,12 @@ def motor_scenarios(
             drawn = _mismatch(params.plant, "dc-motor", mismatch_spread, sub)
             items.append(params._replace(plant=drawn))
             labels.append(f"load {load} / draw {d + 1}")
+        for d in range(effect_draws):
+            key, sub = jax.random.split(key)
+            items.append(params._replace(plant=_effects(params.plant, ranges, sub)))
+            labels.append(f"load {load} / effects {d + 1}")
+    if effect_draws:
+        loop = loop.replace(plant=fj.motor_plant(params.plant._replace(**ranges)))
     if dither_draws:
         items, labels = _dithered(items, labels, dither_draws)
     if window is None:

@@ -99,6 +99,9 @@ def _add_scenario_arguments(a, *, multi_experiment: bool):
       help="per load (or for the arm), N plants with log-normally perturbed parameters")
     a("--mismatch-spread", type=float, default=0.1, metavar="S",
       help="std of the log of the relative perturbation (default: 0.1)")
+    a("--effect-draws", type=int, default=0, metavar="N",
+      help="dc-motor: per load, N rigs with the bench's effects (deadband, breakaway, sag, "
+           "backlash) drawn over plausible ranges (tuning.EFFECT_RANGES)")
     a("--noise-sigma", type=float, default=0.0, metavar="SIGMA",
       help="puma3: position noise std [rad] (> 0: noisy sensing, one key per --noise-seeds)")
     a("--noise-seeds", default="0", metavar="S1,S2", help="puma3: noise seeds (default: 0)")
@@ -133,6 +136,12 @@ def _scenario_sets(args, experiments):
     T = args.T if args.T is not None else T_set
     if args.mismatch_draws < 0:
         raise ValueError(f"--mismatch-draws must be ≥ 0; got {args.mismatch_draws}")
+    effects = getattr(args, "effect_draws", 0)
+    if effects < 0 or (effects and args.plant != "dc-motor"):
+        raise ValueError(f"--effect-draws must be ≥ 0, and applies to --plant dc-motor only; "
+                         f"got {effects}")
+    if effects:
+        sets["effect_draws"] = effects
     if args.plant == "puma3":
         if args.noise_sigma < 0:
             raise ValueError("--noise-sigma must be ≥ 0 rad")
@@ -487,6 +496,7 @@ def run_tune(args: argparse.Namespace) -> int:
         "labels": {e: list(s.labels) for e, s in sets.items()},
         "mismatch_draws": args.mismatch_draws,
         "mismatch_spread": args.mismatch_spread,
+        "effect_draws": getattr(args, "effect_draws", 0),
         "noise_sigma": args.noise_sigma,
         "h_max": first.loop.h_max,
         "substeps": first.loop.substeps,
