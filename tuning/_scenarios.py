@@ -157,7 +157,7 @@ def motor_scenarios(
     uniformly in ``[0, hi]`` of ``effect_ranges`` (default :data:`EFFECT_RANGES`); the set's
     one loop then runs the plant those need (:func:`fpic_jax.motor_plant` at the ranges' upper
     ends: the two-mass plant when backlash is drawn, where the other scenarios' β = 0 is the
-    stiff mesh without play, within an encoder count of the rigid plant).
+    stiff mesh without play: open loop within a tenth of an encoder count of the rigid plant).
     """
     loads = tuple(str(x) for x in loads)
     if not loads:
