@@ -124,24 +124,29 @@ def test_output_stage_matches_rig_actuator():
 
 @needs_gxx
 @pytest.mark.parametrize(
-    "changes, experiment, T, load",
+    "changes, experiment, T, load, plant",
     [
-        ({}, "trajectory", 2.0, "1"),  # the rig's defaults: WSPD + rotation, 4 ms
+        ({}, "trajectory", 2.0, "1", None),  # the rig's defaults: WSPD + rotation, 4 ms
         (
             dict(controller="pid", deformation="none", dt=0.0015, Lambda=15.0),
             "setpoints",
             1.0,
             "2",
+            None,
         ),
         # absurd gains: the PWM and velocity limits act (the rig's output stage)
-        (dict(Lambda=1e6, lam=1e6, R=1e100, pwm_limit=100.0, vel_limit=3.0), "trajectory", 1, "1"),
+        (dict(Lambda=1e6, lam=1e6, R=1e100, pwm_limit=100.0, vel_limit=3.0), "trajectory", 1, "1",
+         None),
+        # the bench's effects (issue 24), the two-mass plant: the mirror's physics in the loop
+        ({}, "trajectory", 1.0, "1", dict(deadband=12.0, tau_st=0.024, sag=0.05,
+                                          backlash=0.02)),
     ],
 )
 @pytest.mark.slow
-def test_firmware_experiment_equals_jax(cache, changes, experiment, T, load):
+def test_firmware_experiment_equals_jax(cache, changes, experiment, T, load, plant):
     v = values(**changes)
-    ref, ref_flags = run_all(Experiment(v, experiment, T, load))
-    got, flags = run_all(FirmwareExperiment(v, experiment, T, load))
+    ref, ref_flags = run_all(Experiment(v, experiment, T, load, plant=plant))
+    got, flags = run_all(FirmwareExperiment(v, experiment, T, load, plant=plant))
     assert got.shape == ref.shape == (round(T / v["dt"]), 11)
     names = ("step", "t", "q_nom", "q", "e", "pwm", "qdd_des", "qdd_def", "qd", "qdd", "angle")
     col = {k: j for j, k in enumerate(names)}
