@@ -31,6 +31,11 @@ class Plant(Protocol):
 
     Optional: ``inverse(params, q, qd, qdd) -> Q`` ``(n,)``, the inverse dynamics that
     :class:`~fpic_jax.InverseDynamics` uses when this plant is the controller's model.
+    Optional, for a plant with hidden state (the backlash plant's motor side):
+    ``init_internal(params, q, qd) -> internal`` (a pytree; ``()`` = none) and
+    ``substep(params, q, qd, internal, Q, h) -> (q, qd, internal)``, one integration step
+    ``h`` [s]; :func:`fpic_jax.integrate` then steps it instead of calling ``accel``, and the
+    state travels in ``PlantState.internal`` (:func:`fpic_jax.plant_state` starts it).
     """
 
     n: int  #: number of joints (static)
