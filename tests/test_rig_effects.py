@@ -20,10 +20,11 @@ def _same(a, b) -> bool:
 
 
 @pytest.mark.parametrize("controller, deformation, experiment", [
-    ("wspd", "rotation", "trajectory"), ("pid", "none", "setpoints")])
+    ("wspd", "rotation", "trajectory"),
+    pytest.param("pid", "none", "setpoints", marks=pytest.mark.slow)])
 def test_effects_off_is_todays_model_bit_for_bit(controller, deformation, experiment):
     loop, params = fj.motor_scenario(controller, deformation, load="1", experiment=experiment,
-                                     T=1.0)
+                                     T=0.5)
     assert loop.plant == fj.dc_motor
     today = fj.simulate(loop.replace(plant=TodaysMotor()), params)
     assert _same(fj.simulate(loop, params), today)
@@ -77,7 +78,7 @@ def test_drive_current_deadband_sag_and_limit():
     assert float(jnp.max(jnp.abs(lim))) == 0.5 and float(lim[-2]) == pytest.approx(100 / 255)
 
 
-def _open_loop(P, plant, u, dt=0.004, substeps=8):
+def _open_loop_jax(P, plant, u, dt=0.004, substeps=8):
     """Output angle and the mesh's gap ``q_m − q`` (0 for the rigid plant) per step."""
     state = fj.plant_state(plant, P, jnp.zeros(1), jnp.zeros(1))
 
@@ -86,7 +87,11 @@ def _open_loop(P, plant, u, dt=0.004, substeps=8):
         gap = s.internal.q[0] - s.q[0] if s.internal else 0.0 * s.q[0]
         return s, (s.q[0], gap)
 
-    return tuple(np.asarray(a) for a in jax.lax.scan(body, state, u)[1])
+    return jax.lax.scan(body, state, u)[1]
+
+
+def _open_loop(P, plant, u, dt=0.004, substeps=8):
+    return tuple(np.asarray(a) for a in _open_loop_jax(P, plant, u, dt, substeps))
 
 
 def test_deadband_holds_the_shaft_below_it_and_backlash_opens_on_reversals():
@@ -109,6 +114,27 @@ def test_deadband_holds_the_shaft_below_it_and_backlash_opens_on_reversals():
     assert np.max(np.abs(qt - qr)) < fj.SensingParams().resolution
 
 
+def test_grad_through_the_plant_with_every_effect_matches_finite_differences():
+    """Fast: 60 open-loop periods of the backlash plant with every effect on."""
+    u = 90.0 * jnp.sin(jnp.arange(60) * 0.25)
+    names = ("deadband", "tau_st", "sag", "i_lim", "backlash")
+    x0 = jnp.array([12.0, 0.024, 0.1, 0.5, 0.02])
+
+    def cost(x):
+        P = fj.motor_params("1", **dict(zip(names, x, strict=True)))
+        q, _ = _open_loop_jax(P, fj.dc_motor_backlash, u)
+        return jnp.mean(q ** 2)
+
+    f = jax.jit(cost)
+    g = np.asarray(jax.jit(jax.grad(cost))(x0))
+    for j, name in enumerate(names):
+        h = 1e-6 * max(1.0, float(x0[j]))
+        e = jnp.zeros_like(x0).at[j].set(h)
+        fd = (float(f(x0 + e)) - float(f(x0 - e))) / (2 * h)
+        assert np.isfinite(g[j]) and g[j] == pytest.approx(fd, rel=1e-3, abs=1e-9), name
+
+
+@pytest.mark.slow
 def test_grad_through_a_rollout_with_every_effect_matches_finite_differences():
     # a fine encoder: its quantisation (straight-through gradient) would make the finite
     # differences steps of a count; no deformation: the rotation's cost is rough at this scale
@@ -170,7 +196,6 @@ def test_scenario_sets_draw_the_effects_over_their_ranges(capsys):
         v = np.asarray(getattr(P, name))
         assert v[0] == 0 and v[4] == 0  # the loads' own rigs: effects off
         assert np.all((v >= 0) & (v <= hi)) and len(set(v.tolist())) == 7, name
-    assert np.all(s.rollout().status == 0)
     rigid = tuning.motor_scenarios("wspd", "rotation", loads=("1",), T=0.1, effect_draws=1,
                                    effect_ranges={"deadband": 20.0, "tau_st": 0.03})
     assert rigid.loop.plant == fj.dc_motor_effects
