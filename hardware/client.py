@@ -231,7 +231,8 @@ class RigClient:
         self.hello, self.schema, self._staged = hello, schema, 0
         if hello.storage in messages.STORAGE_WARNINGS:
             warnings.warn(
-                f"the rig on {self.port} booted on its defaults: "
+                f"the rig on {self.port} booted on "
+                f"{messages.booted_on(hello.storage).replace('the defaults', 'its defaults')}: "
                 f"{messages.STORAGE_WARNINGS[hello.storage]} (SAVE stores the applied set)",
                 RigWarning,
                 stacklevel=3,

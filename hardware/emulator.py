@@ -179,23 +179,20 @@ class RigEmulator:
         self.error: BaseException | None = None
 
     def _boot_storage(self) -> StorageState:
-        """Load the stored set when valid for this schema (else keep the defaults, saying why
-        on stderr); returns the :class:`StorageState` HELLO reports."""
+        """Apply the usable stored set (:meth:`SlotStorage.choose`: this schema, passing the
+        checks a wire request passes, the newest such), else keep the defaults, saying why on
+        stderr; returns the :class:`StorageState` HELLO reports."""
         try:
-            stored = self.storage.load()
-            if stored is None:
-                state = StorageState.BLANK if self.storage.blank() else StorageState.CORRUPT
-            elif stored.schema_hash != self._hash:
-                state = StorageState.OTHER_SCHEMA
-            else:
-                self.table.replace(stored.values, stored.kernel)
-                state = StorageState.OK
-        except (StorageError, ParamError):
+            choice = self.storage.choose(self._hash, self.schema)
+            state = StorageState(choice.state)
+            if choice.stored is not None:
+                self.table.replace(choice.stored.values, choice.stored.kernel)
+        except StorageError:
             state = StorageState.CORRUPT
         if state in messages.STORAGE_WARNINGS:
             print(
                 f"rig emulator: warning: storage {self.storage.path}: "
-                f"{messages.STORAGE_WARNINGS[state]}; booted on the defaults",
+                f"{messages.STORAGE_WARNINGS[state]}; booted on {messages.booted_on(state)}",
                 file=sys.stderr,
             )
         return state
@@ -467,18 +464,18 @@ class RigEmulator:
         return FrameType.ACK, messages.ack(frame.type, self.table.hash())
 
     def _on_save(self, frame):
-        generation = self.storage.save(self._hash, self.table.applied, self.table.kernel)
+        generation = self.storage.save(self._hash, self.table.applied, self.table.kernel,
+                                       self.schema)
         self.storage_state = StorageState.OK
         return FrameType.ACK, messages.ack(
             frame.type, messages.STORED.pack(generation, self.table.hash())
         )
 
     def _on_load(self, frame):
-        stored = self.storage.load()
+        choice = self.storage.choose(self._hash, self.schema)
+        stored = choice.stored
         if stored is None:
-            raise StorageError("nothing valid is stored (SAVE first)")
-        if stored.schema_hash != self._hash:
-            raise StorageError("the stored set was written for another parameter schema")
+            raise StorageError(choice.why)
         self.table.replace(stored.values, stored.kernel)
         self._staged, self.storage_state = 0, StorageState.OK
         return FrameType.ACK, messages.ack(

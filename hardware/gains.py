@@ -61,15 +61,10 @@ def plan_kernel(record: dict, target: dict[str, float]) -> RigKernel:
 
 
 def check_rig_kernel(schema, target: dict[str, float], kernel: RigKernel) -> None:
-    """The rig's checks of a kernel, on the host before anything is sent (the board's limits
-    K ≤ MAX_SOE, M ≤ MAX_TAPS, each value, and the COMMIT checks: taps M ≤ H, the cycle of
-    the board's cost model); ``ParamError`` naming the limit."""
-    from .params_table import KERNEL_KINDS, ParamTable, kernel_chunks
-
-    probe = ParamTable(schema)
-    for offset, count in kernel_chunks(kernel, 1024):
-        probe.stage_kernel(KERNEL_KINDS.index(kernel.kind), kernel.n, offset,
-                           kernel.values()[offset : offset + count])
+    """The rig's checks of a kernel, on the host before anything is sent: :func:`check_all`,
+    the one check the rig runs at COMMIT, LOAD and boot (the board's limits K ≤ MAX_SOE,
+    M ≤ MAX_TAPS, each value, taps M ≤ H, the derived sums, the board's cycle);
+    ``ParamError`` naming the limit."""
     check_all(schema, [target[p.name] for p in schema], kernel)
 
 

@@ -119,13 +119,24 @@ class StorageState(enum.IntEnum):
     BLANK = 1  #: nothing stored yet: the defaults
     CORRUPT = 2  #: storage written but no valid set in it, or unreadable: the defaults
     OTHER_SCHEMA = 3  #: the stored set is another parameter schema's: the defaults
+    #: protocol 4: the previous stored set, because the newest slot is unusable (corrupt,
+    #: another schema's, or failing the checks): the latest save was lost
+    PREVIOUS = 4
 
 
-#: Why the rig booted on its defaults, for the storage states that deserve a warning.
+#: Why the rig did not boot on its latest save, for the storage states that deserve a warning.
 STORAGE_WARNINGS = {
-    StorageState.CORRUPT: "the storage holds no valid set (corrupt or unreadable)",
+    StorageState.CORRUPT: "the storage holds no valid set (corrupt, unreadable, or failing "
+                          "the rig's checks)",
     StorageState.OTHER_SCHEMA: "the stored set was written for another parameter schema",
+    StorageState.PREVIOUS: "the newest slot is corrupt, another schema's or fails the rig's "
+                           "checks: the latest save was lost",
 }
+
+
+def booted_on(state: int) -> str:
+    """What the rig booted on in storage state ``state`` (for the warnings)."""
+    return "the previous stored set" if state == StorageState.PREVIOUS else "the defaults"
 
 
 class Flag(enum.IntFlag):

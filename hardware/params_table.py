@@ -266,10 +266,7 @@ class ParamTable:
         name = KERNEL_KINDS[kind]
         if name == "paper" and (n != 0 or offset != 0):
             raise ParamError("kernel", f"paper takes no values, got n = {n}")
-        limit = MAX_SOE if name == "soe" else MAX_TAPS
-        if name != "paper" and not 1 <= n <= limit:
-            label = "K" if name == "soe" else "M"
-            raise ParamError("kernel", f"{name} {label} must be in [1, {limit}], got {n}")
+        check_kernel_size(name, n)
         st = self.staged_kernel
         if offset > 0:
             same = st is not None and (st.kind, st.n) == (name, n)
@@ -435,9 +432,14 @@ def tick_seconds(kernel: RigKernel, H: int) -> float:
     return instructions * CYCLES_PER_INSTRUCTION / CPU_HZ
 
 
-def _soe_normaliser(rates, weights, H: int) -> float:
-    """Z = Σ_k w_k Σ_{ℓ<H} r_k^ℓ, as kernel.hpp SoeSum::configure computes it."""
-    Z = 0.0
+#: The largest finite float32 [1]: the board's float build normalises and sums in it.
+F32_MAX = 3.4028234663852886e38
+
+
+def _soe_sums(rates, weights, H: int) -> tuple[float, float]:
+    """``(Z, S)``: the normaliser Z = Σ_k w_k G_k and S = Σ_k |w_k| G_k, G_k = Σ_{ℓ<H} r_k^ℓ,
+    as kernel.hpp check_kernel computes them (in this order, in double)."""
+    Z = S = 0.0
     for r, w in zip(rates, weights, strict=True):
         d = r - 1.0
         if d == -1.0:  # r < 2^-53: log1p(-1) = -inf in C, expm1(-inf)/-1 = 1
@@ -445,7 +447,8 @@ def _soe_normaliser(rates, weights, H: int) -> float:
         else:
             G = float(H) if r == 1.0 else math.expm1(math.log1p(d) * float(H)) / d
         Z += w * G
-    return Z
+        S += abs(w) * G
+    return Z, S
 
 
 def check_kernel_value(kind: str, i: int, value: tuple) -> str | None:
@@ -463,10 +466,32 @@ def check_kernel_value(kind: str, i: int, value: tuple) -> str | None:
     return None
 
 
+def check_kernel_size(kind: str, n: int) -> None:
+    """K ∈ [1, MAX_SOE] (soe), M ∈ [1, MAX_TAPS] (taps); :class:`ParamError` otherwise."""
+    limit = {"soe": MAX_SOE, "taps": MAX_TAPS}.get(kind)
+    if limit is not None and not 1 <= n <= limit:
+        label = "K" if kind == "soe" else "M"
+        raise ParamError("kernel", f"{kind} {label} must be in [1, {limit}], got {n}")
+
+
+def check_kernel_values(kernel: RigKernel) -> None:
+    """The kernel's size and each of its values, as KERNEL checks them on the wire (the n
+    limits, then :func:`check_kernel_value` per value): :class:`ParamError` "kernel …"."""
+    check_kernel_size(kernel.kind, kernel.n)
+    for i, value in enumerate(kernel.values() if kernel.kind != "paper" else ()):
+        why = check_kernel_value(kernel.kind, i, value)
+        if why:
+            raise ParamError("kernel", why[len("kernel "):])
+
+
 def check_kernel(schema, values, kernel: RigKernel) -> None:
-    """The kernel against the set it is applied with (at COMMIT and LOAD): taps M ≤ H, a
-    normalisable soe set, taps that do not sum to 0, and the board's cycle (WSPD only: the
-    tick of the cost model within TICK_BUDGET × dt). :class:`ParamError` naming the limit."""
+    """The kernel against the set it is applied with (at COMMIT, LOAD and boot, and on the host
+    before sending): its size and values (:func:`check_kernel_values`), taps M ≤ H, a
+    normalisable kernel whose derived sums are finite (taps: 0 < Σ taps < the float range;
+    soe: Σ |w_k| G_k finite, so that Z and every partial sum are, and Z = Σ w_k G_k > 0), and
+    the board's cycle (WSPD only: the tick of the cost model within
+    TICK_BUDGET × dt). :class:`ParamError` naming the limit."""
+    check_kernel_values(kernel)
     v = {p.name: values[i] for i, p in enumerate(schema)}
     if "H" not in v or "dt" not in v:
         return
@@ -475,10 +500,22 @@ def check_kernel(schema, values, kernel: RigKernel) -> None:
         if kernel.n > H:
             raise ParamError("kernel/H", f"taps M = {kernel.n} exceed H = {H}",
                              index_of(schema, "H"))
-        if not sum(kernel.taps) > 0.0:
+        total = 0.0
+        for t in kernel.taps:
+            total += t
+        if not total > 0.0:
             raise ParamError("kernel", "taps sum to 0 (no normalisable kernel)")
-    if kernel.kind == "soe" and not _soe_normaliser(kernel.rates, kernel.weights, H) > 0.0:
-        raise ParamError("kernel", "soe weights give Z = Σ w_k G_k ≤ 0 (no normalisable kernel)")
+        if not total < F32_MAX:
+            raise ParamError("kernel", "taps sum beyond the float range (Σ taps ≥ 3.4e38: no "
+                             "normalisable kernel)")
+    if kernel.kind == "soe":
+        Z, S = _soe_sums(kernel.rates, kernel.weights, H)
+        if not S < math.inf:
+            raise ParamError("kernel", "soe weights overflow (Σ |w_k| G_k is not finite: no "
+                             "normalisable kernel)")
+        if not Z > 0.0:
+            raise ParamError("kernel", "soe weights give Z = Σ w_k G_k ≤ 0 (no normalisable "
+                             "kernel)")
     wspd = "controller" in v and CONTROLLERS[int(v["controller"])] == "wspd"
     tick = tick_seconds(kernel, H)
     limit = TICK_BUDGET * dt

@@ -3,9 +3,11 @@
 Each slot: ``magic "FPRS" | format u16 = 2 | generation u32 | schema hash 8s | count u16 |
 count × f64 | kernel (kind u8, n u16, values) | CRC-32`` (format 1, firmware ≤ 1.1, had no
 kernel: it reads as the paper kernel); slot k starts at k × :func:`slot_size` (room for the
-largest kernel, 2000 f32 taps). SAVE overwrites the slot that does not hold the newest valid
-set, with generation + 1, so a cut at any byte leaves the other slot, the last good set, readable.
-LOAD returns the valid slot with the highest generation. An emulator holds its file with
+largest kernel, 2000 f32 taps). Generations count mod 2³² (:func:`newer`: 0 follows
+0xFFFFFFFF). Boot and LOAD take the **usable** slot (CRC valid, this schema, values and kernel
+passing the checks a wire request passes) with the newest generation (:meth:`SlotStorage.choose`);
+SAVE overwrites the other slot, with the generation after the newest valid one, so that a cut at
+any byte leaves the last good set of this schema readable. An emulator holds its file with
 :meth:`SlotStorage.lock`, so that two emulated rigs never share one (one rig's LOAD returned the
 other's gains).
 """
@@ -17,7 +19,8 @@ import struct
 import zlib
 from typing import NamedTuple
 
-from .params_table import MAX_SOE, MAX_TAPS, RigKernel, unpack_kernel
+from .messages import StorageState
+from .params_table import MAX_SOE, MAX_TAPS, ParamError, RigKernel, check_all, unpack_kernel
 
 MAGIC = b"FPRS"
 FORMAT = 2
@@ -31,6 +34,35 @@ class Stored(NamedTuple):
     schema_hash: bytes
     values: tuple[float, ...]
     kernel: RigKernel = RigKernel()
+
+
+class Choice(NamedTuple):
+    """What :meth:`SlotStorage.choose` found: the usable set (or None), its slot (-1: none),
+    the :class:`~.messages.StorageState` HELLO reports, and, when nothing is usable, why
+    (LOAD's refusal)."""
+
+    stored: Stored | None
+    slot: int
+    state: int
+    why: str
+
+
+NOTHING_STORED = "nothing valid is stored (SAVE first)"
+OTHER_SCHEMA = "the stored set was written for another parameter schema"
+ERASED = b"\xff"
+GENERATIONS = 1 << 32  #: generations count mod 2^32 (u32 on the wire and in the slot)
+
+
+def newer(a: int, b: int) -> bool:
+    """Whether generation ``a`` is newer than ``b``: serial-number order mod 2³² (RFC 1982),
+    so that 0 follows 0xFFFFFFFF (storage.hpp newer)."""
+    d = (a - b) % GENERATIONS
+    return 0 < d < GENERATIONS // 2
+
+
+def next_generation(g: int) -> int:
+    """The generation after ``g``: g + 1 mod 2³² (0xFFFFFFFF is followed by 0)."""
+    return (g + 1) % GENERATIONS
 
 
 class StorageError(OSError):
@@ -129,18 +161,56 @@ class SlotStorage:
         return self._read()[: 2 * self.size] == b"\xff" * (2 * self.size)
 
     def load(self) -> Stored | None:
-        """The newest valid set, or ``None`` if nothing valid is stored."""
+        """The newest CRC-valid set of ``count`` values whatever its schema, or ``None``."""
         valid = [s for s in self._slots() if s is not None and len(s.values) == self.count]
-        return max(valid, key=lambda s: s.generation) if valid else None
+        best = None
+        for s in valid:
+            if best is None or newer(s.generation, best.generation):
+                best = s
+        return best
 
-    def save(self, schema_hash: bytes, values, kernel: RigKernel | None = None) -> int:
-        """Write ``values`` and ``kernel`` into the older slot; returns the new generation."""
+    def choose(self, schema_hash: bytes, schema) -> Choice:
+        """What boot and LOAD take (PROTOCOL.md, *Storage*): the **usable** slot (CRC valid,
+        this ``schema_hash`` and count, values and kernel passing :func:`check_all` against
+        ``schema``, as a wire request's would) with the newest generation; its state for
+        HELLO (``PREVIOUS`` when the other slot is written and newer or corrupt: the latest
+        save lost), or why nothing is usable (LOAD's refusal)."""
+        data = self._read()
+        raw = [data[k * self.size : (k + 1) * self.size] for k in (0, 1)]
+        slots = [unpack_slot(r) for r in raw]
+        usable, failed = [False, False], [None, None]
+        for k, s in enumerate(slots):
+            if s is not None and s.schema_hash == schema_hash and len(s.values) == self.count:
+                try:
+                    check_all(schema, s.values, s.kernel)
+                    usable[k] = True
+                except ParamError as exc:
+                    failed[k] = str(exc)
+        if not any(usable):
+            return Choice(None, -1, *_refusal(raw, slots, failed))
+        best = 1 if usable[1] and (not usable[0] or newer(slots[1].generation,
+                                                            slots[0].generation)) else 0
+        other, gen = slots[1 - best], slots[best].generation
+        if other is None:
+            lost = raw[1 - best] != ERASED * self.size and not _header_older(raw[1 - best], gen)
+        else:
+            lost = newer(other.generation, gen)
+        return Choice(slots[best], best, StorageState.PREVIOUS if lost else StorageState.OK, "")
+
+    def save(self, schema_hash: bytes, values, kernel: RigKernel | None = None,
+             schema=None) -> int:
+        """Write ``values`` and ``kernel`` into the slot that does not hold the usable set (of
+        :meth:`choose` with ``schema``; the last good set of this schema is kept), with the
+        generation after the newest CRC-valid one (mod 2³²; 0 first); returns it."""
         slots = self._slots()
-        gens = [s.generation if s is not None else -1 for s in slots]
-        target = 0 if gens[0] < gens[1] else 1
-        if gens[0] < 0 and gens[1] < 0:
-            target = 0
-        generation = max(gens) + 1
+        keep = self.choose(schema_hash, schema).slot if schema is not None else -1
+        gens = [s.generation if s is not None else None for s in slots]
+        if gens[0] is None or gens[1] is None:
+            newest = 1 if gens[0] is None else 0  # (both blank or corrupt: slot 0 written)
+        else:
+            newest = 1 if newer(gens[1], gens[0]) else 0
+        target = 1 - (keep if keep >= 0 else newest)
+        generation = 0 if gens[newest] is None else next_generation(gens[newest])
         image = pack_slot(generation, schema_hash, tuple(values), kernel)
         limit, self.write_limit = self.write_limit, None
         try:
@@ -154,3 +224,27 @@ class SlotStorage:
         if limit is not None:
             raise StorageError(f"write cut after {limit} of {len(image)} bytes")
         return generation
+
+
+def _header_older(raw: bytes, generation: int) -> bool:
+    """Whether a slot that fails its checks still names itself older than ``generation`` in
+    its header (rot of the older set, not a lost newer save)."""
+    if len(raw) < _HEAD.size:
+        return False
+    magic, fmt, gen, _, _ = _HEAD.unpack_from(raw)
+    return magic == MAGIC and fmt in (1, FORMAT) and newer(generation, gen)
+
+
+def _refusal(raw, slots, failed) -> tuple[int, str]:
+    """The storage state and LOAD's message when no slot is usable."""
+    if all(r == ERASED * len(r) for r in raw):
+        return StorageState.BLANK, NOTHING_STORED
+    if any(s is not None and f is None for s, f in zip(slots, failed, strict=True)):
+        return StorageState.OTHER_SCHEMA, OTHER_SCHEMA
+    reasons = [(s.generation, k) for k, s in enumerate(slots) if failed[k] is not None]
+    if reasons:
+        k = reasons[0][1]
+        if len(reasons) == 2 and newer(reasons[1][0], reasons[0][0]):
+            k = reasons[1][1]
+        return StorageState.CORRUPT, f"the stored set fails the rig's checks: {failed[k]}"
+    return StorageState.CORRUPT, NOTHING_STORED

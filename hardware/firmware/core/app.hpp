@@ -324,15 +324,14 @@ private:
                 return kAck;
             }
             case kLoad: {
-                Stored s;
-                const StorageStatus st = storage_.load(s);
-                if (st == kStoreIoError)
+                Choice c;
+                if (!storage_.choose(table_.schema_hash_bytes(), c))
                     return fail(err, kErrStorage, "cannot read the parameter storage (flash)");
-                if (st == kStoreEmpty)
-                    return fail(err, kErrStorage, "nothing valid is stored (SAVE first)");
-                if (!detail::same_bytes(s.schema_hash, table_.schema_hash_bytes(), kHashSize))
-                    return fail(err, kErrStorage,
-                                "the stored set was written for another parameter schema");
+                if (c.slot < 0) {
+                    err = c.why;
+                    return kErrorFrame;
+                }
+                const Stored& s = c.stored;
                 if (!table_.replace(s.values, s.kernel, err)) return kErrorFrame;
                 staged_ = 0;
                 storage_state_ = kStorageOk;
@@ -398,17 +397,15 @@ private:
         return tokens_;
     }
 
-    // The stored set when valid for this schema (else the defaults kept); the storage state
-    // HELLO reports (emulator._boot_storage).
+    // The usable stored set (storage.choose: this schema, passing the wire's checks, the newest
+    // such; else the defaults kept); the storage state HELLO reports (emulator._boot_storage).
     std::uint8_t boot_storage() {
-        Stored s;
-        const StorageStatus st = storage_.load(s);
-        if (st == kStoreEmpty) return storage_.blank() ? kStorageBlank : kStorageCorrupt;
-        if (st != kStoreOk) return kStorageCorrupt;
-        if (!detail::same_bytes(s.schema_hash, table_.schema_hash_bytes(), kHashSize))
-            return kStorageOtherSchema;
+        Choice c;
+        if (!storage_.choose(table_.schema_hash_bytes(), c)) return kStorageCorrupt;
+        if (c.slot < 0) return c.state;
         Error ignored;
-        return table_.replace(s.values, s.kernel, ignored) ? kStorageOk : kStorageCorrupt;
+        if (!table_.replace(c.stored.values, c.stored.kernel, ignored)) return kStorageCorrupt;
+        return c.state;
     }
 
     void hello_payload(Writer& w) {

@@ -81,6 +81,7 @@ enum StorageState : std::uint8_t {
     kStorageBlank = 1,        // nothing stored yet: the defaults
     kStorageCorrupt = 2,      // written but no valid set, or unreadable: the defaults
     kStorageOtherSchema = 3,  // another schema's set: the defaults
+    kStoragePrevious = 4,     // the previous stored set: the newest slot unusable (save lost)
 };
 constexpr std::size_t kTelemetrySize = 46;  // step u32, 10 × f32, flags u16
 constexpr std::size_t kMaxMessage = 200;    // ERROR message bytes

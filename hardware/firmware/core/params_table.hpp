@@ -277,10 +277,65 @@ constexpr PaperKernel kPaperKernel{};
 // check_kernel(): the kernel against the set it is applied with (params_table.check_kernel):
 // taps M ≤ H, a normalisable kernel, and the board's cycle (WSPD only). Fills err (CROSS_CHECK
 // for the limits named "kernel/…", BAD_PARAM otherwise) and returns false.
+// The largest finite float (params_table.F32_MAX): the float build normalises and sums in it.
+constexpr double kF32Max = 3.4028234663852886e38;
+
+// check_kernel_size(): K ∈ [1, kMaxSoe] (soe), M ∈ [1, kMaxTaps] (taps), as KERNEL checks n;
+// fills err (BAD_PARAM) and returns false.
+inline bool check_kernel_size(std::uint8_t kind, std::size_t n, Error& err) {
+    static const char* const names[3] = {"paper", "soe", "taps"};
+    if (kind != kKernelSoe && kind != kKernelTaps) return true;
+    const std::size_t limit = kind == kKernelSoe ? kMaxSoe : kMaxTaps;
+    if (n >= 1 && n <= limit) return true;
+    err.code = kErrBadParam;
+    err.index = kNoParam;
+    err.msg.add("kernel ").add(names[kind]).add(kind == kKernelSoe ? " K" : " M");
+    err.msg.add(" must be in [1, ").add_int(static_cast<long long>(limit));
+    err.msg.add("], got ").add_int(static_cast<long long>(n));
+    return false;
+}
+
+// check_kernel_value(): wire value i of a kind kernel (soe: rate r, weight w; taps: tap r), as
+// KERNEL checks it; fills err (BAD_PARAM) and returns false.
+inline bool check_kernel_value(std::uint8_t kind, std::size_t i, double r, double w, Error& err) {
+    err.code = kErrBadParam;
+    err.index = kNoParam;
+    const long long at = static_cast<long long>(i);
+    if (kind == kKernelSoe) {
+        if (!(r > 0.0 && r <= 1.0)) {
+            err.msg.add("kernel rate[").add_int(at).add("] must be in (0, 1], got ").add_g(r);
+            return false;
+        }
+        if (!detail::finite(w)) {
+            err.msg.add("kernel weight[").add_int(at).add("] must be finite, got ").add_g(w);
+            return false;
+        }
+    } else if (kind == kKernelTaps && !(detail::finite(r) && r >= 0.0)) {
+        err.msg.add("kernel tap[").add_int(at);
+        err.msg.add("] must be finite and \xE2\x89\xA5 0, got ").add_g(r);  // ≥
+        return false;
+    }
+    return true;
+}
+
+// check_kernel(): the kernel against the set it is applied with (params_table.check_kernel):
+// its size and each value (as KERNEL checks them: a stored kernel passes the wire's checks),
+// taps M ≤ H, a normalisable kernel whose derived sums are finite (taps: 0 < Σ < the float
+// range; soe: Σ|w_k|G_k finite, so that Z and every partial sum are, and Z > 0), and the
+// board's cycle (WSPD only). Fills err (CROSS_CHECK for the limits named "kernel/…", BAD_PARAM
+// otherwise) and returns false.
 template <typename K>
 bool check_kernel(const double* v, const K& k, Error& err) {
+    if (!check_kernel_size(k.kind, k.n, err)) return false;
+    for (std::size_t i = 0; i < k.n; ++i) {
+        const bool soe = k.kind == kKernelSoe;
+        const double r = soe ? k.r(i) : double(k.tap(i)), w = soe ? k.w(i) : 0.0;
+        if (!check_kernel_value(k.kind, i, r, w, err)) return false;
+    }
     const std::size_t H = std::size_t(v[kP_H]);
     const double dt = v[kP_dt];
+    err.code = kErrBadParam;
+    err.index = kNoParam;
     if (k.kind == kKernelTaps) {
         if (k.n > H) {
             err.code = kErrCrossCheck;
@@ -292,22 +347,29 @@ bool check_kernel(const double* v, const K& k, Error& err) {
         double sum = 0.0;
         for (std::size_t i = 0; i < k.n; ++i) sum += double(k.tap(i));
         if (!(sum > 0.0)) {
-            err.code = kErrBadParam;
-            err.index = kNoParam;
             err.msg.add("kernel taps sum to 0 (no normalisable kernel)");
+            return false;
+        }
+        if (!(sum < kF32Max)) {
+            err.msg.add("kernel taps sum beyond the float range (\xCE\xA3 taps \xE2\x89\xA5 ");
+            err.msg.add("3.4e38: no normalisable kernel)");  // Σ, ≥
             return false;
         }
     }
     if (k.kind == kKernelSoe) {
-        double Z = 0.0;
+        double Z = 0.0, S = 0.0;
         for (std::size_t i = 0; i < k.n; ++i) {
-            const double r = k.r(i), d = r - 1.0;
+            const double r = k.r(i), d = r - 1.0, w = k.w(i);
             const double G = r == 1.0 ? double(H) : std::expm1(std::log1p(d) * double(H)) / d;
-            Z += k.w(i) * G;
+            Z += w * G;
+            S += (w < 0.0 ? -w : w) * G;
+        }
+        if (!(S < HUGE_VAL)) {
+            err.msg.add("kernel soe weights overflow (\xCE\xA3 |w_k| G_k is not finite: no ");
+            err.msg.add("normalisable kernel)");
+            return false;
         }
         if (!(Z > 0.0)) {
-            err.code = kErrBadParam;
-            err.index = kNoParam;
             err.msg.add("kernel soe weights give Z = \xCE\xA3 w_k G_k \xE2\x89\xA4 0 ");  // Σ, ≤
             err.msg.add("(no normalisable kernel)");
             return false;
@@ -402,14 +464,8 @@ public:
                 err.msg.add("kernel paper takes no values, got n = ").add_int(n);
                 return false;
             }
-        } else {
-            const std::size_t limit = kind == kKernelSoe ? kMaxSoe : kMaxTaps;
-            if (n < 1 || n > limit) {
-                err.msg.add("kernel ").add(names[kind]).add(kind == kKernelSoe ? " K" : " M");
-                err.msg.add(" must be in [1, ").add_int(static_cast<long long>(limit));
-                err.msg.add("], got ").add_int(n);
-                return false;
-            }
+        } else if (!check_kernel_size(kind, n, err)) {
+            return false;
         }
         if (offset > 0) {
             const bool same = kernel_staged_ && staging_.kind == kind && staging_.n == n;
@@ -430,27 +486,9 @@ public:
         const std::size_t size = kernel_value_size(kind);
         for (std::size_t i = 0; i < count; ++i) {
             const std::uint8_t* p = values + i * size;
-            const long long at = static_cast<long long>(offset + i);
-            if (kind == kKernelSoe) {
-                const double r = get_f64(p), w = get_f64(p + 8);
-                if (!(r > 0.0 && r <= 1.0)) {
-                    err.msg.add("kernel rate[").add_int(at).add("] must be in (0, 1], got ");
-                    err.msg.add_g(r);
-                    return false;
-                }
-                if (!detail::finite(w)) {
-                    err.msg.add("kernel weight[").add_int(at).add("] must be finite, got ");
-                    err.msg.add_g(w);
-                    return false;
-                }
-            } else {
-                const double t = double(get_f32(p));
-                if (!(detail::finite(t) && t >= 0.0)) {
-                    err.msg.add("kernel tap[").add_int(at);
-                    err.msg.add("] must be finite and \xE2\x89\xA5 0, got ").add_g(t);  // ≥
-                    return false;
-                }
-            }
+            const bool soe = kind == kKernelSoe;
+            const double r = soe ? get_f64(p) : double(get_f32(p)), w = soe ? get_f64(p + 8) : 0.0;
+            if (!check_kernel_value(kind, offset + i, r, w, err)) return false;
         }
         if (offset == 0) {
             staging_.kind = kind;

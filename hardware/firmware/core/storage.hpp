@@ -8,10 +8,12 @@
 // the emulator's file, so an image saved by either side loads on the other. A board whose flash
 // erases and programs whole pages declares flash_slot_stride() (hal.hpp; a whole number of
 // pages on the DUE) so that writing one slot never rewrites the other's pages; slot 1 then
-// starts at the stride. save() overwrites the slot that does not hold the newest valid set,
-// with generation + 1: a cut at any byte leaves the other slot, the last good set, readable.
-// load() takes the valid slot with the highest generation (slot 0 on a tie). The slot image is
-// a member (kSlotSize bytes), never on the stack.
+// starts at the stride. Generations count mod 2^32 (newer(): 0 follows 0xFFFFFFFF). choose()
+// (boot, LOAD) takes the usable slot (CRC valid, this schema, values and kernel passing
+// check_all, the checks a wire request passes) with the newest generation (slot 0 on a tie);
+// save() overwrites the other slot, with the generation after the newest valid one: a cut at
+// any byte leaves the last good set of this schema readable. The slot image is a member
+// (kSlotSize bytes), never on the stack.
 #pragma once
 #include <cstddef>
 #include <cstdint>
@@ -134,25 +136,90 @@ std::size_t slot_stride(B&, long) {
 
 enum StorageStatus : std::uint8_t { kStoreOk = 0, kStoreEmpty = 1, kStoreIoError = 2 };
 
+// Generations count mod 2^32 (storage.newer): a is newer than b in serial-number order
+// (RFC 1982), so that 0 follows 0xFFFFFFFF.
+inline bool newer(std::uint32_t a, std::uint32_t b) {
+    const std::uint32_t d = a - b;
+    return d != 0 && d < 0x80000000u;
+}
+
+// What boot and LOAD take (storage.SlotStorage.choose): the usable slot (CRC valid, this
+// schema and count, values and kernel passing check_all as a wire request's would) with the
+// newest generation; the storage state HELLO reports; when none is usable, why (LOAD's
+// refusal, in why.msg).
+struct Choice {
+    int slot = -1;
+    std::uint8_t state = kStorageBlank;
+    Stored stored;  // (its kernel a view into the storage's slot image, until its next access)
+    Error why;
+};
+
 template <typename Board>
 class SlotStorage {
 public:
     explicit SlotStorage(Board& board) : board_(board) {}
 
-    // The newest valid set of kParamCount values (out.kernel: a view into the slot image).
-    StorageStatus load(Stored& out) {
-        Stored s;
-        bool ok[2];
+    // choose(): see Choice; false on a flash that cannot be read (state kStorageCorrupt).
+    bool choose(const std::uint8_t* shash, Choice& out) {
+        bool valid[2] = {false, false}, usable[2] = {false, false};
+        bool erased[2] = {true, true}, older_header[2] = {false, false}, other_schema = false;
         std::uint32_t gen[2] = {0, 0};
+        int fail_slot = -1;
+        out.slot = -1;
+        out.state = kStorageCorrupt;
         for (std::size_t k = 0; k < 2; ++k) {
-            if (!read(k)) return kStoreIoError;
-            ok[k] = unpack_slot(image_, s) && s.count == kParamCount;
+            if (!read(k)) return false;
+            for (std::uint8_t b : image_)
+                if (b != 0xFF) erased[k] = false;
+            Stored s;
+            valid[k] = unpack_slot(image_, s);
             gen[k] = s.generation;
+            head_[k] = detail::get_u32(image_ + 6);
+            const int format = image_[4] | image_[5] << 8;
+            older_header[k] =
+                detail::same_bytes(image_, reinterpret_cast<const std::uint8_t*>("FPRS"), 4) &&
+                (format == 1 || format == kSlotFormat);
+            if (!valid[k]) continue;
+            if (s.count != kParamCount || !detail::same_bytes(s.schema_hash, shash, kHashSize)) {
+                other_schema = true;
+                continue;
+            }
+            Error e;
+            usable[k] = check_all(s.values, e, s.kernel);
+            if (!usable[k]) {
+                if (fail_slot < 0 || newer(gen[k], gen[fail_slot])) {
+                    fail_slot = int(k);
+                    out.why = e;
+                }
+            }
         }
-        if (!ok[0] && !ok[1]) return kStoreEmpty;
-        const std::size_t best = (ok[0] && (!ok[1] || gen[0] >= gen[1])) ? 0 : 1;
-        if (!read(best) || !unpack_slot(image_, out)) return kStoreIoError;
-        return kStoreOk;
+        if (!usable[0] && !usable[1]) {
+            const char* why = "nothing valid is stored (SAVE first)";
+            Error e;
+            if (erased[0] && erased[1]) {
+                out.state = kStorageBlank;
+            } else if (other_schema) {
+                out.state = kStorageOtherSchema;
+                why = "the stored set was written for another parameter schema";
+            } else if (fail_slot >= 0) {
+                e.msg.add("the stored set fails the rig's checks: ").add(out.why.msg.s);
+                why = nullptr;
+            }
+            if (why) e.msg.add(why);
+            out.why = e;
+            out.why.code = kErrStorage;
+            out.why.index = kNoParam;
+            return true;
+        }
+        const std::size_t best = usable[0] && (!usable[1] || !newer(gen[1], gen[0])) ? 0 : 1;
+        const std::size_t other = 1 - best;
+        bool lost;
+        if (valid[other]) lost = newer(gen[other], gen[best]);
+        else lost = !erased[other] && !(older_header[other] && newer(gen[best], head_[other]));
+        if (!read(best) || !unpack_slot(image_, out.stored)) return false;
+        out.slot = int(best);
+        out.state = lost ? kStoragePrevious : kStorageOk;
+        return true;
     }
 
     // Whether both slots read erased (every byte 0xFF): nothing was ever saved (else a load
@@ -166,19 +233,26 @@ public:
         return true;
     }
 
-    // Writes values and kernel into the older slot; the new generation in *generation.
+    // Writes values and kernel into the slot that does not hold the usable set (choose(): the
+    // last good set of this schema is kept; none usable: the slot that does not hold the newest
+    // valid one), with the generation after the newest valid one (mod 2^32; 0 first).
     StorageStatus save(const std::uint8_t* shash, const double* values, const Kernel& kernel,
                        std::uint32_t* generation) {
         // (the table's applied kernel: not a view into image_, which this overwrites)
+        Choice c;
+        if (!choose(shash, c)) return kStoreIoError;
         Stored s;
-        long long g[2];
+        bool ok[2];
+        std::uint32_t g[2] = {0, 0};
         for (std::size_t k = 0; k < 2; ++k) {
             if (!read(k)) return kStoreIoError;
-            g[k] = unpack_slot(image_, s) ? (long long)s.generation : -1;
+            ok[k] = unpack_slot(image_, s);
+            g[k] = s.generation;
         }
-        const std::size_t target = g[0] < g[1] ? 0 : 1;
-        const std::size_t slot = (g[0] < 0 && g[1] < 0) ? 0 : target;
-        const std::uint32_t gen = std::uint32_t((g[0] > g[1] ? g[0] : g[1]) + 1);
+        std::size_t newest = ok[0] ? 0 : 1;  // (both blank or corrupt: slot 0 written)
+        if (ok[0] && ok[1]) newest = newer(g[1], g[0]) ? 1 : 0;
+        const std::size_t slot = 1 - (c.slot >= 0 ? std::size_t(c.slot) : newest);
+        const std::uint32_t gen = ok[newest] ? std::uint32_t(g[newest] + 1u) : 0u;
         pack_slot(gen, shash, values, kernel, image_);
         if (!board_.flash_write(slot * stride(), image_, kSlotSize)) return kStoreIoError;
         *generation = gen;
@@ -195,6 +269,7 @@ private:
 
     Board& board_;
     std::uint8_t image_[kSlotSize];
+    std::uint32_t head_[2] = {0, 0};  // choose(): each slot's header generation
 };
 
 }  // namespace fpic
