@@ -21,6 +21,11 @@ from collections.abc import Iterator
 
 import serial
 
+try:
+    import termios
+except ImportError:  # not POSIX
+    termios = None
+
 from . import frames, messages
 from .frames import FrameType
 from .messages import ErrorCode, ErrorReply, Hello, Sample
@@ -64,6 +69,12 @@ class RigWarning(UserWarning):
     """The rig works but says something is wrong (e.g. it booted on its defaults)."""
 
 
+#: What a link that went away raises: pyserial's errors, the OS's, and on POSIX the termios
+#: calls' own error (tcflush/tcdrain on a tty whose other end vanished: not an OSError).
+_TERMIOS_ERRORS = (termios.error,) if termios else ()
+LINK_ERRORS = (serial.SerialException, OSError, *_TERMIOS_ERRORS)
+
+
 def _busy(exc: serial.SerialException) -> bool:
     """Whether opening failed on the port's lock (pyserial's ``exclusive``)."""
     return getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK)
@@ -79,7 +90,7 @@ def open_port(port: str, *, baudrate: int = 115200, write_timeout: float = 1.0):
         if _busy(exc):
             raise PortBusy(f"port busy: another fpic client holds {port}") from None
         raise RigError(f"cannot open {port}: {exc}") from None
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, *_TERMIOS_ERRORS) as exc:
         raise RigError(f"cannot open {port}: {exc}") from None
 
 
@@ -137,7 +148,7 @@ def send_estop(
                 time.sleep(interval)
             try:
                 link.write(frame)
-            except (serial.SerialException, OSError) as exc:
+            except LINK_ERRORS as exc:
                 raise RigError(f"ESTOP to {port} failed: {exc}") from None
     finally:
         link.close()
@@ -249,7 +260,7 @@ class RigClient:
     def _flush_input(self) -> None:
         try:
             self.link.reset_input_buffer()
-        except (serial.SerialException, OSError) as exc:
+        except LINK_ERRORS as exc:
             raise RigError(f"link to {self.port} lost: {exc}") from None
         self.reader.reset()
         self._frames.clear()
@@ -261,7 +272,7 @@ class RigClient:
             self.link.flush()
         except serial.SerialTimeoutException:
             raise RigTimeout(f"writing to {self.port} timed out after {self.timeout:g} s") from None
-        except (serial.SerialException, OSError) as exc:
+        except LINK_ERRORS as exc:
             raise RigError(f"link to {self.port} lost: {exc}") from None
 
     def read_frame(self, timeout: float) -> frames.Frame | None:
@@ -272,7 +283,7 @@ class RigClient:
                 return None
             try:
                 data = self.link.read(max(1, self.link.in_waiting or 1))
-            except (serial.SerialException, OSError) as exc:
+            except LINK_ERRORS as exc:
                 raise RigError(f"link to {self.port} lost: {exc}") from None
             if data:
                 self._frames.extend(self.reader.feed(data))
