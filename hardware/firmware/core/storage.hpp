@@ -4,7 +4,7 @@
 //     count × f64 | kernel kind u8 | kernel n u16 | kernel values | CRC-32 (zlib) over the
 //     preceding bytes                                                  (little-endian)
 // (format 1, firmware ≤ 1.1, had no kernel: read as the paper kernel) at offsets 0 and
-// kSlotSize (room for the largest kernel: 2000 f32 taps; 8 195 B for 24 values), the layout of
+// kSlotSize (room for the largest kernel: 2000 f32 taps; 8 219 B for 24 values), the layout of
 // the emulator's file, so an image saved by either side loads on the other. A board whose flash
 // erases and programs whole pages declares flash_slot_stride() (hal.hpp; a whole number of
 // pages on the DUE) so that writing one slot never rewrites the other's pages; slot 1 then

@@ -25,7 +25,7 @@ namespace {
 constexpr uint32_t kPageSize = IFLASH1_PAGE_SIZE;  // 256 B
 constexpr uint32_t kPagesInBank = IFLASH1_SIZE / IFLASH1_PAGE_SIZE;
 constexpr uint32_t kSlots = 2;
-// Whole pages per slot (33 for firmware 1.2's 8 195-byte slot, room for 2000 f32 taps).
+// Whole pages per slot (33 for the 8 219-byte slot: room for 2000 f32 taps).
 constexpr uint32_t kSlotPages = (fpic::kSlotSize + kPageSize - 1) / kPageSize;
 constexpr uint32_t kFirstPage = kPagesInBank - kSlots * kSlotPages;  // the end of bank 1
 
