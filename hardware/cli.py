@@ -2,7 +2,7 @@
 
 Subcommands: ``emulate`` (serve an emulated rig on a pty), ``info``, ``export GAINS.json``,
 ``set NAME=VALUE ...``, ``run``, ``get`` (``--json``: a gains record), ``save``, ``load``,
-``estop``. Errors on the link print one readable line and
+``estop``, ``reset`` (clear the ESTOP latch). Errors on the link print one readable line and
 exit 1; bad options or values exit 2. This module parses arguments and prints; what ``run`` does
 with the rig is :mod:`.telemetry`'s, and ``get --json``'s record :func:`.gains.gains_record`.
 """
@@ -148,6 +148,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "identified ratio)",
     )
     p.add_argument(
+        "--log",
+        default=None,
+        metavar="FILE",
+        help="write the emulator's event log to FILE ('-': stderr), appended: every request "
+        "and reply, START/END, ESTOP, the watchdog and a line per second of a run, stamped with "
+        "rig time (the seconds since the emulator started), the rig's own lag and the bytes "
+        "queued for the host",
+    )
+    p.add_argument(
         "--storage",
         default=DEFAULT_STORAGE,
         help=f"file emulating the board's EEPROM (default: {DEFAULT_STORAGE})",
@@ -192,7 +201,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     _port_options(p)
     p = sub.add_parser("load", help="restore the values saved in the rig's storage")
     _port_options(p)
-    p = sub.add_parser("estop", help="emergency stop: motor off now")
+    p = sub.add_parser("estop", help="emergency stop: motor off now, latched (START refused "
+                       "until fpic rig reset)")
+    _port_options(p)
+    p = sub.add_parser("reset", help="clear the ESTOP latch (after checking the rig), so that "
+                       "START is accepted again")
     _port_options(p)
 
     p = sub.add_parser("export", help="validate a gains file, send it, verify it, save it")
@@ -319,6 +332,19 @@ def _plant_sets(items) -> dict[str, float]:
     return sets
 
 
+def _open_log(path: str | None):
+    """``--log``: None, stderr for '-', else FILE opened for appending (``ValueError`` naming
+    it when it cannot be)."""
+    if path is None:
+        return None
+    if path == "-":
+        return sys.stderr
+    try:
+        return open(path, "a", encoding="utf-8", buffering=1)  # noqa: SIM115 - the emulator's life
+    except OSError as exc:
+        raise ValueError(f"--log {path}: {exc.strerror}") from None
+
+
 def cmd_emulate(args) -> int:
     from .emulator import RigEmulator, check_plant_constants
 
@@ -332,10 +358,11 @@ def cmd_emulate(args) -> int:
             raise ValueError("--set/--model do not apply to --controller qemu (its motor model is "
                              "compiled into the image)")
         return _emulate_qemu(args)
+    log = _open_log(args.log)
     try:
         emu = RigEmulator(
             args.storage, load=args.load, realtime=args.realtime, controller=args.controller,
-            plant=plant,
+            plant=plant, log=log,
         )
     except RuntimeError as exc:  # no g++, or the firmware core does not build
         print(f"{PROG}: error: {exc}", file=sys.stderr)
@@ -370,6 +397,7 @@ def cmd_info(args) -> int:
         print(f"protocol   {h.protocol}")
         print(f"schema     {h.schema_hash.hex()} ({len(c.schema)} parameters, buffer {h.buffer})")
         print(f"table hash {c.table_hash().hex()}")
+        print(f"estop      {_latch_text(h.estop)}")
         print()
         print(_table_text(c.schema, c.get()))
     return 0
@@ -464,8 +492,22 @@ def cmd_estop(args) -> int:
     n = send_estop(args.port, baudrate=args.baud)
     print(
         f"ESTOP sent to {args.port} ({n} frames over {(n - 1) * ESTOP_INTERVAL * 1e3:.0f} ms, "
-        "no reply awaited): the motor stops; a running client sees END|ESTOP"
+        "no reply awaited): the motor stops; a running client sees END|ESTOP; the rig "
+        "refuses START until fpic rig reset"
     )
+    return 0
+
+
+def _latch_text(latched: int) -> str:
+    return "LATCHED (START refused: fpic rig reset clears it)" if latched else "clear"
+
+
+def cmd_reset(args) -> int:
+    """RESET: clear the ESTOP latch, saying whether it was set."""
+    with _client(args) as c:
+        was = c.reset()
+    print(f"ESTOP latch on {args.port} cleared (it was {'set' if was else 'not set'}): "
+          "START is accepted again")
     return 0
 
 
@@ -531,9 +573,10 @@ def cmd_run(args) -> int:
             decimation=args.decimation,
             progress=not args.no_progress,
         )
-        gaps = c.gaps
+        gaps, lag = c.gaps, c.lag
     ended = flag_names(flags & ~Flag.END & ~Flag.SATURATED)
     print(f"wrote {args.csv} ({time.monotonic() - t0:.1f} s); experiment ended: {ended}")
+    _lag_reported(lag)
     if args.experiment in fj.EXCITATIONS:
         print(format_excitation(read_csv(args.csv)))
     else:
@@ -563,6 +606,23 @@ def _excitation_sets(args) -> dict[str, float]:
     return parse_assignments(items, SCHEMA)
 
 
+#: Seconds behind the rig past which `fpic rig run` warns that this host read the telemetry late.
+LAG_WARNING_S = 0.5
+
+
+def _lag_reported(lag) -> None:
+    """The host's lag behind the rig (a :class:`~.client.Lag`); a warning past LAG_WARNING_S."""
+    print(f"telemetry read {lag}")
+    if lag.max > LAG_WARNING_S:
+        print(
+            f"{PROG}: warning: this host read the telemetry up to {lag.max:.1f} s behind the "
+            f"rig (over {LAG_WARNING_S:g} s: a loaded host); what the rig did (an ESTOP, a "
+            "fault, the END) reached this client that late; the rig's own times are in its "
+            "event log (fpic rig emulate --log)",
+            file=sys.stderr,
+        )
+
+
 def _gaps_reported(gaps) -> bool:
     """A run whose telemetry has holes fails (exit 1), with the count, whatever the motor did."""
     if gaps:
@@ -581,6 +641,7 @@ COMMANDS = {
     "save": cmd_save,
     "load": cmd_load,
     "estop": cmd_estop,
+    "reset": cmd_reset,
     "export": cmd_export,
     "set": cmd_set,
     "run": cmd_run,

@@ -117,6 +117,29 @@ class StepGaps:
         return f"{self.lost} sample(s) lost in {self.gaps} gap(s)"
 
 
+class Lag:
+    """How far behind the rig this host reads a run's telemetry [s] (issue 23, item 7): per
+    sample, the wall time since START's ACK minus the sample's experiment time ``t``, clamped
+    at 0 (a rig in virtual time, or a chunk sent ahead, is not behind). ``max`` and ``at`` (its
+    ``t``), ``last`` (at the END: how late the END, an ESTOP's included, reached this host)."""
+
+    def __init__(self, clock=time.monotonic):
+        self.clock, self.t0 = clock, clock()
+        self.max = self.at = self.last = 0.0
+
+    def see(self, t: float) -> float:
+        """Account for a sample of experiment time ``t`` [s] read now; returns its lag."""
+        lag = max(0.0, self.clock() - self.t0 - float(t))
+        if lag > self.max:
+            self.max, self.at = lag, float(t)
+        self.last = lag
+        return lag
+
+    def __str__(self) -> str:
+        return (f"up to {self.max:.2f} s behind the rig (at t = {self.at:.1f} s), "
+                f"{self.last:.2f} s at the END")
+
+
 #: ESTOP frames :func:`send_estop` sends, and the pause between them [s] (≈ 100 ms in all).
 ESTOP_REPEAT, ESTOP_INTERVAL = 5, 0.025
 
@@ -183,6 +206,7 @@ class RigClient:
         self._staged = 0  # SETs acknowledged since HELLO, the last COMMIT or a LOAD
         self._run = b""  # the run token of the last START's ACK (HEARTBEATs carry it)
         self.gaps = StepGaps()  #: the telemetry continuity of the last experiment
+        self.lag = Lag()  #: how far behind the rig this host read the last experiment
         self.link = open_port(port, baudrate=baudrate, write_timeout=self.timeout)
         try:
             if handshake:
@@ -450,7 +474,7 @@ class RigClient:
         token = self.request(FrameType.START, payload, timeout=max(60.0, self.timeout))
         if len(token) != messages.TOKEN.size:
             raise RigError(f"malformed START reply ({len(token)} bytes of run token)")
-        self._run, self.gaps = token, StepGaps(decimation)
+        self._run, self.gaps, self.lag = token, StepGaps(decimation), Lag()
 
     def stop(self) -> None:
         self.request(FrameType.STOP)
@@ -458,6 +482,14 @@ class RigClient:
     def estop(self) -> None:
         """ESTOP within this session (acknowledged); from elsewhere use :func:`send_estop`."""
         self.request(FrameType.ESTOP)
+
+    def reset(self) -> bool:
+        """Clear the rig's ESTOP latch (protocol 4: after an ESTOP, START is refused until
+        RESET); returns whether it was set."""
+        data = self.request(FrameType.RESET)
+        if len(data) != messages.LATCH.size:
+            raise RigError(f"malformed RESET reply ({len(data)} bytes)")
+        return bool(messages.LATCH.unpack(data)[0])
 
     def heartbeat(self) -> None:
         """Feed the watchdog of the experiment this client started (its run token)."""
@@ -467,7 +499,8 @@ class RigClient:
         self, *, heartbeat_s: float = 0.1, idle_timeout: float = 5.0, heartbeat: bool = True
     ) -> Iterator[Sample]:
         """Samples until the one flagged END (heartbeats sent meanwhile); the step continuity
-        lands in :attr:`gaps` (a :class:`StepGaps`)."""
+        lands in :attr:`gaps` (a :class:`StepGaps`), how late they were read in :attr:`lag`
+        (a :class:`Lag`)."""
         last_beat = last_rx = time.monotonic()
         while True:
             now = time.monotonic()
@@ -490,6 +523,7 @@ class RigClient:
             except ValueError:
                 continue
             self.gaps.see(sample.step)
+            self.lag.see(sample.t)
             yield sample
             if sample.flags & messages.Flag.END:
                 return

@@ -43,6 +43,7 @@ from .params_table import (
     index_of,
     schema_hash,
 )
+from .rig_log import EventLog
 from .storage import SlotStorage, StorageError
 
 #: Output bytes held before fast mode waits for the host (and realtime mode drops telemetry).
@@ -50,6 +51,9 @@ OUT_HIGH_WATER = 64 * 1024
 MAX_DURATION = 3600.0
 #: Requests refused as BUSY while an experiment runs.
 BUSY_TYPES = (FrameType.COMMIT, FrameType.LOAD, FrameType.START)
+#: START's refusal while the ESTOP latch is set (app.hpp kEstoppedMessage).
+ESTOPPED_MESSAGE = ("emergency stop latched: START refused until RESET (fpic rig reset), "
+                    "after checking the rig")
 #: Who computes the PWM: the JAX core, or the C++ firmware core through its C ABI.
 CONTROLLERS = ("jax", "firmware", "firmware-due")
 
@@ -120,6 +124,8 @@ class RigEmulator:
         plant: the emulated motor's physical constants that differ from the defaults, by name
             (``{"J": 0.026, "tau_c": 0.045}``: ``fpic_jax.MotorParams`` fields, checked against
             their registry intervals here): a rig that is not ours, to identify and tune on.
+        log: a text stream for the event log (:mod:`.rig_log`: requests, START/END, ESTOP,
+            the watchdog, stamped with rig time), or None.
     """
 
     def __init__(
@@ -130,6 +136,7 @@ class RigEmulator:
         schema=SCHEMA,
         controller: str = "jax",
         plant=None,
+        log=None,
     ):
         if controller not in CONTROLLERS:
             raise ValueError(
@@ -146,6 +153,10 @@ class RigEmulator:
             from .firmware.bindings import load_library
 
             self._firmware = load_library(variant="due")
+        self.events = EventLog(log)  #: the event log (rig time: since this line)
+        self._run_t0 = 0.0  # wall clock [s] at START
+        self._next_report = 0.0  # experiment time [s] of the next RUN line
+        self._dropped = 0  # telemetry frames the run dropped (realtime, a full output queue)
         self.load, self.realtime, self.schema = str(load), realtime, tuple(schema)
         self.table = ParamTable(self.schema)
         self.storage = SlotStorage(storage, len(self.schema))
@@ -153,6 +164,7 @@ class RigEmulator:
         self._hash = schema_hash(self.schema)
         self._schema_bytes = encode_schema(self.schema)
         self.storage_state = self._boot_storage()
+        self.estop_latched = False  #: set by every ESTOP; START refused until RESET clears it
         self.session = 0  #: the current session's token (0: none since boot)
         self._staged = 0  #: SETs staged since the session's HELLO, its last COMMIT or a LOAD
         self._run_token = 0  #: the running experiment's token
@@ -208,6 +220,7 @@ class RigEmulator:
             self._schema_bytes,
             self.session,
             self.storage_state,
+            int(self.estop_latched),
         ).pack()
 
     def _next_token(self) -> int:
@@ -316,7 +329,10 @@ class RigEmulator:
         self.received[frame.type] += 1
         ours = frame.version == frames.PROTOCOL_VERSION
         if frame.type == FrameType.ESTOP and ours:
+            self.events.event("ESTOP", seq=frame.seq, running=self.experiment is not None,
+                              latched=self.estop_latched)
             self._end(Flag.ESTOP)  # at once, whatever else: a repeat, a bad payload
+            self.estop_latched = True  # and it latches: START refused until RESET
         if frame.type == FrameType.HEARTBEAT:
             self._heartbeat(frame, ours)
             return
@@ -325,8 +341,14 @@ class RigEmulator:
         elif self._last_reply is not None and self._last_reply[:2] == (frame.seq, frame.type):
             if not self._drop():
                 self._out += self._last_reply[2]  # a retry: same answer, no second effect
+            self.events.event("REQUEST", type=frames.type_name(frame.type), seq=frame.seq,
+                              reply="(repeat)")
             return
         kind, payload = self._answer(frame)
+        if self.events:
+            code = ErrorCode(payload[0]).name if kind == FrameType.ERROR else None
+            self.events.event("REQUEST", type=frames.type_name(frame.type), seq=frame.seq,
+                              reply=frames.type_name(kind), code=code)
         data = frames.make(frame.seq, kind, payload)
         if not self._drop():
             self._out += data
@@ -372,6 +394,7 @@ class RigEmulator:
             T.ESTOP: self._on_estop,
             T.KERNEL: self._on_kernel,
             T.KERNEL_GET: self._on_kernel_get,
+            T.RESET: self._on_reset,
         }
         handler = handlers.get(frame.type)
         if handler is None:
@@ -508,6 +531,8 @@ class RigEmulator:
             raise ParamError("experiment", f"cannot start: {exc}") from None
 
     def _on_start(self, frame):
+        if self.estop_latched:
+            return self._error(frame, ErrorCode.ESTOPPED, ESTOPPED_MESSAGE)
         kind, duration, decimation = messages.START.unpack(frame.payload)
         if kind >= len(messages.EXPERIMENTS):
             raise ParamError("experiment", f"must be 0 (trajectory), 1 (setpoints), 2 (chirp), "
@@ -527,6 +552,10 @@ class RigEmulator:
         self._next_chunk = time.monotonic()
         self._last_rx = time.monotonic()
         self._run_token = self._next_token()
+        self._run_t0, self._next_report, self._dropped = time.monotonic(), 1.0, 0
+        self.events.event("START", run=self._run_token, experiment=messages.EXPERIMENTS[kind],
+                          duration=float(duration), decimation=decimation, steps=exp.n_steps,
+                          mode="realtime" if self.realtime else "virtual")
         return FrameType.ACK, messages.ack(frame.type, self._run_token_bytes())
 
     def _on_stop(self, frame):
@@ -534,7 +563,12 @@ class RigEmulator:
         return FrameType.ACK, messages.ack(frame.type)
 
     def _on_estop(self, frame):
-        return FrameType.ACK, messages.ack(frame.type)  # handle() stopped the motor
+        return FrameType.ACK, messages.ack(frame.type)  # handle() stopped the motor, latched
+
+    def _on_reset(self, frame):
+        """Clear the ESTOP latch (the ACK says whether it was set)."""
+        was, self.estop_latched = self.estop_latched, False
+        return FrameType.ACK, messages.ack(frame.type, messages.LATCH.pack(int(was)))
 
     # -- experiment ----------------------------------------------------------------------------
 
@@ -547,15 +581,34 @@ class RigEmulator:
             last = messages.Sample(0, *([0.0] * 10), 0)
         last = last._replace(flags=last.flags | int(reason) | Flag.END)
         self._send(FrameType.TELEMETRY, last.pack())
+        if self.events:
+            self.events.event("END", reason=messages.flag_names(int(reason)), step=last.step,
+                              t=float(last.t), rig_behind=self._rig_behind(last),
+                              queued=len(self._out), dropped=self._dropped)
         self.ended.append(int(reason) | int(Flag.END))
         self.experiment.close()
         self.experiment = None
         self._pending = []
 
+    def _report_progress(self) -> None:
+        """The event log's RUN line, once per second of experiment time."""
+        s = self.last_sample
+        if not self.events or s is None or s.t < self._next_report:
+            return
+        self._next_report = math.floor(s.t) + 1.0
+        self.events.event("RUN", step=s.step, t=float(s.t), rig_behind=self._rig_behind(s),
+                          queued=len(self._out), dropped=self._dropped)
+
+    def _rig_behind(self, sample) -> float | None:
+        """Realtime: wall time since START minus the experiment time of ``sample`` [s]
+        (negative: computed ahead); virtual time: None."""
+        return time.monotonic() - self._run_t0 - float(sample.t) if self.realtime else None
+
     def _run(self) -> None:
         exp = self.experiment
         now = time.monotonic()
         if now - self._last_rx > self._watchdog:
+            self.events.event("WATCHDOG", silent=now - self._last_rx, limit=self._watchdog)
             self._end(Flag.WATCHDOG)
             return
         if self.realtime:
@@ -579,5 +632,8 @@ class RigEmulator:
                 continue
             if len(self._out) < 4 * OUT_HIGH_WATER:
                 self._send(FrameType.TELEMETRY, s.pack())
+            else:
+                self._dropped += 1
+        self._report_progress()
         if exp.done:
             self._end(0)

@@ -14,7 +14,8 @@ from typing import NamedTuple
 from . import cobs
 from .crc import crc16
 
-PROTOCOL_VERSION = 3  # 2: sessions, run tokens, storage state in HELLO; 3: kernels (PROTOCOL.md)
+PROTOCOL_VERSION = 4  # 2: sessions, run tokens, storage state in HELLO; 3: kernels;
+#: 4: the ESTOP latch (RESET, HELLO's estop byte), storage state PREVIOUS (PROTOCOL.md)
 DELIMITER = b"\x00"
 HEADER = struct.Struct("<BHB")
 CRC = struct.Struct("<H")
@@ -40,6 +41,7 @@ class FrameType(enum.IntEnum):
     ESTOP = 0x0A
     KERNEL = 0x0C  #: protocol 3: stage a chunk of the weighted sum's kernel
     KERNEL_GET = 0x0D  #: protocol 3: read a chunk of the applied kernel
+    RESET = 0x0E  #: protocol 4: clear the ESTOP latch
     TELEMETRY = 0x10
     HEARTBEAT = 0x11
     ACK = 0x20

@@ -10,14 +10,16 @@ import fpic_jax as fj
 
 from .frames import FrameType
 
-FIRMWARE_VERSION = (1, 2, 0)
+FIRMWARE_VERSION = (1, 3, 0)
 
-#: fw major, minor, patch, protocol, schema hash, max payload, buffer, session, storage state
-HELLO = struct.Struct("<BBBB8sHHHB")
+#: fw major, minor, patch, protocol, schema hash, max payload, buffer, session, storage state,
+#: ESTOP latch (protocol 4: 1 = latched, START refused until RESET)
+HELLO = struct.Struct("<BBBB8sHHHBB")
 SET = struct.Struct("<Bd")  # index, value (ACK echoes the same)
 COMMIT = struct.Struct("<HH")  # session, values it staged
 HASH = struct.Struct("<8s")
 STORED = struct.Struct("<I8s")  # SAVE/LOAD ACK: slot generation, table hash
+LATCH = struct.Struct("<B")  # RESET's ACK: whether the ESTOP latch was set (1) or not (0)
 START = struct.Struct("<BfH")  # experiment, duration [s], decimation
 TOKEN = struct.Struct("<H")  # START's ACK: the run token; HEARTBEAT: the same
 ERROR = struct.Struct("<BBB")  # code, request type, parameter index (0xFF: none)
@@ -45,6 +47,7 @@ PAYLOAD_SIZES = {
     FrameType.HEARTBEAT: TOKEN.size,
     FrameType.KERNEL: KERNEL.size,  # the header; then count values (kernel_payload_error)
     FrameType.KERNEL_GET: KERNEL_GET.size,
+    FrameType.RESET: 0,
 }
 
 
@@ -110,6 +113,7 @@ class ErrorCode(enum.IntEnum):
     BUSY = 6  #: an experiment is running
     STORAGE = 7  #: nothing saved, or the storage failed
     SESSION = 8  #: COMMIT of a session that does not hold the whole staged set
+    ESTOPPED = 9  #: protocol 4: START while the ESTOP latch is set (RESET clears it)
 
 
 class StorageState(enum.IntEnum):
@@ -172,18 +176,19 @@ class Hello(NamedTuple):
     schema_bytes: bytes
     session: int = 0  #: the session this HELLO opened (0: the boot HELLO)
     storage: int = StorageState.OK  #: a :class:`StorageState`
+    estop: int = 0  #: 1: the ESTOP latch is set (START refused until RESET)
 
     def pack(self) -> bytes:
         head = HELLO.pack(*self.firmware, self.protocol, self.schema_hash, self.max_payload,
-                          self.buffer, self.session, self.storage)
+                          self.buffer, self.session, self.storage, self.estop)
         return head + self.schema_bytes
 
     @classmethod
     def unpack(cls, payload: bytes) -> Hello:
         if len(payload) < HELLO.size:
             raise ValueError(f"HELLO payload of {len(payload)} bytes is too short")
-        a, b, c, proto, h, mx, buf, session, storage = HELLO.unpack_from(payload)
-        return cls((a, b, c), proto, h, mx, buf, payload[HELLO.size :], session, storage)
+        a, b, c, proto, h, mx, buf, session, storage, estop = HELLO.unpack_from(payload)
+        return cls((a, b, c), proto, h, mx, buf, payload[HELLO.size :], session, storage, estop)
 
 
 class Sample(NamedTuple):

@@ -138,6 +138,7 @@ PAYLOAD_SIZES = {
     T.START: 7,
     T.STOP: 0,
     T.ESTOP: 0,
+    T.RESET: 0,
 }
 
 

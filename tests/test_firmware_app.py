@@ -501,6 +501,23 @@ def test_commit_needs_its_sessions_whole_staging(lib):
         assert r.type == T.ACK and app.applied() == _valid_set(lam=70.0)
 
 
+def _same_replies(lib, emu, script) -> dict:
+    """``script`` fed to the emulator and to app.hpp: the same replies and the same frame types
+    (telemetry's samples aside: the emulator computes its first chunk at START, the C++ board
+    ran no tick); returns each step's first reply, by seq."""
+    replies = {}
+    with App(lib) as app:
+        for step in script:
+            wire = request_bytes(*step)
+            want, got = read_frames(_emu_feed(emu, wire)), read_frames(app.feed(wire))
+            answers = [f for f in got if f.type != T.TELEMETRY]
+            assert answers == [f for f in want if f.type != T.TELEMETRY], step
+            assert [f.type for f in got] == [f.type for f in want], step
+            if answers:
+                replies[step[0]] = answers[0]
+    return replies
+
+
 def test_a_run_byte_for_byte(lib, tmp_path, monkeypatch):
     """START and its run token (a retry gets the same), BUSY while it runs, the owner's and a
     stranger's HEARTBEATs, an ESTOP with a bad payload: answered alike by the emulator (with its
@@ -523,14 +540,7 @@ def test_a_run_byte_for_byte(lib, tmp_path, monkeypatch):
         (8, T.HASH, b""),
     ]
     try:
-        with App(lib) as app:
-            for step in script:
-                wire = request_bytes(*step)
-                want, got = read_frames(_emu_feed(emu, wire)), read_frames(app.feed(wire))
-                assert [f for f in got if f.type != T.TELEMETRY] == [
-                    f for f in want if f.type != T.TELEMETRY
-                ], step
-                assert [f.type for f in got] == [f.type for f in want], step
+        _same_replies(lib, emu, script)
         assert emu.experiment is None and emu.ended == [Flag.ESTOP | Flag.END]
     finally:
         emu.close()
@@ -826,6 +836,7 @@ REQUESTS = [
     T.HASH,
     T.STOP,
     T.ESTOP,
+    T.RESET,
     T.HEARTBEAT,
     T.TELEMETRY,
     T.ACK,
@@ -1187,3 +1198,48 @@ def test_commit_refuses_soe_weights_whose_normaliser_is_not_finite(lib, tmp_path
             assert app.applied() == DEFAULTS
     finally:
         emu.close()
+
+
+# -- issue 23, item 6: the ESTOP latch ------------------------------------------------------------
+
+
+def test_estop_latches_until_reset_byte_for_byte(lib, tmp_path, monkeypatch):
+    """An ESTOP while no run is active (a `fpic rig run` still starting up) was forgotten and
+    the run then started the motor. Now every ESTOP latches: START is refused (ESTOPPED) until
+    RESET, HELLO shows the latch; the emulator and app.hpp alike (the emulator with its firmware
+    controller: no JAX compile)."""
+    from hardware.firmware import bindings
+
+    monkeypatch.setenv(bindings.CACHE_ENV, str(tmp_path / "cache"))
+    emu = RigEmulator(str(tmp_path / "e.bin"), controller="firmware")
+    start = struct.pack("<BfH", 1, 1.0, 50)
+    script = [
+        (1, T.HELLO, b""),  # latch clear
+        (2, T.ESTOP, b""),  # no run: latched all the same
+        (3, T.HELLO, b""),  # shows the latch
+        (4, T.START, start),  # ESTOPPED
+        (4, T.START, start),  # a retry: the same refusal
+        (5, T.RESET, b"\x00"),  # BAD_PAYLOAD: nothing cleared
+        (6, T.START, start),  # still ESTOPPED
+        (7, T.RESET, b""),  # cleared (it was set)
+        (8, T.RESET, b""),  # (it was not)
+        (9, T.HELLO, b""),
+        (10, T.START, start),  # runs
+        (11, T.ESTOP, b"\x00"),  # stops it (bad payload and all) and latches
+        (12, T.START, start),  # ESTOPPED
+        (13, T.HELLO, b""),
+        (14, T.RESET, b""),
+        (15, T.HELLO, b""),
+    ]
+    try:
+        replies = _same_replies(lib, emu, script)
+    finally:
+        emu.close()
+    latch = {k: messages.Hello.unpack(replies[k].payload).estop for k in (1, 3, 9, 13, 15)}
+    assert latch == {1: 0, 3: 1, 9: 0, 13: 1, 15: 0}
+    for k in (4, 6, 12):
+        err = messages.ErrorReply.unpack(replies[k].payload)
+        assert err.code == ErrorCode.ESTOPPED and "fpic rig reset" in err.message, k
+    assert messages.ErrorReply.unpack(replies[5].payload).code == ErrorCode.BAD_PAYLOAD
+    assert [replies[k].payload for k in (7, 8, 14)] == [b"\x0e\x01", b"\x0e\x00", b"\x0e\x01"]
+    assert replies[10].type == T.ACK and emu.ended == [Flag.ESTOP | Flag.END]

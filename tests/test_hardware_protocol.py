@@ -67,7 +67,7 @@ def test_golden_payload_encodings():
     assert messages.SET.pack(4, 30.0) == bytes.fromhex("04") + struct.pack("<d", 30.0)
     assert messages.error(4, T.SET, "x", 3) == bytes([4, 2, 3]) + b"x"
     assert messages.START.size == 7 and messages.TELEMETRY.size == 46
-    assert messages.COMMIT.pack(1, 2) == bytes([1, 0, 2, 0]) and messages.HELLO.size == 19
+    assert messages.COMMIT.pack(1, 2) == bytes([1, 0, 2, 0]) and messages.HELLO.size == 20
 
 
 @given(st.binary(max_size=600))

@@ -213,6 +213,9 @@ def test_busy_and_bad_start_refused(rig):
         c.estop()
         s = list(c.telemetry())
         assert s[-1].flags & Flag.ESTOP
+        with pytest.raises(RigRefused, match="ESTOPPED"):  # latched (issue 23)
+            c.start("trajectory", 600.0, 100)
+        assert c.reset() is True
         c.start("trajectory", 600.0, 100)
         c.stop()
         s = list(c.telemetry())

@@ -85,6 +85,7 @@ public:
         cache_len_ = 0;
         tx_seq_ = 0;
         running_ = false;
+        estop_latched_ = false;  // (RAM: a reboot, which stops everything, clears it)
         tx_dropped_ = 0;
         session_ = staged_ = run_token_ = tokens_ = 0;
         storage_state_ = boot_storage();
@@ -168,7 +169,10 @@ private:
 
     void handle(const Frame& f) {
         const bool ours = f.version == kProtocolVersion;
-        if (f.type == kEstop && ours) end(kFlagEstop);  // at once, whatever else the frame says
+        if (f.type == kEstop && ours) {  // at once, whatever else the frame says, and latched:
+            end(kFlagEstop);              // START refused until RESET
+            estop_latched_ = true;
+        }
         if (f.type == kHeartbeat) {  // only the run's owner feeds the watchdog; never a reply
             if (ours && running_ && f.payload_len == kTokenPayload &&
                 get_u16(f.payload) == run_token_)
@@ -341,6 +345,10 @@ private:
                 return kAck;
             }
             case kStart:
+                if (estop_latched_)
+                    return fail(err, kErrEstopped,
+                                "emergency stop latched: START refused until RESET (fpic rig "
+                                "reset), after checking the rig");
                 if (!start(f, err)) return kErrorFrame;
                 run_token_ = next_token();
                 w.put(kStart);
@@ -350,8 +358,13 @@ private:
                 end(kFlagStopped);
                 w.put(kStop);
                 return kAck;
-            case kEstop:  // handle() has stopped the motor
+            case kEstop:  // handle() has stopped the motor and set the latch
                 w.put(kEstop);
+                return kAck;
+            case kReset:  // the ESTOP latch cleared; the ACK says whether it was set
+                w.put(kReset);
+                w.put(estop_latched_ ? 1 : 0);
+                estop_latched_ = false;
                 return kAck;
             default:
                 return unknown_type(f, err);
@@ -416,6 +429,7 @@ private:
         w.u16(std::uint16_t(kBuffer));
         w.u16(session_);
         w.put(storage_state_);
+        w.put(estop_latched_ ? 1 : 0);
         encode_schema(w);
     }
 
@@ -629,6 +643,7 @@ private:
     Sample last_{};
     bool have_last_ = false;
     bool running_ = false;
+    bool estop_latched_ = false;  // set by every ESTOP; START refused until RESET
     std::uint8_t experiment_ = 0;
     std::uint16_t decimation_ = 1;
     std::uint16_t status_ = 0;

@@ -12,7 +12,8 @@
 
 namespace fpic {
 
-constexpr std::uint8_t kProtocolVersion = 3;  // 2: sessions, run tokens, storage state; 3: kernels
+constexpr std::uint8_t kProtocolVersion = 4;  // 2: sessions, run tokens, storage state; 3: kernels;
+                                              // 4: the ESTOP latch (RESET), storage PREVIOUS
 constexpr std::uint8_t kDelimiter = 0x00;
 constexpr std::size_t kHeaderSize = 4;  // version, seq (2), type
 constexpr std::size_t kCrcSize = 2;

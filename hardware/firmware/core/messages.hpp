@@ -21,6 +21,7 @@ enum FrameTypeCode : std::uint8_t {
     kEstop = 0x0A,
     kKernel = 0x0C,     // protocol 3: a chunk of the weighted sum's kernel, staged
     kKernelGet = 0x0D,  // protocol 3: a chunk of the applied kernel
+    kReset = 0x0E,      // protocol 4: clear the ESTOP latch
     kTelemetry = 0x10,
     kHeartbeat = 0x11,
     kAck = 0x20,
@@ -42,6 +43,7 @@ inline const char* frame_type_name(std::uint8_t t) {
         case kEstop: return "ESTOP";
         case kKernel: return "KERNEL";
         case kKernelGet: return "KERNEL_GET";
+        case kReset: return "RESET";
         case kTelemetry: return "TELEMETRY";
         case kHeartbeat: return "HEARTBEAT";
         case kAck: return "ACK";
@@ -50,9 +52,10 @@ inline const char* frame_type_name(std::uint8_t t) {
     }
 }
 
-constexpr std::uint8_t kFirmwareVersion[3] = {1, 2, 0};
-// fw major, minor, patch, protocol, hash 8s, max payload u16, buffer u16, session u16, storage u8
-constexpr std::size_t kHelloHeader = 19;
+constexpr std::uint8_t kFirmwareVersion[3] = {1, 3, 0};
+// fw major, minor, patch, protocol, hash 8s, max payload u16, buffer u16, session u16, storage u8,
+// estop latch u8 (protocol 4)
+constexpr std::size_t kHelloHeader = 20;
 constexpr std::size_t kSetPayload = 9;      // index u8, value f64
 constexpr std::size_t kCommitPayload = 4;   // session u16, values staged u16
 constexpr std::size_t kStartPayload = 7;    // experiment u8, duration f32 [s], decimation u16
@@ -64,6 +67,7 @@ constexpr std::size_t kKernelGetPayload = 2;  // KERNEL_GET: offset u16
 inline int request_payload(std::uint8_t t) {
     switch (t) {
         case kHello: case kGet: case kSave: case kLoad: case kHash: case kStop: case kEstop:
+        case kReset:
             return 0;
         case kSet: return int(kSetPayload);
         case kCommit: return int(kCommitPayload);

@@ -27,6 +27,7 @@ enum ErrorCode : std::uint8_t {
     kErrBusy = 6,
     kErrStorage = 7,
     kErrSession = 8,  // COMMIT of a session that does not hold the whole staged set
+    kErrEstopped = 9,  // protocol 4: START while the ESTOP latch is set (RESET clears it)
 };
 constexpr std::uint8_t kNoParam = 0xFF;
 
