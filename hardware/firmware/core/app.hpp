@@ -12,8 +12,10 @@
 //
 // The board calls begin() once, poll() as often as it can and tick() every dt_us() µs. While no
 // experiment runs, tick() only holds the motor off. No heap; ≈ 8 KB of buffers plus the
-// controller (13.3 KB in all for float); ≈ 2.4 KB of stack at most (an ERROR message: poll →
-// handle → answer → stage → check_param → add_g, by arm-none-eabi-g++ -fstack-usage).
+// controller (13.3 KB in all for float, plus the storage's 0.5 KB choice scratch); ≈ 3.0 KB of
+// stack at most (a SAVE that reads a slot failing its checks: poll → handle → answer → save →
+// choose → check_all → check_param → add_g, summed from arm-none-eabi-g++ -Os -fstack-usage of
+// the qemu rig's build; 2.4 KB before the stored sets were checked, issue 23).
 #pragma once
 #include <cmath>
 #include <cstddef>

@@ -239,7 +239,7 @@ public:
     StorageStatus save(const std::uint8_t* shash, const double* values, const Kernel& kernel,
                        std::uint32_t* generation) {
         // (the table's applied kernel: not a view into image_, which this overwrites)
-        Choice c;
+        Choice& c = scratch_;  // a member: off the stack of the request that saves
         if (!choose(shash, c)) return kStoreIoError;
         Stored s;
         bool ok[2];
@@ -270,6 +270,7 @@ private:
     Board& board_;
     std::uint8_t image_[kSlotSize];
     std::uint32_t head_[2] = {0, 0};  // choose(): each slot's header generation
+    Choice scratch_;                  // save()'s choose()
 };
 
 }  // namespace fpic
