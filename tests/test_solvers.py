@@ -7,6 +7,7 @@ gradient, to :data:`BLACK_BOX`)."""
 
 import dataclasses
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -146,6 +147,8 @@ def test_the_method_table_names_every_method_the_cli_offers():
     (lambda: tuning.Reverse(checkpoint=-2), "checkpoint must be 'auto', None or an integer"),
     (lambda: tuning.LevenbergMarquardt(jacobian="exact"), "jacobian must be one of"),
     (lambda: tuning.LevenbergMarquardt(mu0=0.0), "mu0 must be > 0"),
+    (lambda: tuning.LevenbergMarquardt(rtol=1.5), r"rtol must be in \[0, 1\)"),
+    (lambda: tuning.LevenbergMarquardt(max_refused=0), "max_refused must be an integer ≥ 1"),
     (lambda: tuning.RandomSearch(popsize=0), "popsize must be an integer ≥ 2"),
     (lambda: tuning.Staged(tuning.CMAES(), "adam"), "then must be a solver object"),
     (lambda: tuning.Staged(tuning.CMAES(), tuning.Adam(), share=1.0), r"share must be in \(0, 1\)"),
@@ -183,6 +186,35 @@ def test_a_non_terminal_log_gets_a_line_every_few_seconds_not_a_redraw_per_step(
                     progress=AutoProgress(every=3600, file=log))
     lines = log.getvalue().splitlines()
     assert len(lines) == 1 and lines[0].startswith("tune cmaes: step 50/50")
+
+
+def test_a_least_squares_problem_runs_through_the_driver_and_stops_by_its_rules():
+    """Residuals without an objective (identification's fit): the LM solver's rtol stop ends
+    the run before the budget (``converged``), the meter carries the problem's label, and the
+    other solvers refuse it."""
+    import io
+
+    from tuning.solvers import LineProgress
+
+    target = jnp.array([1.0, -2.0, 0.5])
+    residuals = lambda u: jnp.concatenate([u - target, 0.1 * u[:1] * u[1:2]])
+    problem = tuning.LeastSquaresProblem(residuals, np.zeros(3), label="fit",
+                                         values=lambda u: {"a": float(u[0])})
+    log = io.StringIO()
+    lm = tuning.LevenbergMarquardt(rtol=1e-8, max_refused=10)
+    out = tuning.minimise(problem, lm, budget=tuning.Budget(200),
+                          progress=LineProgress(every=3600, file=log))
+    assert out.stats["converged"] and out.stats["steps"] < 200
+    assert out.loss < 1e-2 * out.initial_loss and set(out.values) == {"a"}
+    assert log.getvalue().startswith("fit: step ")
+    capped = tuning.minimise(problem, lm, budget=tuning.Budget(1), progress=False)
+    assert not capped.stats["converged"] and capped.stats["steps"] == 1
+    # without rtol only the trust region stops it: more steps for the same problem
+    plain = tuning.minimise(problem, tuning.LevenbergMarquardt(), budget=tuning.Budget(200),
+                            progress=False)
+    assert plain.stats["steps"] > out.stats["steps"]
+    with pytest.raises(ValueError, match="solved by tuning.LevenbergMarquardt only"):
+        tuning.minimise(problem, tuning.CMAES(), budget=tuning.Budget(1), progress=False)
 
 
 def test_a_checkpointed_objective_has_its_own_compiled_functions(objective):

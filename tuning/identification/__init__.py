@@ -12,8 +12,8 @@ Method (simulation error, open loop, multiple shooting):
   (the encoder's quantisation, ``count/√12``, unless ``noise`` is given).
 * Unknowns: ``log p`` of the fitted parameters inside bounds (a logistic map of the box
   ``[p₀/10, 10·p₀]`` ∩ the registry's interval unless given: :mod:`tuning._bijection`), plus the
-  segment states. The one least-squares implementation, :class:`tuning.LMKernel`, with
-  the Jacobian assembled from its structure (``jac=``): one forward-mode pass per segment with
+  segment states. Solved by the one driver and LM solver (:func:`tuning.minimise`,
+  :class:`tuning.LevenbergMarquardt` over :class:`tuning.LMKernel`), with the Jacobian assembled from its structure (``jac=``): one forward-mode pass per segment with
   ``k + 2n`` tangents (the parameters and the segment's own state; the state columns block
   diagonal). Compiled once per structure (plant, fitted names, each log's period and shape);
   data are arguments.

@@ -1,5 +1,5 @@
-"""The fit: :func:`identify` (checks, identifiability before and after, the Levenberg–Marquardt
-loop :func:`_run_lm`, the covariance) and :func:`residual_problem` (the same residuals and
+"""The fit: :func:`identify` (checks, identifiability before and after, each fit a
+:func:`tuning.minimise` run of :class:`tuning.LevenbergMarquardt`, the covariance) and :func:`residual_problem` (the same residuals and
 Jacobian for another solver)."""
 
 from __future__ import annotations
@@ -31,7 +31,9 @@ from ._report import (
     _statements,
 )
 from ._result import Identification
-from ._shooting import _lm, _prepare, _Problem
+from ..solvers import Budget, LevenbergMarquardt, minimise
+from ..solvers._lsq_problem import LeastSquaresProblem
+from ._shooting import _prepare, _Problem
 from ._specs import PlantSpec, _get, _replace, motor_spec
 
 #: Default bound factor around the start value of a fitted parameter (the box [p/F, F·p]).
@@ -88,45 +90,45 @@ def _analyse(prob: _Problem, u, J=None):
     return r, Jperp, J[:, prob.k:]
 
 
-def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, bar):
-    """The Levenberg–Marquardt loop of one fit from ``u0``: ``(state, steps, converged)``.
+def fit_solver(tol: float) -> LevenbergMarquardt:
+    """The fit's Levenberg–Marquardt: small initial damping, a trust region of 2 in ``(θ, X)``,
+    converged after two accepted steps that lower the cost by at most ``tol`` (relative), ten
+    refusals in a row, or a trust region below 1e-10."""
+    return LevenbergMarquardt(mu0=1e-3, max_step=2.0, min_step=1e-10, rtol=tol, max_refused=10)
 
-    The seam for a shared solver driver: from the problem it takes only the solver
-    (:func:`_lm` of ``prob.residuals_jit``, ``prob.jacobian_jit``: its ``init``) and one
-    compiled step ``prob.update(state) -> (LMState, LMInfo)``; it owns the stop rule below and
-    the progress bar. ``ValueError`` when the start's residuals are not finite.
-    """
-    # one compiled update (the residuals and the structured Jacobian inlined, shared by every
-    # problem of the same structure); the state's leaves strongly typed: traced once
-    lm = _lm(prob.residuals_jit, prob.jacobian_jit)
-    state = lm.init(jnp.asarray(u0))
-    state = jax.tree_util.tree_map(lambda x: jnp.array(x, dtype=jnp.asarray(x).dtype), state)
-    if not np.all(np.isfinite(np.asarray(state.r))):
-        raise ValueError("identify: the simulation is not finite at the start values; check "
-                         "the start parameters and the logs' units")
-    update = prob.update
-    steps, converged, small, refused = 0, False, 0, 0
-    loss = float(state.loss)
-    while steps < max_steps:
-        steps += 1
-        state, info = update(state)
-        new = float(state.loss)
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(cost=f"{new:.6g}")
-        # converged: two accepted steps in a row that lower the cost by less than tol
-        # (relative), or ten refusals in a row (the damping has grown ~2⁵⁵: no step lowers
-        # the cost), or a trust region below min_step
-        if bool(info.accepted):
-            refused = 0
-            small = small + 1 if (loss - new) <= tol * max(loss, 1e-300) else 0
-        else:
-            refused += 1
-        loss = new
-        if small >= 2 or refused >= 10 or bool(info.stalled):
-            converged = True
-            break
-    return state, steps, converged
+
+class _Shooting(LeastSquaresProblem):
+    """A fit's problem for :func:`tuning.minimise`: the multiple-shooting residuals and their
+    structured Jacobian (:class:`_Problem`), and its compiled update (shared by the fits of one
+    structure, so a repeated fit does not compile again)."""
+
+    def __init__(self, prob: _Problem, u0):
+        super().__init__(prob.residuals_jit, u0, jacobian=prob.jacobian_jit, label="identify")
+        self.prob = prob
+
+    def lm_functions(self, options, u0):
+        kernel = self.kernel(options)
+
+        def init(u):
+            state = kernel.init(u)
+            # strongly typed leaves: the update is traced once
+            state = jax.tree_util.tree_map(lambda x: jnp.array(x, dtype=jnp.asarray(x).dtype),
+                                           state)
+            if not np.all(np.isfinite(np.asarray(state.r))):
+                raise ValueError("identify: the simulation is not finite at the start values; "
+                                 "check the start parameters and the logs' units")
+            return state
+
+        return init, lambda state: self.prob.update(state, options)
+
+
+def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, progress):
+    """One fit from ``u0`` through the driver: ``(result, steps, converged)`` (a
+    :class:`tuning.TuneResult`: ``u`` the fitted unknowns, ``loss`` the cost ``½‖r‖²``).
+    ``ValueError`` when the start's residuals are not finite."""
+    result = minimise(_Shooting(prob, u0), fit_solver(tol), budget=Budget(steps=max_steps),
+                      progress=progress)
+    return result, int(result.stats["steps"]), bool(result.stats["converged"])
 
 
 def _setup(logs, spec, fit, start, bounds, segment, noise, max_steps=1):
@@ -188,7 +190,8 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
         max_steps, tol: Levenberg–Marquardt budget and relative-decrease stop.
         max_rel_std: a direction whose relative standard error exceeds it is undetermined: one
             of its parameters is held and the fit redone.
-        progress: a tqdm bar on stderr.
+        progress: the driver's meter (:func:`tuning.minimise`'s ``progress``): a bar on a
+            terminal, a line every 10 s otherwise; False for none.
 
     Returns an :class:`Identification`. ``ValueError`` for bad arguments (before any work).
     """
@@ -201,53 +204,42 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
             held[name] = "not fitted (held at its start value)"
     directions: list[Direction] = []
     values = {n: float(_get(params0, n)) for n in fit}
-    bar = None
-    if progress:
-        import sys
-
-        from tqdm import tqdm
-        bar = tqdm(total=max_steps, desc="identify", unit="step", file=sys.stderr,
-                   mininterval=0.1 if sys.stderr.isatty() else 10.0)  # a log: every 10 s
-    try:
-        # before the fit: what the logs cannot see at the start values (noise model σ)
-        fit, prob = _drop_invisible(spec, logs, data, fit, params0, box, values, held, directions,
-                              max_rel_std, structural_only=False)
-        Xs = None
-        total_steps = 0
-        for _attempt in range(len(spec.names) + 1):
-            if prob is None or prob.fit != fit:
-                prob = _Problem(spec, logs, data, fit, params0, box)
-            state, steps, converged = _run_lm(prob, prob.u0(values, Xs), max_steps, tol, bar)
-            total_steps += steps
-            u = np.asarray(state.u)
-            r, Jperp, Jx = _analyse(prob, u)
-            dof = max(1, int(sum(d.mask.sum() for d in data)) * prob.n - u.size)
-            s2 = float(r @ r) / dof
-            blocks = prob.split_residuals(r)
-            res = [b[d.mask[..., 0] > 0].ravel() for b, d in zip(blocks, data, strict=True)]
-            tau = correlation_time(res)
-            scale = math.sqrt(s2 * tau)
-            th = u[: prob.k]
-            fitted_vals = np.exp(prob.logp_np(th))
-            weak = weak_directions(Jperp, fit, fitted_vals, sigma=scale, max_rel_std=max_rel_std,
-                                   priority=spec.fix_priority)
-            if not weak:
-                break
-            for d in weak[:1]:
-                name = choose_to_fix(d, spec.fix_priority)
-                directions.append(d)
-                held[name] = f"undetermined by these logs ({d.text}); held at its start value"
-                fit = tuple(n for n in fit if n != name)
-            if not fit:
-                raise ValueError("identify: no parameter is determined by these logs: "
-                                 + "; ".join(d.text for d in directions))
-            values = {n: float(fitted_vals[i]) for i, n in enumerate(prob.fit) if n in fit}
-            Xs = prob.split(jnp.asarray(u))[1]
-            Xs = [np.asarray(x) for x in Xs]
-            box = {n: box[n] for n in fit}
-    finally:
-        if bar is not None:
-            bar.close()
+    # before the fit: what the logs cannot see at the start values (noise model σ)
+    fit, prob = _drop_invisible(spec, logs, data, fit, params0, box, values, held, directions,
+                                max_rel_std, structural_only=False)
+    Xs = None
+    total_steps = 0
+    for _attempt in range(len(spec.names) + 1):
+        if prob is None or prob.fit != fit:
+            prob = _Problem(spec, logs, data, fit, params0, box)
+        run, steps, converged = _run_lm(prob, prob.u0(values, Xs), max_steps, tol, progress)
+        total_steps += steps
+        u = np.asarray(run.u)
+        r, Jperp, Jx = _analyse(prob, u)
+        dof = max(1, int(sum(d.mask.sum() for d in data)) * prob.n - u.size)
+        s2 = float(r @ r) / dof
+        blocks = prob.split_residuals(r)
+        res = [b[d.mask[..., 0] > 0].ravel() for b, d in zip(blocks, data, strict=True)]
+        tau = correlation_time(res)
+        scale = math.sqrt(s2 * tau)
+        th = u[: prob.k]
+        fitted_vals = np.exp(prob.logp_np(th))
+        weak = weak_directions(Jperp, fit, fitted_vals, sigma=scale, max_rel_std=max_rel_std,
+                               priority=spec.fix_priority)
+        if not weak:
+            break
+        for d in weak[:1]:
+            name = choose_to_fix(d, spec.fix_priority)
+            directions.append(d)
+            held[name] = f"undetermined by these logs ({d.text}); held at its start value"
+            fit = tuple(n for n in fit if n != name)
+        if not fit:
+            raise ValueError("identify: no parameter is determined by these logs: "
+                             + "; ".join(d.text for d in directions))
+        values = {n: float(fitted_vals[i]) for i, n in enumerate(prob.fit) if n in fit}
+        Xs = prob.split(jnp.asarray(u))[1]
+        Xs = [np.asarray(x) for x in Xs]
+        box = {n: box[n] for n in fit}
     # covariance of log p (segment states profiled out), scaled by s²·τ
     F = Jperp.T @ Jperp
     cov_log = np.linalg.pinv(F) * s2 * tau
@@ -266,7 +258,7 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
     reports = [_log_report(prob, P, Xs, blocks, i) for i in range(len(logs))]
     log_info = [r[0] for r in reports]
     seconds = time.perf_counter() - t0
-    fit_info = {"cost": float(state.loss), "steps": total_steps, "seconds": seconds,
+    fit_info = {"cost": float(run.loss), "steps": total_steps, "seconds": seconds,
                 "converged": bool(converged), "residual_std": float(math.sqrt(s2)),
                 "correlation_time": float(tau), "at_bounds": at_bounds,
                 "segment": float(segment), "max_rel_std": float(max_rel_std),

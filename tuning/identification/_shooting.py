@@ -1,5 +1,6 @@
 """Multiple shooting: the logs cut into segments, the segment simulation, and the compiled
-residuals, structured Jacobian and Levenberg–Marquardt update of one problem (:class:`_Problem`).
+residuals, structured Jacobian and Levenberg–Marquardt update of one problem (:class:`_Problem`;
+the loop is :func:`tuning.minimise` with :class:`tuning.LevenbergMarquardt`, see ``_fit``).
 
 Each log is cut into segments of ``segment`` seconds; every segment's initial state ``(q, q̇)``
 is an unknown, started from a local quadratic fit of the encoder, and the plant is simulated
@@ -163,17 +164,12 @@ def _kernels(plant, kind, names: tuple, fit_idx: tuple, statics: tuple, bounded:
         return jnp.concatenate([jnp.concatenate(Jth, axis=0),
                                 jax.scipy.linalg.block_diag(*blocks)], axis=1)
 
-    def update(state, base, lo, hi, data):
-        lm = _lm(lambda v: residuals(v, base, lo, hi, data),
-                 lambda v: jacobian(v, base, lo, hi, data))
+    def update(state, base, lo, hi, data, options):
+        lm = LMKernel(lambda v: residuals(v, base, lo, hi, data),
+                      jac=lambda v: jacobian(v, base, lo, hi, data), **dict(options))
         return lm.update(state)
 
-    return jax.jit(residuals), jax.jit(jacobian), jax.jit(update)
-
-
-def _lm(residuals, jac) -> LMKernel:
-    """The one least-squares implementation with identification's settings."""
-    return LMKernel(residuals, jac=jac, mu0=1e-3, max_step=2.0, min_step=1e-10)
+    return jax.jit(residuals), jax.jit(jacobian), jax.jit(update, static_argnums=5)
 
 
 class _Problem:
@@ -215,8 +211,11 @@ class _Problem:
     def jacobian_jit(self, u):
         return self._jac(u, jnp.asarray(self.base0), *self.args)
 
-    def update(self, state):
-        return self._update(state, jnp.asarray(self.base0), *self.args)
+    def update(self, state, options: Mapping):
+        """One Levenberg–Marquardt update of the kernel of ``options`` (:class:`tuning.
+        LMKernel`'s), compiled once per structure and options."""
+        return self._update(state, jnp.asarray(self.base0), *self.args,
+                            tuple(sorted(options.items())))
 
     # parameter maps -------------------------------------------------------------------
     def logp_np(self, th) -> np.ndarray:

@@ -8,7 +8,8 @@
                              budget=tuning.Budget(steps=200))
 
 Modules: ``_budget`` (steps and seconds), ``_progress`` (meters), ``_problem`` (an objective's
-compiled functions, compile time counted), ``_solver`` (the protocol and a step's record),
+compiled functions, compile time counted), ``_lsq_problem`` (residuals without an objective,
+for the LM solver), ``_solver`` (the protocol and a step's record),
 ``_driver`` (:func:`minimise`, :class:`TuneResult`), one file per solver, ``_gradients`` (how
 gradients are taken), ``_table`` (``tune``'s method names).
 """
@@ -21,6 +22,7 @@ from ._gradient_descent import LBFGS, SGD, Adam, GradientDescent
 from ._gradients import AutoGradients, Forward, Reverse
 from ._least_squares import LevenbergMarquardt
 from ._multistart import MultiStart
+from ._lsq_problem import LeastSquaresProblem
 from ._problem import HostProblem, Problem
 from ._progress import AutoProgress, LineProgress, NoProgress, TqdmProgress
 from ._random_search import RandomSearch
@@ -40,6 +42,7 @@ __all__ = [
     "GradientDescent",
     "HostProblem",
     "LBFGS",
+    "LeastSquaresProblem",
     "LevenbergMarquardt",
     "LineProgress",
     "MultiStart",

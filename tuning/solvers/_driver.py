@@ -168,7 +168,7 @@ def _run(objective, solver, budget, values0, seed, meter):
     agreed = ckpt.agreed_budget(budget.allows)  # every process stops at the same step
     snap = lambda: {"state": state, "record": rec, "time": now(),
                     "np_random": np.random.get_state()}
-    meter.start(budget.steps, f"tune {solver.name}")
+    meter.start(budget.steps, problem.label or f"tune {solver.name}")
     if saved is not None:
         for _ in range(rec.steps):
             meter.update("resumed")
@@ -193,6 +193,6 @@ def _run(objective, solver, budget, values0, seed, meter):
     loss = rec.best_loss if rec.best_u is not None else initial  # nothing finite: the start
     stats = {**solver.stats(state), "failed": rec.failed, "steps": rec.steps,
              "evals": rec.evals}
-    values = problem.space.as_dict(problem.space.to_values(best_u))
+    values = problem.values(best_u)
     return TuneResult(values, np.asarray(best_u), float(loss), initial, rec.hist, solver.name,
                       stats, problem.compile_seconds, moved)

@@ -31,7 +31,10 @@ class Problem:
     Attributes:
         objective: the :class:`tuning.Objective`.
         compile_seconds: total compile time of this problem and those derived from it [s].
+        label: the progress meter's name of a run on it (None: ``tune <solver>``).
     """
+
+    label: str | None = None
 
     def __init__(self, objective: Objective, timer: _Timer | None = None):
         self.objective = objective
@@ -72,6 +75,12 @@ class Problem:
         if values0 is None:
             values0 = space.initial(self.objective.base_knobs[0])
         return space.initial_u(np.asarray(values0, dtype=np.float64))
+
+    def values(self, u) -> dict[str, float]:
+        """The parameter values ``{name: value}`` [their units] at ``u`` (a result's
+        ``values``)."""
+        space = self.space
+        return space.as_dict(space.to_values(u))
 
     def compile(self, key: Hashable, fn: Callable, *examples) -> Callable:
         """``jax.jit(fn)`` compiled for ``examples`` once per ``key`` (timed)."""
