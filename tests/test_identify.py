@@ -34,7 +34,9 @@ def fitted():
 @pytest.mark.slow
 def test_combinations_within_tolerance_and_3_sigma(fitted):
     spec, truth, _, result = fitted
-    assert result.fit["converged"]
+    assert result.fit["converged"] and result.problems == []
+    assert result.fit["residual_std"] < tuning.identification.MAX_RESIDUAL_RATIO
+    assert not any(s.startswith(("POOR FIT", "NOT CONVERGED")) for s in result.statements)
     names = {c["name"] for c in result.combinations}
     assert names == {c.name for c in spec.combinations}
     for c in result.combinations:
@@ -103,6 +105,23 @@ def test_unidentifiable_directions_are_found_and_held():
     assert all(d.structural for d in result.directions) and len(result.directions) == 3
     assert "only the sum J + theta_w" in texts and "scale together" in texts
     assert max(result.rel_std.values()) < 0.05
+
+
+@pytest.mark.slow
+def test_an_unconverged_fit_says_so_before_its_standard_errors(fitted, capsys):
+    """Issue 23 item 13: a fit stopped by its step budget (here 2 steps) reports it first in
+    its statements, with what its standard errors are not; and the fit's progress goes through
+    the driver's meter (a log gets lines, not a redraw per step)."""
+    spec, _, log, _ = fitted
+    result = tuning.identify([log], spec, max_steps=2, progress=True)
+    assert not result.fit["converged"]
+    assert any(s.startswith("NOT CONVERGED: the fit stopped at its step budget")
+               for s in result.problems)
+    assert "not the parameters' errors" in result.statements[len(result.problems) - 1]
+    assert result.problems == result.statements[:len(result.problems)]
+    assert "not converged in" in tuning.identification.problem_summary(result.fit)
+    err = capsys.readouterr().err
+    assert err and all(line.startswith("identify: step ") for line in err.splitlines())
 
 
 def test_bad_arguments_are_value_errors():

@@ -66,6 +66,31 @@ def test_identify_writes_a_model_and_the_table(chirp_csv, tmp_path, capsys, monk
     assert float(seen["plant"].D_s) == pytest.approx(fj.LOADS["2"] * ratio)
 
 
+@pytest.mark.slow
+def test_a_fit_that_does_not_explain_its_log_says_so_first_and_exits_1(chirp_csv, tmp_path,
+                                                                        capsys):
+    """Issue 23 item 13: a load-1 chirp identified as --load none (no spring) leaves residuals
+    far above the noise: the warning comes before the standard errors, the model is not
+    written and the exit status is 1, unless --accept-poor-fit."""
+    path, _ = chirp_csv
+    out = tmp_path / "model.json"
+    argv = ["identify", str(path), "--load", "none", "--out", str(out), "--no-progress"]
+    assert main(argv) == 1
+    captured = capsys.readouterr()
+    text = captured.out
+    assert text.startswith("WARNING: this fit does not support its estimates")
+    assert "POOR FIT: the residuals are" in text
+    assert text.index("POOR FIT") < text.index("std err")
+    assert "NOT the errors of this poor fit" in text
+    assert "a poor fit (residuals" in captured.err and "--accept-poor-fit" in captured.err
+    assert len(captured.err.strip().splitlines()) == 1 and not out.exists()
+    assert main(argv + ["--accept-poor-fit"]) == 0
+    record = fj.load_model(str(out))
+    assert record["identifiability"][0].startswith("POOR FIT")
+    assert record["fit"]["problems"] and record["fit"]["residual_std"] > 5
+    assert capsys.readouterr().out.startswith("WARNING")
+
+
 def test_refusals_before_any_fit(chirp_csv, tmp_path, capsys):
     path, _ = chirp_csv
     out = tmp_path / "m.json"

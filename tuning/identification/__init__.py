@@ -13,8 +13,9 @@ Method (simulation error, open loop, multiple shooting):
 * Unknowns: ``log p`` of the fitted parameters inside bounds (a logistic map of the box
   ``[p₀/10, 10·p₀]`` ∩ the registry's interval unless given: :mod:`tuning._bijection`), plus the
   segment states. Solved by the one driver and LM solver (:func:`tuning.minimise`,
-  :class:`tuning.LevenbergMarquardt` over :class:`tuning.LMKernel`), with the Jacobian assembled from its structure (``jac=``): one forward-mode pass per segment with
-  ``k + 2n`` tangents (the parameters and the segment's own state; the state columns block
+  :class:`tuning.LevenbergMarquardt` over :class:`tuning.LMKernel`), with the Jacobian
+  assembled from its structure (``jac=``): one forward-mode pass per segment with ``k + 2n``
+  tangents (the parameters and the segment's own state; the state columns block
   diagonal). Compiled once per structure (plant, fitted names, each log's period and shape);
   data are arguments.
 * Uncertainty: ``Cov(log p) = s²·τ·(J⊥ᵀJ⊥)⁻¹`` with ``J⊥`` the parameter columns with the segment
@@ -28,11 +29,16 @@ Method (simulation error, open loop, multiple shooting):
   undetermined. A value is never reported for what the data cannot tell.
 * Held-parameter sensitivities ``d log p̂/d log h`` (``fit["held_sensitivity"]``): how far each
   estimate moves when a held value is wrong, i.e. what it is relative to.
+* Whether the fit explains its data (``_quality``): a fit that stopped at its step budget or
+  whose residuals exceed :data:`MAX_RESIDUAL_RATIO` times the noise says so first
+  (``result.problems``, the first ``statements``; ``fpic identify`` exits 1 unless
+  ``--accept-poor-fit``): its standard errors are then not the parameters' errors.
 
 Modules, one concept each: ``_specs`` (:class:`PlantSpec`, :func:`motor_spec`,
 :func:`puma_spec`: what is identified, and why the motor's torques are anchored), ``_shooting``
 (segments, the compiled residuals, Jacobian and update of one problem), ``_fit``
-(:func:`identify`, its Levenberg–Marquardt loop, :func:`residual_problem`), ``_result``
+(:func:`identify`, its Levenberg–Marquardt runs, :func:`residual_problem`), ``_quality``
+(:func:`fit_problems`: converged? residuals at the noise?), ``_result``
 (:class:`Identification`, the model record), ``_report`` (combinations, sensitivities,
 statements, per-log metrics), ``_predict`` (:func:`predict`, :func:`simulate_log`,
 :func:`fit_metrics`), ``_identifiability`` (NumPy: profiled Jacobian, weak directions, their
@@ -70,10 +76,12 @@ from ._identifiability import (
     weak_directions,
 )
 from ._predict import Prediction, fit_metrics, predict, simulate_log
+from ._quality import MAX_RESIDUAL_RATIO, fit_problems, problem_summary
 from ._result import Identification
 from ._specs import Combination, PlantSpec, motor_spec, puma_spec
 
 __all__ = [
+    "MAX_RESIDUAL_RATIO",
     "Combination",
     "Direction",
     "Identification",
@@ -84,9 +92,11 @@ __all__ = [
     "correlation_time",
     "describe_direction",
     "fit_metrics",
+    "fit_problems",
     "identify",
     "motor_spec",
     "predict",
+    "problem_summary",
     "profile_out",
     "puma_spec",
     "residual_problem",

@@ -1,6 +1,6 @@
 """The fit: :func:`identify` (checks, identifiability before and after, each fit a
-:func:`tuning.minimise` run of :class:`tuning.LevenbergMarquardt`, the covariance) and :func:`residual_problem` (the same residuals and
-Jacobian for another solver)."""
+:func:`tuning.minimise` run of :class:`tuning.LevenbergMarquardt`, the covariance) and
+:func:`residual_problem` (the same residuals and Jacobian for another solver)."""
 
 from __future__ import annotations
 
@@ -16,6 +16,8 @@ import numpy as np
 import fpic_jax as fj
 from fpic_jax import ExperimentLog
 
+from ..solvers import Budget, LevenbergMarquardt, minimise
+from ..solvers._lsq_problem import LeastSquaresProblem
 from ._identifiability import (
     Direction,
     choose_to_fix,
@@ -23,6 +25,7 @@ from ._identifiability import (
     profile_out,
     weak_directions,
 )
+from ._quality import fit_problems
 from ._report import (
     _combinations,
     _held_sensitivity,
@@ -31,8 +34,6 @@ from ._report import (
     _statements,
 )
 from ._result import Identification
-from ..solvers import Budget, LevenbergMarquardt, minimise
-from ..solvers._lsq_problem import LeastSquaresProblem
 from ._shooting import _prepare, _Problem
 from ._specs import PlantSpec, _get, _replace, motor_spec
 
@@ -194,6 +195,10 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
             terminal, a line every 10 s otherwise; False for none.
 
     Returns an :class:`Identification`. ``ValueError`` for bad arguments (before any work).
+    A fit that did not converge or whose residuals are far above the noise (more than
+    :data:`tuning.identification.MAX_RESIDUAL_RATIO` σ) says so in ``fit["problems"]``
+    (:attr:`Identification.problems`), which also open its ``statements``: its standard errors
+    are then not the parameters' errors.
     """
     t0 = time.perf_counter()
     spec, logs, fit, params0, box, data = _setup(logs, spec, fit, start, bounds, segment, noise,
@@ -258,12 +263,16 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
     reports = [_log_report(prob, P, Xs, blocks, i) for i in range(len(logs))]
     log_info = [r[0] for r in reports]
     seconds = time.perf_counter() - t0
+    problems = fit_problems(residual_std=math.sqrt(s2), converged=converged, steps=total_steps,
+                            sigmas=[d.sigma for d in data],
+                            free_run_nrmse=[i["simulation"]["nrmse_q"] for i in log_info])
     fit_info = {"cost": float(run.loss), "steps": total_steps, "seconds": seconds,
+                "problems": problems,
                 "converged": bool(converged), "residual_std": float(math.sqrt(s2)),
                 "correlation_time": float(tau), "at_bounds": at_bounds,
                 "segment": float(segment), "max_rel_std": float(max_rel_std),
                 "held_sensitivity": sensitivity}
-    statements = _statements(spec, fit, held, directions, combos, at_bounds, tau)
+    statements = problems + _statements(spec, fit, held, directions, combos, at_bounds, tau)
     statements += _relative_statements(spec, sensitivity)
     return Identification(spec, jax.tree_util.tree_map(float, P), tuple(fit), values, std, rel,
                           corr, held, combos, directions, statements, log_info, fit_info,

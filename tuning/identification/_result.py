@@ -29,8 +29,11 @@ class Identification:
         logs: per log ``{"name", "sha256", "samples", "dt", "duration", "segments",
             "fit": metrics of the multiple-shooting fit, "simulation": metrics of one free run
             from the log's first fitted state}``.
-        fit: ``{"cost", "steps", "seconds", "converged", "residual_std", "correlation_time",
-            "at_bounds", "held_sensitivity": {held: {fitted: d log p̂/d log held}}}``.
+        fit: ``{"cost", "steps", "seconds", "problems", "converged", "residual_std" (in units
+            of the noise σ), "correlation_time", "at_bounds", "held_sensitivity": {held:
+            {fitted: d log p̂/d log held}}}``; ``problems`` (:attr:`problems`) the sentences
+            saying the fit did not converge or does not explain its data (``[]`` when it
+            does), also the first ``statements``.
         traces: per log ``{"t", "q", "q_fit", "q_sim"}`` arrays (N, n): measured, the fit
             (re-anchored per segment) and the free run (plots); ``"starts"`` the segments'
             start times.
@@ -56,6 +59,12 @@ class Identification:
     fit: dict
     traces: list = dataclasses.field(default_factory=list)
     segment_states: list = dataclasses.field(default_factory=list)
+
+    @property
+    def problems(self) -> list[str]:
+        """What is wrong with the fit (not converged, residuals far above the noise), plain
+        sentences; ``[]`` for a fit whose standard errors mean what they say."""
+        return list(self.fit.get("problems", []))
 
     def overrides(self) -> dict:
         """Every plant parameter as ``{name: float}`` (``motor_scenario(**overrides)``)."""

@@ -1,7 +1,9 @@
 """``fpic identify``: fit the plant to logged experiments and write an ``fpic-model/1`` file.
 
 Declared in :mod:`tuning.commands` (entry point ``identify``). Exit statuses as for every
-``fpic`` command: 0 ok, 1 an I/O error, 2 a bad option, value or log (reported before any fit).
+``fpic`` command: 0 ok, 1 an I/O error or a poor fit (one that did not converge or does not
+explain its logs: said first, the model not written unless ``--accept-poor-fit``), 2 a bad
+option, value or log (reported before any fit).
 """
 
 from __future__ import annotations
@@ -62,6 +64,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(default: 0.5)")
     p.add_argument("--plot", default=None, metavar="FIT.png",
                    help="measured vs simulated position and the residuals, per log")
+    p.add_argument("--accept-poor-fit", action="store_true",
+                   help="write the model (and exit 0) even when the fit did not converge or "
+                        "its residuals are far above the noise (it still says so)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -100,8 +105,14 @@ def format_result(result) -> str:
     """The parameter table, correlations, combinations, fit per log and the statements."""
     rows = {n: {"value": result.values[n], "std err": result.std_errors[n],
                 "rel [%]": 100 * result.rel_std[n]} for n in result.fitted}
-    lines = ["identified parameters (std err: Gauss–Newton, scaled by the residual variance "
-             "and correlation time)", fj.format_table(rows, ".5g", "parameter")]
+    lines = []
+    if result.problems:
+        lines += ["WARNING: this fit does not support its estimates"]
+        lines += [f"  ! {s}" for s in result.problems] + [""]
+    lines += ["identified parameters (std err: Gauss–Newton, scaled by the residual variance "
+              "and correlation time" + ("; NOT the errors of this poor fit, see the warning"
+                                        if result.problems else "") + ")",
+              fj.format_table(rows, ".5g", "parameter")]
     if len(result.fitted) > 1:
         corr = {n: {m: float(result.correlation[i, j]) for j, m in enumerate(result.fitted)}
                 for i, n in enumerate(result.fitted)}
@@ -125,7 +136,7 @@ def format_result(result) -> str:
                   f"({'converged' if fit['converged'] else 'NOT converged: raise --max-steps'}); "
                   f"residual std {fit['residual_std']:.3g} σ, correlation time "
                   f"{fit['correlation_time']:.1f} samples", "", "identifiability:"]
-    lines += [f"  - {s}" for s in result.statements]
+    lines += [f"  - {s}" for s in result.statements[len(result.problems):]]
     return "\n".join(lines)
 
 
@@ -192,13 +203,20 @@ def run(args: argparse.Namespace) -> int:
                              max_steps=args.max_steps, max_rel_std=args.max_rel_std,
                              progress=not args.no_progress)
     print(format_result(result))
-    fj.save_model(args.out, result.model_record())
-    print(f"\nwrote {args.out}")
+    poor = bool(result.problems) and not args.accept_poor_fit
+    if not poor:
+        fj.save_model(args.out, result.model_record())
+        print(f"\nwrote {args.out}")
     if args.plot:
         plot_fit(args.plot, result, f"fpic identify: {spec.name}")
         print(f"wrote {args.plot}")
     if not np.isfinite(result.fit["cost"]):
         print("the fit's cost is not finite", file=sys.stderr)
+        return 1
+    if poor:
+        why = tuning.identification.problem_summary(result.fit)
+        print(f"fpic identify: a poor fit ({why}); {args.out} not written "
+              "(--accept-poor-fit writes it anyway)", file=sys.stderr)
         return 1
     return 0
 

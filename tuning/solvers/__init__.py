@@ -21,8 +21,8 @@ from ._driver import TuneResult, minimise
 from ._gradient_descent import LBFGS, SGD, Adam, GradientDescent
 from ._gradients import AutoGradients, Forward, Reverse
 from ._least_squares import LevenbergMarquardt
-from ._multistart import MultiStart
 from ._lsq_problem import LeastSquaresProblem
+from ._multistart import MultiStart
 from ._problem import HostProblem, Problem
 from ._progress import AutoProgress, LineProgress, NoProgress, TqdmProgress
 from ._random_search import RandomSearch
