@@ -30,7 +30,11 @@ class Plant(Protocol):
     """The exact plant ``M(q)·q̈ + h(q, q̇) = Q`` (params: ``LoopParams.plant``).
 
     Optional: ``inverse(params, q, qd, qdd) -> Q`` ``(n,)``, the inverse dynamics that
-    :class:`~fpic_jax.InverseDynamics` uses when this plant is the controller's model.
+    :class:`~fpic_jax.InverseDynamics` uses when this plant is the controller's model; and
+    ``check_state(params, q, batch_dims=0)``, the plant's physical plausibility at a state
+    (``ValueError`` naming what is wrong; :class:`~fpic_jax.LagrangianPlant`: a symmetric
+    positive definite ``M(q)``), which ``validate`` calls at the start state ``q0`` and
+    identification at each log's first position.
     """
 
     n: int  #: number of joints (static)

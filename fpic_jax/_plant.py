@@ -77,16 +77,49 @@ class LagrangianPlant:
         """Call ``mass_matrix`` and ``bias`` once with ``params`` (a batch's first element) at
         q = q̇ = 0 [rad, rad/s] and check their results: shapes ``(n, n)`` and ``(n,)``, real,
         finite. ``ValueError`` naming the function at fault; skipped for traced ``params``."""
-        leaves = jax.tree_util.tree_leaves(params)
-        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        first = _first(params, batch_dims)
+        if first is None:
             return
-        first = jax.tree_util.tree_map(lambda x: np.asarray(x)[(0,) * batch_dims], params)
         with jax.ensure_compile_time_eval():  # concrete values even inside a caller's jit
             z = jnp.zeros((self.n,), loop.dtype)
             _check_output("mass_matrix(params, q)", lambda: self.mass_matrix(first, z),
                           (self.n, self.n), first)
             _check_output("bias(params, q, qd)", lambda: self.bias(first, z, z), (self.n,),
                           first)
+
+    def check_state(self, params, q, batch_dims: int = 0) -> None:
+        """Physical plausibility at ``q`` [rad] ``(n,)`` (a batch's first element): ``M(q)``
+        symmetric and positive definite, as an inertia is. ``ValueError`` naming the plant,
+        the state and the eigenvalues otherwise; skipped for traced values."""
+        first = _first(params, batch_dims)
+        if first is None or isinstance(q, jax.core.Tracer):
+            return
+        q = np.asarray(q, float)
+        q = np.broadcast_to(q[(0,) * min(batch_dims, q.ndim)], (self.n,))
+        with jax.ensure_compile_time_eval():
+            M = np.asarray(self.mass_matrix(first, jnp.asarray(q)), float)
+        at = f"at q = [{', '.join(f'{x:.4g}' for x in q)}] rad"
+        if M.shape != (self.n, self.n) or not np.all(np.isfinite(M)):
+            raise ValueError(f"{self.name}: mass_matrix(params, q) {at} is not a finite "
+                             f"({self.n}, {self.n}) matrix")
+        scale = float(np.max(np.abs(M)))
+        if float(np.max(np.abs(M - M.T))) > 1e-9 * scale:
+            raise ValueError(f"{self.name}: the mass matrix M(q) {at} is not symmetric: not "
+                             "an inertia (check mass_matrix)")
+        eig = np.linalg.eigvalsh(M)
+        if not eig[0] > 1e-12 * max(scale, 1e-300):
+            raise ValueError(
+                f"{self.name}: the mass matrix M(q) {at} is not positive definite "
+                f"(eigenvalues {', '.join(f'{e:.4g}' for e in eig)}): not a physical inertia; "
+                "check its masses, inertias and lengths (and mass_matrix)")
+
+
+def _first(params, batch_dims: int):
+    """A batch's first element of ``params`` (numpy), or None when any leaf is traced."""
+    leaves = jax.tree_util.tree_leaves(params)
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        return None
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[(0,) * batch_dims], params)
 
 
 def _check_output(call: str, run, shape: tuple[int, ...], params) -> None:

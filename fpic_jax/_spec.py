@@ -242,9 +242,14 @@ def _ctl(name, symbol, unit, meaning, default, puma, motor, bounds=None, **kw) -
                  tunable=bounds is not None, bounds=bounds, **kw)
 
 
-def _plant(name, symbol, unit, meaning, default, part, lo_inc=False, **kw) -> Param:
-    return Param(name, "plant", symbol, unit, meaning, lo_inc=lo_inc, default=default,
-                 parts=(part,), **kw)
+def _plant(name, symbol, unit, meaning, default, part, valid=(0.0, _INF), lo_inc=False,
+           **kw) -> Param:
+    """A plant constant; ``valid``: what such a plant can physically have, ``(lo, hi]`` (``[lo``
+    with ``lo_inc``): every entry point refuses a value outside it, naming it (a model file,
+    ``--set``, ``simulate``, an identification's start), as for the gains."""
+    lo, hi = valid
+    return Param(name, "plant", symbol, unit, meaning, lo=lo, lo_inc=lo_inc, hi=hi,
+                 hi_inc=math.isfinite(hi), default=default, parts=(part,), **kw)
 
 
 _PI = math.pi
@@ -306,34 +311,43 @@ PARAMS = Registry(
         Param("dither", "sensing", "", "1", "encoder grid phase in counts (0 = aligned)", -0.5,
               True, 0.5, False, default=0.0, parts=("encoder",)),
         # -- the motor rig's plant (MotorParams, Eq. 37) -----------------------------------
-        _plant("J", "J", "kg·m²", "reflected rotor + gearbox inertia", 0.02, "dc-motor"),
-        _plant("tau_s", "τ_s", "N·m", "stall torque at full duty", 4.41, "dc-motor"),
-        _plant("omega0", "ω₀", "rad/s", "no-load speed at full duty", 8.69, "dc-motor"),
-        _plant("b", "b", "N·m·s/rad", "viscous friction", 0.005, "dc-motor", lo_inc=True),
-        _plant("tau_c", "τ_c", "N·m", "Coulomb friction", 0.03, "dc-motor", lo_inc=True),
+        # (valid: what a motor can have, from a micro motor's rotor to a gearmotor's output)
+        _plant("J", "J", "kg·m²", "reflected rotor + gearbox inertia", 0.02, "dc-motor",
+               valid=(1e-10, 100.0)),
+        _plant("tau_s", "τ_s", "N·m", "stall torque at full duty", 4.41, "dc-motor",
+               valid=(1e-6, 1e4)),
+        _plant("omega0", "ω₀", "rad/s", "no-load speed at full duty", 8.69, "dc-motor",
+               valid=(1e-2, 1e5)),
+        _plant("b", "b", "N·m·s/rad", "viscous friction", 0.005, "dc-motor", lo_inc=True,
+               valid=(0.0, 1e3)),
+        _plant("tau_c", "τ_c", "N·m", "Coulomb friction", 0.03, "dc-motor", lo_inc=True,
+               valid=(0.0, 1e4)),
         _plant("v_s", "v_s", "rad/s", "Coulomb friction's tanh smoothing speed", 0.05,
-               "dc-motor"),
+               "dc-motor", valid=(1e-6, 1e3)),
         _plant("theta_w", "θ_w", "kg·m²", "coupling inertia of Eq. 37", 0.002, "dc-motor",
-               lo_inc=True),
+               lo_inc=True, valid=(0.0, 100.0)),
         _plant("D_s", "D_s", "N/m", "spring constant (0 = none; --load sets it)", 0.0,
-               "dc-motor", lo_inc=True),
-        _plant("l_e", "l_e", "m", "spring lever", 0.010, "dc-motor"),
-        _plant("l_t", "l_t", "m", "spring mount distance", 0.050, "dc-motor"),
-        _plant("l_r0", "l_r0", "m", "spring rest length", 0.040, "dc-motor", lo_inc=True),
-        _plant("u_max", "u_max", "1", "PWM full scale", 255.0, "dc-motor"),
+               "dc-motor", lo_inc=True, valid=(0.0, 1e9)),
+        _plant("l_e", "l_e", "m", "spring lever", 0.010, "dc-motor", valid=(1e-5, 10.0)),
+        _plant("l_t", "l_t", "m", "spring mount distance", 0.050, "dc-motor",
+               valid=(1e-5, 10.0)),
+        _plant("l_r0", "l_r0", "m", "spring rest length", 0.040, "dc-motor", lo_inc=True,
+               valid=(0.0, 10.0)),
+        _plant("u_max", "u_max", "1", "PWM full scale", 255.0,
+               "dc-motor", lo_inc=True, valid=(1.0, 1e6)),
         # -- the PUMA arm's plant (PumaParams, Table I: exact plant / approximate model) ---
         _plant("Theta1", "Θ₁", "kg·m²", "base inertia", None, "puma3",
-               defaults={"puma3": 50.0, "puma3-model": 60.0}),
+               defaults={"puma3": 50.0, "puma3-model": 60.0}, valid=(1e-9, 1e6)),
         _plant("L2", "L₂", "m", "link 2 length", None, "puma3",
-               defaults={"puma3": 1.0, "puma3-model": 1.5}),
+               defaults={"puma3": 1.0, "puma3-model": 1.5}, valid=(1e-4, 100.0)),
         _plant("L3", "L₃", "m", "link 3 length", None, "puma3",
-               defaults={"puma3": 2.0, "puma3-model": 2.5}),
+               defaults={"puma3": 2.0, "puma3-model": 2.5}, valid=(1e-4, 100.0)),
         _plant("m2", "m₂", "kg", "link 2 mass", None, "puma3",
-               defaults={"puma3": 10.0, "puma3-model": 25.0}),
+               defaults={"puma3": 10.0, "puma3-model": 25.0}, valid=(1e-6, 1e5)),
         _plant("m3", "m₃", "kg", "link 3 mass", None, "puma3",
-               defaults={"puma3": 20.0, "puma3-model": 25.0}),
+               defaults={"puma3": 20.0, "puma3-model": 25.0}, valid=(1e-6, 1e5)),
         _plant("g", "g", "m/s²", "gravity", None, "puma3", lo_inc=True,
-               defaults={"puma3": 9.81, "puma3-model": 10.0}),
+               defaults={"puma3": 9.81, "puma3-model": 10.0}, valid=(0.0, 100.0)),
         # -- the rig's board only ------------------------------------------------------------
         Param("pwm_limit", "rig", "", "PWM", "output clamp |PWM|", 0.0, True, 255.0, True,
               default=255.0, rig_index=17, firmware=True),

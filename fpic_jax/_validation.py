@@ -146,3 +146,6 @@ def validate(loop, params: LoopParams, *, batch_dims: int = 0) -> None:
         for path, leaf in leaves:
             check_finite(f"{part}{jax.tree_util.keystr(path)}", leaf)
     validate_parts(loop, params, batch_dims)
+    check_state = getattr(loop.plant, "check_state", None)
+    if check_state is not None:  # the plant's plausibility at the start state (M(q0) > 0)
+        check_state(params.plant, params.q0, batch_dims)

@@ -33,7 +33,7 @@ def test_a_valid_record_round_trips(tmp_path):
 @pytest.mark.parametrize("changes, match", [
     ({"schema": "fpic-model/2"}, "schema must be 'fpic-model/1'"),
     ({"plant": ""}, "plant must be a non-empty string"),
-    ({"params": {"J": -1.0}}, r"params.J .* must be in \(0, inf\)"),
+    ({"params": {"J": -1.0}}, r"params.J .* must be in \(1e-10, 100\]"),
     ({"params": {"nope": 1.0}}, "params.nope is not a parameter of dc-motor"),
     ({"params": {"J": float("nan")}}, "params.J must be finite"),
     ({"fitted": ["J", "J"]}, "fitted names a parameter twice"),

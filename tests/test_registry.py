@@ -61,7 +61,7 @@ def test_a_bad_registry_is_refused():
     [
         (dict(Lambda=-1.0), r"Lambda \(error decay rate Λ \[1/s\]\) must be in \(0, inf\)"),
         (dict(J=0.0), r"plant.J \(reflected rotor \+ gearbox inertia \[kg·m²\]\) must be in"),
-        (dict(tau_c=-0.1), r"plant.tau_c .* must be in \[0, inf\)"),
+        (dict(tau_c=-0.1), r"plant.tau_c .* must be in \[0, 10000\]"),
         (dict(f_c=-1.0), r"f_c \(IIR cut-off \[Hz\]\) must be in \(0, inf\)"),
     ],
 )

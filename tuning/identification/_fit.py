@@ -35,7 +35,7 @@ from ._report import (
 )
 from ._result import Identification
 from ._shooting import _prepare, _Problem
-from ._specs import PlantSpec, _get, _replace, motor_spec
+from ._specs import PlantSpec, _get, _replace, check_plausible, motor_spec
 
 #: Default bound factor around the start value of a fitted parameter (the box [p/F, F·p]).
 BOUND_FACTOR = 10.0
@@ -168,6 +168,7 @@ def _setup(logs, spec, fit, start, bounds, segment, noise, max_steps=1):
         raise ValueError(f"start: unknown parameter {bad[0]!r}; the {spec.name} plant has "
                          f"{', '.join(spec.names)}")
     params0 = _replace(spec.params, {k: float(v) for k, v in (start or {}).items()})
+    check_plausible(spec, params0, [log.q[0] for log in logs])
     box = _bounds(spec, fit, params0, bounds)
     data = [_prepare(log, segment, spec.plant_dt, noise) for log in logs]
     _check_jacobian_size(data, len(fit), segment)

@@ -16,7 +16,7 @@ from fpic_jax import ExperimentLog, make_log
 
 from ._result import Identification
 from ._shooting import _local_state, _segment_sim, _substeps
-from ._specs import PlantSpec
+from ._specs import PlantSpec, check_plausible
 
 
 class Prediction(NamedTuple):
@@ -101,6 +101,7 @@ def simulate_log(spec: PlantSpec, u, dt: float, *, params=None, q0=None, qd0=Non
     P = spec.params if params is None else params
     x0 = np.concatenate([np.zeros(n) if q0 is None else np.ravel(q0),
                          np.zeros(n) if qd0 is None else np.ravel(qd0)])
+    check_plausible(spec, P, [x0[:n]])
     q, _ = _free_run(spec.plant, P, jnp.asarray(x0), jnp.asarray(u), float(dt),
                      _substeps(dt, spec.plant_dt))
     q = np.asarray(q)

@@ -81,6 +81,21 @@ def _get(params, name: str):
     return params[name] if isinstance(params, Mapping) else getattr(params, name)
 
 
+def check_plausible(spec: PlantSpec, params, positions=()) -> None:
+    """``ValueError`` naming the parameter or the state when ``params`` cannot be a physical
+    plant: each of the plant's registered parameters (the registry's part ``spec.name``) inside
+    its interval (what such a plant can have), and the plant's own ``check_state(params, q)``
+    (a :class:`fpic_jax.LagrangianPlant`: ``M(q)`` positive definite) at each of
+    ``positions`` ``(n,)`` [rad] (e.g. each log's first)."""
+    for name in fj.PARAMS.names("plant", spec.name):
+        if name in spec.names:
+            fj.check_param(name, _get(params, name))
+    check = getattr(spec.plant, "check_state", None)
+    if check is not None:
+        for q in positions:
+            check(params, q)
+
+
 def _inertia(P):
     return P.J + P.theta_w
 
