@@ -311,7 +311,7 @@ def test_emulated_plant_constants_differ_from_the_default_and_follow_the_core(tm
                                      J=0.026, tau_c=0.045)
     ref = np.asarray(fj.simulate(loop, params).trajectory.e_meas)[:, 0]
     np.testing.assert_allclose(heavy, ref, atol=1e-12)
-    with pytest.raises(ValueError, match=r"plant.J .* must be in \(0, inf\)"):
+    with pytest.raises(ValueError, match=r"plant.J .* must be in \(1e-10, 100\]"):
         RigEmulator(str(tmp_path / "e.bin"), plant={"J": -1.0})
     with pytest.raises(ValueError, match="'Lambda' is not one of the motor's"):
         RigEmulator(str(tmp_path / "e.bin"), plant={"Lambda": 3.0})
