@@ -51,6 +51,15 @@ TIME_JITTER = 0.01
 MIN_PERIOD, MAX_PERIOD = 1e-5, 0.1
 #: Largest |q| [rad] a position in rad can have (beyond: counts, or garbage).
 MAX_POSITION = 1e4
+#: Outliers (issue 23, item 14): a position sample further than this many times the log's
+#: typical step (the 95th percentile of |Δq|, at least one encoder count) from the median of the
+#: ±OUTLIER_HALF rows around it (a glitch that returns within 2·OUTLIER_HALF + 1 rows), or a
+#: one-period jump of more than OUTLIER_JUMP times the 99th percentile of |Δq| (a glitch that
+#: stays). A real position cannot do either: it would take an acceleration of ~2·h/δt², far
+#: beyond any motor's, and no encoder counts that fast.
+OUTLIER_FACTOR = 20.0
+OUTLIER_JUMP = 50.0
+OUTLIER_HALF = 3
 
 
 class LogError(ValueError):
@@ -119,6 +128,44 @@ def _check_finite(name: str, label: str, a: np.ndarray) -> None:
                     "rerun it")
 
 
+def _rolling_median(x: np.ndarray, half: int) -> np.ndarray:
+    """The median of the ``2·half + 1`` rows around each row of ``x`` (N,) (reflected at the
+    ends)."""
+    padded = np.pad(x, half, mode="reflect" if x.size > half else "edge")
+    return np.median(np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1), axis=1)
+
+
+def _check_outliers(name: str, q: np.ndarray, dt: float) -> None:
+    """:class:`LogError` naming the first row of ``q`` (N, n) [rad] that no encoder on a real
+    plant can read (see :data:`OUTLIER_FACTOR`): a spike off its neighbours, or a jump."""
+    quantum = estimate_quantum(q[np.all(np.abs(q) < MAX_POSITION, axis=1)]) or 0.0
+    for j in range(q.shape[1]):
+        x = q[:, j]
+        col = f"q{j}" if q.shape[1] > 1 else "q"
+        step = np.abs(np.diff(x))
+        floor = 1e-12 * max(1.0, float(np.median(np.abs(x))))
+        typical = max(float(np.percentile(step, 95)), quantum, floor)
+        off = np.abs(x - _rolling_median(x, OUTLIER_HALF))
+        if np.max(off) > OUTLIER_FACTOR * typical:
+            r = int(np.argmax(off > OUTLIER_FACTOR * typical))
+            around = np.delete(x[max(0, r - OUTLIER_HALF):r + OUTLIER_HALF + 1],
+                               min(r, OUTLIER_HALF))
+            _fail(name, f"column {col}, row {r + 1}: an outlier: {col} = {x[r]:.6g} rad where "
+                        f"the rows around it read {np.median(around):.6g} rad ({off[r]:.3g} rad "
+                        f"off, {off[r] / typical:.3g}× the log's typical step of "
+                        f"{typical:.3g} rad): no encoder on a real plant reads that (it would "
+                        f"take ~{2 * off[r] / dt**2:.3g} rad/s²); a glitch of the encoder or "
+                        "the telemetry: remove or repair the row")
+        fast = max(float(np.percentile(step, 99)), quantum, floor)
+        if np.max(step) > OUTLIER_JUMP * fast:
+            r = int(np.argmax(step > OUTLIER_JUMP * fast)) + 1
+            _fail(name, f"column {col}, row {r + 1}: an outlier: {col} jumps by "
+                        f"{x[r] - x[r - 1]:.6g} rad in one period ({step[r - 1] / dt:.3g} "
+                        f"rad/s, {step[r - 1] / fast:.3g}× the log's fast steps of {fast:.3g} "
+                        "rad): no motor moves that fast; lost encoder counts or a glitch of the "
+                        "telemetry from this row on: repair or cut the log")
+
+
 def estimate_quantum(q: np.ndarray) -> float | None:
     """The encoder count [rad] of a quantised position ``(N, n)``: the smallest step between
     readings when all steps are whole multiples of it (within 1 %), else None."""
@@ -145,7 +192,9 @@ def make_log(t, q, u, *, name: str = "log", q_ref=None, quantum: float | None = 
     otherwise) and the position too; units:
     ``|u| ≤ u_limit`` when given (and not all within ±1 when ``u_limit > 1``: a fraction, not a
     duty), ``|q| ≤ 1e4`` rad, and, when ``resolution`` [rad] (the expected encoder count) is
-    given, a position quantum that matches it (not counts, not degrees).
+    given, a position quantum that matches it (not counts, not degrees); no outlier (a sample
+    off its neighbours, or a one-period jump, that no encoder on a real plant reads:
+    :data:`OUTLIER_FACTOR`), named by its row.
     """
     t = np.asarray(t, dtype=float)
     if t.ndim != 1:
@@ -196,6 +245,7 @@ def make_log(t, q, u, *, name: str = "log", q_ref=None, quantum: float | None = 
         if u_limit > 1.0 and peak <= 1.0:
             _fail(name, f"input units cannot be right: |u| ≤ {peak:g} where the full scale is "
                         f"±{u_limit:g} (a duty fraction? the log must hold the duty itself)")
+    _check_outliers(name, q, dt)
     peak_q = float(np.max(np.abs(q)))
     if peak_q > MAX_POSITION:
         _fail(name, f"position units cannot be right: |q| reaches {peak_q:g} rad (encoder "

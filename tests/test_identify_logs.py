@@ -78,3 +78,40 @@ def test_too_short_and_counts(tmp_path):
     cols["q"] = np.round(cols["q"] / RES)
     log = tuning.load_log(write(tmp_path / "counts.csv", cols), units="counts", resolution=RES)
     assert log.quantum == pytest.approx(RES)
+
+
+def _glitch(rows, value, length=1):
+    def change(c):
+        c["q"][rows:rows + length] += value
+    return change
+
+
+@pytest.mark.parametrize("change, row", [
+    (_glitch(234, 1000.0), 235),          # issue 23 item 14: one 1000-rad glitch
+    (_glitch(100, -50.0), 101),
+    (_glitch(300, 10.0, length=2), 301),  # two rows off, then back
+    (_glitch(0, 1000.0), 1),              # the first row
+    (_glitch(N - 1, 30.0), N),            # the last row
+    (_glitch(300, 100.0, length=N), 301),  # a jump that stays (lost counts)
+])
+def test_an_outlier_is_found_and_its_row_named(tmp_path, capsys, change, row):
+    from fpic_jax.cli import main
+
+    cols = rig_rows()
+    change(cols)
+    path = write(tmp_path / "glitch.csv", cols)
+    with pytest.raises(tuning.LogError, match=rf"column q, row {row}: an outlier"):
+        tuning.load_log(path, u_limit=255, resolution=RES)
+    assert main(["identify", path, "--out", str(tmp_path / "m.json")]) == 2
+    err = capsys.readouterr().err
+    assert f"row {row}: an outlier" in err and len(err.strip().splitlines()) == 1
+
+
+def test_fast_but_physical_motion_is_not_an_outlier(tmp_path):
+    """A set-point log: still for most of it, then a 1-rad move in ~50 ms (its fastest steps
+    are rare) and a hard reversal: no outlier."""
+    t = np.arange(N) * DT
+    q = 0.5 * (1 + np.tanh((t - 1.0) / 0.02)) - 0.3 * np.abs(np.sin(4 * t)) * (t > 1.5)
+    cols = rig_rows(q=np.round(q / RES) * RES)
+    log = tuning.load_log(write(tmp_path / "steps.csv", cols), u_limit=255, resolution=RES)
+    assert log.n_samples == N
