@@ -436,6 +436,8 @@ def run_identify(args: argparse.Namespace) -> int:
             result = tuning.identify(logs, tuning.motor_spec(load=args.load), progress=progress)
             model = result.model_record(notes=f"fpic demo --identify, load {args.load}")
             save_model(path("model.json"), model)
+            for problem in result.problems:  # a poor fit says so before its table
+                _say(f"WARNING: {problem}")
             _say(_identification_table(result, truth, args.load))
             models = {"nominal model": {}, "identified model": result.overrides(),
                       "true model": truth}
