@@ -29,6 +29,7 @@ import numpy as np
 
 import fpic_jax as fj
 import tuning
+from fpic_jax.files import write_json
 
 TRUTH_FACTORS = {"J": 1.3, "tau_c": 1.5, "tau_s": 0.9, "D_s": 1.2}
 LOAD = "1"
@@ -218,7 +219,7 @@ def main(argv=None) -> int:
     for k, v in targets.items():
         print(f"  {'met ' if v else 'MISSED'}  {k}")
     if args.json:
-        fj.write_json(args.json, out)
+        write_json(args.json, out)
     return 0
 
 

@@ -41,6 +41,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import fpic_jax as fj  # noqa: E402
+from fpic_jax.files import write_json  # noqa: E402
 
 LOCK = "/tmp/fpic-bench.lock"
 PS = (0.0, 1.0, 2.0, 4.0)
@@ -295,7 +296,7 @@ def main(argv=None):
                                2 if args.quick else 5)
     if args.json:
         os.makedirs(os.path.dirname(args.json) or ".", exist_ok=True)
-        fj.write_json(args.json, res)
+        write_json(args.json, res)
         log(f"wrote {args.json}")
     return 0
 

@@ -540,11 +540,11 @@ def run(args) -> int:
 
 
 def _write(report, out, md):
-    import fpic_jax as fj
+    from fpic_jax.files import to_json
 
     os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
     with open(out, "w") as f:
-        json.dump(fj.to_json(report), f, indent=1)
+        json.dump(to_json(report), f, indent=1)
     table = markdown(report)
     print(table)
     if md:

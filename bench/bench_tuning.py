@@ -26,6 +26,7 @@ import numpy as np
 
 import fpic_jax as fj
 import tuning
+from fpic_jax.files import to_json
 from tuning._plots import plot_loss_curves
 
 #: The paper's hand tuning (Table III/IV) and the rig model's defaults of f_c [Hz], ε, q̈_max.
@@ -128,7 +129,7 @@ def _save_gains(path, args, obj, names, values, before, after):
                             np.array([values[n] for n in obj.space.names]))
     numeric = lambda m: {k: {n: v for n, v in d.items() if not isinstance(v, str)}  # noqa: E731
                          for k, d in m.items()}
-    record = tuning.make_gains_record(
+    record = fj.make_gains_record(
         controller="wspd", deformation="rotation", plant="dc-motor", loads=["none", "1", "2"],
         dt=obj.tasks[0].scenarios.loop.dt, params=knobs.control, sensing=knobs.sensing,
         tuned=[n for n in names if not n.startswith("taps@")],  # the kernel: its own field
@@ -140,7 +141,7 @@ def _save_gains(path, args, obj, names, values, before, after):
         notes="python bench/bench_tuning.py headline "
         + " ".join(f"--{k.replace('_', '-')}={v}" for k, v in vars(args).items()
                    if k not in ("cmd", "out", "gains_out", "no_progress")))
-    tuning.save_gains(path, record)
+    fj.save_gains(path, record)
 
 
 def _run(method: str, obj, coarse, args, **kw):
@@ -445,7 +446,7 @@ def horizon(args):
 def _save(path, obj):
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     with open(path, "w") as f:
-        json.dump(fj.to_json(obj), f, indent=1)
+        json.dump(to_json(obj), f, indent=1)
 
 
 def main(argv=None):

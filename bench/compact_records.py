@@ -27,7 +27,7 @@ import math
 import os
 import sys
 
-import fpic_jax as fj
+from fpic_jax.files import atomic_open
 
 #: Keys whose numbers are kept exactly (a run's parameters: re-evaluated by ``heldout``).
 EXACT_KEYS = ("values", "tuned", "exported", "params")
@@ -91,7 +91,7 @@ def compact_file(path: str, *, points: int = POINTS, digits: int = DIGITS) -> tu
     if isinstance(data, dict):
         data["compacted"] = {"by": "bench/compact_records.py", "history_points": points,
                              "digits": digits, "exact": list(EXACT_KEYS)}
-    with fj.atomic_open(path, "w", encoding="utf-8") as f:
+    with atomic_open(path, "w", encoding="utf-8") as f:
         json.dump(data, f, indent=1)  # as bench_tuning writes them (a few hold Infinity)
         f.write("\n")
     return before, os.path.getsize(path)

@@ -38,6 +38,7 @@ import numpy as np  # noqa: E402
 from bench_rollout import BatchMetrics, timed  # noqa: E402
 
 import fpic_jax as fj  # noqa: E402
+from fpic_jax.files import check_output_path, write_json  # noqa: E402
 
 #: Sets per vmap on an accelerator (bounds the per-chunk trajectory memory: ~2.4 MB a set).
 ACCEL_CHUNK = 4096
@@ -138,7 +139,7 @@ def main(argv=None):
     ap.add_argument("--json", default=None, metavar="FILE", help="write the figures as JSON")
     args = ap.parse_args(argv)
     if args.json:
-        fj.check_output_path(args.json, "--json")
+        check_output_path(args.json, "--json")
     cache = tempfile.mkdtemp(prefix="fpic-device-check-xla-")  # for the sweep's second call
     atexit.register(shutil.rmtree, cache, True)
     jax.config.update("jax_compilation_cache_dir", cache)
@@ -156,7 +157,7 @@ def main(argv=None):
     res["device"] = {"platform": dev.platform, "kind": getattr(dev, "device_kind", ""),
                      "count": len(jax.devices()), "quick": args.quick}
     if args.json:
-        fj.write_json(args.json, res)
+        write_json(args.json, res)
         print(f"wrote {args.json}")
     return 0
 

@@ -29,7 +29,6 @@ if _os.environ.get("FPIC_JAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
 
 from ._batch import (
-    CPU_CHUNK,
     HOST_DEVICES_ENV,
     batch_mesh,
     map_batch,
@@ -37,8 +36,6 @@ from ._batch import (
     use_host_devices,
 )
 from ._batch import apply_host_devices_env as _apply_host_devices_env
-from ._commands import Command
-from ._commands import register as register_command
 from ._dc_motor import LOADS, DCMotor, MotorParams, dc_motor, motor_params, spring_torque
 from ._deformation import (
     DEFORMATIONS,
@@ -60,7 +57,6 @@ from ._gains import (
     validate_gains,
 )
 from ._jit import ThrowUnderJitWarning, jit, simulation_errors
-from ._json import atomic_folder, atomic_open, check_output_path, to_json, write_json
 from ._kernel_soe import Soe, SoeState
 from ._kernel_taps import (
     Taps,
@@ -90,13 +86,11 @@ from ._kinematic import (
     BlockInput,
     block_kernel,
     default_kernel_params,
-    prepare_block,
     ramp_gains,
     with_kernel,
 )
 from ._log_file import ExperimentLog, LogError, load_log, make_log, write_log
 from ._loop import (
-    RECORDED_FIELDS,
     ClosedLoop,
     LoopState,
     Rollout,
@@ -111,7 +105,6 @@ from ._loop import (
 from ._memory import (
     check_memory,
     estimate_memory,
-    kernel_residual_bytes,
     memory_limit,
     require_memory,
 )
@@ -143,11 +136,9 @@ from ._model_file import (
     spring_ratio,
     validate_model,
 )
-from ._options import MAX_SEED, PROG, parse_sets, parse_window, set_keys, set_keys_help
 from ._params import ControlParams, LoopParams, SensingParams
 from ._parts import Block, Deformation, Model, Plant, Reference, Sensing
 from ._plant import LagrangianPlant, PlantState, integrate
-from ._provenance import git_commit, package_version, utc_timestamp
 from ._puma3 import PUMA_APPROX, PUMA_EXACT, PumaParams, puma3
 from ._reference import (
     PUMA_TRAJECTORY,
@@ -174,7 +165,7 @@ from ._scenarios import (
     with_overrides,
 )
 from ._sensing import SENSING, EncoderSensing, ExactSensing, Measurement, NoisySensing, quantise
-from ._simulate import BLOCK_FIELDS, simulate, simulate_batch, stack_params
+from ._simulate import simulate, simulate_batch, stack_params
 from ._spec import (
     AGGREGATIONS,
     EXCITATIONS,
@@ -197,8 +188,6 @@ __version__ = "0.1.0"
 _apply_host_devices_env()  # FPIC_JAX_HOST_DEVICES=N (opt-in): N CPU devices, before JAX starts
 
 __all__ = [
-    "BLOCK_FIELDS",
-    "CPU_CHUNK",
     "HOST_DEVICES_ENV",
     "batch_mesh",
     "map_batch",
@@ -218,7 +207,6 @@ __all__ = [
     "default_kernel_params",
     "kernel_label",
     "make_kernel",
-    "prepare_block",
     "soe_order",
     "weighted_sums",
     "taps_from_logits",
@@ -227,9 +215,6 @@ __all__ = [
     "taps_second_differences",
     "with_kernel",
     "with_kernel_choice",
-    "kernel_residual_bytes",
-    "Command",
-    "register_command",
     "GAINS_SCHEMA_VERSION",
     # the experiment log file (identification's input; re-exported by tuning)
     "ExperimentLog",
@@ -239,24 +224,14 @@ __all__ = [
     "write_log",
     "GAINS_KERNEL_KINDS",
     "AGGREGATIONS",
-    "MAX_SEED",
-    "PROG",
     "RunMetrics",
     "SetpointRun",
     "control_params_from_gains",
     "default_window",
-    "git_commit",
     "load_gains",
     "make_gains_record",
-    "package_version",
-    "parse_sets",
-    "parse_window",
     "run_metrics",
     "save_gains",
-    "set_keys",
-    "set_keys_help",
-    "to_json",
-    "utc_timestamp",
     "validate_gains",
     "MODEL_SCHEMA_VERSION",
     "load_model",
@@ -265,11 +240,6 @@ __all__ = [
     "save_model",
     "spring_ratio",
     "validate_model",
-    "write_json",
-    "atomic_folder",
-    "atomic_open",
-    "check_output_path",
-    "RECORDED_FIELDS",
     "LoopState",
     "StepInputs",
     "initial_state",

@@ -21,6 +21,8 @@ import tempfile
 import time
 
 import fpic_jax as fj
+from fpic_jax.cli import parse_sets
+from fpic_jax.files import check_output_path
 
 from . import messages
 from .client import RigError
@@ -308,7 +310,7 @@ def _emulate_qemu(args) -> int:
 
 def _plant_sets(items) -> dict[str, float]:
     """``--set`` of ``fpic rig emulate``: the motor's physical constants only."""
-    sets = fj.parse_sets(items, "dc-motor")
+    sets = parse_sets(items, "dc-motor")
     others = [k for k in sets if fj.PARAMS[k].group != "plant"]
     if others:
         raise ValueError(
@@ -492,7 +494,7 @@ def cmd_export(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from fpic_jax import parse_window
+    from fpic_jax.cli import parse_window
 
     from .messages import Flag, flag_names
     from .telemetry import (
@@ -513,7 +515,7 @@ def cmd_run(args) -> int:
     excitation = _excitation_sets(args)  # exit 2 before touching the port
     for path, option in ((args.csv, "--csv"), (args.plot, "--plot")):
         if path:  # a missing folder is found now, not after the experiment
-            fj.check_output_path(path, option)
+            check_output_path(path, option)
     t0 = time.monotonic()
     with _client(args) as c:
         if excitation:

@@ -28,6 +28,7 @@ import time
 
 import fpic_jax as fj
 import tuning as tuning_defaults  # fpic tune's defaults (tuning.DEFAULT_*)
+from fpic_jax.files import write_json
 
 PROG = "fpic demo"
 
@@ -282,7 +283,8 @@ def _compare_plot(before_csv, after_csv, out, title):
 def run(args: argparse.Namespace) -> int:
     if args.identify:
         return run_identify(args)
-    from fpic_jax import format_table, to_json
+    from fpic_jax import format_table
+    from fpic_jax.files import to_json
 
     from .client import RigError
     from .emulator import emulated_rig
@@ -490,7 +492,7 @@ def run_identify(args: argparse.Namespace) -> int:
     summary = {"load": args.load, "true_plant": truth, "true_scales": TRUE_SCALES,
                "identified": model["params"] if model else None, "runs": rows,
                "verdict": verdict, "seconds": time.monotonic() - t_start}
-    fj.write_json(path("summary.json"), summary)
+    write_json(path("summary.json"), summary)
     print(f"\nthe true rig (load {args.load}), trajectory 4π·cos(0.2πt), {args.duration:g} s: "
           "Table IV metrics")
     print(format_table(rows))

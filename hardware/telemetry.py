@@ -31,6 +31,7 @@ import csv
 import sys
 
 import fpic_jax as fj
+from fpic_jax.files import atomic_open
 
 from .client import RigError
 
@@ -86,7 +87,7 @@ def write_csv_stream(samples, path: str, duration: float, progress: bool = True)
             bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]",
         )
     flags, shown = 0, 0.0
-    with fj.atomic_open(path, "w", newline="", encoding="utf-8") as f:  # whole or absent
+    with atomic_open(path, "w", newline="", encoding="utf-8") as f:  # whole or absent
         w = csv.writer(f)
         w.writerow(CSV_COLUMNS)
         last_step = -1

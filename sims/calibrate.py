@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import fpic_jax as fj
+from fpic_jax.files import check_output_path, write_json
 
 from . import paper, rig_reference
 from .scenarios import SETPOINT_GAINS, gains_label
@@ -416,7 +417,7 @@ def main(argv=None) -> int:
                     help="with --from-json: G CMA-ES generations from the point taken")
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out)
-    fj.check_output_path(str(out), directory=True)
+    check_output_path(str(out), directory=True)
     h = Horizon.quick() if args.quick else Horizon()
     t0 = time.perf_counter()
     if args.from_json:
@@ -473,7 +474,7 @@ def main(argv=None) -> int:
         _say("the rig's verdicts on the calibrated model ...")
         result["claims"] = [dataclasses.asdict(c) for c in rig_claims(best, args.quick)]
     out.mkdir(parents=True, exist_ok=True)
-    fj.write_json(str(out / "calibration.json"), result)
+    write_json(str(out / "calibration.json"), result)
     (out / "ablations.md").write_text(markdown(result["ablations"]), encoding="utf-8")
     (out / "table_iv_calibrated.md").write_text(markdown(iv), encoding="utf-8")
     (out / "table_iii_calibrated.md").write_text(markdown(iii), encoding="utf-8")

@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from fpic_jax import atomic_folder, check_output_path, to_json
+from fpic_jax.files import atomic_folder, check_output_path, to_json
 
 from . import cache, figures, report, tables
 from . import claims as claims_mod

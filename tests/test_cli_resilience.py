@@ -18,6 +18,7 @@ import pytest
 
 import fpic_jax as fj
 from fpic_jax import cli
+from fpic_jax._loop import RECORDED_FIELDS
 from fpic_jax._memory import MEMORY_FRACTION
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -54,7 +55,7 @@ def test_simulate_refuses_a_run_that_cannot_fit(capsys, sets, pattern):
 def test_estimate_memory_is_public_and_scales():
     loop, _ = fj.puma_scenario("wspd", "rotation", T=10.0)
     one = fj.estimate_memory(loop)
-    records = loop.n_steps * (len(fj.RECORDED_FIELDS) * loop.n + 1) * 8
+    records = loop.n_steps * (len(RECORDED_FIELDS) * loop.n + 1) * 8
     assert records < one < 3 * records  # the records, the trajectory, the inputs, the buffers
     assert fj.estimate_memory(loop, batch=4) == 4 * one
     assert fj.estimate_memory(loop.replace(h_max=10**6)) > one + 10**6 * 6 * 8  # the history

@@ -15,6 +15,7 @@ import pytest
 import fpic_jax as fj
 import tuning
 from fpic_jax.cli import main
+from fpic_jax.files import atomic_folder, atomic_open
 from sims import cache
 from tests.helpers import StopAfter
 from tuning._checkpoint import using
@@ -58,11 +59,11 @@ def test_an_unwritable_output_is_refused_before_any_work(argv, tmp_path, capsys)
 def test_atomic_open_leaves_the_old_file_when_writing_fails(tmp_path):
     path = tmp_path / "x.csv"
     path.write_text("old")
-    with pytest.raises(RuntimeError), fj.atomic_open(str(path), "w") as f:
+    with pytest.raises(RuntimeError), atomic_open(str(path), "w") as f:
         f.write("half of the new one")
         raise RuntimeError("disk full")
     assert path.read_text() == "old" and os.listdir(tmp_path) == ["x.csv"]
-    with fj.atomic_open(str(path), "w") as f:
+    with atomic_open(str(path), "w") as f:
         f.write("new")
     assert path.read_text() == "new" and os.listdir(tmp_path) == ["x.csv"]
     assert oct(path.stat().st_mode & 0o777) != oct(0o600)  # not mkstemp's private mode
@@ -73,13 +74,13 @@ def test_an_interrupted_reproduction_never_mixes_old_and_new_results(tmp_path):
     out.mkdir()
     (out / "REPORT.md").write_text("old")
     (out / "old-only.txt").write_text("old")
-    with pytest.raises(KeyboardInterrupt), fj.atomic_folder(out) as folder:
+    with pytest.raises(KeyboardInterrupt), atomic_folder(out) as folder:
         (folder / "REPORT.md").write_text("new, half")
         raise KeyboardInterrupt
     assert sorted(os.listdir(out)) == ["REPORT.md", "old-only.txt"]
     assert (out / "REPORT.md").read_text() == "old"
     assert os.listdir(tmp_path) == ["report"]  # the staging folder is gone
-    with fj.atomic_folder(out) as folder:
+    with atomic_folder(out) as folder:
         (folder / "REPORT.md").write_text("new")
     assert os.listdir(out) == ["REPORT.md"] and (out / "REPORT.md").read_text() == "new"
     assert os.listdir(tmp_path) == ["report"]

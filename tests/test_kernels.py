@@ -12,6 +12,7 @@ from jax.ad_checkpoint import print_saved_residuals
 
 import fpic_jax as fj
 from fpic_jax._kinematic import WSPDState
+from fpic_jax._memory import kernel_residual_bytes
 from fpic_jax._weights import (
     forgetting_weights,
     fractional_weights,
@@ -20,6 +21,7 @@ from fpic_jax._weights import (
     ring_weighted_sum,
     ring_weights,
 )
+from fpic_jax.cli import parse_sets
 
 
 @dataclasses.dataclass(frozen=True)
@@ -220,7 +222,7 @@ def test_soe_reverse_pass_stores_O_K_per_step_not_the_history():
     assert exact400 - exact50 >= (400 - 50) * 2 * 8  # exact saves the (H, 2n) window per step
     assert soe400 < exact400
     # the memory estimator knows it: the kernel's residuals per step
-    bytes_of = {(k, H): fj.kernel_residual_bytes(_smooth_rig(T=0.2, H=H, kernel=k)[0])
+    bytes_of = {(k, H): kernel_residual_bytes(_smooth_rig(T=0.2, H=H, kernel=k)[0])
                 for k in ("soe", "exact") for H in (50, 400)}
     assert bytes_of["soe", 400] == bytes_of["soe", 50] == 2 * fj.soe_order() * 2 * 8
     growth = bytes_of["exact", 400] - bytes_of["exact", 50]
@@ -252,10 +254,10 @@ def test_kernel_is_selected_from_the_registry_and_the_cli(tmp_path):
     from fpic_jax import cli
 
     assert fj.PARAMS["kernel"].choices == fj.KERNEL_NAMES
-    assert fj.parse_sets(["kernel=soe", "soe_K=24"], "dc-motor") == {"kernel": "soe",
+    assert parse_sets(["kernel=soe", "soe_K=24"], "dc-motor") == {"kernel": "soe",
                                                                     "soe_K": 24}
     with pytest.raises(ValueError, match="must be one of"):
-        fj.parse_sets(["kernel=fir"], "dc-motor")
+        parse_sets(["kernel=fir"], "dc-motor")
     out = tmp_path / "m.json"
     rc = cli.main(["simulate", "--plant", "dc-motor", "--kernel", "soe", "--set", "soe_K=16",
                    "--set", "T=0.2", "--json", str(out)])

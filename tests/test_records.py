@@ -13,6 +13,7 @@ import pytest
 
 import fpic_jax as fj
 import tuning
+from fpic_jax.files import atomic_open, write_json
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -28,10 +29,10 @@ WRITERS = ("atomic_open", "write_json", "write_log")
 
 def _write_atomic(path, how):
     if how == "atomic_open":
-        with fj.atomic_open(path, "w") as f:
+        with atomic_open(path, "w") as f:
             f.write("new")
     elif how == "write_json":
-        fj.write_json(path, {"a": 1.5})
+        write_json(path, {"a": 1.5})
     else:
         tuning.write_log(path, _log())
 
@@ -66,7 +67,7 @@ def test_a_failed_write_leaves_the_old_file_whole(tmp_path, how, monkeypatch):
 
 def test_gains_and_model_files_are_written_by_the_one_writer(tmp_path, monkeypatch):
     calls = []
-    real = fj.atomic_open
+    real = atomic_open
 
     def spy(path, *args, **kwargs):
         calls.append(os.path.basename(path))

@@ -12,6 +12,7 @@ import pytest
 import fpic_jax as fj
 import tuning
 from fpic_jax import cli
+from fpic_jax.cli import parse_sets, set_keys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -72,10 +73,10 @@ def test_validation_messages_come_from_the_registry(override, message):
 
 
 def test_plant_parameters_are_set_keys(tmp_path, capsys):
-    assert {"J", "tau_s", "D_s"} <= set(fj.set_keys("dc-motor"))
-    assert {"m2", "L3"} <= set(fj.set_keys("puma3")) and "J" not in fj.set_keys("puma3")
+    assert {"J", "tau_s", "D_s"} <= set(set_keys("dc-motor"))
+    assert {"m2", "L3"} <= set(set_keys("puma3")) and "J" not in set_keys("puma3")
     with pytest.raises(ValueError, match="not used on puma3"):
-        fj.parse_sets(["J=0.1"], "puma3")
+        parse_sets(["J=0.1"], "puma3")
     out = tmp_path / "m.json"
     rc = cli.main(["simulate", "--plant", "dc-motor", "--set", "T=0.2", "--set", "J=0.03",
                    "--json", str(out)])

@@ -17,17 +17,11 @@ family, then a gradient method in a large one), ``_sweep`` (grids, chunked and s
 (checkpoints, resume, Ctrl-C), ``cli`` (``fpic tune`` / ``fpic sweep``).
 """
 
-from fpic_jax import (  # the gains and log file formats are the core's (re-exported)
-    GAINS_SCHEMA_VERSION,
+from fpic_jax import (  # the log file (identification's input) is the core's (re-exported)
     ExperimentLog,
     LogError,
-    control_params_from_gains,
-    load_gains,
     load_log,
-    make_gains_record,
     make_log,
-    save_gains,
-    validate_gains,
     write_log,
 )
 
@@ -99,24 +93,17 @@ from ._sweep import (
 from ._terms import PENALTIES, RISES, TERMS, TermOptions, term_context, true_metrics
 from ._tune import METHODS, tune
 from .identification import (
-    Combination,
-    Direction,
     Identification,
     PlantSpec,
     Prediction,
     ResidualProblem,
-    choose_to_fix,
-    correlation_time,
-    describe_direction,
     fit_metrics,
     identify,
     motor_spec,
     predict,
-    profile_out,
     puma_spec,
     residual_problem,
     simulate_log,
-    weak_directions,
 )
 from .solvers import (
     CMAES,
@@ -192,7 +179,6 @@ __all__ = [
     "minimise",
     "staged_solver",
     "least_squares",
-    "Combination",
     "ExperimentLog",
     "Identification",
     "LogError",
@@ -208,15 +194,8 @@ __all__ = [
     "simulate_log",
     "ResidualProblem",
     "residual_problem",
-    "Direction",
-    "choose_to_fix",
-    "correlation_time",
-    "describe_direction",
-    "profile_out",
-    "weak_directions",
     "write_log",
     "Evaluation",
-    "GAINS_SCHEMA_VERSION",
     "GradientTuner",
     "METHODS",
     "MODES",
@@ -234,11 +213,8 @@ __all__ = [
     "TuneResult",
     "TunerState",
     "aggregate",
-    "control_params_from_gains",
     "finite_difference_check",
     "grid_points",
-    "load_gains",
-    "make_gains_record",
     "make_objective",
     "motor_scenarios",
     "param_space",
@@ -253,7 +229,6 @@ __all__ = [
     "resolve_mode",
     "sample_uniform",
     "save_csv",
-    "save_gains",
     "save_npz",
     "term_context",
     "true_metrics",
@@ -265,7 +240,6 @@ __all__ = [
     "GLOBAL_METHODS",
     "LOCAL_METHODS",
     "sweep",
-    "validate_gains",
     "value_and_grad",
     "loss_and_grad",
     "with_checkpoint",

@@ -25,7 +25,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-import fpic_jax as fj
+from fpic_jax.files import atomic_open, check_output_path
 
 from . import _distributed as dist
 
@@ -56,7 +56,7 @@ class Checkpointer:
     def __init__(self, path: str, *, key: Mapping[str, Any] | None = None,
                  every_s: float | None = 60.0, every_steps: int | None = None,
                  resume: bool = False):
-        fj.check_output_path(path, "--checkpoint")
+        check_output_path(path, "--checkpoint")
         self.path = str(path)
         self.key = dict(key or {})
         self.every_s, self.every_steps = every_s, every_steps
@@ -112,7 +112,7 @@ class Checkpointer:
             return
         blob = pickle.dumps({"format": FORMAT, "key": self.key, "parts": self.parts},
                             protocol=pickle.HIGHEST_PROTOCOL)
-        with fj.atomic_open(self.path, "wb") as f:
+        with atomic_open(self.path, "wb") as f:
             f.write(blob)
         self.writes += 1
 

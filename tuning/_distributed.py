@@ -355,9 +355,9 @@ def check_arguments(args) -> None:
     if args.resume and not args.checkpoint:
         raise ValueError("--resume needs --checkpoint FILE")
     if args.checkpoint:
-        import fpic_jax as fj
+        from fpic_jax.files import check_output_path
 
-        fj.check_output_path(args.checkpoint, "--checkpoint")
+        check_output_path(args.checkpoint, "--checkpoint")
 
 
 def join(args) -> int:

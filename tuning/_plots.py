@@ -18,9 +18,9 @@ def _plt():
 
 def _save(fig, path: str) -> None:
     """``fig`` as a PNG at ``path``, atomically (a temporary file, then a rename)."""
-    import fpic_jax as fj
+    from fpic_jax.files import atomic_open
 
-    with fj.atomic_open(path, "wb") as f:
+    with atomic_open(path, "wb") as f:
         fig.savefig(f, dpi=110, format="png")
 
 

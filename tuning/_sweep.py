@@ -24,6 +24,7 @@ import jax
 import numpy as np
 
 import fpic_jax as fj
+from fpic_jax.files import atomic_open
 
 from . import _checkpoint as ckpt
 from . import _distributed as dist
@@ -329,14 +330,14 @@ def save_npz(path: str, result: SweepResult) -> None:
     arrays["partial"] = np.array(bool(result.partial))
     arrays["points_total"] = np.array(result.total if result.total is not None
                                       else result.points.shape[0])
-    with fj.atomic_open(path, "wb") as f:
+    with atomic_open(path, "wb") as f:
         np.savez(f, **arrays)
 
 
 def save_csv(path: str, result: SweepResult) -> None:
     """One row per (point, scenario): parameters, scenario, status, status text, metrics."""
     mnames = list(result.metrics)
-    with fj.atomic_open(path, "w", newline="", encoding="utf-8") as f:
+    with atomic_open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow([*result.names, "scenario", "status", "status_text", "status_step", *mnames])
         for i in range(result.points.shape[0]):

@@ -14,6 +14,8 @@ import sys
 import numpy as np
 
 import fpic_jax as fj
+from fpic_jax.cli import parse_sets
+from fpic_jax.files import atomic_open, check_output_path
 
 EPILOG = """\
 examples:
@@ -89,11 +91,11 @@ def _check(args) -> None:
         raise ValueError(f"--max-rel-std must be a finite number > 0; got {args.max_rel_std:g}")
     if not str(args.out).endswith(".json"):
         raise ValueError(f"--out must name a .json file; got {args.out!r}")
-    fj.check_output_path(args.out, "--out")
+    check_output_path(args.out, "--out")
     if args.plot is not None:
         if not str(args.plot).endswith(".png"):
             raise ValueError(f"--plot must name a .png file; got {args.plot!r}")
-        fj.check_output_path(args.plot, "--plot")
+        check_output_path(args.plot, "--plot")
 
 
 def format_result(result) -> str:
@@ -160,7 +162,7 @@ def plot_fit(path: str, result, title: str = "") -> None:
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    with fj.atomic_open(path, "wb") as f:
+    with atomic_open(path, "wb") as f:
         fig.savefig(f, dpi=110, format="png")
     plt.close(fig)
 
@@ -169,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
     import tuning
 
     _check(args)
-    sets = fj.parse_sets(args.sets, args.plant)
+    sets = parse_sets(args.sets, args.plant)
     plant_names = fj.PARAMS.names("plant", args.plant)
     others = [k for k in sets if k not in plant_names]
     if others:
