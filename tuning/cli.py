@@ -13,7 +13,8 @@ import os
 import sys
 
 import fpic_jax as fj
-from fpic_jax import PROG, parse_sets, parse_window, to_json
+from fpic_jax.cli import MAX_SEED, PROG, parse_sets, parse_window
+from fpic_jax.files import check_output_path, to_json
 
 from . import _defaults
 
@@ -47,7 +48,7 @@ def _seeds(text: str, what: str) -> tuple[int, ...]:
             seed = int(s)
         except ValueError:
             seed = -1
-        if not 0 <= seed <= fj.MAX_SEED:
+        if not 0 <= seed <= MAX_SEED:
             raise ValueError(f"{what}: {s!r} is not an integer in [0, 2**63 - 1]")
         out.append(seed)
     return tuple(out)
@@ -445,7 +446,7 @@ def run_tune(args: argparse.Namespace) -> int:
     from . import _distributed as dist
 
     dist.check_arguments(args)
-    fj.check_output_path(args.out, "--out")  # and the PNGs next to it
+    check_output_path(args.out, "--out")  # and the PNGs next to it
     dist.join(args)  # one of several processes: joined before any JAX computation
 
     sets = _scenario_sets(args, experiments)
@@ -623,7 +624,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     csv_path = args.csv or os.path.splitext(args.out)[0] + ".csv"
     for path, opt in ((args.out, "--out"), (csv_path, "--csv"), (args.plot, "--plot")):
         if path:
-            fj.check_output_path(path, opt)
+            check_output_path(path, opt)
     dist.join(args)  # one of several processes: joined before any JAX computation
     if args.grid:
         axes = dict(parse_grid(g) for g in args.grid)
