@@ -276,16 +276,18 @@ class Box:
         self.rows = [(n, lo, hi, k == "logsigmoid") for n, lo, hi, k in space._rows()]
 
     def to_u(self, values):
+        """Values ``(n, k)`` -> u: each value's fraction of its (log) box, mapped by our CMA-ES's
+        own box-to-u map (a point on a bound is moved just inside)."""
         import numpy as np
 
+        from tuning.solvers._cmaes import from_search
+
         V = np.atleast_2d(np.asarray(values, dtype=np.float64))
-        U = np.empty_like(V)
+        S = np.empty_like(V)
         for j, (_, lo, hi, log) in enumerate(self.rows):
             f = np.log if log else (lambda x: x)
-            s = (f(np.maximum(V[:, j], 1e-300)) - f(lo)) / (f(hi) - f(lo))
-            s = np.clip(s, 1e-12, 1 - 1e-12)
-            U[:, j] = np.log(s) - np.log1p(-s)
-        return U
+            S[:, j] = (f(np.maximum(V[:, j], 1e-300)) - f(lo)) / (f(hi) - f(lo))
+        return from_search(self.space, "box", S)
 
 
 def _nevergrad_shim() -> str:

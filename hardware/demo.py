@@ -228,8 +228,10 @@ def _worst_oscillation(t, pwm, span: float = 1.0) -> float:
     carries the most energy (where a limit cycle is worst)."""
     import numpy as np
 
+    from .telemetry import sample_time
+
     d2 = np.diff(np.asarray(pwm, float)) ** 2
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    dt = sample_time(t)
     n = max(1, min(len(d2), int(round(span / dt))))
     energy = np.convolve(d2, np.ones(n), mode="valid")
     return float(t[int(np.argmax(energy))]) if len(energy) else float(t[0])
@@ -246,11 +248,10 @@ def _compare_plot(before_csv, after_csv, out, title):
 
     import fpic_jax as fj
 
-    from .telemetry import read_csv
+    from .telemetry import read_csv, sample_time
 
     b, a = read_csv(before_csv), read_csv(after_csv)
-    share = {k: float(fj.oscillation_share(np.asarray(d["pwm"], float),
-                                           float(np.median(np.diff(d["t"])))))
+    share = {k: float(fj.oscillation_share(np.asarray(d["pwm"], float), sample_time(d["t"])))
              for k, d in (("before", b), ("after", a))}
     lab = {k: f"{k} ({'paper' if k == 'before' else 'tuned'}; {100 * v:.1f} % of PWM power "
               f"above {fj.OSCILLATION_HZ:g} Hz)" for k, v in share.items()}

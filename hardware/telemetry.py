@@ -117,6 +117,14 @@ def read_csv(path: str) -> dict:
     return {name: np.asarray(data[name]) for name in data.dtype.names}
 
 
+def sample_time(t) -> float:
+    """A telemetry stream's sample time [s]: the median step of its times ``t`` (n,) [s] (1 for
+    fewer than two samples)."""
+    import numpy as np
+
+    return float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+
+
 def metrics_from_csv(path: str, experiment: str, window=None) -> dict:
     """Table III/IV metrics of a telemetry CSV: :func:`fpic_jax.run_metrics` of its one joint,
     as :meth:`fpic_jax.RunMetrics.as_dict` (per-joint entries ``(1,)``: ``e_max``, ``mu_e``,
@@ -125,11 +133,10 @@ def metrics_from_csv(path: str, experiment: str, window=None) -> dict:
     [s], or None for :func:`fpic_jax.default_window` of the run's length."""
     import types
 
-    import numpy as np
 
     d = read_csv(path)
     t = d["t"]
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    dt = sample_time(t)
     if window is None:  # the run lasted len(t) periods (t is float32 on the wire: to 1 µs)
         period = (float(t[-1]) - float(t[0])) / (len(t) - 1) if len(t) > 1 else dt
         window = fj.default_window("dc-motor", experiment, round(len(t) * period, 6))
