@@ -276,18 +276,15 @@ class Box:
         self.rows = [(n, lo, hi, k == "logsigmoid") for n, lo, hi, k in space._rows()]
 
     def to_u(self, values):
-        """Values ``(n, k)`` -> u: each value's fraction of its (log) box, mapped by our CMA-ES's
-        own box-to-u map (a point on a bound is moved just inside)."""
+        """Values ``(n, k)`` -> u (the space's own inverse bijection; a peer's point on a bound
+        is moved just inside first)."""
         import numpy as np
 
-        from tuning.solvers._cmaes import from_search
-
-        V = np.atleast_2d(np.asarray(values, dtype=np.float64))
-        S = np.empty_like(V)
+        V = np.atleast_2d(np.asarray(values, dtype=np.float64)).copy()
         for j, (_, lo, hi, log) in enumerate(self.rows):
-            f = np.log if log else (lambda x: x)
-            S[:, j] = (f(np.maximum(V[:, j], 1e-300)) - f(lo)) / (f(hi) - f(lo))
-        return from_search(self.space, "box", S)
+            inset = lo * 1e-12 if log else (hi - lo) * 1e-12
+            V[:, j] = np.clip(V[:, j], lo + inset, hi - inset)
+        return self.space.to_unconstrained(V)
 
 
 def _nevergrad_shim() -> str:

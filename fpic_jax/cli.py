@@ -23,8 +23,8 @@ from ._options import MAX_SEED, PROG, parse_sets, parse_window, set_keys, set_ke
 from ._provenance import package_version
 from ._spec import EXPERIMENTS, KERNELS, LOAD_NAMES, PARAMS, PLANTS
 
-__all__ = ["COMMANDS", "MAX_SEED", "PROG", "Command", "available_commands", "build_parser",
-           "main", "parse_sets", "parse_window", "register", "set_keys", "set_keys_help"]
+__all__ = ["COMMANDS", "Command", "PROG", "available_commands", "build_parser", "main",
+           "parse_sets", "parse_window", "register", "set_keys"]
 
 
 # ============================================================================================

@@ -21,7 +21,7 @@ import tempfile
 import time
 
 import fpic_jax as fj
-from fpic_jax.cli import parse_sets
+from fpic_jax.command_line import parse_sets
 from fpic_jax.files import check_output_path
 
 from . import messages
@@ -494,7 +494,7 @@ def cmd_export(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from fpic_jax.cli import parse_window
+    from fpic_jax.command_line import parse_window
 
     from .messages import Flag, flag_names
     from .telemetry import (

@@ -21,7 +21,7 @@ from fpic_jax._weights import (
     ring_weighted_sum,
     ring_weights,
 )
-from fpic_jax.cli import parse_sets
+from fpic_jax.command_line import parse_sets
 
 
 @dataclasses.dataclass(frozen=True)

@@ -24,8 +24,13 @@ PARTS = {
 }
 
 
+def _part_id(x) -> str:
+    """A test id that is the same in every process (a part's repr holds function addresses)."""
+    return x.__name__ if isinstance(x, type) else f"{type(x).__name__}:{getattr(x, 'name', '')}"
+
+
 @pytest.mark.parametrize(
-    "contract,part", [(c, p) for c, parts in PARTS.items() for p in parts], ids=repr
+    "contract,part", [(c, p) for c, parts in PARTS.items() for p in parts], ids=_part_id
 )
 def test_every_builtin_part_satisfies_its_protocol(contract, part):
     assert isinstance(part, contract)

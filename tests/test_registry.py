@@ -12,7 +12,7 @@ import pytest
 import fpic_jax as fj
 import tuning
 from fpic_jax import cli
-from fpic_jax.cli import parse_sets, set_keys
+from fpic_jax.command_line import parse_sets, set_keys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

@@ -13,7 +13,7 @@ import os
 import sys
 
 import fpic_jax as fj
-from fpic_jax.cli import MAX_SEED, PROG, parse_sets, parse_window
+from fpic_jax.command_line import MAX_SEED, PROG, parse_sets, parse_window
 from fpic_jax.files import check_output_path, to_json
 
 from . import _defaults

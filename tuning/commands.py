@@ -1,7 +1,7 @@
 """The ``fpic tune``, ``fpic sweep`` and ``fpic identify`` commands, declared for the dispatcher
 (entry points)."""
 
-from fpic_jax.cli import Command
+from fpic_jax.command_line import Command
 
 TUNE = Command("tune", "tuning.cli:TUNE", "tune controller parameters with gradients (or CMA-ES)")
 SWEEP = Command("sweep", "tuning.cli:SWEEP", "sweep parameters over a grid (vmapped, sharded)")

@@ -14,7 +14,7 @@ import sys
 import numpy as np
 
 import fpic_jax as fj
-from fpic_jax.cli import parse_sets
+from fpic_jax.command_line import parse_sets
 from fpic_jax.files import atomic_open, check_output_path
 
 EPILOG = """\
