@@ -276,16 +276,15 @@ class Box:
         self.rows = [(n, lo, hi, k == "logsigmoid") for n, lo, hi, k in space._rows()]
 
     def to_u(self, values):
+        """Values ``(n, k)`` -> u (the space's own inverse bijection; a peer's point on a bound
+        is moved just inside first)."""
         import numpy as np
 
-        V = np.atleast_2d(np.asarray(values, dtype=np.float64))
-        U = np.empty_like(V)
+        V = np.atleast_2d(np.asarray(values, dtype=np.float64)).copy()
         for j, (_, lo, hi, log) in enumerate(self.rows):
-            f = np.log if log else (lambda x: x)
-            s = (f(np.maximum(V[:, j], 1e-300)) - f(lo)) / (f(hi) - f(lo))
-            s = np.clip(s, 1e-12, 1 - 1e-12)
-            U[:, j] = np.log(s) - np.log1p(-s)
-        return U
+            inset = lo * 1e-12 if log else (hi - lo) * 1e-12
+            V[:, j] = np.clip(V[:, j], lo + inset, hi - inset)
+        return self.space.to_unconstrained(V)
 
 
 def _nevergrad_shim() -> str:
@@ -540,11 +539,11 @@ def run(args) -> int:
 
 
 def _write(report, out, md):
-    import fpic_jax as fj
+    from fpic_jax.files import to_json
 
     os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
     with open(out, "w") as f:
-        json.dump(fj.to_json(report), f, indent=1)
+        json.dump(to_json(report), f, indent=1)
     table = markdown(report)
     print(table)
     if md:

@@ -28,6 +28,7 @@ import time
 
 import fpic_jax as fj
 import tuning as tuning_defaults  # fpic tune's defaults (tuning.DEFAULT_*)
+from fpic_jax.files import write_json
 
 PROG = "fpic demo"
 
@@ -227,8 +228,10 @@ def _worst_oscillation(t, pwm, span: float = 1.0) -> float:
     carries the most energy (where a limit cycle is worst)."""
     import numpy as np
 
+    from .telemetry import sample_time
+
     d2 = np.diff(np.asarray(pwm, float)) ** 2
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    dt = sample_time(t)
     n = max(1, min(len(d2), int(round(span / dt))))
     energy = np.convolve(d2, np.ones(n), mode="valid")
     return float(t[int(np.argmax(energy))]) if len(energy) else float(t[0])
@@ -245,11 +248,10 @@ def _compare_plot(before_csv, after_csv, out, title):
 
     import fpic_jax as fj
 
-    from .telemetry import read_csv
+    from .telemetry import read_csv, sample_time
 
     b, a = read_csv(before_csv), read_csv(after_csv)
-    share = {k: float(fj.oscillation_share(np.asarray(d["pwm"], float),
-                                           float(np.median(np.diff(d["t"])))))
+    share = {k: float(fj.oscillation_share(np.asarray(d["pwm"], float), sample_time(d["t"])))
              for k, d in (("before", b), ("after", a))}
     lab = {k: f"{k} ({'paper' if k == 'before' else 'tuned'}; {100 * v:.1f} % of PWM power "
               f"above {fj.OSCILLATION_HZ:g} Hz)" for k, v in share.items()}
@@ -282,7 +284,8 @@ def _compare_plot(before_csv, after_csv, out, title):
 def run(args: argparse.Namespace) -> int:
     if args.identify:
         return run_identify(args)
-    from fpic_jax import format_table, to_json
+    from fpic_jax import format_table
+    from fpic_jax.files import to_json
 
     from .client import RigError
     from .emulator import emulated_rig
@@ -492,7 +495,7 @@ def run_identify(args: argparse.Namespace) -> int:
     summary = {"load": args.load, "true_plant": truth, "true_scales": TRUE_SCALES,
                "identified": model["params"] if model else None, "runs": rows,
                "verdict": verdict, "seconds": time.monotonic() - t_start}
-    fj.write_json(path("summary.json"), summary)
+    write_json(path("summary.json"), summary)
     print(f"\nthe true rig (load {args.load}), trajectory 4π·cos(0.2πt), {args.duration:g} s: "
           "Table IV metrics")
     print(format_table(rows))
