@@ -30,7 +30,11 @@ class Plant(Protocol):
     """The exact plant ``M(q)·q̈ + h(q, q̇) = Q`` (params: ``LoopParams.plant``).
 
     Optional: ``inverse(params, q, qd, qdd) -> Q`` ``(n,)``, the inverse dynamics that
-    :class:`~fpic_jax.InverseDynamics` uses when this plant is the controller's model.
+    :class:`~fpic_jax.InverseDynamics` uses when this plant is the controller's model; and
+    ``check_state(params, q, batch_dims=0)``, the plant's physical plausibility at a state
+    (``ValueError`` naming what is wrong; :class:`~fpic_jax.LagrangianPlant`: a symmetric
+    positive definite ``M(q)``), which ``validate`` calls at the start state ``q0`` and
+    identification at each log's first position.
     Optional, for a plant with hidden state (the backlash plant's motor side):
     ``init_internal(params, q, qd) -> internal`` (a pytree; ``()`` = none) and
     ``substep(params, q, qd, internal, Q, h) -> (q, qd, internal)``, one integration step

@@ -141,6 +141,7 @@ PAYLOAD_SIZES = {
     T.START: 7,
     T.STOP: 0,
     T.ESTOP: 0,
+    T.RESET: 0,
 }
 
 

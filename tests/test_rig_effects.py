@@ -172,9 +172,9 @@ def test_loud_checks_of_the_effects():
         fj.simulate(loop, fj.with_overrides(params, backlash=0.01))
     with pytest.raises(ValueError, match="tau_st = 0.02 needs the plant with the bench's effects"):
         fj.simulate(loop, fj.with_overrides(params, tau_st=0.02))
-    with pytest.raises(ValueError, match=r"deadband .*must be in \[0, 255\)"):
+    with pytest.raises(ValueError, match=r"deadband .*must be in \[0, 254\]"):
         fj.simulate(loop, fj.with_overrides(params, deadband=300.0))
-    with pytest.raises(ValueError, match=r"sag .*must be in \[0, 1\)"):
+    with pytest.raises(ValueError, match=r"sag .*must be in \[0, 0.95\]"):
         fj.simulate(loop, fj.with_overrides(params, sag=1.0))
     loop_b, params_b = fj.motor_scenario("wspd", "rotation", T=0.1, backlash=0.01)
     with pytest.raises(ValueError, match=r"k_g \(gear mesh stiffness .*must be in \(0, "):
@@ -201,7 +201,7 @@ def test_scenario_sets_draw_the_effects_over_their_ranges(capsys):
     assert rigid.loop.plant == fj.dc_motor_effects
     with pytest.raises(ValueError, match="'k_g' is not a drawn effect"):
         tuning.motor_scenarios(loads=("1",), T=0.1, effect_draws=1, effect_ranges={"k_g": 1.0})
-    with pytest.raises(ValueError, match=r"sag.* must be in \[0, 1\)"):
+    with pytest.raises(ValueError, match=r"sag.* must be in \[0, 0.95\]"):
         tuning.motor_scenarios(loads=("1",), T=0.1, effect_draws=1, effect_ranges={"sag": 2.0})
     assert core_cli.main(["tune", "--plant", "puma3", "--effect-draws", "1"]) == 2
     err = capsys.readouterr().err

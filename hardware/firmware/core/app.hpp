@@ -12,8 +12,10 @@
 //
 // The board calls begin() once, poll() as often as it can and tick() every dt_us() µs. While no
 // experiment runs, tick() only holds the motor off. No heap; ≈ 8 KB of buffers plus the
-// controller (13.3 KB in all for float); ≈ 2.4 KB of stack at most (an ERROR message: poll →
-// handle → answer → stage → check_param → add_g, by arm-none-eabi-g++ -fstack-usage).
+// controller (13.3 KB in all for float, plus the storage's 0.5 KB choice scratch); ≈ 3.0 KB of
+// stack at most (a SAVE that reads a slot failing its checks: poll → handle → answer → save →
+// choose → check_all → check_param → add_g, summed from arm-none-eabi-g++ -Os -fstack-usage of
+// the qemu rig's build; 2.4 KB before the stored sets were checked, issue 23).
 #pragma once
 #include <cmath>
 #include <cstddef>
@@ -85,6 +87,7 @@ public:
         cache_len_ = 0;
         tx_seq_ = 0;
         running_ = false;
+        estop_latched_ = false;  // (RAM: a reboot, which stops everything, clears it)
         tx_dropped_ = 0;
         session_ = staged_ = run_token_ = tokens_ = 0;
         storage_state_ = boot_storage();
@@ -168,7 +171,10 @@ private:
 
     void handle(const Frame& f) {
         const bool ours = f.version == kProtocolVersion;
-        if (f.type == kEstop && ours) end(kFlagEstop);  // at once, whatever else the frame says
+        if (f.type == kEstop && ours) {  // at once, whatever else the frame says, and latched:
+            end(kFlagEstop);              // START refused until RESET
+            estop_latched_ = true;
+        }
         if (f.type == kHeartbeat) {  // only the run's owner feeds the watchdog; never a reply
             if (ours && running_ && f.payload_len == kTokenPayload &&
                 get_u16(f.payload) == run_token_)
@@ -324,15 +330,14 @@ private:
                 return kAck;
             }
             case kLoad: {
-                Stored s;
-                const StorageStatus st = storage_.load(s);
-                if (st == kStoreIoError)
+                Choice c;
+                if (!storage_.choose(table_.schema_hash_bytes(), c))
                     return fail(err, kErrStorage, "cannot read the parameter storage (flash)");
-                if (st == kStoreEmpty)
-                    return fail(err, kErrStorage, "nothing valid is stored (SAVE first)");
-                if (!detail::same_bytes(s.schema_hash, table_.schema_hash_bytes(), kHashSize))
-                    return fail(err, kErrStorage,
-                                "the stored set was written for another parameter schema");
+                if (c.slot < 0) {
+                    err = c.why;
+                    return kErrorFrame;
+                }
+                const Stored& s = c.stored;
                 if (!table_.replace(s.values, s.kernel, err)) return kErrorFrame;
                 staged_ = 0;
                 storage_state_ = kStorageOk;
@@ -342,6 +347,10 @@ private:
                 return kAck;
             }
             case kStart:
+                if (estop_latched_)
+                    return fail(err, kErrEstopped,
+                                "emergency stop latched: START refused until RESET (fpic rig "
+                                "reset), after checking the rig");
                 if (!start(f, err)) return kErrorFrame;
                 run_token_ = next_token();
                 w.put(kStart);
@@ -351,8 +360,13 @@ private:
                 end(kFlagStopped);
                 w.put(kStop);
                 return kAck;
-            case kEstop:  // handle() has stopped the motor
+            case kEstop:  // handle() has stopped the motor and set the latch
                 w.put(kEstop);
+                return kAck;
+            case kReset:  // the ESTOP latch cleared; the ACK says whether it was set
+                w.put(kReset);
+                w.put(estop_latched_ ? 1 : 0);
+                estop_latched_ = false;
                 return kAck;
             default:
                 return unknown_type(f, err);
@@ -398,17 +412,15 @@ private:
         return tokens_;
     }
 
-    // The stored set when valid for this schema (else the defaults kept); the storage state
-    // HELLO reports (emulator._boot_storage).
+    // The usable stored set (storage.choose: this schema, passing the wire's checks, the newest
+    // such; else the defaults kept); the storage state HELLO reports (emulator._boot_storage).
     std::uint8_t boot_storage() {
-        Stored s;
-        const StorageStatus st = storage_.load(s);
-        if (st == kStoreEmpty) return storage_.blank() ? kStorageBlank : kStorageCorrupt;
-        if (st != kStoreOk) return kStorageCorrupt;
-        if (!detail::same_bytes(s.schema_hash, table_.schema_hash_bytes(), kHashSize))
-            return kStorageOtherSchema;
+        Choice c;
+        if (!storage_.choose(table_.schema_hash_bytes(), c)) return kStorageCorrupt;
+        if (c.slot < 0) return c.state;
         Error ignored;
-        return table_.replace(s.values, s.kernel, ignored) ? kStorageOk : kStorageCorrupt;
+        if (!table_.replace(c.stored.values, c.stored.kernel, ignored)) return kStorageCorrupt;
+        return c.state;
     }
 
     void hello_payload(Writer& w) {
@@ -419,6 +431,7 @@ private:
         w.u16(std::uint16_t(kBuffer));
         w.u16(session_);
         w.put(storage_state_);
+        w.put(estop_latched_ ? 1 : 0);
         encode_schema(w);
     }
 
@@ -632,6 +645,7 @@ private:
     Sample last_{};
     bool have_last_ = false;
     bool running_ = false;
+    bool estop_latched_ = false;  // set by every ESTOP; START refused until RESET
     std::uint8_t experiment_ = 0;
     std::uint16_t decimation_ = 1;
     std::uint16_t status_ = 0;
