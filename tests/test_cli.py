@@ -124,7 +124,7 @@ def test_no_command_is_a_usage_error(capsys):
 def test_console_script_help_does_not_load_commands():
     code = (
         "import sys; from fpic_jax.cli import main; rc = main(['--help']); "
-        "assert 'tuning.cli' not in sys.modules and 'matplotlib' not in sys.modules; "
+        "assert 'tuning.tune_cli' not in sys.modules and 'matplotlib' not in sys.modules; "
         "sys.exit(rc)"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

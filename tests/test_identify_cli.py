@@ -122,13 +122,14 @@ def test_tune_model_sets_every_load(tmp_path):
     """fpic tune --model: the model's constants on every load, each spring scaled alike."""
     import argparse
 
-    from tuning.cli import TUNE, _scenario_sets
+    from tuning._cli_common import scenario_sets
+    from tuning.tune_cli import TUNE
 
     parser = argparse.ArgumentParser()
     TUNE.add_arguments(parser)
     args = parser.parse_args(["--model", _model_file(tmp_path), "--loads", "none,1,2",
                               "--T", "1", "--out", str(tmp_path / "g.json")])
-    (s,) = _scenario_sets(args, ("trajectory",)).values()
+    (s,) = scenario_sets(args, ("trajectory",)).values()
     np.testing.assert_allclose(np.asarray(s.params.plant.J), 0.03)
     np.testing.assert_allclose(np.asarray(s.params.plant.D_s),
                                [0.0, 1.5 * fj.LOADS["1"], 1.5 * fj.LOADS["2"]])

@@ -84,7 +84,7 @@ def test_gains_and_model_files_are_written_by_the_one_writer(tmp_path, monkeypat
 def test_each_enumeration_is_defined_once():
     from hardware import params_table
     from tuning import _aggregate
-    from tuning.cli import _add_tune_arguments
+    from tuning.tune_cli import _add_tune_arguments
 
     assert tuning.AGGREGATIONS is fj.AGGREGATIONS is _aggregate.AGGREGATIONS
     assert params_table.KERNEL_KINDS is fj.GAINS_KERNEL_KINDS

@@ -7,7 +7,7 @@ from fpic_jax import load_gains
 from fpic_jax.cli import main
 from hardware.gains import plan
 from hardware.params_table import SCHEMA, ParamTable
-from tuning.cli import default_method
+from tuning.tune_cli import default_method
 
 
 @pytest.mark.slow

@@ -6,7 +6,8 @@ import argparse
 import numpy as np
 
 import tuning
-from tuning.cli import TUNE, _scenario_sets, _tune_objective, parse_weights
+from tuning._cli_common import parse_weights, scenario_sets
+from tuning.tune_cli import DEFAULT_TERMS, TUNE, _tune_objective
 
 T, WINDOW = 1.2, (0.6, 1.2)  # short: CI size
 
@@ -44,8 +45,8 @@ def _tune_args(*extra):
 def test_fpic_tune_objective_is_the_recipe_it_built_before():
     args = _tune_args()
     experiments = ("trajectory", "setpoints")
-    sets = _scenario_sets(args, experiments)
-    terms = parse_weights(tuning.cli.DEFAULT_TERMS["dc-motor"], "--terms")
+    sets = scenario_sets(args, experiments)
+    terms = parse_weights(DEFAULT_TERMS["dc-motor"], "--terms")
     setpoint_terms = parse_weights(args.setpoint_terms, "--setpoint-terms")
     new = _tune_objective(args, sets, tuning.DEFAULT_PARAMS["dc-motor"],
                           {"trajectory": terms, "setpoints": setpoint_terms}, {})

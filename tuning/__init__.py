@@ -14,7 +14,8 @@ Modules: ``_space`` (parameter selection, bijections), ``_scenarios`` (batched s
 (random search, CMA-ES), ``_tune`` (one harness), ``_staged`` (a global phase in a small
 family, then a gradient method in a large one), ``_sweep`` (grids, chunked and sharded),
 ``_distributed`` (several processes: jax.distributed, the launcher), ``_checkpoint``
-(checkpoints, resume, Ctrl-C), ``cli`` (``fpic tune`` / ``fpic sweep``).
+(checkpoints, resume, Ctrl-C), ``tune_cli`` and ``sweep_cli``
+(``fpic tune``, ``fpic sweep``; their shared options in ``_cli_common``).
 """
 
 from fpic_jax import (  # the gains and log file formats are the core's (re-exported)

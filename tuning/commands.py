@@ -3,7 +3,9 @@
 
 from fpic_jax import Command
 
-TUNE = Command("tune", "tuning.cli:TUNE", "tune controller parameters with gradients (or CMA-ES)")
-SWEEP = Command("sweep", "tuning.cli:SWEEP", "sweep parameters over a grid (vmapped, sharded)")
+TUNE = Command("tune", "tuning.tune_cli:TUNE",
+               "tune controller parameters with gradients (or CMA-ES)")
+SWEEP = Command("sweep", "tuning.sweep_cli:SWEEP",
+                "sweep parameters over a grid (vmapped, sharded)")
 IDENTIFY = Command("identify", "tuning.identification.cli:IDENTIFY",
                    "fit the plant to logged experiments (an fpic-model/1 file)")

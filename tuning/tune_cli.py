@@ -1,160 +1,28 @@
-"""``fpic tune`` and ``fpic sweep``: the :data:`TUNE` and :data:`SWEEP` command objects.
+"""``fpic tune``: the :data:`TUNE` command object.
 
-Declared in :mod:`tuning.commands` (entry points); exit statuses as for every ``fpic`` command
-(0 ok, 1 a failed run or I/O error, 2 a bad option or value, reported before anything runs).
+Declared in :mod:`tuning.commands` (entry point ``tune``); exit statuses as for every ``fpic``
+command (0 ok, 1 a failed run or I/O error, 2 a bad option or value, reported before anything
+runs). The scenario options it shares with ``fpic sweep``: :mod:`tuning._cli_common`.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import os
 import sys
 
 import fpic_jax as fj
-from fpic_jax import PROG, parse_sets, parse_window, to_json
+from fpic_jax import PROG, to_json
 
 from . import _defaults
-
-_PLANTS = tuple(reversed(fj.PLANTS))  # dc-motor first: the default
-_LOADS = fj.LOAD_NAMES
-_EXPERIMENTS = fj.EXPERIMENTS
-
-
-# ------------------------------------------------------------------------------------------
-# shared parsing
-
-
-def _csv(text: str, what: str, choices=None) -> tuple[str, ...]:
-    items = tuple(s.strip() for s in text.split(",") if s.strip())
-    if not items:
-        raise ValueError(f"{what}: give at least one value")
-    if choices is not None:
-        for s in items:
-            if s not in choices:
-                raise ValueError(f"{what}: {s!r} is not one of {', '.join(choices)}")
-    return items
-
-
-
-
-def _seeds(text: str, what: str) -> tuple[int, ...]:
-    """``"0,1,2"`` -> ``(0, 1, 2)``, each an integer in [0, MAX_SEED]."""
-    out = []
-    for s in _csv(text, what):
-        try:
-            seed = int(s)
-        except ValueError:
-            seed = -1
-        if not 0 <= seed <= fj.MAX_SEED:
-            raise ValueError(f"{what}: {s!r} is not an integer in [0, 2**63 - 1]")
-        out.append(seed)
-    return tuple(out)
-
-
-def parse_weights(text: str, what: str) -> dict[str, float]:
-    """``"mu_e=1,e_max=0.5"`` -> ``{"mu_e": 1.0, "e_max": 0.5}`` (a bare name has weight 1)."""
-    from ._terms import TERMS
-
-    out = {}
-    for item in _csv(text, what):
-        name, sep, w = item.partition("=")
-        name = name.strip()
-        if name not in TERMS:
-            raise ValueError(f"{what}: unknown term {name!r}; valid: {', '.join(TERMS)}")
-        try:
-            out[name] = float(w) if sep else 1.0
-        except ValueError:
-            raise ValueError(f"{what}: weight of {name} is not a number: {w!r}") from None
-        if not math.isfinite(out[name]):
-            raise ValueError(f"{what}: weight of {name} must be finite")
-    return out
-
-
-def _add_scenario_arguments(a, *, multi_experiment: bool):
-    from fpic_jax import CONTROLLERS, DEFORMATION_NAMES
-
-    a("--plant", choices=_PLANTS, default="dc-motor",
-      help="dc-motor (the rig, Section 6) or puma3 (the arm, Section 5) (default: dc-motor)")
-    a("--controller", choices=CONTROLLERS, default="wspd", help="kinematic block (default: wspd)")
-    a("--deformation", choices=DEFORMATION_NAMES, default="rotation",
-      help="adaptive deformation (default: rotation)")
-    a("--loads", default="none,1,2", metavar="L1,L2",
-      help="dc-motor: spring loads, each a scenario of the batch (default: none,1,2)")
-    if multi_experiment:
-        a("--experiments", default="trajectory,setpoints", metavar="E1,E2",
-          help="dc-motor: trajectory and/or setpoints, each a task of the objective, summed "
-               "(default: trajectory,setpoints)")
-    else:
-        a("--experiment", choices=_EXPERIMENTS, default="trajectory",
-          help="dc-motor: trajectory or setpoints (default: trajectory)")
-    a("--T", type=float, default=None, metavar="S",
-      help="trajectory horizon [s] (default: dc-motor 45 for sweeps and 20 for tuning, i.e.\n"
-           "one period after the 10 s transient; puma3 10)")
-    a("--window", default=None, metavar="T0:T1",
-      help="window of the tracking terms and metrics [s] (default: 10:45 clipped to T on "
-           "dc-motor; 1:T on puma3)")
-    a("--mismatch-draws", type=int, default=0, metavar="N",
-      help="per load (or for the arm), N plants with log-normally perturbed parameters")
-    a("--mismatch-spread", type=float, default=0.1, metavar="S",
-      help="std of the log of the relative perturbation (default: 0.1)")
-    a("--noise-sigma", type=float, default=0.0, metavar="SIGMA",
-      help="puma3: position noise std [rad] (> 0: noisy sensing, one key per --noise-seeds)")
-    a("--noise-seeds", default="0", metavar="S1,S2", help="puma3: noise seeds (default: 0)")
-    a("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
-      help="starting/frozen parameter or loop key (dt, h_max, ...), as in 'fpic simulate'")
-    a("--model", default=None, metavar="MODEL.json",
-      help="an identified plant (fpic-model/1, from fpic identify): its parameters replace the "
-           "plant's defaults (--set still wins; each load's spring: its nominal constant times "
-           "the identified ratio)")
-    a("--seed", type=int, default=0, help="seed of model-mismatch draws and random methods")
-    a("--no-progress", action="store_true", help="no progress bar")
-
-
-def _scenario_sets(args, experiments):
-    """{experiment: ScenarioSet} from the shared options (:func:`tuning.default_scenarios`)."""
-    from ._recipe import default_scenarios
-
-    sets = parse_sets(args.sets, args.plant)
-    springs = 1.0
-    if getattr(args, "model", None):
-        record = fj.load_model(args.model)
-        model = fj.model_overrides(record, args.plant)
-        if args.plant == "dc-motor":  # the spring constant is the load's: scaled per load below
-            model.pop("D_s", None)
-            springs = 1.0 if "D_s" in sets else fj.spring_ratio(record)
-        sets = {**model, **sets}
-    window = parse_window(args.window)
-    _seeds(str(args.seed), "--seed")
-    if args.T is not None and not (math.isfinite(args.T) and args.T > 0):
-        raise ValueError(f"--T must be a horizon > 0 s; got {args.T:g}")
-    T_set = sets.pop("T", None)
-    T = args.T if args.T is not None else T_set
-    if args.mismatch_draws < 0:
-        raise ValueError(f"--mismatch-draws must be ≥ 0; got {args.mismatch_draws}")
-    if args.plant == "puma3":
-        if args.noise_sigma < 0:
-            raise ValueError("--noise-sigma must be ≥ 0 rad")
-        seeds = _seeds(args.noise_seeds, "--noise-seeds")
-    else:
-        seeds = (0,)
-    out = default_scenarios(
-        args.plant, args.controller, args.deformation, experiments=experiments,
-        loads=_csv(args.loads, "--loads", _LOADS) if args.plant == "dc-motor" else (),
-        T=T, window=window, mismatch_draws=args.mismatch_draws,
-        mismatch_spread=args.mismatch_spread, noise_sigma=args.noise_sigma, noise_seeds=seeds,
-        seed=args.seed, **sets)
-    if springs != 1.0:
-        for e, s in out.items():
-            p = s.params
-            out[e] = dataclasses.replace(s, params=p._replace(
-                plant=p.plant._replace(D_s=p.plant.D_s * springs)))
-    return out
-
-
-# ------------------------------------------------------------------------------------------
-# tune
+from ._cli_common import (
+    EXPERIMENTS,
+    add_scenario_arguments,
+    parse_weights,
+    scenario_sets,
+    split_csv,
+)
 
 # fpic tune's defaults (tuning/_defaults.py), in the CLI's syntax
 DEFAULT_PARAMS = {k: ",".join(v) for k, v in _defaults.DEFAULT_PARAMS.items()}
@@ -195,7 +63,7 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
         "  fpic tune --plant puma3 --params Lambda,lam --T 2 --terms e_max=1,effort=0.2"
     )
     a = parser.add_argument
-    _add_scenario_arguments(a, multi_experiment=True)
+    add_scenario_arguments(a, multi_experiment=True)
     a("--params", default=None, metavar="P1,P2",
       help="parameters to tune, the others frozen (default: dc-motor " + DEFAULT_PARAMS[
           "dc-motor"] + "; puma3 " + DEFAULT_PARAMS["puma3"] + "); a gain per joint as "
@@ -339,7 +207,7 @@ def _coarse_objective(args, experiments, weights, regularization, names):
     from ._staged import parametric_names
 
     kept = [s for s in args.sets if s.partition("=")[0].strip() not in ("kernel", "taps_M")]
-    sets = _scenario_sets(argparse.Namespace(**{**vars(args), "sets": kept}), experiments)
+    sets = scenario_sets(argparse.Namespace(**{**vars(args), "sets": kept}), experiments)
     reg = {k: w for k, w in regularization.items() if k != "taps_roughness"}
     return _tune_objective(args, sets, parametric_names(names), weights, reg or None)
 
@@ -398,12 +266,12 @@ def run_tune(args: argparse.Namespace) -> int:
 
     _use_every_core(args)
     # every option is checked before anything runs
-    experiments = _csv(args.experiments, "--experiments", _EXPERIMENTS)
+    experiments = split_csv(args.experiments, "--experiments", EXPERIMENTS)
     if args.plant == "puma3" and args.experiments == "trajectory,setpoints":
         experiments = ("trajectory",)
     args.params = args.params or DEFAULT_PARAMS[args.plant]
     args.terms = args.terms or DEFAULT_TERMS[args.plant]
-    names = _csv(args.params, "--params")
+    names = split_csv(args.params, "--params")
     args.method = args.method or default_method(names)
     if not any("taps@" in n for n in names):  # a free kernel's logits need the loop: below
         param_space(expand_joints(names, fj.PLANT_JOINTS[args.plant]), parse_bounds(args.bounds))
@@ -448,7 +316,7 @@ def run_tune(args: argparse.Namespace) -> int:
     fj.check_output_path(args.out, "--out")  # and the PNGs next to it
     dist.join(args)  # one of several processes: joined before any JAX computation
 
-    sets = _scenario_sets(args, experiments)
+    sets = scenario_sets(args, experiments)
     first = next(iter(sets.values()))
     names = tuned_names(names, sets)
     _check_tune_memory(args, sets, len(names))
@@ -502,7 +370,7 @@ def run_tune(args: argparse.Namespace) -> int:
         notes += f"; finite-difference check: max rel. error {fd['rel_error']:.2e}"
     record = make_gains_record(
         controller=args.controller, deformation=args.deformation, plant=args.plant,
-        loads=list(_csv(args.loads, "--loads")) if args.plant == "dc-motor" else [],
+        loads=list(split_csv(args.loads, "--loads")) if args.plant == "dc-motor" else [],
         dt=first.loop.dt, params=knobs.control, sensing=knobs.sensing,
         tuned=[n for n in space.names if not n.startswith("taps@")],
         scenario=scen,
@@ -542,143 +410,3 @@ def run_tune(args: argparse.Namespace) -> int:
 
 #: ``fpic tune``.
 TUNE = argparse.Namespace(add_arguments=_add_tune_arguments, run=run_tune)
-
-
-# ------------------------------------------------------------------------------------------
-# sweep
-
-_SWEEP_DESCRIPTION = """\
-Sweep controller parameters over a grid (--grid NAME=LO:HI:N[:log] or NAME=V1,V2,..., repeat
-for more axes) or random samples (--random N with --bounds NAME=LO:HI), every point over every
-scenario (loads, mismatch draws), vmapped in chunks and sharded across all JAX devices. Each
-(point, scenario) keeps its status: failed runs are reported, the rest kept. Writes NPZ
-(--out), CSV (--csv, default next to --out) and a heatmap / line / facet plot (--plot).
-
-metrics: mu_e, e_max, sigma_e [rad] over the window, rms_Q, chattering [Q/s]; with
---experiment setpoints also overshoot_pct [%], t_s [s], e_ss [rad] (worst set-point)."""
-
-
-def _add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = _SWEEP_DESCRIPTION
-    parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.epilog = (
-        "examples:\n"
-        "  fpic sweep --grid Lambda=5:80:32 --grid lam=20:160:32 --metric mu_e "
-        "--out sweep.npz --plot sweep.png\n"
-        "  fpic sweep --grid Lambda=5:80:8 --grid lam=20:160:8 --grid H=50:400:8 --T 20\n"
-        "  fpic sweep --random 200 --bounds Lambda=5:80 --bounds p=0:3 --metric e_max"
-    )
-    a = parser.add_argument
-    _add_scenario_arguments(a, multi_experiment=False)
-    a("--grid", action="append", default=[], metavar="NAME=LO:HI:N",
-      help="a grid axis (repeatable; ':log' for a geometric grid)")
-    a("--random", type=int, default=None, metavar="N", help="N random samples within --bounds")
-    a("--bounds", action="append", default=[], metavar="NAME=LO:HI",
-      help="box of the random samples (repeatable)")
-    a("--metric", default="mu_e", help="metric of the plot and the summary (default: mu_e)")
-    a("--reduce", choices=("max", "mean"), default="max",
-      help="over scenarios, for the plot and the summary (default: max, the worst case)")
-    a("--chunk", type=int, default=64,
-      help="points per compiled call of each process (default: 64)")
-    a("--out", default="sweep.npz", metavar="FILE.npz", help="results (default: sweep.npz)")
-    a("--csv", default=None, metavar="FILE.csv", help="CSV (default: <out>.csv)")
-    a("--plot", default=None, metavar="FILE.png", help="plot (default: none)")
-    from ._distributed import add_arguments as add_run_arguments
-
-    add_run_arguments(a)
-
-
-def run_sweep(args: argparse.Namespace) -> int:
-    import jax
-    import numpy as np
-
-    from fpic_jax import describe, is_error
-
-    from ._space import parse_bounds
-    from ._sweep import (
-        check_sweep_memory,
-        grid_points,
-        parse_grid,
-        random_points,
-        save_csv,
-        save_npz,
-        sweep,
-    )
-
-    if bool(args.grid) == (args.random is not None):
-        raise ValueError("give either --grid (one or more) or --random N with --bounds")
-    metrics_ok = ("mu_e", "e_max", "sigma_e", "rms_Q", "chattering")
-    if args.experiment == "setpoints":
-        metrics_ok += ("overshoot_pct", "t_s", "e_ss")
-    if args.metric not in metrics_ok:
-        raise ValueError(f"--metric must be one of {', '.join(metrics_ok)}; got {args.metric!r}")
-    if args.chunk < 1:
-        raise ValueError(f"--chunk must be ≥ 1; got {args.chunk}")
-    if not str(args.out).endswith(".npz"):
-        raise ValueError(f"--out must name a .npz file; got {args.out!r}")
-    from . import _checkpoint as ckpt
-    from . import _distributed as dist
-
-    dist.check_arguments(args)
-    csv_path = args.csv or os.path.splitext(args.out)[0] + ".csv"
-    for path, opt in ((args.out, "--out"), (csv_path, "--csv"), (args.plot, "--plot")):
-        if path:
-            fj.check_output_path(path, opt)
-    dist.join(args)  # one of several processes: joined before any JAX computation
-    if args.grid:
-        axes = dict(parse_grid(g) for g in args.grid)
-        if len(axes) != len(args.grid):
-            raise ValueError("each --grid parameter may appear once")
-        size = (math.prod(len(v) for v in axes.values()), len(axes))
-    else:
-        bounds = parse_bounds(args.bounds)
-        size = (args.random, len(bounds))
-    s = _scenario_sets(args, (args.experiment,))[args.experiment]
-    check_sweep_memory(s, *size, args.chunk)  # before the grid is built
-    if args.grid:
-        names, points = grid_points(axes)
-        axis_values = tuple(axes.values())
-    else:
-        names, points = random_points(bounds, args.random, args.seed)
-        axis_values = None
-    launched = dist.launch_if_asked(args)
-    if launched is not None:
-        return launched
-    primary = dist.is_primary()
-    if primary:
-        print(f"sweep {len(points)} points x {s.size} scenarios on {len(jax.devices())} "
-              f"device(s) ({jax.devices()[0].platform}, {dist.process_count()} process(es))",
-              file=sys.stderr)
-    with ckpt.interruptible(), ckpt.using(ckpt.from_args(args, "sweep")):
-        res = sweep(s, names, points, axes=axis_values, chunk=args.chunk,
-                    progress=not args.no_progress)
-    if not primary:  # process 0 writes and reports
-        return 130 if res.partial else 0
-    save_npz(args.out, res)
-    save_csv(csv_path, res)
-    if res.partial:
-        print(f"{PROG}: interrupted: wrote the {len(res.points)} of {res.total} points done "
-              f"(partial) to {args.out}, {csv_path}" + (
-                  f"; --resume continues from {args.checkpoint}" if args.checkpoint else ""),
-              file=sys.stderr)
-        return 130
-    points = res.points
-    failed = is_error(res.status)
-    z = res.reduced(args.metric, args.reduce)
-    print(f"{failed.any(axis=1).sum()} of {len(points)} points failed on some scenario")
-    for st in np.unique(res.status[failed]) if failed.any() else ():
-        print(f"  {describe(int(st))}: {(res.status == st).sum()} runs")
-    if np.isfinite(z).any():
-        i = int(np.nanargmin(z))
-        best = ", ".join(f"{n} = {v:g}" for n, v in zip(names, points[i], strict=True))
-        print(f"best {args.reduce} {args.metric} = {z[i]:.6g} at {best}")
-    if args.plot:
-        from ._plots import plot_sweep
-
-        plot_sweep(args.plot, res, args.metric, args.reduce)
-    print(f"wrote {args.out}, {csv_path}" + (f", {args.plot}" if args.plot else ""))
-    return 0
-
-
-#: ``fpic sweep``.
-SWEEP = argparse.Namespace(add_arguments=_add_sweep_arguments, run=run_sweep)
