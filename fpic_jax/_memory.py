@@ -35,7 +35,8 @@ from ._kinematic import block_kernel, default_kernel_params, prepare_block
 from ._loop import RECORDED_FIELDS
 from ._params import ControlParams, LoopParams, SensingParams
 
-__all__ = ["MAX_STEPS", "MEMORY_FRACTION", "check_memory", "check_steps", "estimate_memory",
+__all__ = ["MAX_STEPS", "MEMORY_FRACTION", "check_memory", "check_steps", "check_substeps",
+           "estimate_memory",
            "kernel_residual_bytes", "memory_limit", "require_memory"]
 
 #: Most control steps in one run: the step index is an int32 (and step N's time is computed).
@@ -57,6 +58,21 @@ def check_steps(T: float, dt: float) -> int:
             "step index is an int32): shorten T or raise dt"
         )
     return int(round(ratio))
+
+
+def check_substeps(n_steps: int, dt: float, substeps) -> None:
+    """``ValueError`` naming plant_dt [s] when ``n_steps`` control steps of ``dt`` [s], each
+    integrated in ``substeps`` plant steps, make more than :data:`MAX_STEPS` plant steps (or
+    ``substeps`` is not finite): the run's work is its plant steps, not its control steps."""
+    total = float(n_steps) * float(substeps)
+    if math.isfinite(total) and total < MAX_STEPS + 0.5:
+        return
+    T = n_steps * dt
+    raise ValueError(
+        f"plant_dt = dt/substeps = {dt:g} s / {float(substeps):.3g} = {dt / float(substeps):.3g} "
+        f"s: N × substeps = {n_steps} × {float(substeps):.3g} = {total:.3g} plant integration "
+        f"steps; at most {MAX_STEPS}: plant_dt must be ≥ {T / MAX_STEPS:.3g} s (T/{MAX_STEPS}, "
+        "and ≤ dt): raise plant_dt or shorten T")
 
 
 def _nbytes(tree) -> int:
@@ -106,11 +122,13 @@ def estimate_memory(loop, batch: int = 1, *, grad: bool = False) -> int:
     """Bytes a rollout of ``loop`` (``batch`` elements at once) holds at its peak, estimated
     from the shapes alone (see :mod:`fpic_jax._memory`). ``grad``: a reverse pass through it
     too, counting the weighted sum's residuals per step (:func:`kernel_residual_bytes`; with
-    ``loop.checkpoint`` = c > 0 only one chunk's c steps and the chunks' carries)."""
+    ``loop.checkpoint`` = c > 0 only one chunk's c steps and the chunks' carries; and the
+    plant's sub-steps: q, q̇, q̈ of each of ``loop.substeps - 1`` inner steps per step)."""
     nbytes = loop.n_steps * _step_bytes(loop) + _fixed_bytes(loop)
     if grad:
         steps = loop.n_steps if loop.checkpoint <= 0 else min(loop.checkpoint, loop.n_steps)
-        nbytes += steps * kernel_residual_bytes(loop)
+        inner = (loop.substeps - 1) * 3 * loop.n * np.dtype(loop.dtype).itemsize
+        nbytes += steps * (kernel_residual_bytes(loop) + inner)
         if loop.checkpoint > 0:
             nbytes += (loop.n_steps // loop.checkpoint) * _fixed_bytes(loop) // 2
     return int(batch) * nbytes
@@ -171,7 +189,8 @@ def require_memory(nbytes: int, what: str, hint: str) -> None:
 
 def check_memory(loop, batch: int = 1, *, what: str | None = None) -> int:
     """Refuse (``ValueError``) a rollout of ``loop`` over ``batch`` elements that cannot be
-    represented (more than :data:`MAX_STEPS` steps) or cannot fit; returns the estimate
+    represented (more than :data:`MAX_STEPS` control steps, or plant steps:
+    :func:`check_substeps`) or cannot fit; returns the estimate
     [bytes]."""
     T = loop.n_steps * loop.dt
     if loop.n_steps > MAX_STEPS:
@@ -179,6 +198,7 @@ def check_memory(loop, batch: int = 1, *, what: str | None = None) -> int:
             f"n_steps = {loop.n_steps:.3g} control steps (T = {T:g} s at dt = {loop.dt:g} s); at "
             f"most {MAX_STEPS} (the step index is an int32): shorten T or raise dt"
         )
+    check_substeps(loop.n_steps, loop.dt, loop.substeps)
     nbytes = estimate_memory(loop, batch)
     if batch > 1 and estimate_memory(loop) <= memory_limit():
         hint = "run fewer elements at once"

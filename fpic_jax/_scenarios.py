@@ -16,7 +16,7 @@ from ._deformation import DEFORMATIONS
 from ._kernels import make_kernel
 from ._kinematic import BLOCKS, default_kernel_params, with_kernel
 from ._loop import ClosedLoop
-from ._memory import check_steps
+from ._memory import check_steps, check_substeps
 from ._model import Identity, InverseDynamics
 from ._params import ControlParams, LoopParams, SensingParams
 from ._puma3 import PUMA_APPROX, PUMA_EXACT, puma3
@@ -78,11 +78,14 @@ def _n_steps(T: float, dt: float) -> int:
     return n
 
 
-def _substeps(dt: float, plant_dt: float) -> int:
-    """Whole plant sub-steps per control period δt [s]; warns when ``plant_dt`` [s] is rounded."""
+def _substeps(dt: float, plant_dt: float, n_steps: int) -> int:
+    """Whole plant sub-steps per control period δt [s]; warns when ``plant_dt`` [s] is rounded.
+    ``ValueError`` when the ``n_steps`` control steps would take more than ``MAX_STEPS`` plant
+    steps (:func:`check_substeps`)."""
     if not (math.isfinite(plant_dt) and plant_dt > 0):
         raise ValueError(f"plant_dt (plant integration step) must be a finite number > 0 s; "
                          f"got {plant_dt!r}")
+    check_substeps(n_steps, dt, max(1.0, dt / plant_dt))
     substeps = max(1, int(round(dt / plant_dt)))
     used = dt / substeps
     if not math.isclose(used, plant_dt, rel_tol=1e-9):
@@ -193,7 +196,7 @@ def motor_scenario(
     dt = MOTOR_DT[controller] if dt is None else dt
     T = PARAMS["T"].default_for("dc-motor", experiment) if T is None else T
     n_steps = _n_steps(T, dt)
-    substeps = _substeps(dt, plant_dt)
+    substeps = _substeps(dt, plant_dt, n_steps)
     control = ControlParams(**PARAMS.defaults("control", "dc-motor", variant=controller))
     reference, ref_params = (
         (Cosine(), RIG_TRAJECTORY) if experiment == "trajectory" else (Setpoints(), RIG_SETPOINTS)
