@@ -174,6 +174,7 @@ from ._scenarios import (
     with_overrides,
 )
 from ._sensing import SENSING, EncoderSensing, ExactSensing, Measurement, NoisySensing, quantise
+from ._signals import Terminated, handling_signals, raise_for_signal, signal_status
 from ._simulate import BLOCK_FIELDS, simulate, simulate_batch, stack_params
 from ._spec import (
     AGGREGATIONS,
@@ -337,6 +338,10 @@ __all__ = [
     "Setpoints",
     "sample",
     "SimulationError",
+    "Terminated",
+    "handling_signals",
+    "raise_for_signal",
+    "signal_status",
     "ThrowUnderJitWarning",
     "jit",
     "simulation_errors",

@@ -6,7 +6,8 @@ command's implementation is imported only when it is the one being run (``fpic -
 fast). Exit statuses, for every command: 0 success,
 1 the run failed (:class:`fpic_jax.SimulationError`, an I/O error), 2 a usage error or bad value
 (argparse errors and any ``ValueError``, printed as ``fpic: error: <message>`` without a
-traceback; set ``FPIC_DEBUG=1`` to get the traceback instead).
+traceback; set ``FPIC_DEBUG=1`` to get the traceback instead), 130 Ctrl-C, 143 SIGTERM (handled
+as Ctrl-C is: temporary files removed; a tuner or sweep writes what is done, marked partial).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 from typing import Any
 
@@ -404,12 +406,16 @@ def _main(argv: list[str]) -> int:
         print(f"{PROG}: error: a command is required", file=sys.stderr)
         return 2
     args._argv = list(argv)  # the command line, for launchers that rerun it (--processes N)
-    rc = run(args)
+    from ._signals import sigterm_raises
+
+    with sigterm_raises():  # SIGTERM as Ctrl-C: cleaned up, then exit 143
+        rc = run(args)
     return 0 if rc is None else int(rc)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``fpic`` console script; returns the exit status (tests call it)."""
+    from ._signals import Terminated, signal_status
     from ._status import SimulationError
 
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -424,6 +430,9 @@ def main(argv: list[str] | None = None) -> int:
             return code
         print(code, file=sys.stderr)
         return 1
+    except Terminated:
+        print(f"{PROG}: terminated (SIGTERM)", file=sys.stderr)
+        return signal_status(signal.SIGTERM)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
