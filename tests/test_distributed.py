@@ -54,6 +54,7 @@ def _fpic(*args, timeout=180):
 @pytest.mark.slow
 def test_four_processes_join_and_a_dead_worker_is_named_not_waited_for(capfd, monkeypatch):
     monkeypatch.setenv("FPIC_HEARTBEAT_TIMEOUT", "60")  # the launcher, not the heartbeat, acts
+    monkeypatch.setenv("FPIC_MAX_PROCESSES", "4")  # more than the cores of a small CI machine
     cmd = [sys.executable, "-c", WORKER]
     assert dist.launch(cmd, 4) == 0
     assert "joined 4 [0, 1, 2, 3]" in capfd.readouterr().out

@@ -8,16 +8,19 @@ or every ``every_steps`` steps (and always when forced: at a stop), atomically (
 and rename: a ``kill -9`` leaves the previous checkpoint whole), by process 0 only. On resume
 ``restore(part)`` gives the state back on every process (read by process 0, broadcast).
 
-:class:`StopFlag` turns the first SIGINT (Ctrl-C) into a request the loops honour between
-steps (all processes agreeing on the step: :func:`tuning._distributed.any_process`); a second
-SIGINT interrupts at once.
+:class:`StopFlag` turns the first SIGINT (Ctrl-C) or SIGTERM into a request the loops honour
+between steps (all processes agreeing on the step: :func:`tuning._distributed.any_process`); a
+second one interrupts at once. The command then exits :func:`partial_status` (130 after Ctrl-C,
+143 after SIGTERM).
 """
 
 from __future__ import annotations
 
 import contextlib
 import contextvars
+import fcntl
 import functools
+import hashlib
 import os
 import pickle
 import signal
@@ -81,12 +84,14 @@ class Checkpointer:
                 from None
         if not isinstance(doc, dict) or doc.get("format") != FORMAT:
             raise ValueError(f"--resume: {self.path} is not an {FORMAT} checkpoint")
-        saved = doc.get("key", {})
+        saved, parts = doc.get("key", {}), doc.get("parts", {})
+        if not (isinstance(saved, dict) and isinstance(parts, dict)):
+            raise malformed(self.path, "its key and parts must be mappings")
         for k in sorted(set(saved) | set(self.key)):
             if saved.get(k) != self.key.get(k):
                 raise ValueError(f"--resume: {self.path} is from another run: {k} was "
                                  f"{saved.get(k)!r}, now {self.key.get(k)!r}")
-        self.parts = dict(doc.get("parts", {}))
+        self.parts = dict(parts)
 
     def restore(self, part: str) -> Any | None:
         """The state saved for ``part`` (None when there is none)."""
@@ -115,6 +120,25 @@ class Checkpointer:
         with fj.atomic_open(self.path, "wb") as f:
             f.write(blob)
         self.writes += 1
+
+
+def malformed(path, why: str, part: str | None = None) -> ValueError:
+    """The error of a checkpoint whose header is right but whose content is not (``raise
+    malformed(...)``): a command exits 2 with it, no traceback."""
+    what = f"the state of {part!r}" if part else "its content"
+    return ValueError(f"--resume: {path} is an {FORMAT} checkpoint but {what} is malformed "
+                      f"({why}); start afresh without --resume (or remove the file)")
+
+
+def check_state(path, part: str, saved, fields: Mapping[str, type | tuple]) -> dict:
+    """``saved`` (a part's state) when it is a dict holding each of ``fields`` with its type;
+    else :func:`malformed`."""
+    if not isinstance(saved, dict):
+        raise malformed(path, f"a {type(saved).__name__}, not a mapping", part)
+    for name, kind in fields.items():
+        if not isinstance(saved.get(name), kind):
+            raise malformed(path, f"{name} is {type(saved.get(name)).__name__}", part)
+    return saved
 
 
 class _Null:
@@ -158,9 +182,11 @@ class StopFlag:
     def __init__(self):
         self.requested = False
         self.stopped = False  # a loop ended early because of it
+        self.signum = signal.SIGINT  # what asked (a request without a signal reads as Ctrl-C)
 
-    def request(self) -> None:
+    def request(self, signum: int = signal.SIGINT) -> None:
         self.requested = True
+        self.signum = signum
 
     def agreed(self) -> bool:
         stop = dist.any_process(self.requested)
@@ -198,28 +224,87 @@ def agreed_budget(budget: Callable[[int, float], bool]) -> Callable[[int, float]
     return go_on
 
 
+#: The signal of the last stop request :func:`interruptible` saw (None: none yet).
+_last_signal: list[int | None] = [None]
+
+
+def partial_status() -> int:
+    """The exit status of a command that stopped early and wrote partial results: 128 + the
+    signal that asked (130 for Ctrl-C, also without a signal; 143 for SIGTERM)."""
+    return fj.signal_status(_last_signal[0] or signal.SIGINT)
+
+
 @contextlib.contextmanager
 def interruptible(flag: StopFlag | None = None):
-    """Inside the block the first SIGINT sets ``flag`` (the loops stop at their next step and
-    the command writes what is done, marked partial); a second one raises KeyboardInterrupt."""
+    """Inside the block the first SIGINT or SIGTERM sets ``flag`` (the loops stop at their next
+    step and the command writes what is done, marked partial, and exits
+    :func:`partial_status`); a second one raises KeyboardInterrupt (``fpic_jax.Terminated`` for
+    SIGTERM) at once. Outside the main thread nothing is installed."""
     flag = flag or StopFlag()
+    _last_signal[0] = None
 
     def handler(signum, frame):
         if flag.requested:
-            raise KeyboardInterrupt
-        flag.request()
+            fj.raise_for_signal(signum)
+        flag.request(signum)
+        _last_signal[0] = signum
 
-    try:
-        old = signal.signal(signal.SIGINT, handler)
-    except ValueError:  # not the main thread: no handler, Ctrl-C behaves as usual
-        old = None
     t = _stop.set(flag)
     try:
-        yield flag
+        with fj.handling_signals((signal.SIGINT, signal.SIGTERM), handler):
+            yield flag
     finally:
         _stop.reset(t)
-        if old is not None:
-            signal.signal(signal.SIGINT, old)
+
+
+def _lock_path(path: str) -> str:
+    return str(path) + ".lock"
+
+
+def _try_lock(path: str) -> int:
+    """A descriptor of ``path``'s lock file, locked (``fcntl.flock``, exclusive) for this
+    process; ``ValueError`` naming the holder when another run holds it."""
+    lock = _lock_path(path)
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise ValueError(f"--checkpoint {path}: in use by another run (pid {holder}, its "
+                             f"lock {lock}); give that run its own --checkpoint file, or wait "
+                             "for it to end") from None
+        try:  # the holder before us removed the file between our open and flock: again
+            same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def locked(path: str):
+    """Hold ``path``'s checkpoint lock (the file ``<path>.lock``, ``fcntl.flock``) for the block:
+    a second run given the same checkpoint is refused (``ValueError``) instead of overwriting
+    it. The lock file holds the holder's pid and is removed at the end (a ``kill -9`` leaves it,
+    unlocked: the next run takes it)."""
+    fd = _try_lock(path)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(_lock_path(path))
+        os.close(fd)
+
+
+def check_unlocked(path: str) -> None:
+    """``ValueError`` now, before any work, when another run holds ``path``'s lock."""
+    with locked(path):
+        pass
 
 
 #: Options that may change between a run and its resumption.
@@ -227,14 +312,28 @@ RESUMABLE_CHANGES = ("steps", "time_budget", "out", "csv", "plot", "no_progress"
                      "checkpoint", "checkpoint_every", "resume", "processes", "distributed")
 
 
+#: Options naming an input file: the key holds the file's content hash, not its path.
+INPUT_FILES = ("model",)
+
+
+def file_hash(path: str) -> str:
+    """``"sha256:<hex>"`` of the file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return "sha256:" + h.hexdigest()
+
+
 def args_key(args, command: str) -> dict[str, Any]:
     """A checkpoint key from a command's options: every option but those a resumed run may
-    change (:data:`RESUMABLE_CHANGES`)."""
-    out = {"command": command}
+    change (:data:`RESUMABLE_CHANGES`), an input file (:data:`INPUT_FILES`) by its content's
+    hash, and the software's version (``fpic_jax.__version__``)."""
+    out = {"command": command, "version": fj.__version__}
     for k, v in sorted(vars(args).items()):
         if k.startswith("_") or k in RESUMABLE_CHANGES or callable(v):
             continue
-        out[k] = v
+        out[k] = file_hash(v) if k in INPUT_FILES and v else v
     return out
 
 
@@ -247,13 +346,29 @@ def from_args(args, command: str) -> Checkpointer | None:
                         every_steps=every_steps, resume=args.resume)
 
 
+@contextlib.contextmanager
+def session(args, command: str):
+    """The block of a command's long work: :func:`interruptible`, the checkpoint of ``args``
+    locked (:func:`locked`, by the process that writes it) and current (:func:`from_args`)."""
+    path = getattr(args, "checkpoint", None)
+    lock = locked(path) if path and dist.is_primary() else contextlib.nullcontext()
+    with lock, interruptible(), using(from_args(args, command)):
+        yield
+
+
 def run_command(args, command: str, fn: Callable) -> Callable:
-    """``fn`` to call inside :func:`interruptible` with the checkpointer of ``args``
-    (:func:`from_args`) current: ``run_command(args, "tune", tune)(objective, ...)``."""
+    """``fn`` to call inside :func:`session`: ``run_command(args, "tune", tune)(objective,
+    ...)``."""
 
     @functools.wraps(fn)
     def call(*a, **kw):
-        with interruptible(), using(from_args(args, command)):
+        with session(args, command):
             return fn(*a, **kw)
 
     return call
+
+
+def raise_stopped():
+    """Raise what the last stop request's signal stands for (KeyboardInterrupt, or
+    ``fpic_jax.Terminated`` after SIGTERM): a loop stopped before it had anything to report."""
+    fj.raise_for_signal(_last_signal[0] or signal.SIGINT)

@@ -43,6 +43,16 @@ ENV_WORKER_OUTPUT = "FPIC_WORKER_OUTPUT"
 HEARTBEAT_TIMEOUT = 30
 #: Seconds the processes wait for each other at start-up.
 INIT_TIMEOUT = 120
+#: Exit statuses of a worker stopped by Ctrl-C (130) or SIGTERM (143), partial results written.
+INTERRUPTED = (130, 143)
+#: Environment variable: the most ``--processes`` a launcher on this host may start (default:
+#: the cores this process may run on). A cluster's processes are started by its own launcher
+#: (``--distributed`` under srun / mpirun), which this cap does not limit.
+ENV_MAX_PROCESSES = "FPIC_MAX_PROCESSES"
+#: Bytes one worker process holds before its share of the batch: Python, JAX and XLA's
+#: runtime and one compiled closed loop (measured: 390 MB peak RSS of ``fpic simulate --set
+#: T=1`` on CPU).
+WORKER_BYTES = 400 * 2**20
 
 _initialized = False
 
@@ -247,6 +257,39 @@ def _describe_exit(rc: int) -> str:
     return f"exit status {rc}"
 
 
+def max_processes() -> int:
+    """The most workers :func:`launch` may start here: ``$FPIC_MAX_PROCESSES`` when set, else
+    the cores this process may run on (``os.sched_getaffinity``)."""
+    if ENV_MAX_PROCESSES in os.environ:
+        return _env_int(ENV_MAX_PROCESSES, 1)
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def check_processes(processes, option: str = "--processes") -> int:
+    """``processes`` when this host can run that many workers (``ValueError`` otherwise, naming
+    ``option`` and the valid range): an integer in [1, :func:`max_processes`], and ``processes``
+    × :data:`WORKER_BYTES` within the memory limit (:func:`fpic_jax.require_memory`)."""
+    if not (isinstance(processes, int) and processes >= 1):
+        raise ValueError(f"{option} must be an integer ≥ 1; got {processes!r}")
+    cap = max_processes()
+    if processes > cap:
+        where = (f"${ENV_MAX_PROCESSES}" if ENV_MAX_PROCESSES in os.environ
+                 else f"the cores of this host; ${ENV_MAX_PROCESSES}=N sets another cap")
+        raise ValueError(f"{option} must be in [1, {cap}] ({where}; a cluster's processes: "
+                         f"--distributed under srun or mpirun); got {processes}")
+    if processes > 1:
+        import fpic_jax as fj
+
+        fj.require_memory(processes * WORKER_BYTES,
+                          f"{option} {processes}: {processes} worker processes "
+                          f"(≈ {WORKER_BYTES / 2**20:.0f} MiB each before their share of the "
+                          f"batch)", f"use fewer {option}")
+    return processes
+
+
 def launch(command: Sequence[str], processes: int, *, prog: str = "fpic",
            quiet_workers: bool = True, poll: float = 0.05, grace: float = 3.0) -> int:
     """Run ``command`` (an argv list) as ``processes`` workers joined by ``jax.distributed`` on
@@ -257,10 +300,11 @@ def launch(command: Sequence[str], processes: int, *, prog: str = "fpic",
     worker fails (a non-zero status or a signal) the others are stopped (SIGTERM, then SIGKILL
     after ``grace`` s) and an error naming the worker is printed; the status is the failed
     worker's (1 if it was killed). SIGINT/SIGTERM to the launcher go to every worker once (each
-    then stops cleanly and process 0 writes what is done).
+    then stops cleanly and process 0 writes what is done): a worker that exits with
+    :data:`INTERRUPTED` is waited for with the others, and the status is worker 0's (130 or
+    143).
     """
-    if not (isinstance(processes, int) and processes >= 1):
-        raise ValueError(f"--processes must be an integer ≥ 1; got {processes!r}")
+    check_processes(processes)
     port = free_port()
     base = dict(os.environ)
     base.update({ENV_COORDINATOR: f"127.0.0.1:{port}", ENV_NUM_PROCESSES: str(processes)})
@@ -282,6 +326,13 @@ def launch(command: Sequence[str], processes: int, *, prog: str = "fpic",
                                             start_new_session=True))
         while True:
             codes = [p.poll() for p in workers]
+            if any(c in INTERRUPTED for c in codes):
+                # stopped by a signal, as the others are (they agreed on the step): each
+                # finishes, process 0 writes what is done; no SIGTERM may cut that short
+                for p in workers:
+                    p.wait()
+                first = workers[0].returncode
+                return first if first != 0 else next(c for c in codes if c in INTERRUPTED)
             bad = [(i, c) for i, c in enumerate(codes) if c not in (None, 0)]
             if bad:
                 i, c = bad[0]
@@ -295,10 +346,9 @@ def launch(command: Sequence[str], processes: int, *, prog: str = "fpic",
                     except subprocess.TimeoutExpired:
                         p.kill()
                         p.wait()
-                if c != 130:  # an interrupt is reported by the workers themselves
-                    print(f"{prog}: error: worker {i} of {processes} (pid {workers[i].pid}) "
-                          f"died ({_describe_exit(c)}); stopped the other "
-                          f"{len(others)} worker(s)", file=sys.stderr)
+                print(f"{prog}: error: worker {i} of {processes} (pid {workers[i].pid}) "
+                      f"died ({_describe_exit(c)}); stopped the other "
+                      f"{len(others)} worker(s)", file=sys.stderr)
                 return c if c > 0 else 1
             if all(c == 0 for c in codes):
                 return 0
@@ -327,7 +377,8 @@ def add_arguments(a) -> None:
     ``--resume`` (``a`` is ``parser.add_argument``)."""
     a("--processes", type=int, default=1, metavar="N",
       help="run as N processes on this host joined by jax.distributed (CPU collectives: gloo), "
-           "the batch split between them; process 0 writes (default: 1)")
+           "the batch split between them; process 0 writes (default: 1; at most the cores, "
+           f"${ENV_MAX_PROCESSES} sets another cap)")
     a("--distributed", action="store_true",
       help="join a multi-process run: under SLURM (srun) or Open MPI (mpirun) the cluster is "
            f"detected; else ${ENV_COORDINATOR}=host:port, ${ENV_NUM_PROCESSES}, "
@@ -343,11 +394,12 @@ def add_arguments(a) -> None:
 
 
 def check_arguments(args) -> None:
-    """The run options' values, before any work (``ValueError``)."""
-    from ._checkpoint import parse_every
+    """The run options' values, before any work (``ValueError``): ``--processes`` within this
+    host (:func:`check_processes`), a ``--checkpoint`` that can be written and that no other
+    run holds (its lock, :func:`tuning._checkpoint.locked`)."""
+    from ._checkpoint import check_unlocked, parse_every
 
-    if not (isinstance(args.processes, int) and args.processes >= 1):
-        raise ValueError(f"--processes must be an integer ≥ 1; got {args.processes!r}")
+    check_processes(args.processes)
     if args.processes > 1 and args.distributed:
         raise ValueError("give --processes N (workers on this host) or --distributed (a "
                          "cluster's processes), not both")
@@ -358,6 +410,7 @@ def check_arguments(args) -> None:
         import fpic_jax as fj
 
         fj.check_output_path(args.checkpoint, "--checkpoint")
+        check_unlocked(args.checkpoint)
 
 
 def join(args) -> int:

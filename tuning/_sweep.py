@@ -260,9 +260,16 @@ def sweep(
     check = checkpointer if checkpointer is not None else ckpt.current()
     tag = _fingerprint(names, points, chunk, scenarios)
     saved = check.restore("sweep")
-    if saved is not None and saved.get("fingerprint") != tag:
-        raise ValueError(f"--resume: checkpoint {check.path} is of another sweep (other points, "
-                         "chunk or scenarios)")
+    if saved is not None:
+        ckpt.check_state(check.path, "sweep", saved, {"fingerprint": object, "done": int,
+                                                      "pieces": list})
+        if saved["fingerprint"] != tag:
+            raise ValueError(f"--resume: checkpoint {check.path} is of another sweep (other "
+                             "points, chunk or scenarios)")
+        if not (0 <= saved["done"] <= P and len(saved["pieces"]) == -(-saved["done"] // call)
+                and all(isinstance(p, tuple) and len(p) == 3 for p in saved["pieces"])):
+            raise ckpt.malformed(check.path, f"{saved['done']} points done in "
+                                 f"{len(saved['pieces'])} pieces", "sweep")
     pieces = list(saved["pieces"]) if saved is not None else []
     done = int(saved["done"]) if saved is not None else 0
     state = lambda: {"fingerprint": tag, "done": done, "pieces": list(pieces)}
@@ -291,7 +298,7 @@ def sweep(
         bar.close()
     check.save("sweep", len(pieces), state, force=True)
     if not pieces:
-        raise KeyboardInterrupt  # stopped before the first chunk: nothing to report
+        ckpt.raise_stopped()  # stopped before the first chunk: nothing to report
     metrics = {k: np.concatenate([p[0][k] for p in pieces]) for k in pieces[0][0]}
     status = np.concatenate([p[1] for p in pieces]).astype(np.int64)
     status_step = np.concatenate([p[2] for p in pieces]).astype(np.int64)

@@ -119,11 +119,11 @@ def run_sweep(args: argparse.Namespace) -> int:
         print(f"sweep {len(points)} points x {s.size} scenarios on {len(jax.devices())} "
               f"device(s) ({jax.devices()[0].platform}, {dist.process_count()} process(es))",
               file=sys.stderr)
-    with ckpt.interruptible(), ckpt.using(ckpt.from_args(args, "sweep")):
+    with ckpt.session(args, "sweep"):
         res = sweep(s, names, points, axes=axis_values, chunk=args.chunk,
                     progress=not args.no_progress)
     if not primary:  # process 0 writes and reports
-        return 130 if res.partial else 0
+        return ckpt.partial_status() if res.partial else 0
     save_npz(args.out, res)
     save_csv(csv_path, res)
     if res.partial:
@@ -131,7 +131,7 @@ def run_sweep(args: argparse.Namespace) -> int:
               f"(partial) to {args.out}, {csv_path}" + (
                   f"; --resume continues from {args.checkpoint}" if args.checkpoint else ""),
               file=sys.stderr)
-        return 130
+        return ckpt.partial_status()
     points = res.points
     failed = is_error(res.status)
     z = res.reduced(args.metric, args.reduce)

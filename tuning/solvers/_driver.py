@@ -149,17 +149,45 @@ def minimise(
     return result._replace(partial=True) if ckpt.stopped() else result
 
 
+def _saved(check, budget: Budget):
+    """The checkpoint's state of this part (None: none), checked: well formed, and no more steps
+    done than ``budget.steps`` allows (``ValueError``)."""
+    saved = check.restore(PART)
+    if saved is None:
+        return None
+    saved = ckpt.check_state(check.path, PART, saved, {
+        "record": _Record, "time": (float, int), "np_random": tuple, "state": object})
+    if not (np.isfinite(saved["time"]) and saved["time"] >= 0):
+        raise ckpt.malformed(check.path, f"time {saved['time']!r}", PART)
+    done = saved["record"].steps
+    if not (isinstance(done, int) and done >= 0):
+        raise ckpt.malformed(check.path, f"steps {done!r}", PART)
+    if budget.steps is not None and done > budget.steps:
+        raise ValueError(f"--resume: {check.path} holds {done} steps done, more than the "
+                         f"{budget.steps} asked (--steps, budget.steps): give --steps ≥ {done} "
+                         "to continue it, or start afresh without --resume")
+    try:
+        np.random.RandomState().set_state(saved["np_random"])
+    except Exception as exc:  # noqa: BLE001 - numpy's own TypeError, ValueError, IndexError...
+        raise ckpt.malformed(check.path, f"np_random: {type(exc).__name__} {exc}", PART) \
+            from None
+    return saved
+
+
 def _run(objective, solver, budget, values0, seed, meter):
+    check = ckpt.current()
+    saved = _saved(check, budget)  # before anything is compiled
     problem = objective if isinstance(objective, Problem) else Problem(objective)
     u0, moved = problem.start(values0)
     state, first = solver.init(problem, u0, seed, budget)
     rec = _Record()
     for s in as_steps(first):
         rec.see(s)
-    check = ckpt.current()
-    saved = check.restore(PART)
     elapsed = 0.0
     if saved is not None:
+        if type(saved["state"]) is not type(state):
+            raise ckpt.malformed(check.path, f"a {type(saved['state']).__name__} where "
+                                 f"{solver.name} keeps a {type(state).__name__}", PART)
         state, rec, elapsed = saved["state"], saved["record"], saved["time"]
         np.random.set_state(saved["np_random"])
     # the clock: wall time since the loop started, minus what compiling took meanwhile
