@@ -103,12 +103,16 @@ def atomic_open(path: str, mode: str = "wb", **kwargs):
     exception (removed when it raises). Readers see the old file or the new one, never half of
     one (JSON, NPZ, CSV, PNG, ...). The new file's mode follows the umask like any newly created
     file's (``0o666 & ~umask``). The project's one atomic writer (:func:`write_json`,
-    ``write_log``, ``save_gains``, ``save_model`` use it)."""
+    ``write_log``, ``save_gains``, ``save_model`` use it). An ``OSError`` without a file name
+    (a full disk: ``[Errno 28] No space left on device``) is raised again naming ``path``."""
     if not any(c in mode for c in "wx") or "+" in mode:
         raise ValueError(f"atomic_open writes a new file: mode 'w' or 'wb'; got {mode!r}")
     folder = os.path.dirname(os.path.abspath(path))
     suffix = os.path.splitext(path)[1]
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=suffix, dir=folder)
+    except OSError as exc:
+        raise _naming(exc, path) from exc
     try:
         os.fchmod(fd, 0o666 & ~_umask())  # mkstemp's 0600 would make outputs private
         with os.fdopen(fd, mode.replace("x", "w"), **kwargs) as f:
@@ -116,10 +120,25 @@ def atomic_open(path: str, mode: str = "wb", **kwargs):
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename is None:
+            raise _naming(exc, path) from exc
         raise
+
+
+#: Prefix of :func:`atomic_open`'s temporary files (then 8 random characters and the suffix).
+TEMP_PREFIX = ".tmp-"
+#: Bytes an output's file system must have free before a command starts its work.
+MIN_FREE_BYTES = 1 << 20
+
+
+def _naming(exc: OSError, path) -> OSError:
+    """``exc`` again (the same ``OSError`` subclass) with ``path`` as its file name."""
+    if exc.errno is None:
+        return OSError(f"{path}: {exc}")
+    return OSError(exc.errno, exc.strerror or os.strerror(exc.errno), os.fspath(path))
 
 
 @contextlib.contextmanager
@@ -150,8 +169,10 @@ def atomic_folder(out):
 
 def check_output_path(path, option: str = "--out", *, directory: bool = False) -> None:
     """Refuse (``ValueError`` naming ``option``), before any work, an output path that cannot be
-    written: a missing or unwritable folder, a folder where a file is expected (or a file where
-    a folder is, ``directory=True``: that folder may exist or not, its parent must)."""
+    written: a missing or unwritable folder (tried: a file is created and removed), a folder
+    where a file is expected (or a file where a folder is, ``directory=True``: that folder may
+    exist or not, its parent must), a name longer than the file system allows (its temporary
+    name included), a file system with less than :data:`MIN_FREE_BYTES` free."""
     path = os.fspath(path)
     if not path:
         raise ValueError(f"{option}: empty path")
@@ -171,3 +192,49 @@ def check_output_path(path, option: str = "--out", *, directory: bool = False) -
     if not directory and os.path.exists(target) and not os.access(target, os.W_OK):
         # replaced by a rename, but a read-only file is a sign the user does not want that
         raise ValueError(f"{option} {path}: the file is read-only")
+    _check_names(path, option, target, parent, directory)
+    _check_writable(path, option, target if directory and os.path.isdir(target) else parent)
+
+
+def _check_names(path, option, target, parent, directory) -> None:
+    """The file name (and :func:`atomic_open`'s temporary name for it) within the file system's
+    ``NAME_MAX``, the whole path within ``PATH_MAX``."""
+    def limit(name, default):
+        try:
+            return os.pathconf(parent, name)
+        except (OSError, ValueError):
+            return default
+
+    name_max, path_max = limit("PC_NAME_MAX", 255), limit("PC_PATH_MAX", 4096)
+    name = os.path.basename(target)
+    longest = name if directory else max(
+        name, TEMP_PREFIX + "x" * 8 + os.path.splitext(name)[1], key=lambda n: len(os.fsencode(n)))
+    n = len(os.fsencode(longest))
+    if n > name_max:
+        raise ValueError(f"{option} {path}: the name is too long ({n} bytes"
+                         + ("" if longest == name else " with the temporary file's prefix")
+                         + f"; this file system allows at most {name_max})")
+    if len(os.fsencode(target)) >= path_max:
+        raise ValueError(f"{option} {path}: the path is too long ({len(os.fsencode(target))} "
+                         f"bytes; at most {path_max - 1})")
+
+
+def _check_writable(path, option, parent) -> None:
+    """A file can really be created in ``parent`` (a read-only file system or an ACL fools
+    ``os.access``; root passes it everywhere) and its file system has
+    :data:`MIN_FREE_BYTES` free."""
+    try:
+        fd, probe = tempfile.mkstemp(prefix=TEMP_PREFIX, dir=parent)
+    except OSError as exc:
+        raise ValueError(f"{option} {path}: cannot create a file in {parent} "
+                         f"({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
+    try:
+        st = os.statvfs(parent)
+    except OSError:  # no statistics (some network file systems): not refused for that
+        return
+    free = st.f_bavail * st.f_frsize
+    if free < MIN_FREE_BYTES:
+        raise ValueError(f"{option} {path}: the file system of {parent} has {free} bytes free "
+                         f"(No space left on device; at least {MIN_FREE_BYTES} needed)")

@@ -291,8 +291,7 @@ def run(args: argparse.Namespace) -> int:
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration"))
     t_start = time.monotonic()
-    os.makedirs(args.out, exist_ok=True)
-    path = lambda name: os.path.join(args.out, name)
+    path = _output_folder(args.out)
     progress = not args.no_progress
 
     if args.no_tune:
@@ -387,6 +386,14 @@ def _emulator_failed(emu) -> bool:
     return emu.error is not None
 
 
+def _output_folder(out: str):
+    """``--out``, checked before any work (a folder that can be written, or created in one:
+    ``ValueError``) and created; returns ``name -> out/name``."""
+    fj.check_output_path(out, "--out", directory=True)
+    os.makedirs(out, exist_ok=True)
+    return lambda name: os.path.join(out, name)
+
+
 def _check_numbers(args, names) -> None:
     for name in names:
         v = getattr(args, name)
@@ -412,8 +419,7 @@ def run_identify(args: argparse.Namespace) -> int:
     if not 1 <= dither <= 64:
         raise ValueError(f"--dither must be in [1, 64]; got {dither}")
     t_start = time.monotonic()
-    os.makedirs(args.out, exist_ok=True)
-    path = lambda name: os.path.join(args.out, name)  # noqa: E731
+    path = _output_folder(args.out)
     progress = not args.no_progress
     truth = true_plant(args.load)
     rows, model = {}, None

@@ -8,6 +8,7 @@ runs). The scenario options it shares with ``fpic sweep``: :mod:`tuning._cli_com
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -256,7 +257,7 @@ def _use_every_core(args) -> None:
 def run_tune(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from fpic_jax import format_table, make_gains_record, save_gains
+    from fpic_jax import format_table, make_gains_record
 
     from ._plots import plot_loss_curves
     from ._recipe import tuned_names
@@ -313,7 +314,10 @@ def run_tune(args: argparse.Namespace) -> int:
     from . import _distributed as dist
 
     dist.check_arguments(args)
-    fj.check_output_path(args.out, "--out")  # and the PNGs next to it
+    stem = os.path.splitext(args.out)[0]
+    for path in (args.out, *(() if args.no_plots else (stem + "_loss.png",
+                                                       stem + "_response.png"))):
+        fj.check_output_path(path, "--out")  # the gains file and the PNGs next to it
     dist.join(args)  # one of several processes: joined before any JAX computation
 
     sets = scenario_sets(args, experiments)
@@ -380,8 +384,8 @@ def run_tune(args: argparse.Namespace) -> int:
     if result.partial:  # stopped by Ctrl-C: the best so far
         record.update(partial=True, step=len(result.history["loss"]))
     if not dist.is_primary():  # process 0 writes and reports
-        return 130 if result.partial else 0
-    save_gains(args.out, record)
+        return ckpt.partial_status() if result.partial else 0
+    _save_or_print(args.out, record)
     rows = {}
     for k in mb:
         for m in ("mu_e", "e_max", "overshoot_pct", "overshoot_meas_pct"):
@@ -396,9 +400,8 @@ def run_tune(args: argparse.Namespace) -> int:
               f"{args.out} (\"partial\": true)" + (
                   f"; --resume continues from {args.checkpoint}" if args.checkpoint else ""),
               file=sys.stderr)
-        return 130
+        return ckpt.partial_status()
     if not args.no_plots:
-        stem = os.path.splitext(args.out)[0]
         plot_loss_curves(stem + "_loss.png", {args.method: result.history})
         _responses(sets, before, after, space, stem + "_response.png",
                    f"{args.controller} + {args.deformation}: before (start) and after tuning")
@@ -406,6 +409,21 @@ def run_tune(args: argparse.Namespace) -> int:
     else:
         print(f"wrote {args.out}")
     return 0
+
+
+def _save_or_print(path: str, record: dict) -> None:
+    """Write the gains file; when that fails (a full disk, the folder gone), print the record
+    on stdout first (the tuned gains are not lost), then raise the ``OSError`` naming
+    ``path``."""
+    from fpic_jax import save_gains
+
+    try:
+        save_gains(path, record)
+    except OSError as exc:
+        print(f"{PROG}: error: cannot write {path} ({exc}); the gains file it should hold "
+              "follows on stdout", file=sys.stderr)
+        print(json.dumps(to_json(record), indent=2), flush=True)
+        raise
 
 
 #: ``fpic tune``.
