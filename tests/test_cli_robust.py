@@ -254,6 +254,9 @@ def test_a_checkpoint_in_use_is_refused_before_any_work(capsys, tmp_path):
         _refused(capsys, ["sweep", "--grid", "Lambda=5:80:4", "--out", tmp_path / "s.npz",
                           "--checkpoint", ck], r"in use by another run")
     assert ck.read_bytes() == b"the first run's checkpoint"
+    _refused(capsys, ["sweep", "--grid", "Lambda=5:80:4", "--out", tmp_path / "s.npz",
+                      "--checkpoint", tmp_path / ("c" * 253)],
+             r"cannot create its lock .*\.lock \(File name too long\)")
     assert sorted(os.listdir(tmp_path)) == ["same.ckpt"]  # the lock file went with the lock
     with ckpt.locked(str(ck)):  # free again
         pass

@@ -266,7 +266,11 @@ def _try_lock(path: str) -> int:
     process; ``ValueError`` naming the holder when another run holds it."""
     lock = _lock_path(path)
     while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as exc:  # a name at NAME_MAX, with ".lock" one too long; no access
+            raise ValueError(f"--checkpoint {path}: cannot create its lock {lock} "
+                             f"({exc.strerror or exc})") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
