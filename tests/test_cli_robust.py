@@ -309,16 +309,21 @@ def _write_parts(path, parts):
     ("not a dict", r"key and parts must be mappings"),
     ({"minimise": "full"}, r"np_random: "),
     ({"minimise": "state"}, r"a NoneType where random keeps"),
+    ({"minimise": "rng"}, r"its first step failed: AttributeError"),  # the right type, not inside
 ])
 def test_a_checkpoint_with_a_malformed_state_is_a_value_error(tmp_path, parts, why):
     path = str(tmp_path / "ck")
-    if parts in ({"minimise": "full"}, {"minimise": "state"}):  # a real one, then one field bad
+    field = parts.get("minimise") if isinstance(parts, dict) else None
+    if field in ("full", "rng", "state"):
+        # a real checkpoint, then one field made bad
         _run(2, path)
         with open(path, "rb") as f:
             doc = pickle.load(f)
         saved = doc["parts"]["minimise"]
         if parts["minimise"] == "full":
             saved["np_random"] = ("MT19937", "junk")
+        elif parts["minimise"] == "rng":
+            saved["state"] = saved["state"]._replace(rng=None)
         else:
             saved["state"] = None
         parts = doc["parts"]

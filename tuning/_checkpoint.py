@@ -7,6 +7,10 @@ one state per *part* (``"sweep"``, ``"cmaes"``, ``"gradient"``, ``"lm"``, ...). 
 or every ``every_steps`` steps (and always when forced: at a stop), atomically (temporary file
 and rename: a ``kill -9`` leaves the previous checkpoint whole), by process 0 only. On resume
 ``restore(part)`` gives the state back on every process (read by process 0, broadcast).
+The key (:func:`args_key`) holds the options, an input file's content hash and the software
+version; a part's state is checked before it is used (:func:`check_state`, :func:`malformed`).
+A command holds its checkpoint's lock for the run (:func:`locked`, :func:`session`): a second
+run given the same file is refused instead of overwriting it.
 
 :class:`StopFlag` turns the first SIGINT (Ctrl-C) or SIGTERM into a request the loops honour
 between steps (all processes agreeing on the step: :func:`tuning._distributed.any_process`); a

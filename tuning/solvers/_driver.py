@@ -200,9 +200,21 @@ def _run(objective, solver, budget, values0, seed, meter):
     if saved is not None:
         for _ in range(rec.steps):
             meter.update("resumed")
+    resumed = saved is not None  # the first step from a checkpoint's state: a fault is the file's
+
+    def guarded(fn, *a):
+        try:
+            return fn(*a)
+        except (AttributeError, TypeError, KeyError, IndexError) as exc:
+            if not resumed:
+                raise
+            raise ckpt.malformed(check.path, f"its first step failed: {type(exc).__name__}: "
+                                 f"{exc}", PART) from exc
+
     try:
-        while not solver.terminate(state) and agreed(rec.steps, now()):
-            state, out = solver.step(problem, state, Clock(rec.steps, now()))
+        while not guarded(solver.terminate, state) and agreed(rec.steps, now()):
+            state, out = guarded(solver.step, problem, state, Clock(rec.steps, now()))
+            resumed = False
             rec.steps += 1
             steps = as_steps(out)
             for s in steps:
