@@ -57,6 +57,7 @@ from ._gains import (
     load_gains,
     make_gains_record,
     save_gains,
+    save_gains_or_print,
     validate_gains,
 )
 from ._jit import ThrowUnderJitWarning, jit, simulation_errors
@@ -254,6 +255,7 @@ __all__ = [
     "parse_window",
     "run_metrics",
     "save_gains",
+    "save_gains_or_print",
     "set_keys",
     "set_keys_help",
     "to_json",

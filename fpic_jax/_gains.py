@@ -83,6 +83,7 @@ top-level keys are an error (so a typo does not pass silently); extras go in ``n
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -418,6 +419,21 @@ def save_gains(path: str, record: Mapping[str, Any]) -> None:
     atomically."""
     validate_gains(record)
     write_json(path, record)
+
+
+def save_gains_or_print(path: str, record: Mapping[str, Any], prog: str = "fpic") -> None:
+    """:func:`save_gains`; when writing fails (``OSError``: a full disk, the folder gone), the
+    record is printed on stdout first (indented JSON: the tuned gains are not lost) with a line
+    on stderr saying so, then the ``OSError`` (naming ``path``) is raised again."""
+    try:
+        save_gains(path, record)
+    except OSError as exc:
+        import sys
+
+        print(f"{prog}: error: cannot write {path} ({exc}); the gains file it should hold "
+              "follows on stdout", file=sys.stderr)
+        print(json.dumps(to_json(record), indent=2), flush=True)
+        raise
 
 
 def load_gains(path: str) -> dict[str, Any]:

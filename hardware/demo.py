@@ -311,9 +311,7 @@ def run(args: argparse.Namespace) -> int:
         values = {}
     _say(f"      {note}")
     record = _gains_record(values, args.load, args.tune_horizon, note, before_loss, after_loss)
-    with open(path("gains.json"), "w", encoding="utf-8") as f:
-        json.dump(record, f, indent=2)
-        f.write("\n")
+    fj.save_gains_or_print(path("gains.json"), record, PROG)  # printed if the write fails
 
     with contextlib.ExitStack() as stack:
         try:  # a fresh board (factory gains: the paper's); the client connected

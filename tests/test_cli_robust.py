@@ -337,7 +337,10 @@ def test_a_sweep_checkpoint_with_a_malformed_state_is_a_value_error(tmp_path):
     names, points = tuning.grid_points({"Lambda": np.linspace(5, 80, 3)})
     from tuning._sweep import _fingerprint
 
-    path, tag = str(tmp_path / "ck"), _fingerprint(names, points, 1, s)
+    import jax
+
+    chunk = len(jax.devices())  # chunk=1 rounded up to the devices (several on a CPU host)
+    path, tag = str(tmp_path / "ck"), _fingerprint(names, points, chunk, s)
     for bad in ({"done": "x"}, {"fingerprint": tag, "done": 1, "pieces": [1]},
                 {"fingerprint": tag, "done": 7, "pieces": []}):
         _write_parts(path, {"sweep": bad})
@@ -409,13 +412,12 @@ def test_fpic_tune_prints_the_gains_when_the_disk_fills_up(capsys, tmp_path, mon
     """What ``fpic tune`` does with its record once tuned (checked end to end by hand: exit 1,
     the record on stdout): the gains file that cannot be written is printed first."""
     from tests.helpers import write_gains
-    from tuning.tune_cli import _save_or_print
 
     record = fj.load_gains(write_gains(tmp_path / "made.json", Lambda=31.0))
     out = tmp_path / "g.json"
     _disk_full(monkeypatch)  # the pre-check passed; the disk fills during the work
     with pytest.raises(OSError, match=rf"No space left on device: '{out}'"):
-        _save_or_print(str(out), record)
+        fj.save_gains_or_print(str(out), record)
     stdout, err = capsys.readouterr()
     assert f"cannot write {out}" in err and "follows on stdout" in err
     printed = json.loads(stdout)

@@ -8,7 +8,6 @@ runs). The scenario options it shares with ``fpic sweep``: :mod:`tuning._cli_com
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -385,7 +384,7 @@ def run_tune(args: argparse.Namespace) -> int:
         record.update(partial=True, step=len(result.history["loss"]))
     if not dist.is_primary():  # process 0 writes and reports
         return ckpt.partial_status() if result.partial else 0
-    _save_or_print(args.out, record)
+    fj.save_gains_or_print(args.out, record, PROG)  # the gains printed if the write fails
     rows = {}
     for k in mb:
         for m in ("mu_e", "e_max", "overshoot_pct", "overshoot_meas_pct"):
@@ -409,21 +408,6 @@ def run_tune(args: argparse.Namespace) -> int:
     else:
         print(f"wrote {args.out}")
     return 0
-
-
-def _save_or_print(path: str, record: dict) -> None:
-    """Write the gains file; when that fails (a full disk, the folder gone), print the record
-    on stdout first (the tuned gains are not lost), then raise the ``OSError`` naming
-    ``path``."""
-    from fpic_jax import save_gains
-
-    try:
-        save_gains(path, record)
-    except OSError as exc:
-        print(f"{PROG}: error: cannot write {path} ({exc}); the gains file it should hold "
-              "follows on stdout", file=sys.stderr)
-        print(json.dumps(to_json(record), indent=2), flush=True)
-        raise
 
 
 #: ``fpic tune``.
