@@ -335,9 +335,9 @@ def test_a_checkpoint_with_a_malformed_state_is_a_value_error(tmp_path, parts, w
 def test_a_sweep_checkpoint_with_a_malformed_state_is_a_value_error(tmp_path):
     s = tuning.motor_scenarios(loads=("none",), T=0.02)
     names, points = tuning.grid_points({"Lambda": np.linspace(5, 80, 3)})
-    from tuning._sweep import _fingerprint
-
     import jax
+
+    from tuning._sweep import _fingerprint
 
     chunk = len(jax.devices())  # chunk=1 rounded up to the devices (several on a CPU host)
     path, tag = str(tmp_path / "ck"), _fingerprint(names, points, chunk, s)
