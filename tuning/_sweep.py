@@ -255,7 +255,6 @@ def sweep(
         )
         return metrics, out.status, out.status_step
 
-    run = dist.batch_evaluator(jax.vmap(one), np.zeros((call, len(names))), devices)
     P = points.shape[0]
     check = checkpointer if checkpointer is not None else ckpt.current()
     tag = _fingerprint(names, points, chunk, scenarios)
@@ -272,6 +271,8 @@ def sweep(
                                  f"{len(saved['pieces'])} pieces", "sweep")
     pieces = list(saved["pieces"]) if saved is not None else []
     done = int(saved["done"]) if saved is not None else 0
+    # compiled once the checkpoint (if any) is known to fit
+    run = dist.batch_evaluator(jax.vmap(one), np.zeros((call, len(names))), devices)
     state = lambda: {"fingerprint": tag, "done": done, "pieces": list(pieces)}
     bar = None
     if progress and dist.is_primary():
