@@ -207,12 +207,14 @@ def _check_names(path, option, target, parent, directory) -> None:
 
     name_max, path_max = limit("PC_NAME_MAX", 255), limit("PC_PATH_MAX", 4096)
     name = os.path.basename(target)
-    longest = name if directory else max(
-        name, TEMP_PREFIX + "x" * 8 + os.path.splitext(name)[1], key=lambda n: len(os.fsencode(n)))
+    # the temporary name next to it: atomic_open's file, atomic_folder's staging folder
+    temporary = (f".{name}.partial-" + "x" * 8 if directory
+                 else TEMP_PREFIX + "x" * 8 + os.path.splitext(name)[1])
+    longest = max(name, temporary, key=lambda n: len(os.fsencode(n)))
     n = len(os.fsencode(longest))
     if n > name_max:
         raise ValueError(f"{option} {path}: the name is too long ({n} bytes"
-                         + ("" if longest == name else " with the temporary file's prefix")
+                         + ("" if longest == name else " with its temporary name's additions")
                          + f"; this file system allows at most {name_max})")
     if len(os.fsencode(target)) >= path_max:
         raise ValueError(f"{option} {path}: the path is too long ({len(os.fsencode(target))} "

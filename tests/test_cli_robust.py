@@ -373,10 +373,11 @@ def test_demo_refuses_a_read_only_out_before_starting(capsys, tmp_path):
     ["sweep", "--grid", "Lambda=5:80:4", "--out", "{d}/{long}.npz"],
     ["simulate", "--json", "{d}/{long}.json"],
     ["demo", "--no-tune", "--out", "{d}/{long}"],
+    ["reproduce", "--out", "{d}/{a240}"],  # fine, its staging folder .NAME.partial-XXXXXXXX not
 ])
 def test_a_file_name_longer_than_the_file_system_allows_is_refused(capsys, tmp_path, argv):
-    argv = [a.format(d=tmp_path, long="n" * 300, a250="a" * 250) for a in argv]
-    _refused(capsys, argv, r"the name is too long \(\d+ bytes; this file system allows at most")
+    argv = [a.format(d=tmp_path, long="n" * 300, a250="a" * 250, a240="a" * 240) for a in argv]
+    _refused(capsys, argv, r"the name is too long \(\d+ bytes[^;]*; this file system allows")
     assert os.listdir(tmp_path) == []
 
 
