@@ -76,7 +76,8 @@ def no_workers(monkeypatch):
                                      ["sweep", "--grid", "Lambda=5:80:4", "--out", "{d}/s.npz"]])
 @pytest.mark.parametrize("n", ["99999999999", "cores+1"])
 def test_processes_beyond_the_cores_are_refused_before_any_worker(capsys, tmp_path, no_workers,
-                                                                  command, n):
+                                                                  monkeypatch, command, n):
+    monkeypatch.delenv("FPIC_MAX_PROCESSES", raising=False)
     cores = len(os.sched_getaffinity(0))
     n = str(cores + 1) if n == "cores+1" else n
     argv = [a.format(d=tmp_path) for a in command] + ["--processes", n]
@@ -165,9 +166,10 @@ sys.exit(143)
 """
 
 
-def test_launcher_lets_every_worker_finish_after_sigterm(tmp_path, capsys):
+def test_launcher_lets_every_worker_finish_after_sigterm(tmp_path, capsys, monkeypatch):
     """A worker that stopped on the forwarded SIGTERM (143) is not a dead one: the others are
     not sent another SIGTERM (which would cut process 0's writing short)."""
+    monkeypatch.setenv("FPIC_MAX_PROCESSES", "2")  # also on a 1-core machine
     def terminate_when_ready():
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline and len(list(tmp_path.glob("ready-*"))) < 2:
@@ -211,7 +213,8 @@ def test_sigterm_stops_a_two_process_sweep_partial(tmp_path):
         [sys.executable, "-m", "fpic_jax", "sweep", "--grid", "Lambda=5:80:400", "--T", "0.5",
          "--loads", "none", "--chunk", "1", "--out", str(out), "--no-progress", "--checkpoint",
          str(ck), "--checkpoint-every", "0", "--processes", "2"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=dict(ENV, FPIC_MAX_PROCESSES="2"))  # also on a 1-core machine
     _, err = _terminate_when(proc, ck)
     assert proc.returncode == 143, err
     z = np.load(out)

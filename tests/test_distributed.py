@@ -16,7 +16,9 @@ from fpic_jax.cli import main
 from sims import cache
 from tuning import _distributed as dist
 
-ENV = dict(os.environ, FPIC_HEARTBEAT_TIMEOUT="10", FPIC_WORKER_OUTPUT="all")
+# FPIC_MAX_PROCESSES: the 2-process runs also on a 1-core machine (the cap is the cores)
+ENV = dict(os.environ, FPIC_HEARTBEAT_TIMEOUT="10", FPIC_WORKER_OUTPUT="all",
+           FPIC_MAX_PROCESSES="4")
 
 
 @pytest.fixture(scope="module", autouse=True)
