@@ -54,6 +54,7 @@ from ._gains import (
     load_gains,
     make_gains_record,
     save_gains,
+    save_gains_or_print,
     validate_gains,
 )
 from ._jit import ThrowUnderJitWarning, jit, simulation_errors
@@ -165,6 +166,7 @@ from ._scenarios import (
     with_overrides,
 )
 from ._sensing import SENSING, EncoderSensing, ExactSensing, Measurement, NoisySensing, quantise
+from ._signals import Terminated
 from ._simulate import simulate, simulate_batch, stack_params
 from ._spec import (
     AGGREGATIONS,
@@ -232,6 +234,7 @@ __all__ = [
     "make_gains_record",
     "run_metrics",
     "save_gains",
+    "save_gains_or_print",
     "validate_gains",
     "MODEL_SCHEMA_VERSION",
     "load_model",
@@ -307,6 +310,7 @@ __all__ = [
     "Setpoints",
     "sample",
     "SimulationError",
+    "Terminated",
     "ThrowUnderJitWarning",
     "jit",
     "simulation_errors",

@@ -28,7 +28,7 @@ import time
 
 import fpic_jax as fj
 import tuning as tuning_defaults  # fpic tune's defaults (tuning.DEFAULT_*)
-from fpic_jax.files import write_json
+from fpic_jax.files import check_output_path, write_json
 
 PROG = "fpic demo"
 
@@ -294,8 +294,7 @@ def run(args: argparse.Namespace) -> int:
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration"))
     t_start = time.monotonic()
-    os.makedirs(args.out, exist_ok=True)
-    path = lambda name: os.path.join(args.out, name)
+    path = _output_folder(args.out)
     progress = not args.no_progress
 
     if args.no_tune:
@@ -315,9 +314,7 @@ def run(args: argparse.Namespace) -> int:
         values = {}
     _say(f"      {note}")
     record = _gains_record(values, args.load, args.tune_horizon, note, before_loss, after_loss)
-    with open(path("gains.json"), "w", encoding="utf-8") as f:
-        json.dump(record, f, indent=2)
-        f.write("\n")
+    fj.save_gains_or_print(path("gains.json"), record, PROG)  # printed if the write fails
 
     with contextlib.ExitStack() as stack:
         try:  # a fresh board (factory gains: the paper's); the client connected
@@ -390,6 +387,14 @@ def _emulator_failed(emu) -> bool:
     return emu.error is not None
 
 
+def _output_folder(out: str):
+    """``--out``, checked before any work (a folder that can be written, or created in one:
+    ``ValueError``) and created; returns ``name -> out/name``."""
+    check_output_path(out, "--out", directory=True)
+    os.makedirs(out, exist_ok=True)
+    return lambda name: os.path.join(out, name)
+
+
 def _check_numbers(args, names) -> None:
     for name in names:
         v = getattr(args, name)
@@ -415,8 +420,7 @@ def run_identify(args: argparse.Namespace) -> int:
     if not 1 <= dither <= 64:
         raise ValueError(f"--dither must be in [1, 64]; got {dither}")
     t_start = time.monotonic()
-    os.makedirs(args.out, exist_ok=True)
-    path = lambda name: os.path.join(args.out, name)  # noqa: E731
+    path = _output_folder(args.out)
     progress = not args.no_progress
     truth = true_plant(args.load)
     rows, model = {}, None
