@@ -4,6 +4,7 @@ are the builder's, with the values the recipe each assembled by hand gave before
 import argparse
 
 import numpy as np
+import pytest
 
 import tuning
 from tuning._cli_common import parse_weights, scenario_sets
@@ -42,6 +43,7 @@ def _tune_args(*extra):
     return parser.parse_args(["--T", str(T), "--window", f"{WINDOW[0]}:{WINDOW[1]}", *extra])
 
 
+@pytest.mark.slow
 def test_fpic_tune_objective_is_the_recipe_it_built_before():
     args = _tune_args()
     experiments = ("trajectory", "setpoints")

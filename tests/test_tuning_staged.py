@@ -10,23 +10,34 @@ import tuning
 M = 16
 
 
-@pytest.fixture(scope="module")
-def objectives():
+def _objectives(normalize: bool):
     kw = dict(T=0.12, window=(0.04, 0.12), loads=("1",), H=40)
     terms = {"mu_e": 1.0, "iae": 0.5}
     coarse = tuning.make_objective(
         tuning.param_space(["Lambda", "p", "eps"]),
-        [tuning.Task(tuning.motor_scenarios("wspd", "none", **kw), terms)])
+        [tuning.Task(tuning.motor_scenarios("wspd", "none", **kw), terms)], normalize=normalize)
     names = tuning.expand_joints(["Lambda", "lambda_a", "taps@*"], 1, taps=M)
     fine = tuning.make_objective(
         tuning.param_space(names),
         [tuning.Task(tuning.motor_scenarios("wspd", "none", kernel="taps", taps_M=M, **kw),
-                     terms)])
+                     terms)], normalize=normalize)
     return coarse, fine
 
 
-def test_lift_copies_shared_names_and_makes_the_paper_kernel_of_p_and_eps(objectives):
-    _, fine = objectives
+@pytest.fixture(scope="module")
+def objectives():
+    """The coarse (p, ε) and fine (free taps) objectives, normalised at their starts."""
+    return _objectives(True)
+
+
+@pytest.fixture(scope="module")
+def unnormalised():
+    """The same, not normalised (nothing compiled: for what is checked before any run)."""
+    return _objectives(False)
+
+
+def test_lift_copies_shared_names_and_makes_the_paper_kernel_of_p_and_eps(unnormalised):
+    _, fine = unnormalised
     v = tuning.lift_values({"Lambda": 31.0, "p": 1.7, "eps": 0.23, "lam": 5.0}, fine)
     base = fine.space.initial(fine.base_knobs[0])
     assert v.shape == (fine.space.size,) and v[0] == 31.0
@@ -83,8 +94,8 @@ def test_staged_refines_the_lifted_global_best_on_the_fine_clock(objectives):
     ({"steps": 0}, "steps must be an integer ≥ 1"),
     ({"steps": None, "time_budget": -5.0}, "time_budget must be a number of seconds > 0"),
 ])
-def test_bad_inputs_are_refused_before_anything_runs(objectives, kw, match):
-    coarse, fine = objectives
+def test_bad_inputs_are_refused_before_anything_runs(unnormalised, kw, match):
+    coarse, fine = unnormalised
     args = {"steps": 4, "progress": False, **kw}
     with pytest.raises(ValueError, match=match):
         tuning.tune_staged(coarse, fine, **args)
