@@ -19,7 +19,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -28,9 +27,11 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
+from bench_identify import emulated_csv, rig_values  # noqa: E402
+
 import fpic_jax as fj  # noqa: E402
 import tuning  # noqa: E402
-from bench_identify import emulated_csv, rig_values  # noqa: E402
+from fpic_jax.files import write_json  # noqa: E402
 
 TAU_C = float(fj.MotorParams().tau_c)
 TRUTH = {"deadband": 12.0, "tau_st": 0.8 * TAU_C, "backlash": 0.02}
@@ -85,8 +86,7 @@ def main(argv=None) -> int:
                   f"({100 * (brk / (TAU_C + TRUTH['tau_st']) - 1):+.1f} %)")
             out[name]["breakaway"] = brk
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=1)
+        write_json(args.json, out)
     return 0
 
 

@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import fpic_jax as fj
+from fpic_jax.files import write_json
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))  # the repository root: tests.helpers
@@ -110,7 +111,8 @@ def inductance(taus=(0.0, 5e-4, 1e-3, 2e-3)) -> dict:
                 lp = loop if tau == 0 else loop.replace(plant=ElectricMotor(tau_e=tau))
                 r = fj.simulate(lp, params)
                 m = fj.run_metrics(r.trajectory, loop.dt,
-                                   fj.default_window("dc-motor", experiment, loop.n_steps * loop.dt))
+                                   fj.default_window("dc-motor", experiment,
+                                                     loop.n_steps * loop.dt))
                 rows[f"{tau * 1e3:g} ms"] = {"mu_e": float(m.mu_e[0]), "e_max": float(m.e_max[0])}
             base = rows["0 ms"]
             for row in rows.values():
@@ -169,9 +171,11 @@ def main(argv=None) -> int:
               f"{row['ratio']:.2f}×")
     if not args.no_inductance:
         result["inductance"] = inductance()
-        print("armature inductance τ_e (closed loop, paper's gains, Load 1): Δ vs τ_e = 0 in counts")
+        print("armature inductance τ_e (closed loop, paper's gains, Load 1): Δ vs τ_e = 0 "
+              "in counts")
         for case, rows in result["inductance"].items():
-            cells = "  ".join(f"{k}: Δμ_e {v['d_mu_e_counts']:+.3f} Δe_max {v['d_e_max_counts']:+.2f}"
+            cells = "  ".join(f"{k}: Δμ_e {v['d_mu_e_counts']:+.3f} "
+                              f"Δe_max {v['d_e_max_counts']:+.2f}"
                               for k, v in rows.items() if k != "0 ms")
             print(f"  {case:22s} μ_e {rows['0 ms']['mu_e']:.4f} e_max {rows['0 ms']['e_max']:.4f}  "
                   + cells)
@@ -189,8 +193,7 @@ def main(argv=None) -> int:
                   f"({t['e_max'] / p['e_max']:.3f})  TV {p['pwm_tv']:.0f} → {t['pwm_tv']:.0f}"
                   f"  status {p['status']}/{t['status']}")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=1)
+        write_json(args.json, result)
     return 0
 
 

@@ -48,13 +48,6 @@ from ._dc_motor import (
     motor_plant,
     spring_torque,
 )
-from ._effects import (
-    contact,
-    drive_current,
-    soft_clip,
-    soft_deadzone,
-    stribeck,
-)
 from ._deformation import (
     DEFORMATIONS,
     DeformationStep,
@@ -65,6 +58,13 @@ from ._deformation import (
     rotate,
     rotation_matrix,
 )
+from ._effects import (
+    contact,
+    drive_current,
+    soft_clip,
+    soft_deadzone,
+    stribeck,
+)
 from ._filters import butterworth_lowpass, third_order_spectral_radius
 from ._gains import (
     GAINS_SCHEMA_VERSION,
@@ -72,6 +72,7 @@ from ._gains import (
     load_gains,
     make_gains_record,
     save_gains,
+    save_gains_or_print,
     validate_gains,
 )
 from ._jit import ThrowUnderJitWarning, jit, simulation_errors
@@ -183,6 +184,7 @@ from ._scenarios import (
     with_overrides,
 )
 from ._sensing import SENSING, EncoderSensing, ExactSensing, Measurement, NoisySensing, quantise
+from ._signals import Terminated
 from ._simulate import simulate, simulate_batch, stack_params
 from ._spec import (
     AGGREGATIONS,
@@ -250,6 +252,7 @@ __all__ = [
     "make_gains_record",
     "run_metrics",
     "save_gains",
+    "save_gains_or_print",
     "validate_gains",
     "MODEL_SCHEMA_VERSION",
     "load_model",
@@ -325,6 +328,7 @@ __all__ = [
     "Setpoints",
     "sample",
     "SimulationError",
+    "Terminated",
     "ThrowUnderJitWarning",
     "jit",
     "simulation_errors",

@@ -170,12 +170,13 @@ class DCMotor:
         h = loop.dt / loop.substeps
         m = values["J"] * theta / (values["J"] + theta)
         k_hi, c_hi = np.min(m) * (MESH_STABLE / h) ** 2, np.min(m) * MESH_STABLE / (2.0 * h)
-        if np.any(values["k_g"] >= k_hi):
+        k_g, c_g = np.max(values["k_g"]), np.max(values["c_g"])
+        if k_g >= k_hi:
             raise ValueError(f"k_g (gear mesh stiffness [N·m/rad]) must be in (0, {k_hi:.4g}) "
-                             f"at the plant step {h:g} s (stability); got {np.max(values['k_g']):g}")
-        if np.any(values["c_g"] >= c_hi):
+                             f"at the plant step {h:g} s (stability); got {k_g:g}")
+        if c_g >= c_hi:
             raise ValueError(f"c_g (gear mesh damping [N·m·s/rad]) must be in [0, {c_hi:.4g}) "
-                             f"at the plant step {h:g} s (stability); got {np.max(values['c_g']):g}")
+                             f"at the plant step {h:g} s (stability); got {c_g:g}")
 
 
 #: Largest ``ω_n·h`` (and ``c_g·h/m``·2) the mesh of the backlash plant may reach (the

@@ -137,8 +137,9 @@ MOTOR_HELD = {
 
 def motor_spec(load: str = "none", **overrides) -> PlantSpec:
     """The rig (:class:`fpic_jax.DCMotor`; the two-mass plant when ``backlash`` > 0) with
-    ``load`` mounted, start values from the registry (``overrides``: MotorParams fields). Fits ``J, omega0, tau_c`` (and ``D_s`` when a
-    spring is mounted); see the module docstring for why the others are held."""
+    ``load`` mounted, start values from the registry (``overrides``: MotorParams fields). Fits
+    ``J, omega0, tau_c`` (and ``D_s`` when a spring is mounted); see the module docstring for
+    why the others are held."""
     params = fj.motor_params(load, **overrides)
     fit = ("J", "omega0", "tau_c") + (("D_s",) if float(params.D_s) > 0 else ())
     held = {k: v for k, v in MOTOR_HELD.items() if k not in fit}
