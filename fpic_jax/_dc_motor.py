@@ -10,6 +10,13 @@ Output-shaft model, input the PWM duty ``u ∈ [−u_max, u_max]``::
 geometry are our choices. Torque–speed margin: the paper's trajectory 4π·cos(0.2πt) peaks at
 0.8π² ≈ 7.9 rad/s, 91 % of the no-load speed, so back-EMF alone takes 91 % of the duty there;
 with Load 1 the worst point needs ≈ 96 % (tested), so the default rig can follow it, narrowly.
+
+The bench's effects (issue 24; :mod:`fpic_jax._effects`, docs/choices.md "Rig effects"), off by
+default: with ``DCMotor(effects=True)`` the drive term is ``τ_s·i(u, q̇)`` (deadband, supply sag,
+current limit) and the friction gains the static excess ``τ_st·exp(−(q̇/v_st)²)·tanh(q̇/v_s)``;
+``DCMotor(backlash=True)`` splits the inertia into the motor side J and the output θ_w, coupled
+through a gear mesh with play β (:meth:`DCMotor.substep`). :func:`motor_plant` picks the
+structure from the values.
 """
 
 from __future__ import annotations
