@@ -36,7 +36,18 @@ from ._batch import (
     use_host_devices,
 )
 from ._batch import apply_host_devices_env as _apply_host_devices_env
-from ._dc_motor import LOADS, DCMotor, MotorParams, dc_motor, motor_params, spring_torque
+from ._dc_motor import (
+    LOADS,
+    DCMotor,
+    MotorParams,
+    dc_motor,
+    dc_motor_backlash,
+    dc_motor_effects,
+    friction,
+    motor_params,
+    motor_plant,
+    spring_torque,
+)
 from ._deformation import (
     DEFORMATIONS,
     DeformationStep,
@@ -46,6 +57,13 @@ from ._deformation import (
     augment,
     rotate,
     rotation_matrix,
+)
+from ._effects import (
+    contact,
+    drive_current,
+    soft_clip,
+    soft_deadzone,
+    stribeck,
 )
 from ._filters import butterworth_lowpass, third_order_spectral_radius
 from ._gains import (
@@ -139,7 +157,7 @@ from ._model_file import (
 )
 from ._params import ControlParams, LoopParams, SensingParams
 from ._parts import Block, Deformation, Model, Plant, Reference, Sensing
-from ._plant import LagrangianPlant, PlantState, integrate
+from ._plant import LagrangianPlant, PlantState, integrate, plant_state
 from ._puma3 import PUMA_APPROX, PUMA_EXACT, PumaParams, puma3
 from ._reference import (
     PUMA_TRAJECTORY,
@@ -328,7 +346,17 @@ __all__ = [
     "integrate",
     "is_error",
     "motor_params",
+    "motor_plant",
     "motor_scenario",
+    "dc_motor_backlash",
+    "dc_motor_effects",
+    "friction",
+    "contact",
+    "drive_current",
+    "soft_clip",
+    "soft_deadzone",
+    "stribeck",
+    "plant_state",
     "puma3",
     "puma_scenario",
     "quantise",

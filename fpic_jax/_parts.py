@@ -35,6 +35,11 @@ class Plant(Protocol):
     (``ValueError`` naming what is wrong; :class:`~fpic_jax.LagrangianPlant`: a symmetric
     positive definite ``M(q)``), which ``validate`` calls at the start state ``q0`` and
     identification at each log's first position.
+    Optional, for a plant with hidden state (the backlash plant's motor side):
+    ``init_internal(params, q, qd) -> internal`` (a pytree; ``()`` = none) and
+    ``substep(params, q, qd, internal, Q, h) -> (q, qd, internal)``, one integration step
+    ``h`` [s]; :func:`fpic_jax.integrate` then steps it instead of calling ``accel``, and the
+    state travels in ``PlantState.internal`` (:func:`fpic_jax.plant_state` starts it).
     """
 
     n: int  #: number of joints (static)

@@ -11,7 +11,7 @@ import warnings
 
 import jax.numpy as jnp
 
-from ._dc_motor import dc_motor, motor_params
+from ._dc_motor import motor_params, motor_plant
 from ._deformation import DEFORMATIONS
 from ._kernels import make_kernel
 from ._kinematic import BLOCKS, default_kernel_params, with_kernel
@@ -187,8 +187,8 @@ def motor_scenario(
     ``experiment`` is ``"trajectory"`` (4π·cos(0.2πt), 45 s, starting on the trajectory at
     q(0) = 4π) or ``"setpoints"`` (45°, 90°, −90°, 5 s each, from q(0) = 0). δt defaults to the
     paper's cycle (1.5 ms PID, 4 ms otherwise); the plant is integrated at ``plant_dt`` (rounded
-    to a whole number of sub-steps). ``kernel``: as in :func:`puma_scenario`. Returns
-    ``(loop, params)``.
+    to a whole number of sub-steps). ``kernel``: as in :func:`puma_scenario`. The plant's
+    structure follows the effects given (:func:`fpic_jax.motor_plant`). Returns ``(loop, params)``.
     """
     _check_choice("controller", controller, CONTROLLERS)
     _check_choice("deformation", deformation, DEFORMATION_NAMES)
@@ -217,7 +217,7 @@ def motor_scenario(
     )
     params = with_overrides(params, **overrides)
     loop = ClosedLoop(
-        plant=dc_motor,
+        plant=motor_plant(params.plant),
         block=BLOCKS[controller],
         deformation=DEFORMATIONS[deformation],
         model=Identity(),

@@ -85,6 +85,33 @@ def test_plant_mirror_matches_fpic_jax():
                 assert abs(g - float(r[0])) <= 1e-13 * max(1.0, abs(float(r[0]))), (g, r)
 
 
+@pytest.mark.parametrize("effects", [
+    dict(deadband=12.0, tau_st=0.024, sag=0.1, i_lim=0.6),
+    dict(deadband=12.0, tau_st=0.024, sag=0.1, i_lim=0.6, backlash=0.02),
+])
+def test_plant_mirror_matches_fpic_jax_with_the_effects(effects):
+    """The bench's effects (issue 24) in the mirror, the backlash plant's motor side carried
+    over 30 periods."""
+    rng = np.random.default_rng(1)
+    dt, substeps = 0.004, 8
+    P = fj.motor_params("1", **effects)
+    plant = fj.motor_plant(P)
+    mirror = MotorPlant(P, dt, substeps)
+    step = jax.jit(lambda s, u: fj.integrate(plant, P, s, u, dt, substeps))
+    state = fj.plant_state(plant, P, jnp.array([0.3]), jnp.array([0.0]))
+    q, qd = 0.3, 0.0
+    mirror.home(q, qd)
+    for _ in range(30):
+        u = rng.normal(0, 120)
+        state = step(state, jnp.array([u]))
+        got = mirror.integrate(q, qd, u)
+        q, qd = got[0], got[1]
+        for g, r in zip(got, (state.q, state.qd, state.qdd), strict=True):
+            assert abs(g - float(r[0])) <= 1e-11 * max(1.0, abs(float(r[0]))), (g, r)
+    if plant.backlash:
+        assert abs(mirror.q_m - float(state.internal.q[0])) <= 1e-11
+
+
 def test_output_stage_matches_rig_actuator():
     limits = RigLimits(100.0, 3.0, 12.0)
     act = RigActuator()
@@ -97,24 +124,29 @@ def test_output_stage_matches_rig_actuator():
 
 @needs_gxx
 @pytest.mark.parametrize(
-    "changes, experiment, T, load",
+    "changes, experiment, T, load, plant",
     [
-        ({}, "trajectory", 2.0, "1"),  # the rig's defaults: WSPD + rotation, 4 ms
+        ({}, "trajectory", 2.0, "1", None),  # the rig's defaults: WSPD + rotation, 4 ms
         (
             dict(controller="pid", deformation="none", dt=0.0015, Lambda=15.0),
             "setpoints",
             1.0,
             "2",
+            None,
         ),
         # absurd gains: the PWM and velocity limits act (the rig's output stage)
-        (dict(Lambda=1e6, lam=1e6, R=1e100, pwm_limit=100.0, vel_limit=3.0), "trajectory", 1, "1"),
+        (dict(Lambda=1e6, lam=1e6, R=1e100, pwm_limit=100.0, vel_limit=3.0), "trajectory", 1, "1",
+         None),
+        # the bench's effects (issue 24), the two-mass plant: the mirror's physics in the loop
+        ({}, "trajectory", 1.0, "1", dict(deadband=12.0, tau_st=0.024, sag=0.05,
+                                          backlash=0.02)),
     ],
 )
 @pytest.mark.slow
-def test_firmware_experiment_equals_jax(cache, changes, experiment, T, load):
+def test_firmware_experiment_equals_jax(cache, changes, experiment, T, load, plant):
     v = values(**changes)
-    ref, ref_flags = run_all(Experiment(v, experiment, T, load))
-    got, flags = run_all(FirmwareExperiment(v, experiment, T, load))
+    ref, ref_flags = run_all(Experiment(v, experiment, T, load, plant=plant))
+    got, flags = run_all(FirmwareExperiment(v, experiment, T, load, plant=plant))
     assert got.shape == ref.shape == (round(T / v["dt"]), 11)
     names = ("step", "t", "q_nom", "q", "e", "pwm", "qdd_des", "qdd_def", "qd", "qdd", "angle")
     col = {k: j for j, k in enumerate(names)}

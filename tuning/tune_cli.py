@@ -359,6 +359,7 @@ def run_tune(args: argparse.Namespace) -> int:
         "labels": {e: list(s.labels) for e, s in sets.items()},
         "mismatch_draws": args.mismatch_draws,
         "mismatch_spread": args.mismatch_spread,
+        "effect_draws": getattr(args, "effect_draws", 0),
         "noise_sigma": args.noise_sigma,
         "h_max": first.loop.h_max,
         "substeps": first.loop.substeps,
