@@ -171,15 +171,8 @@ def tune_gains(load: str, steps: int | None, budget: float | None, horizon: floa
 
     try:
         obj = tuning_objective(load, horizon, plant, dither)
-        res = tuning.tune(
-            obj,
-            method=method,
-            steps=steps,
-            time_budget=budget,
-            learning_rate=0.1,
-            progress=progress,
-            seed=0,
-        )
+        res = tuning.minimise(obj, tuning.default_solver(method, learning_rate=0.1),
+                              budget=tuning.Budget(steps, budget), progress=progress, seed=0)
     except (ValueError, SimulationError) as exc:
         note = f"tuning failed ({type(exc).__name__}: {exc})"
         print(f"{PROG}: warning: {note}", file=sys.stderr)

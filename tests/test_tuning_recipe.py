@@ -83,3 +83,15 @@ def test_recipe_refuses_scenarios_with_scenario_options():
         assert "loads" in str(exc)
     else:
         raise AssertionError("scenarios and loads together were accepted")
+
+
+def test_default_solver_is_fpic_tunes_and_takes_tunes_options():
+    from tuning.solvers._table import DEFAULT_OPTIONS
+
+    solver = tuning.default_solver()
+    assert solver.name == tuning.DEFAULT_METHOD
+    assert solver == tuning.CMAES(popsize=DEFAULT_OPTIONS["popsize"])
+    assert tuning.default_solver(popsize=12).popsize == 12
+    assert tuning.default_solver("sep-cmaes").diagonal
+    with pytest.raises(ValueError, match="unknown option"):
+        tuning.default_solver(popsise=12)

@@ -59,7 +59,13 @@ from ._gradient import (
 from ._lsq import LMInfo, LMKernel, LMState, least_squares
 from ._objective import Evaluation, Objective, Task, make_objective
 from ._plots import plot_loss_curves, plot_responses, plot_sweep
-from ._recipe import default_objective, default_scenarios, default_space, tuned_names
+from ._recipe import (
+    default_objective,
+    default_scenarios,
+    default_solver,
+    default_space,
+    tuned_names,
+)
 from ._scenarios import EFFECT_RANGES, ScenarioSet, motor_scenarios, puma_scenarios
 from ._smoothing import BLENDS, SmoothedGradient, Smoothing, smoothed_gradient
 from ._space import (
@@ -143,6 +149,7 @@ __all__ = [
     "DEFAULT_OVERSHOOT_LIMIT",
     "DEFAULT_T",
     "default_objective",
+    "default_solver",
     "default_scenarios",
     "default_space",
     "tuned_names",

@@ -164,3 +164,14 @@ def default_objective(
              for e, s in scenarios.items()]
     return make_objective(default_space(names, scenarios, bounds), tasks, normalize=normalize,
                           regularization=regularization)
+
+
+def default_solver(method: str | None = None, **options):
+    """``fpic tune``'s solver: the one ``--method`` names (default :data:`DEFAULT_METHOD`,
+    CMA-ES in box coordinates with IPOP restarts), with ``tune``'s default options
+    (``tuning.solvers._table.DEFAULT_OPTIONS``: populations of 8, ...) and any ``options``
+    given. Use it with :func:`tuning.minimise` and a :class:`tuning.Budget`
+    (``seconds=DEFAULT_BUDGET`` is ``fpic tune``'s)."""
+    from .solvers._table import solver_for
+
+    return solver_for(_defaults.DEFAULT_METHOD if method is None else method, **options)
