@@ -122,7 +122,8 @@ def fractional_nodes(alpha, H, K: int):
 
 
 class SoeState(NamedTuple):
-    """``ring``: raw samples (the delay line x_{t−H}), ``s``: ``(K, n)`` exponential sums."""
+    """``ring``: raw samples (the delay line x_{t−H}), ``s``: ``(n, K)`` exponential sums (K
+    innermost: the update and ``s @ weights`` vectorise over K)."""
 
     ring: Ring
     s: Any
@@ -134,7 +135,7 @@ class SoeAux(NamedTuple):
     rates: Any  #: r_k
     rates_H: Any  #: r_k^H
     geo: Any  #: Σ_{ℓ<H} r_k^ℓ (the state after a constant history)
-    weights: Any  #: S·w_k/Z: the output is weights @ s
+    weights: Any  #: S·w_k/Z: the output is s @ weights
     H: Any  #: int32 memory length
 
 
@@ -153,7 +154,7 @@ class Soe:
 
     def init(self, h_max, n, dtype) -> SoeState:
         # h_max + 1 slots: x_{i−H} (H ≤ h_max) is read after x_i is written, from another slot.
-        return SoeState(ring_init(h_max + 1, n, dtype), jnp.zeros((self.K, n), dtype))
+        return SoeState(ring_init(h_max + 1, n, dtype), jnp.zeros((n, self.K), dtype))
 
     def terms(self, law):
         """``(rates, weights, Z)`` of the spec for ``law`` (weights unnormalised)."""
@@ -181,14 +182,14 @@ class Soe:
         # Write x_i, then read x_{i−H} from the updated ring (a true dependency: XLA updates
         # the ring in place, no copy of it per step); before the start the history is x_0.
         ring = ring_push(state.ring, x, i, first)
-        slots = ring.buf.shape[0]
+        slots = ring.buf.shape[1]
         d = i - aux.H
-        row = jax.lax.dynamic_slice_in_dim(ring.buf, jnp.maximum(d, 0) % slots, 1, 0)[0]
-        delayed = jnp.where(d < 0, ring.first, row)
+        col = jax.lax.dynamic_slice_in_dim(ring.buf, jnp.maximum(d, 0) % slots, 1, 1)[:, 0]
+        delayed = jnp.where(d < 0, ring.first, col)
         x = x.astype(state.s.dtype)
         s = jnp.where(
             first,
-            aux.geo[:, None] * x[None, :],
-            aux.rates[:, None] * state.s + x[None, :] - aux.rates_H[:, None] * delayed[None, :],
+            x[:, None] * aux.geo[None, :],
+            state.s * aux.rates[None, :] + x[:, None] - delayed[:, None] * aux.rates_H[None, :],
         )
-        return SoeState(ring, s), aux.weights @ s
+        return SoeState(ring, s), s @ aux.weights

@@ -169,11 +169,12 @@ def kernel_label(kernel) -> str:
     return kernel.name
 
 
-def weighted_sums(kernel, law, h_max: int, xs):
+def weighted_sums(kernel, law, h_max: int, xs, kernel_params=()):
     """``(N, n)`` weighted sums ``Σ_ℓ C_ℓ x_{t−ℓ}`` of a signal ``xs`` ``(N, n)`` by ``kernel``
-    (``law``: its :class:`PowerLaw` / :class:`FractionalLaw`, or the taps' params), step by step
-    as a block computes them in the loop (the history before the first sample is that sample)."""
-    aux = kernel.prepare(law, h_max)
+    (``law``: its :class:`PowerLaw` / :class:`FractionalLaw`; ``kernel_params``: the kernel's
+    traced parameters, :class:`TapsParams` for taps), step by step as a block computes them in
+    the loop (the history before the first sample is that sample)."""
+    aux = kernel.prepare(law, h_max, kernel_params)
 
     def body(state, a):
         i, x = a

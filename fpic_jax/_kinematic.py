@@ -51,7 +51,7 @@ class WSState(NamedTuple):
 
 
 class WSPDState(NamedTuple):
-    hist: Any  #: the kernel's state of past [e, ė] side by side (exact: a (h_max, 2n) Ring)
+    hist: Any  #: the kernel's state of past [e, ė] side by side (exact: a Ring of (2n, h_max))
 
 
 class FOCTCState(NamedTuple):

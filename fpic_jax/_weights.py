@@ -52,8 +52,12 @@ def fractional_weights(alpha, dt, H, h_max: int):
 
 
 class Ring(NamedTuple):
-    """History of one signal as a ring buffer: ``buf`` ``(h_max, n)`` (slot ``i mod h_max`` holds
-    step i; never-written slots are 0) and ``first`` ``(n,)``, the first sample."""
+    """History of one signal as a ring buffer: ``buf`` ``(n, h_max)``, the history axis innermost
+    (column ``i mod h_max`` holds step i; never-written columns are 0), and ``first`` ``(n,)``,
+    the first sample. History innermost makes the weighted sum ``buf @ window`` n contiguous dot
+    products that vectorise (issue 22; ``bench/bench_layout.py`` times it against the old
+    ``(h_max, n)`` ring). Their summation order is XLA's vector-lane order, not ℓ = 0, 1, …:
+    a sum may differ from the old layout's in its last bits."""
 
     buf: Any
     first: Any
@@ -67,7 +71,8 @@ class RingWeights(NamedTuple):
 
 
 def ring_init(h_max: int, n: int, dtype) -> Ring:
-    return Ring(jnp.zeros((h_max, n), dtype), jnp.zeros((n,), dtype))
+    """An empty ring of ``h_max`` samples of ``(n,)``: ``buf`` ``(n, h_max)`` zeros."""
+    return Ring(jnp.zeros((n, h_max), dtype), jnp.zeros((n,), dtype))
 
 
 def ring_weights(c) -> RingWeights:
@@ -78,10 +83,11 @@ def ring_weights(c) -> RingWeights:
 
 
 def ring_push(ring: Ring, x, i, first) -> Ring:
-    """Write step ``i``'s sample ``x`` ``(n,)`` (O(n), in place inside a scan)."""
-    h_max = ring.buf.shape[0]
+    """Write step ``i``'s sample ``x`` ``(n,)`` as column ``i mod h_max`` (O(n), in place inside
+    a scan)."""
+    h_max = ring.buf.shape[1]
     buf = jax.lax.dynamic_update_slice(
-        ring.buf, x[None].astype(ring.buf.dtype), (i % h_max, jnp.zeros_like(i))
+        ring.buf, x[:, None].astype(ring.buf.dtype), (jnp.zeros_like(i), i % h_max)
     )
     return Ring(buf, jnp.where(first, x, ring.first))
 
@@ -89,7 +95,7 @@ def ring_push(ring: Ring, x, i, first) -> Ring:
 def ring_weighted_sum(ring: Ring, w: RingWeights, i):
     """``Σ_{ℓ<h_max} c_ℓ·x_{i−ℓ}`` with ``x_k = x_0`` for ``k < 0`` (history filled with the first
     sample), in O(h_max) without moving the buffer: the weights window slides instead."""
-    h_max = ring.buf.shape[0]
+    h_max = ring.buf.shape[1]
     k = i % h_max
     window = jax.lax.dynamic_slice(w.doubled, (h_max - 1 - k,), (h_max,))
-    return window @ ring.buf + w.tail[jnp.minimum(i, h_max - 1)] * ring.first
+    return ring.buf @ window + w.tail[jnp.minimum(i, h_max - 1)] * ring.first
