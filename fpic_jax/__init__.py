@@ -33,7 +33,9 @@ from ._batch import (
     HOST_DEVICES_ENV,
     batch_mesh,
     map_batch,
+    report_devices,
     split_varying,
+    use_every_core,
     use_host_devices,
 )
 from ._batch import apply_host_devices_env as _apply_host_devices_env
@@ -204,6 +206,8 @@ __all__ = [
     "map_batch",
     "split_varying",
     "use_host_devices",
+    "use_every_core",
+    "report_devices",
     # kernels of the weighted sums (issue 12)
     "KERNEL_NAMES",
     "SOE_TOL",

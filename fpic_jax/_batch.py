@@ -74,6 +74,40 @@ def use_host_devices(n: int | str | None = None) -> int:
     return n
 
 
+def use_every_core(args=None) -> int | None:
+    """One JAX CPU device per core for an ``fpic`` command, before JAX starts, so that its
+    batches (populations, sweep points, a reproduction's variants) are sharded over the cores
+    (a fused closed loop runs on one thread); the commands' default.
+
+    Left alone (returns ``None``) when ``FPIC_JAX_HOST_DEVICES`` is set (it chose at
+    ``import fpic_jax``: ``FPIC_JAX_HOST_DEVICES=1`` runs on one device), when several
+    processes split the work (``args.distributed``, ``args.processes > 1``,
+    ``FPIC_PROCESS_ID``), or when JAX has already started in this process (a command called as
+    a library). Otherwise returns the device count set. Results do not depend on the count: a
+    batch's elements are computed alike on any device (``fpic sweep``'s are bit-identical).
+    """
+    if HOST_DEVICES_ENV in os.environ or getattr(args, "distributed", False) \
+            or (getattr(args, "processes", 1) or 1) > 1 or os.environ.get("FPIC_PROCESS_ID"):
+        return None
+    try:
+        return use_host_devices("auto")
+    except RuntimeError:  # JAX already started in this process
+        return None
+
+
+def report_devices(command: str, file=None) -> int:
+    """Print (to stderr) how many JAX devices ``fpic <command>`` runs on, and how to change
+    it; returns the count."""
+    import sys
+
+    devices = jax.devices()
+    n = len(devices)
+    print(f"fpic {command}: {n} {devices[0].platform.upper()} device(s) ({HOST_DEVICES_ENV}=N "
+          "to choose N)",
+          file=sys.stderr if file is None else file)
+    return n
+
+
 def batch_mesh(devices=None) -> Mesh:
     """A 1-D :class:`jax.sharding.Mesh` over ``devices`` (default: every local device), axis
     ``"batch"``. Pure: builds nothing else (the sweep and :func:`map_batch` share it)."""

@@ -280,6 +280,7 @@ def _compare_plot(before_csv, after_csv, out, title):
 
 
 def run(args: argparse.Namespace) -> int:
+    fj.use_every_core(args)  # one device per core unless told otherwise
     if args.identify:
         return run_identify(args)
     from fpic_jax import format_table, to_json
@@ -290,6 +291,7 @@ def run(args: argparse.Namespace) -> int:
     from .telemetry import metric_row, metrics_from_csv, plot_csv, run_experiment
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration"))
+    fj.report_devices("demo")
     t_start = time.monotonic()
     os.makedirs(args.out, exist_ok=True)
     path = lambda name: os.path.join(args.out, name)
@@ -408,6 +410,7 @@ def run_identify(args: argparse.Namespace) -> int:
     from .telemetry import apply_sets, metrics_from_csv, run_experiment
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration", "chirp"))
+    fj.report_devices("demo")
     dither = IDENTIFY_DITHER if args.dither is None else args.dither
     if not 1 <= dither <= 64:
         raise ValueError(f"--dither must be in [1, 64]; got {dither}")

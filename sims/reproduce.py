@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+import fpic_jax as fj
 from fpic_jax import atomic_folder, check_output_path, to_json
 
 from . import cache, figures, report, tables
@@ -176,10 +177,12 @@ def reproduce(out: pathlib.Path, quick: bool = False, workers: int = 2,
 
 
 def run(args: argparse.Namespace) -> int:
+    fj.use_every_core(args)  # one device per core unless told otherwise
     if args.workers < 1:
         raise ValueError(f"--workers must be ≥ 1; got {args.workers}")
     out = pathlib.Path(args.out)
     check_output_path(out, "--out", directory=True)  # before any work
+    fj.report_devices("reproduce")
     if not args.no_cache:
         cache.enable(args.cache_dir)
     res = reproduce(out, quick=args.quick, workers=args.workers, progress=not args.no_progress)

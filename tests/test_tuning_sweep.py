@@ -62,7 +62,7 @@ def test_sharded_equals_unsharded(sharded):
     _, r = sharded
     assert r["devices"] == 4
     assert r["same_status"] and r["nan_same"]
-    assert r["max_diff"] <= 1e-12  # relative (same XLA program per shard: bit-level agreement)
+    assert r["max_diff"] == 0.0  # chunk points per device either way: the same XLA program
 
 
 @pytest.mark.slow
@@ -129,3 +129,48 @@ def test_bad_grids(spec, match):
 def test_cli_bad_inputs_exit_2_before_running(argv, message, capsys):
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def _cli_sweep(out, devices):
+    """``fpic sweep`` in a fresh process; ``devices``: FPIC_JAX_HOST_DEVICES, or None for the
+    default (one device per core)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "FPIC_JAX_HOST_DEVICES")}
+    if devices is not None:
+        env["FPIC_JAX_HOST_DEVICES"] = str(devices)
+    cmd = [sys.executable, "-m", "fpic_jax.cli", "sweep", "--plant", "puma3", "--T", "0.1",
+           "--set", "H=10", "--grid", "Lambda=5:12:3", "--grid", "lam=25:40:2", "--chunk", "2",
+           "--no-progress", "--out", str(out)]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc.stderr, np.load(out)
+
+
+@pytest.mark.slow
+def test_cli_sweep_uses_every_core_by_default_bit_identical_to_one_device(tmp_path):
+    """fpic sweep shards over one device per core unless FPIC_JAX_HOST_DEVICES says otherwise,
+    says so, and its results are bit-identical to one device's."""
+    err_all, every = _cli_sweep(tmp_path / "all.npz", None)
+    err_one, one = _cli_sweep(tmp_path / "one.npz", 1)
+    cores = len(os.sched_getaffinity(0))
+    assert f"on {cores} device(s)" in err_all and "on 1 device(s)" in err_one
+    assert sorted(every.files) == sorted(one.files)
+    for k in every.files:
+        np.testing.assert_array_equal(every[k], one[k], err_msg=k)
+
+
+def test_use_every_core_leaves_an_explicit_choice_alone(monkeypatch):
+    """FPIC_JAX_HOST_DEVICES, several processes and a JAX already started are left alone."""
+    import argparse
+
+    import fpic_jax as fj
+
+    calls = []
+    monkeypatch.setattr("fpic_jax._batch.use_host_devices", lambda n: calls.append(n) or 2)
+    monkeypatch.setenv("FPIC_JAX_HOST_DEVICES", "1")
+    assert fj.use_every_core(argparse.Namespace()) is None
+    monkeypatch.delenv("FPIC_JAX_HOST_DEVICES")
+    monkeypatch.delenv("FPIC_PROCESS_ID", raising=False)
+    assert fj.use_every_core(argparse.Namespace(processes=2)) is None
+    assert fj.use_every_core(argparse.Namespace(distributed=True)) is None
+    assert calls == []
+    assert fj.use_every_core(argparse.Namespace(processes=1)) == 2 and calls == ["auto"]

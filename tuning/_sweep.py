@@ -139,16 +139,20 @@ def grid_points(axes: Mapping[str, Sequence[float]]) -> tuple[tuple[str, ...], n
     return names, np.stack([m.ravel() for m in mesh], axis=1)
 
 
-def check_sweep_memory(scenarios: ScenarioSet, n_points: int, n_names: int, chunk: int) -> int:
+def check_sweep_memory(scenarios: ScenarioSet, n_points: int, n_names: int, chunk: int,
+                       devices: int | None = None) -> int:
     """Refuse (``ValueError``) a sweep of ``n_points`` points of ``n_names`` parameters, ``chunk``
-    per compiled call, that cannot fit: the points, the results (held twice while they are
-    joined) and one chunk's rollouts (:func:`fpic_jax.estimate_memory`). Returns the bytes."""
+    per device and compiled call on ``devices`` devices (default: this process's), that cannot
+    fit: the points, the results (held twice while they are joined) and one call's rollouts
+    (:func:`fpic_jax.estimate_memory`). Returns the bytes."""
+    devices = jax.local_device_count() if devices is None else devices
+    at_once = min(chunk, n_points) * devices
     results = 2 * n_points * (n_names + scenarios.size * _VALUES_PER_RUN) * _FLOAT
-    runs = fj.estimate_memory(scenarios.loop, batch=min(chunk, n_points) * scenarios.size)
+    runs = fj.estimate_memory(scenarios.loop, batch=at_once * scenarios.size)
     fj.require_memory(
         results + runs,
         f"a sweep of {n_points:.3g} points x {scenarios.size} scenarios "
-        f"({min(chunk, n_points):.3g} points at once)",
+        f"({at_once:.3g} points at once)",
         "use fewer points, a smaller --chunk, or shorten T",
     )
     return results + runs
@@ -208,10 +212,11 @@ def sweep(
 ) -> SweepResult:
     """Run every scenario at every point ``(P, k)`` of parameters ``names``.
 
-    ``chunk`` points per compiled call of each process (rounded up to a multiple of its device
-    count), sharded over its ``devices`` (default: all); several processes
-    (:mod:`tuning._distributed`) each run a chunk per call, the same program on the same
-    blocks of points as one process: the result is bit for bit the same. Controller parameters
+    ``chunk`` points per device and compiled call, sharded over this process's ``devices``
+    (default: all): every device runs the same compiled batch, so the result is bit for bit
+    the same on one device or many; several processes (:mod:`tuning._distributed`) each run
+    their devices' chunks per call, the same program on the same blocks of points as one
+    process: the result is again bit for bit the same. Controller parameters
     are checked first (``ValueError`` naming the first bad one); H > the loop's buffer raises
     the buffer to max H.
     ``checkpointer`` (default: the current one, :func:`tuning._checkpoint.using`) keeps the
@@ -231,7 +236,8 @@ def sweep(
         h_need = int(points[:, names.index("H")].max())
         if h_need > scenarios.loop.h_max:
             scenarios = scenarios.with_loop(h_max=h_need)
-    check_sweep_memory(scenarios, points.shape[0], len(names), chunk)
+    check_sweep_memory(scenarios, points.shape[0], len(names), chunk,
+                       len(devices) if devices is not None else None)
     base = scenarios.knobs
     for j, n in enumerate(names):
         fj.check_param(n, points[:, j])
@@ -244,8 +250,10 @@ def sweep(
                if d.process_index == me]  # this process's: each process runs its own block
     if not devices:
         raise ValueError("devices must hold at least one JAX device of this process")
-    n_dev = len(devices)
-    chunk = int(math.ceil(min(chunk, points.shape[0]) / n_dev) * n_dev)  # never pad beyond P
+    # ``chunk`` points per device per call, whatever the device count: every device runs the
+    # same compiled batch, so the results are bit-identical on 1 or N devices (a batch's size
+    # changes how XLA vectorises its reductions: μ_e, σ_e differ in the last bits otherwise).
+    chunk = min(chunk, points.shape[0]) * len(devices)  # this process's points per call
     call = chunk * dist.process_count()  # points per call, over all processes
 
     def one(point):

@@ -372,19 +372,6 @@ def _check_tune_memory(args, sets, k: int) -> None:
                       "shorten T (--T), use fewer loads or draws, or a smaller --popsize")
 
 
-def _use_every_core(args) -> None:
-    """One JAX CPU device per core, before JAX starts, so that a population is sharded over
-    the cores (a fused closed loop runs on one thread): unless several processes split the
-    work or ``FPIC_JAX_HOST_DEVICES`` says otherwise."""
-    if fj.HOST_DEVICES_ENV in os.environ or getattr(args, "distributed", False) \
-            or getattr(args, "processes", 1) > 1 or os.environ.get("FPIC_PROCESS_ID"):
-        return
-    try:
-        fj.use_host_devices("auto")
-    except RuntimeError:  # JAX already started in this process (fpic tune called as a library)
-        pass
-
-
 def run_tune(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -396,7 +383,7 @@ def run_tune(args: argparse.Namespace) -> int:
     from ._staged import tune_staged
     from ._tune import tune
 
-    _use_every_core(args)
+    fj.use_every_core(args)  # one device per core unless told otherwise
     # every option is checked before anything runs
     experiments = _csv(args.experiments, "--experiments", _EXPERIMENTS)
     if args.plant == "puma3" and args.experiments == "trajectory,setpoints":
@@ -457,6 +444,8 @@ def run_tune(args: argparse.Namespace) -> int:
     launched = dist.launch_if_asked(args)
     if launched is not None:
         return launched
+    if dist.is_primary():
+        fj.report_devices("tune")
     common = dict(steps=args.steps, time_budget=args.time_budget, learning_rate=args.lr,
                   clip_norm=args.clip or None, mode=args.grad_mode, fd_check=args.fd_check,
                   popsize=args.popsize, seed=args.seed, progress=not args.no_progress,
@@ -605,6 +594,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         sweep,
     )
 
+    fj.use_every_core(args)  # one device per core unless told otherwise
     if bool(args.grid) == (args.random is not None):
         raise ValueError("give either --grid (one or more) or --random N with --bounds")
     metrics_ok = ("mu_e", "e_max", "sigma_e", "rms_Q", "chattering")

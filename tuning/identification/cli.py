@@ -168,6 +168,7 @@ def plot_fit(path: str, result, title: str = "") -> None:
 def run(args: argparse.Namespace) -> int:
     import tuning
 
+    fj.use_every_core(args)  # one device per core unless told otherwise
     _check(args)
     sets = fj.parse_sets(args.sets, args.plant)
     plant_names = fj.PARAMS.names("plant", args.plant)
@@ -188,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
             for p in args.logs]
     segment = args.segment if args.segment is not None else (
         2.0 if args.plant == "dc-motor" else 0.5)
+    fj.report_devices("identify")
     result = tuning.identify(logs, spec, fit=fit, segment=segment, noise=args.noise,
                              max_steps=args.max_steps, max_rel_std=args.max_rel_std,
                              progress=not args.no_progress)
