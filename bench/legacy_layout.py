@@ -11,8 +11,7 @@ import jax
 import jax.numpy as jnp
 
 import fpic_jax as fj
-from fpic_jax._kernel_soe import SoeState
-from fpic_jax._weights import Ring
+from fpic_jax import Ring, SoeState
 
 __all__ = ["OldExact", "OldSoe", "OldTaps"]
 

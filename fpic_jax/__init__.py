@@ -192,7 +192,7 @@ from ._spec import (
 )
 from ._status import ERROR_MASK, SimulationError, Status, describe, is_error
 from ._validation import check_param, validate, validate_sensing
-from ._weights import forgetting_weights, fractional_weights
+from ._weights import Ring, forgetting_weights, fractional_weights
 
 __version__ = "0.1.0"
 
@@ -216,6 +216,7 @@ __all__ = [
     "PowerLaw",
     "Soe",
     "SoeState",
+    "Ring",
     "Taps",
     "TapsParams",
     "block_kernel",
