@@ -55,7 +55,8 @@ def bench_kernel(kernel, T, repeat):
     steps = loop.n_steps
     row = {
         "kernel": kernel, "steps": steps,
-        "forward_s": {t: fwd[t]["min"] for t in runs}, "value_and_grad_s": {t: vg[t]["min"] for t in runs},
+        "forward_s": {t: fwd[t]["min"] for t in runs},
+        "value_and_grad_s": {t: vg[t]["min"] for t in runs},
         "ns_per_step": {t: 1e9 * fwd[t]["min"] / steps for t in runs},
         "max_abs_de": float(np.abs(np.asarray(e_new) - np.asarray(e_old)).max()),
         "e_bit_identical": bool(np.array_equal(e_new, e_old)),
