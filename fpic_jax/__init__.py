@@ -41,6 +41,13 @@ from ._batch import (
 from ._batch import apply_host_devices_env as _apply_host_devices_env
 from ._commands import Command
 from ._commands import register as register_command
+from ._compile_cache import (
+    CACHE_DIR_ENV,
+    compilation_cache_dir,
+    enable_command_cache,
+    enable_compilation_cache,
+    restore_compilation_cache,
+)
 from ._dc_motor import LOADS, DCMotor, MotorParams, dc_motor, motor_params, spring_torque
 from ._deformation import (
     DEFORMATIONS,
@@ -206,6 +213,11 @@ __all__ = [
     "map_batch",
     "split_varying",
     "use_host_devices",
+    "CACHE_DIR_ENV",
+    "compilation_cache_dir",
+    "enable_command_cache",
+    "enable_compilation_cache",
+    "restore_compilation_cache",
     "use_every_core",
     "report_devices",
     # kernels of the weighted sums (issue 12)

@@ -19,6 +19,7 @@ import sys
 from typing import Any
 
 from ._commands import COMMANDS, Command, available_commands, register
+from ._compile_cache import enable_command_cache
 from ._options import MAX_SEED, PROG, parse_sets, parse_window, set_keys, set_keys_help
 from ._provenance import package_version
 from ._spec import EXPERIMENTS, KERNELS, LOAD_NAMES, PARAMS, PLANTS
@@ -404,6 +405,7 @@ def _main(argv: list[str]) -> int:
         print(f"{PROG}: error: a command is required", file=sys.stderr)
         return 2
     args._argv = list(argv)  # the command line, for launchers that rerun it (--processes N)
+    enable_command_cache()  # the persistent compilation cache (FPIC_CACHE_DIR=off: none)
     rc = run(args)
     return 0 if rc is None else int(rc)
 

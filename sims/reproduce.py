@@ -45,7 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--cache-dir", default=None, metavar="DIR",
                         help="JAX persistent compilation cache (default: $FPIC_CACHE_DIR or "
-                        "~/.cache/fpic-jax/xla); a rerun then skips the compilations")
+                        "~/.cache/fpic-jax/xla, as every fpic command; FPIC_CACHE_DIR=off for "
+                        "none); a rerun then skips the compilations")
     parser.add_argument("--no-cache", action="store_true",
                         help="compile everything afresh and cache nothing")
 
@@ -183,8 +184,12 @@ def run(args: argparse.Namespace) -> int:
     out = pathlib.Path(args.out)
     check_output_path(out, "--out", directory=True)  # before any work
     fj.report_devices("reproduce")
-    if not args.no_cache:
+    if args.no_cache:  # the dispatcher turned the default cache on
+        cache.restore(None)
+    elif args.cache_dir is not None:
         cache.enable(args.cache_dir)
+    else:  # the commands' default (python -m sims.reproduce too)
+        fj.enable_command_cache()
     res = reproduce(out, quick=args.quick, workers=args.workers, progress=not args.no_progress)
     for c in res["claims"]:
         print(f"{c.verdict:>13}  {c.id}: {c.statement}")
