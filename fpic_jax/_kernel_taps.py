@@ -96,11 +96,15 @@ class Taps:
     def init(self, h_max, n, dtype) -> Ring:
         return ring_init(self.M, n, dtype)
 
-    def prepare(self, law, h_max, kernel_params=()):
+    def weights(self, law, h_max, kernel_params=()):
+        """The ``(M,)`` taps ``C_ℓ`` of the logits (``prepare``'s, before their ring form)."""
         self.check_params(kernel_params, h_max)
         H = jnp.minimum(law.H, self.M)
         logits = jnp.asarray(kernel_params.logits)
-        return ring_weights(taps_from_logits(logits, H, law.total(H)))
+        return taps_from_logits(logits, H, law.total(H))
+
+    def prepare(self, law, h_max, kernel_params=()):
+        return ring_weights(self.weights(law, h_max, kernel_params))
 
     def residual_values(self, h_max: int, width: int) -> int:
         """Values the reverse pass saves per step: the M-tap window and its weights."""

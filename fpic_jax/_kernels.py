@@ -98,8 +98,12 @@ class Exact:
     def init(self, h_max, n, dtype) -> Ring:
         return ring_init(h_max, n, dtype)
 
+    def weights(self, law, h_max, kernel_params=()):
+        """The ``(h_max,)`` weights ``C_ℓ`` (``prepare``'s, before their ring form)."""
+        return law.taps(h_max)
+
     def prepare(self, law, h_max, kernel_params=()):
-        return ring_weights(law.taps(h_max))
+        return ring_weights(self.weights(law, h_max, kernel_params))
 
     def push_sum(self, aux, state: Ring, x, i, first):
         ring = ring_push(state, x, i, first)

@@ -192,6 +192,14 @@ def block_kernel(block):
     return getattr(block, "kernel", EXACT)
 
 
+def block_weights(block, params, dt, h_max):
+    """The block's ring-kernel weights ``C_ℓ`` (exact ``(h_max,)``, taps ``(M,)``) from
+    ``params`` (:class:`~fpic_jax.LoopParams`): what :func:`prepare_block` puts in ring form."""
+    kernel = block_kernel(block)
+    kp = params.kernel if getattr(kernel, "traced", False) else ()
+    return kernel.weights(block.law(params.control, dt), h_max, kp)
+
+
 def prepare_block(block, params, dt, h_max):
     """``block.prepare`` with the kernel's traced parameters (``params``: the
     :class:`~fpic_jax.LoopParams`) when the block's kernel reads them (taps), else as before."""

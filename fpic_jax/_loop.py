@@ -14,13 +14,15 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._kinematic import BlockInput, prepare_block, ramp_gains
+from ._adjoint import ProbedWeights, weights_adjoint
+from ._kinematic import BlockInput, block_kernel, block_weights, prepare_block, ramp_gains
 from ._params import LoopParams, as_dtype
 from ._parts import CONTRACTS, Block, Deformation, Model, Plant, Reference, Sensing, check_part
 from ._plant import PlantState, integrate
 from ._reference import sample
 from ._sensing import measure, prepare_sensing
 from ._status import ERROR_MASK, Status
+from ._weights import Ring, ring_weights
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,6 +51,10 @@ class ClosedLoop:
             backpropagation through time; biased, lower variance). Values are unchanged.
             0 = the exact gradient.
         dtype: "float64" (default) or "float32".
+        weights_adjoint: the ring kernels' (exact, taps) weight gradient by a probe and one
+            FFT correlation (``fpic_jax._adjoint``) instead of plain autodiff: the reverse pass
+            no longer stores the history per step. Reverse mode only (``jax.grad``, ``vjp``;
+            ``jacfwd`` raises), a whole run from step 0. Values unchanged.
     """
 
     plant: Plant
@@ -65,10 +71,16 @@ class ClosedLoop:
     checkpoint: int = 0
     truncate: int = 0
     dtype: str = "float64"
+    weights_adjoint: bool = False
 
     def __post_init__(self):
         for role in CONTRACTS:
             check_part(role, getattr(self, role))
+        kernel = block_kernel(self.block)
+        if self.weights_adjoint and not hasattr(kernel, "weights"):
+            raise ValueError(f"weights_adjoint applies to the ring kernels (exact, taps); the "
+                             f"block {self.block.name} has kernel "
+                             f"{getattr(kernel, 'name', kernel)!r}")
 
     @property
     def n(self) -> int:
@@ -282,6 +294,43 @@ def _cut_gradient(carry, i, window: int):
     return jax.tree_util.tree_map(one, carry)
 
 
+def _body(loop, params, aux, sens):
+    """The scan's body ``(carry, inputs) -> (carry, record)`` (gradient cut every
+    ``loop.truncate`` steps when > 0)."""
+    if loop.truncate > 0:
+        return lambda c, x: step(loop, params, aux, _cut_gradient(c, x.i, loop.truncate), x, sens)
+    return lambda c, x: step(loop, params, aux, c, x, sens)
+
+
+def _ring_of(block_state) -> Ring:
+    """The one :class:`Ring` of a block's state (the exact or taps kernel's)."""
+    is_ring = lambda z: isinstance(z, Ring)
+    return next(z for z in jax.tree_util.tree_leaves(block_state, is_leaf=is_ring) if is_ring(z))
+
+
+def _adjoint_scan(loop, params, sens, xs, carry0):
+    """The scan with :func:`fpic_jax._adjoint.weights_adjoint` for the block's ring weights."""
+    c = block_weights(loop.block, params, loop.dt, loop.h_max)
+    h = c.shape[0]
+    width = _ring_of(carry0.block).buf.shape[0]
+
+    def run(c, args, probes):
+        params, sens, xs, carry0 = args
+        w = ring_weights(c)
+
+        def f(cy, xp):
+            x, probe = xp
+            cy, rec = _body(loop, params, ProbedWeights(w.doubled, w.tail, probe), sens)(cy, x)
+            pushed = jax.lax.dynamic_slice_in_dim(_ring_of(cy.block).buf, x.i % h, 1, 1)[:, 0]
+            return cy, (rec, pushed)
+
+        carry, (records, pushed) = _scan(f, carry0, (xs, probes), loop.n_steps, loop.checkpoint)
+        return (carry, records), pushed
+
+    g = weights_adjoint(run, (loop.n_steps, width), jnp.dtype(loop.dtype), h)
+    return g(c, (params, sens, xs, carry0))
+
+
 def rollout(loop: ClosedLoop, params: LoopParams, key=None, *, state=None, start=0) -> Rollout:
     """Simulate ``loop.n_steps`` steps of ``loop`` with ``params``, from step ``start`` (pure).
 
@@ -300,15 +349,17 @@ def rollout(loop: ClosedLoop, params: LoopParams, key=None, *, state=None, start
     a noisy run resumed in chunks sees other draws (of the same distribution) than one rollout.
     No validation here (use :func:`fpic_jax.simulate`).
     """
+    if loop.weights_adjoint and (state is not None or not (isinstance(start, int) and start == 0)):
+        raise ValueError("weights_adjoint needs a whole run from step 0 (no state=, start=)")
     dtype = jnp.dtype(loop.dtype)
     params = as_dtype(params, dtype)
     aux = prepare_block(loop.block, params, loop.dt, loop.h_max)
     sens = prepare_sensing(loop.sensing, params.sensing, loop.dt)  # once per run
     xs = step_inputs(loop, params, key, start, None if state is None else loop.n_steps)
     carry = initial_state(loop, params) if state is None else state
-    if loop.truncate > 0:
-        f = lambda c, x: step(loop, params, aux, _cut_gradient(c, x.i, loop.truncate), x, sens)
+    if loop.weights_adjoint:
+        carry, records = _adjoint_scan(loop, params, sens, xs, carry)
     else:
-        f = lambda c, x: step(loop, params, aux, c, x, sens)
-    carry, records = _scan(f, carry, xs, loop.n_steps, loop.checkpoint)
+        carry, records = _scan(_body(loop, params, aux, sens), carry, xs, loop.n_steps,
+                               loop.checkpoint)
     return Rollout(unpack_records(records, xs, loop.n), carry.status, carry.status_step, carry)

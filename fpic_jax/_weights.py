@@ -8,6 +8,8 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.special import gammaln
 
+from ._adjoint import constant_window_sum
+
 
 def history_mask(H, h_max: int, dtype=None):
     """``(h_max,)`` boolean mask ``ℓ < H``; ``H`` may be a traced float (integer-valued)."""
@@ -97,5 +99,9 @@ def ring_weighted_sum(ring: Ring, w: RingWeights, i):
     sample), in O(h_max) without moving the buffer: the weights window slides instead."""
     h_max = ring.buf.shape[1]
     k = i % h_max
+    pad = w.tail[jnp.minimum(i, h_max - 1)] * ring.first
+    probe = getattr(w, "probe", None)
+    if probe is not None:  # the weights' adjoint (fpic_jax._adjoint): weights held constant
+        return constant_window_sum(w.doubled, ring.buf, k) + pad + probe
     window = jax.lax.dynamic_slice(w.doubled, (h_max - 1 - k,), (h_max,))
-    return ring.buf @ window + w.tail[jnp.minimum(i, h_max - 1)] * ring.first
+    return ring.buf @ window + pad
