@@ -162,8 +162,9 @@ def batch_evaluator(fn: Callable, example, devices=None) -> Callable:
     padded with copies of the last row) and the outputs are gathered, so every process holds
     them all. A block runs the same program as one process would run on those rows, so results
     are bit for bit those of a one-process run made of blocks of that size (a sweep's
-    ``chunk``). Within a process, the block is sharded over its devices (``devices``: these
-    devices, e.g. several GPUs; default its local devices, one: plain ``jax.jit``).
+    ``chunk``). Within a process, the block is split over its devices (``devices``: these
+    devices, e.g. several GPUs; default its local devices, one: plain ``jax.jit``), each
+    running its own copy of the one-device program on its rows: the same bits as one device.
     """
     import jax
     import jax.numpy as jnp
@@ -183,13 +184,30 @@ def batch_evaluator(fn: Callable, example, devices=None) -> Callable:
         compiled = jax.jit(fn).lower(jax.ShapeDtypeStruct(shape, example.dtype)).compile()
         put = jnp.asarray
     else:
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+        from concurrent.futures import ThreadPoolExecutor
 
-        sharding = NamedSharding(Mesh(np.array(local), ("points",)), PartitionSpec("points"))
-        run = jax.jit(fn, in_shardings=sharding, out_shardings=sharding)
-        compiled = run.lower(jax.ShapeDtypeStruct(shape, example.dtype,
-                                                  sharding=sharding)).compile()
-        put = lambda x: jax.device_put(x, sharding)
+        from jax.sharding import SingleDeviceSharding
+
+        # One executable per device, each the program one device runs on its rows (bit for
+        # bit; a jit partitioned over the devices by XLA's SPMD pass, or a shard_map, gave
+        # metrics differing in the last bits), compiled side by side, run side by side.
+        per = block // len(local)
+
+        def build(d):
+            rows = jax.ShapeDtypeStruct((per, *example.shape[1:]), example.dtype,
+                                        sharding=SingleDeviceSharding(d))
+            return jax.jit(fn).lower(rows).compile()
+
+        with ThreadPoolExecutor(len(local)) as pool:
+            executables = list(pool.map(build, local))
+
+        def compiled(x):
+            outs = [run(jax.device_put(x[k * per:(k + 1) * per], d))  # dispatched async
+                    for k, (run, d) in enumerate(zip(executables, local, strict=True))]
+            return jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(v) for v in a]),
+                                          *outs)
+
+        put = np.asarray
 
     def evaluate(X):
         X = np.asarray(X, dtype=example.dtype)
