@@ -51,7 +51,7 @@ class WSState(NamedTuple):
 
 
 class WSPDState(NamedTuple):
-    hist: Any  #: the kernel's state of past [e, ė] side by side (exact: a (h_max, 2n) Ring)
+    hist: Any  #: the kernel's state of past [e, ė] side by side (exact: a Ring of (2n, h_max))
 
 
 class FOCTCState(NamedTuple):
@@ -190,6 +190,14 @@ def with_kernel(block, kernel):
 def block_kernel(block):
     """The block's kernel (``EXACT`` for a block without a weighted sum)."""
     return getattr(block, "kernel", EXACT)
+
+
+def block_weights(block, params, dt, h_max):
+    """The block's ring-kernel weights ``C_ℓ`` (exact ``(h_max,)``, taps ``(M,)``) from
+    ``params`` (:class:`~fpic_jax.LoopParams`): what :func:`prepare_block` puts in ring form."""
+    kernel = block_kernel(block)
+    kp = params.kernel if getattr(kernel, "traced", False) else ()
+    return kernel.weights(block.law(params.control, dt), h_max, kp)
 
 
 def prepare_block(block, params, dt, h_max):

@@ -28,6 +28,7 @@ import time
 
 import fpic_jax as fj
 import tuning as tuning_defaults  # fpic tune's defaults (tuning.DEFAULT_*)
+from fpic_jax.command_line import report_devices, use_every_core
 from fpic_jax.files import check_output_path, write_json
 
 PROG = "fpic demo"
@@ -275,6 +276,7 @@ def _compare_plot(before_csv, after_csv, out, title):
 
 
 def run(args: argparse.Namespace) -> int:
+    use_every_core(args)  # one device per core unless told otherwise
     if args.identify:
         return run_identify(args)
     from fpic_jax import format_table
@@ -286,6 +288,7 @@ def run(args: argparse.Namespace) -> int:
     from .telemetry import metric_row, metrics_from_csv, plot_csv, run_experiment
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration"))
+    report_devices("demo")
     t_start = time.monotonic()
     path = _output_folder(args.out)
     progress = not args.no_progress
@@ -409,6 +412,7 @@ def run_identify(args: argparse.Namespace) -> int:
     from .telemetry import apply_sets, metrics_from_csv, run_experiment
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration", "chirp"))
+    report_devices("demo")
     dither = IDENTIFY_DITHER if args.dither is None else args.dither
     if not 1 <= dither <= 64:
         raise ValueError(f"--dither must be in [1, 64]; got {dither}")

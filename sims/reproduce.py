@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+from fpic_jax.command_line import enable_command_cache, report_devices, use_every_core
 from fpic_jax.files import atomic_folder, check_output_path, to_json
 
 from . import cache, figures, report, tables
@@ -44,7 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--cache-dir", default=None, metavar="DIR",
                         help="JAX persistent compilation cache (default: $FPIC_CACHE_DIR or "
-                        "~/.cache/fpic-jax/xla); a rerun then skips the compilations")
+                        "~/.cache/fpic-jax/xla, as every fpic command; FPIC_CACHE_DIR=off for "
+                        "none); a rerun then skips the compilations")
     parser.add_argument("--no-cache", action="store_true",
                         help="compile everything afresh and cache nothing")
 
@@ -176,12 +178,18 @@ def reproduce(out: pathlib.Path, quick: bool = False, workers: int = 2,
 
 
 def run(args: argparse.Namespace) -> int:
+    use_every_core(args)  # one device per core unless told otherwise
     if args.workers < 1:
         raise ValueError(f"--workers must be ≥ 1; got {args.workers}")
     out = pathlib.Path(args.out)
     check_output_path(out, "--out", directory=True)  # before any work
-    if not args.no_cache:
+    report_devices("reproduce")
+    if args.no_cache:  # the dispatcher turned the default cache on
+        cache.restore(None)
+    elif args.cache_dir is not None:
         cache.enable(args.cache_dir)
+    else:  # the commands' default (python -m sims.reproduce too)
+        enable_command_cache()
     res = reproduce(out, quick=args.quick, workers=args.workers, progress=not args.no_progress)
     for c in res["claims"]:
         print(f"{c.verdict:>13}  {c.id}: {c.statement}")

@@ -12,7 +12,7 @@ import math
 import os
 import sys
 
-from fpic_jax.command_line import PROG
+from fpic_jax.command_line import PROG, use_every_core
 from fpic_jax.files import check_output_path
 
 from ._cli_common import add_scenario_arguments, scenario_sets
@@ -49,7 +49,7 @@ def _add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     a("--reduce", choices=("max", "mean"), default="max",
       help="over scenarios, for the plot and the summary (default: max, the worst case)")
     a("--chunk", type=int, default=64,
-      help="points per compiled call of each process (default: 64)")
+      help="points per compiled call of each device (default: 64)")
     a("--out", default="sweep.npz", metavar="FILE.npz", help="results (default: sweep.npz)")
     a("--csv", default=None, metavar="FILE.csv", help="CSV (default: <out>.csv)")
     a("--plot", default=None, metavar="FILE.png", help="plot (default: none)")
@@ -75,6 +75,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         sweep,
     )
 
+    use_every_core(args)  # one device per core unless told otherwise
     if bool(args.grid) == (args.random is not None):
         raise ValueError("give either --grid (one or more) or --random N with --bounds")
     metrics_ok = ("mu_e", "e_max", "sigma_e", "rms_Q", "chattering")

@@ -13,7 +13,7 @@ import os
 import sys
 
 import fpic_jax as fj
-from fpic_jax.command_line import PROG
+from fpic_jax.command_line import PROG, report_devices, use_every_core
 from fpic_jax.files import check_output_path, to_json
 
 from . import _defaults
@@ -241,19 +241,6 @@ def _check_tune_memory(args, sets, k: int) -> None:
                       "shorten T (--T), use fewer loads or draws, or a smaller --popsize")
 
 
-def _use_every_core(args) -> None:
-    """One JAX CPU device per core, before JAX starts, so that a population is sharded over
-    the cores (a fused closed loop runs on one thread): unless several processes split the
-    work or ``FPIC_JAX_HOST_DEVICES`` says otherwise."""
-    if fj.HOST_DEVICES_ENV in os.environ or getattr(args, "distributed", False) \
-            or getattr(args, "processes", 1) > 1 or os.environ.get("FPIC_PROCESS_ID"):
-        return
-    try:
-        fj.use_host_devices("auto")
-    except RuntimeError:  # JAX already started in this process (fpic tune called as a library)
-        pass
-
-
 def run_tune(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -265,7 +252,7 @@ def run_tune(args: argparse.Namespace) -> int:
     from ._staged import tune_staged
     from ._tune import tune
 
-    _use_every_core(args)
+    use_every_core(args)  # one device per core unless told otherwise
     # every option is checked before anything runs
     experiments = split_csv(args.experiments, "--experiments", EXPERIMENTS)
     if args.plant == "puma3" and args.experiments == "trajectory,setpoints":
@@ -329,6 +316,8 @@ def run_tune(args: argparse.Namespace) -> int:
     launched = dist.launch_if_asked(args)
     if launched is not None:
         return launched
+    if dist.is_primary():
+        report_devices("tune")
     common = dict(steps=args.steps, time_budget=args.time_budget, learning_rate=args.lr,
                   clip_norm=args.clip or None, mode=args.grad_mode, fd_check=args.fd_check,
                   popsize=args.popsize, seed=args.seed, progress=not args.no_progress,

@@ -16,7 +16,7 @@ import sys
 import numpy as np
 
 import fpic_jax as fj
-from fpic_jax.command_line import parse_sets
+from fpic_jax.command_line import parse_sets, report_devices, use_every_core
 from fpic_jax.files import atomic_open, check_output_path
 
 EPILOG = """\
@@ -181,6 +181,7 @@ def plot_fit(path: str, result, title: str = "") -> None:
 def run(args: argparse.Namespace) -> int:
     import tuning
 
+    use_every_core(args)  # one device per core unless told otherwise
     _check(args)
     sets = parse_sets(args.sets, args.plant)
     plant_names = fj.PARAMS.names("plant", args.plant)
@@ -201,6 +202,7 @@ def run(args: argparse.Namespace) -> int:
             for p in args.logs]
     segment = args.segment if args.segment is not None else (
         2.0 if args.plant == "dc-motor" else 0.5)
+    report_devices("identify")
     result = tuning.identify(logs, spec, fit=fit, segment=segment, noise=args.noise,
                              max_steps=args.max_steps, max_rel_std=args.max_rel_std,
                              progress=not args.no_progress)
