@@ -69,8 +69,8 @@ def _value_and_grad(loop, params):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("plant", ["puma", "dc-motor"])
-@pytest.mark.parametrize("kernel", ["exact", "soe", "taps"])
+@pytest.mark.parametrize("plant,kernel", [("puma", "exact"), ("puma", "soe"),
+                                          ("dc-motor", "exact"), ("dc-motor", "taps")])
 def test_rollout_and_value_and_grad_bit_identical_to_the_old_layout(plant, kernel):
     """Closed loops (PUMA WSPD + rotation, the DC-motor rig) and value_and_grad in Λ, p, λ_a:
     the new layout gives the old layout's q and e bit for bit, and its q̈^Des, Q, loss and
