@@ -288,9 +288,9 @@ def run(args: argparse.Namespace) -> int:
     from .telemetry import metric_row, metrics_from_csv, plot_csv, run_experiment
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration"))
-    report_devices("demo")
     t_start = time.monotonic()
     path = _output_folder(args.out)
+    report_devices("demo")
     progress = not args.no_progress
 
     if args.no_tune:
@@ -412,12 +412,12 @@ def run_identify(args: argparse.Namespace) -> int:
     from .telemetry import apply_sets, metrics_from_csv, run_experiment
 
     _check_numbers(args, ("steps", "budget", "tune_horizon", "duration", "chirp"))
-    report_devices("demo")
     dither = IDENTIFY_DITHER if args.dither is None else args.dither
     if not 1 <= dither <= 64:
         raise ValueError(f"--dither must be in [1, 64]; got {dither}")
     t_start = time.monotonic()
     path = _output_folder(args.out)
+    report_devices("demo")
     progress = not args.no_progress
     truth = true_plant(args.load)
     rows, model = {}, None

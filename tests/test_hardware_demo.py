@@ -80,10 +80,10 @@ def test_demo_without_tuning_says_so(tmp_path, capsys):
 def _tuning_raises(monkeypatch, exc):
     import tuning
 
-    def tune(*args, **kwargs):
+    def minimise(*args, **kwargs):
         raise exc
 
-    monkeypatch.setattr(tuning, "tune", tune)
+    monkeypatch.setattr(tuning, "minimise", minimise)
 
 
 @pytest.mark.slow

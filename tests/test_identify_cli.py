@@ -83,7 +83,8 @@ def test_a_fit_that_does_not_explain_its_log_says_so_first_and_exits_1(chirp_csv
     assert text.index("POOR FIT") < text.index("std err")
     assert "NOT the errors of this poor fit" in text
     assert "a poor fit (residuals" in captured.err and "--accept-poor-fit" in captured.err
-    assert len(captured.err.strip().splitlines()) == 1 and not out.exists()
+    said = [s for s in captured.err.strip().splitlines() if "CPU device(s)" not in s]
+    assert len(said) == 1 and not out.exists()  # one line (beside the device count)
     assert main(argv + ["--accept-poor-fit"]) == 0
     record = fj.load_model(str(out))
     assert record["identifiability"][0].startswith("POOR FIT")
