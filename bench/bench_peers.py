@@ -240,14 +240,13 @@ def merge_reports(reports: list[dict]) -> dict:
 
 def _peers_missing(methods) -> str | None:
     need = {"optuna": any(m.startswith("optuna") for m in methods),
-            "cmaes": "optuna-cmaes" in methods,
             "nevergrad": any(m.startswith("ngopt") for m in methods)}
     import importlib.util
 
     missing = [p for p, n in need.items() if n and importlib.util.find_spec(p) is None]
     if missing:
         return (f"bench_peers: {', '.join(missing)} not installed: pip install -e '.[peers]' "
-                "(or pip install optuna nevergrad cmaes)")
+                "(or pip install optuna nevergrad)")
     return None
 
 
@@ -432,11 +431,11 @@ def _run_peer(method, ev, box, seed, budget) -> dict:
     return out
 
 
-def _run_ours(method, objective, seed, budget, popsize) -> dict:
+def _run_ours(method, objective, seed, budget, popsize, sigma0=None) -> dict:
     import tuning
 
     r = tuning.tune(objective, method=method, steps=None, time_budget=budget, seed=seed,
-                    popsize=popsize, progress=False)
+                    popsize=popsize, sigma0=sigma0, progress=False)
     h = r.history
     curve = {"time": [0.0, *map(float, h["time"])],
              "best_loss": [float(r.initial_loss), *(min(float(r.initial_loss), float(b))
@@ -501,7 +500,8 @@ def run(args) -> int:
             if method in PEERS:
                 out = _run_peer(method, ev, box, seed, budgets[-1])
             else:
-                out = _run_ours(method, objective, seed, budgets[-1], args.popsize)
+                out = _run_ours(method, objective, seed, budgets[-1], args.popsize,
+                                args.sigma0)
             values = objective.space.as_dict(objective.space.to_values(
                 jax.numpy.asarray(out["u"])))
             # the same function for all: the final point's loss by the shared evaluator
@@ -526,6 +526,7 @@ def run(args) -> int:
     loadavg["end"] = list(os.getloadavg())
     settings = {"objective": args.objective, "T": args.T, "methods": methods, "seeds": seeds,
                 "budgets": budgets, "heldout_draws": args.heldout_draws, "popsize": args.popsize,
+                "sigma0": args.sigma0,
                 "shard": args.shard, "cpu": args.cpu, "quick": args.quick,
                 "env": {k: os.environ.get(k) for k in SINGLE_THREAD},
                 "jax_devices": len(jax.devices()),
@@ -578,6 +579,8 @@ def main(argv=None) -> int:
                    help="wall seconds after compilation at which the best loss is read; each "
                         "run lasts the largest (default: 10,40,120)")
     r.add_argument("--popsize", type=int, default=BATCH, help="our CMA-ES/random population")
+    r.add_argument("--sigma0", type=float, default=None,
+                   help="our CMA-ES's initial step (default: the solver's, a third of the box)")
     r.add_argument("--heldout-draws", type=int, default=None, dest="heldout_draws",
                    help="unseen mismatch draws per load of the held-out check (default: 3)")
     r.add_argument("--shard", default="0/1", help="I/N: run every N-th run from the I-th")

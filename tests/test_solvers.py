@@ -25,6 +25,7 @@ SOLVERS = {
     "lm": tuning.LevenbergMarquardt(),
     "cmaes": tuning.CMAES(popsize=4),
     "sep-cmaes": tuning.CMAES(popsize=4, diagonal=True),
+    "cmaes-pycma": tuning.CMAES(popsize=4, engine="pycma"),
     "cmaes-u-halve": tuning.CMAES(popsize=4, sigma0=1.0, coordinates="u", restarts="halve"),
     "random": tuning.RandomSearch(popsize=4),
     "hybrid": tuning.Staged(tuning.CMAES(popsize=4), tuning.LevenbergMarquardt(), share=0.3),
@@ -35,7 +36,7 @@ SOLVERS = {
         tuning.RandomSearch(popsize=4), tuning.MultiStart(tuning.CMAES(popsize=4), starts=3,
                                                           runs=2), share=0.3),
 }
-BLACK_BOX = ("cmaes", "sep-cmaes", "cmaes-u-halve", "random", "multistart-cmaes",
+BLACK_BOX = ("cmaes", "sep-cmaes", "cmaes-pycma", "cmaes-u-halve", "random", "multistart-cmaes",
              "random-then-multistart")
 STEPS, STOP = 6, 3
 
@@ -136,6 +137,7 @@ def test_the_method_table_names_every_method_the_cli_offers():
 
 @pytest.mark.parametrize("make, match", [
     (lambda: tuning.CMAES(popsize=1), "popsize must be an integer ≥ 2"),
+    (lambda: tuning.CMAES(engine="cma"), "engine must be one of cmaes, pycma"),
     (lambda: tuning.CMAES(sigma0=0.0), "sigma0 must be > 0"),
     (lambda: tuning.CMAES(coordinates="x"), "coordinates must be one of box, u"),
     (lambda: tuning.CMAES(restarts="bipop"), "restarts must be one of ipop, halve"),

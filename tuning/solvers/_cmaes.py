@@ -1,5 +1,6 @@
-"""CMA-ES (the ``cma`` package) on the batched objective: box coordinates, restarts that keep
-the basin (IPOP from the best point)."""
+"""CMA-ES on the batched objective: box coordinates, restarts that keep the basin (IPOP from the
+best point). Two engines behind one ask/tell: the ``cmaes`` package (default; optuna's CMA-ES
+backend) and pycma (the ``cma`` package)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from ._solver import AbstractSolver
 CMA_PATIENCE = 12
 COORDINATES = ("box", "u")
 RESTARTS = ("ipop", "halve")
+ENGINES = ("cmaes", "pycma")
 #: The default initial step in box coordinates: a third of every box. Measured on fpic tune's
 #: default objective (3 seeds, 40 s; docs/tuning.md, "issue 21"): 1/6 (optuna's min range / 6)
 #: stayed at the start for 10 s on one seed of three, 1/3 left it on every seed and ended level.
@@ -25,9 +27,45 @@ BOX_SIGMA0 = 1.0 / 3.0
 _EDGE = 1e-9
 
 
+class _CmaesEngine:
+    """The ``cmaes`` package's ``CMA`` (``SepCMA`` when diagonal) behind pycma's ask/tell/stop:
+    ``ask() -> (popsize, n)``, ``tell(X, f)``, ``stop() -> {condition: bool}`` (pickles whole)."""
+
+    def __init__(self, x, sigma, popsize, seed, lower, upper, diagonal):
+        import cmaes
+
+        bounds = None if lower is None else np.stack([lower, upper], axis=1)
+        cls = cmaes.SepCMA if diagonal else cmaes.CMA
+        self.opt = cls(mean=np.asarray(x, np.float64), sigma=float(sigma), bounds=bounds,
+                       population_size=int(popsize), seed=int(seed))
+
+    def ask(self) -> np.ndarray:
+        return np.array([self.opt.ask() for _ in range(self.opt.population_size)])
+
+    def tell(self, X, f) -> None:
+        self.opt.tell([(np.asarray(x), float(y)) for x, y in zip(X, f, strict=True)])
+
+    def stop(self) -> dict:
+        return {"tolfun": bool(self.opt.should_stop())}
+
+    # the package leaves its RandomState out of a pickle (and draws a fresh one) and stores the
+    # covariance as a symmetrised triangle (not bit for bit): keep both as they are, so that a
+    # resumed run samples exactly what the uninterrupted one would
+    def __getstate__(self) -> dict:
+        return {"opt": self.opt, "rng": self.opt._rng.get_state(),
+                "C": getattr(self.opt, "_C", None)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.opt = state["opt"]
+        self.opt._rng.set_state(state["rng"])
+        if state["C"] is not None:
+            self.opt._C = state["C"]
+
+
 @dataclasses.dataclass
 class CMAState:
-    """A ``cma.CMAEvolutionStrategy`` and the restart bookkeeping (pickles whole)."""
+    """The engine's strategy (``cma.CMAEvolutionStrategy`` or :class:`_CmaesEngine`) and the
+    restart bookkeeping (pickles whole)."""
 
     es: Any
     seed: int
@@ -86,6 +124,11 @@ class CMAES(AbstractSolver):
         patience: generations without a new best before a restart (≥ 1); default
             ``10 + ⌈30 k / popsize⌉`` for "ipop" (k parameters), 12 for "halve".
         max_popsize_factor: IPOP's population grows to at most this multiple of ``popsize``.
+        engine: "cmaes" (default): the ``cmaes`` package (optuna's backend; its box handling
+            resamples a candidate outside the box and clips it at last); "pycma": the ``cma``
+            package (a smooth transformation onto the box). Measured on ``fpic tune``'s default
+            objective, 5 seeds, 10 s, σ₀ = 1/3 of the box (docs/tuning.md, "engine"): median
+            best 0.212 with "cmaes", 0.294 with "pycma".
     """
 
     popsize: int = 8
@@ -95,6 +138,7 @@ class CMAES(AbstractSolver):
     restarts: str = "ipop"
     patience: int | None = None
     max_popsize_factor: int = 16
+    engine: str = "cmaes"
 
     def __post_init__(self):
         if not (isinstance(self.popsize, int) and self.popsize >= 2):
@@ -112,6 +156,8 @@ class CMAES(AbstractSolver):
         if self.patience is not None and not (isinstance(self.patience, int)
                                               and self.patience >= 1):
             raise ValueError(f"patience must be an integer ≥ 1 or None; got {self.patience!r}")
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine must be one of {', '.join(ENGINES)}; got {self.engine!r}")
         if not (isinstance(self.max_popsize_factor, int) and self.max_popsize_factor >= 1):
             raise ValueError(f"max_popsize_factor must be an integer ≥ 1; got "
                              f"{self.max_popsize_factor!r}")
@@ -131,20 +177,22 @@ class CMAES(AbstractSolver):
         return CMA_PATIENCE if self.restarts == "halve" else 10 + math.ceil(30 * k / self.popsize)
 
     def _strategy(self, space, u, sigma, popsize, seed, restarts):
+        x = to_search(space, self.coordinates, u)
+        seed = int(seed) + 1 + 1000 * restarts
+        b = _bounded(space) if self.coordinates == "box" else np.zeros(x.size, bool)
+        if x.size == 1:  # both engines need ≥ 2 dimensions: pad with a dummy coordinate
+            x, b = np.concatenate([x, [0.5]]), np.concatenate([b, [False]])
+        if self.engine == "cmaes":
+            lower = np.where(b, 0.0, -np.inf) if b.any() else None
+            return _CmaesEngine(x, sigma, popsize, seed, lower, np.where(b, 1.0, np.inf),
+                                self.diagonal)
         import cma
 
-        x = to_search(space, self.coordinates, u)
-        opts: dict[str, Any] = {"popsize": int(popsize), "verbose": -9,
-                                "seed": int(seed) + 1 + 1000 * restarts}
+        opts: dict[str, Any] = {"popsize": int(popsize), "verbose": -9, "seed": seed}
         if self.diagonal:
             opts["CMA_diagonal"] = True
-        if self.coordinates == "box":
-            b = _bounded(space)
+        if b.any():
             opts["bounds"] = [[0.0 if bj else None for bj in b], [1.0 if bj else None for bj in b]]
-        if x.size == 1:  # cma needs ≥ 2 dimensions: pad with a dummy coordinate
-            x = np.concatenate([x, [0.5]])
-            if "bounds" in opts:
-                opts["bounds"] = [opts["bounds"][0] + [None], opts["bounds"][1] + [None]]
         return cma.CMAEvolutionStrategy(x, sigma, opts)
 
     def init(self, problem, u0, seed, budget):

@@ -2,7 +2,7 @@
 
 A solver is a frozen dataclass of options, checked at construction (``ValueError`` naming the
 option and its range), and owns its stopping rule (``terminate``). Its state is whatever it
-needs between steps and must pickle (numpy/JAX arrays, optax states, a ``cma`` strategy): the
+needs between steps and must pickle (numpy/JAX arrays, optax states, a CMA-ES engine): the
 driver checkpoints it. Each step reports a :class:`Step`: the best point it evaluated and its
 loss, how many evaluations it made, and its diagnostics; the driver keeps the history, the best
 so far, the budget, the progress meter and the checkpoints, the same for every solver.
