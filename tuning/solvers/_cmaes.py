@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from typing import Any
 
 import numpy as np
@@ -36,8 +37,12 @@ class _CmaesEngine:
 
         bounds = None if lower is None else np.stack([lower, upper], axis=1)
         cls = cmaes.SepCMA if diagonal else cmaes.CMA
-        self.opt = cls(mean=np.asarray(x, np.float64), sigma=float(sigma), bounds=bounds,
-                       population_size=int(popsize), seed=int(seed))
+        with warnings.catch_warnings():
+            # a population under 4 has μ = 1 and c_μ = 0: the package's negative weights
+            # divide by it (an infinity it then clips; the strategy stays finite)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            self.opt = cls(mean=np.asarray(x, np.float64), sigma=float(sigma), bounds=bounds,
+                           population_size=int(popsize), seed=int(seed))
 
     def ask(self) -> np.ndarray:
         return np.array([self.opt.ask() for _ in range(self.opt.population_size)])
