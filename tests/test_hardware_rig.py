@@ -152,7 +152,13 @@ def test_cut_during_save_leaves_last_good_set(rig):
             c.save()
     emu.close()
     emu = rig()
-    with _client(emu) as c:
+    from hardware.client import RigWarning
+    from hardware.messages import StorageState
+
+    with pytest.warns(RigWarning, match="the latest save was lost"):
+        c = _client(emu)
+    with c:
+        assert c.hello.storage == StorageState.PREVIOUS  # booted on the last good set
         assert c.get() == good
         c.load()
         assert c.get()["Lambda"] == 21.0
