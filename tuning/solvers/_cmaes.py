@@ -132,8 +132,8 @@ class CMAES(AbstractSolver):
         engine: "cmaes" (default): the ``cmaes`` package (optuna's backend; its box handling
             resamples a candidate outside the box and clips it at last); "pycma": the ``cma``
             package (a smooth transformation onto the box). Measured on ``fpic tune``'s default
-            objective, 5 seeds, 10 s, σ₀ = 1/3 of the box (docs/tuning.md, "engine"): median
-            best 0.212 with "cmaes", 0.294 with "pycma".
+            objective, 5 seeds, 10 s, σ₀ = 1/3 of the box (docs/tuning.md, issue 21's "Round
+            B"): median best 0.218 with "cmaes", 0.294 with "pycma".
     """
 
     popsize: int = 8
