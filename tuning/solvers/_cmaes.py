@@ -23,7 +23,8 @@ ENGINES = ("cmaes", "pycma")
 #: The default initial step in box coordinates: a third of every box. Measured on fpic tune's
 #: default objective (docs/tuning.md, "issue 21"): with pycma, 1/6 (optuna's min range / 6)
 #: stayed at the start for 10 s on one seed of three, 1/3 left it on every seed and ended level;
-#: with the cmaes package (round B, 5 seeds, 10 s) the median was 0.271 at 1/6, 0.218 at 1/3.
+#: the cmaes package alone (round B's engine experiment, no restarts, 5 seeds, 10 s) reached a
+#: median 0.271 at 1/6 and 0.212 at 1/3.
 BOX_SIGMA0 = 1.0 / 3.0
 #: Search-coordinate fractions kept off a bound (u = logit(s) must stay finite).
 _EDGE = 1e-9
