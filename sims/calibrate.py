@@ -49,7 +49,21 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "f_c": (6.0, 45.0),
     "qdd_max": (200.0, 3000.0),
 }
-FREE = tuple(BOUNDS)
+#: The bench's effects (issue 24; registry plant parameters, 0 = off, today's model bit for
+#: bit) and the box of each when on (log-uniform): deadband [PWM], static friction above
+#: Coulomb τ_st [N·m], supply sag s_V, driver current limit i_lim (fraction of the stall
+#: current), gearbox backlash β [rad] (the two-mass plant).
+EFFECT_BOUNDS: dict[str, tuple[float, float]] = {
+    "deadband": (1.0, 60.0),
+    "tau_st": (0.01, 2.0),
+    "sag": (0.01, 0.5),
+    "i_lim": (0.2, 3.0),
+    "backlash": (0.002, 0.08),
+}
+EFFECTS = tuple(EFFECT_BOUNDS)
+PLANT = ("J", "tau_s", "omega0", "tau_c") + EFFECTS
+FREE = tuple(BOUNDS) + EFFECTS
+_BOX = {**BOUNDS, **EFFECT_BOUNDS}
 #: The discrete structure choices (registry sensing parameters iir_order and delay).
 STRUCTURES: tuple[tuple[int, int], ...] = tuple((o, d) for o in (2, 1) for d in (0, 1, 2))
 LOADS = ("none", "1", "2")
@@ -85,18 +99,34 @@ def nominal() -> dict[str, float]:
     out = {k: float(getattr(plant, k)) for k in ("J", "tau_s", "omega0", "tau_c")}
     out["f_c"] = float(fj.SensingParams().f_c)
     out["qdd_max"] = float(fj.MOTOR_CONTROL.qdd_max)
+    out.update({k: float(getattr(plant, k)) for k in EFFECTS})
     out["iir_order"], out["delay"] = 2.0, 0.0
     return out
 
 
-def _loop(controller: str, deformation: str, h: Horizon):
+def structure_of(x: dict) -> tuple:
+    """A candidate's structure ``(iir_order, delay, effects on)`` (the effects whose magnitude
+    is non-zero, in :data:`EFFECTS` order)."""
+    return (int(x["iir_order"]), int(x["delay"]),
+            tuple(k for k in EFFECTS if x.get(k, 0.0) > 0))
+
+
+def structure_label(s: tuple) -> str:
+    on = "+".join(s[2]) if len(s) > 2 and s[2] else "no effects"
+    return f"iir_order={s[0]} delay={s[1]} {on}"
+
+
+def _loop(controller: str, deformation: str, h: Horizon, backlash: bool = False):
+    """The loop of one table row group; the plant with the bench's effects (their magnitudes
+    traced: 0 = off, bit for bit), the two-mass plant when ``backlash``."""
     T = max(h.T, 3 * h.hold)
     loop, p = fj.motor_scenario(controller, deformation, T=T)
-    return loop.replace(reference=rig_reference.RIG_REFERENCE), p
+    plant = fj.dc_motor_backlash if backlash else fj.dc_motor_effects
+    return loop.replace(reference=rig_reference.RIG_REFERENCE, plant=plant), p
 
 
 def _variant(p, cand: dict, load: str, reference, q0, gains=None):
-    plant = {k: cand[k] for k in ("J", "tau_s", "omega0", "tau_c")}
+    plant = {k: cand.get(k, 0.0) for k in PLANT}
     sens = {k: cand[k] for k in ("f_c", "iir_order", "delay")}
     ctrl = {"qdd_max": cand["qdd_max"], **(gains or {})}
     base = p._replace(plant=fj.motor_params(load), reference=reference, q0=q0)
@@ -149,10 +179,23 @@ def simulate_tables(cands: list[dict], h: Horizon, progress=None) -> list[dict]:
     Returns per candidate ``{"iv": {(c, d, load): {e_max, mu_e, sigma_e, ok}},
     "iii": {label: {"t_s": (3,), "sigma": (3,), "ok"}}}``.
     """
+    groups: dict[bool, list[int]] = {}
+    for i, x in enumerate(cands):
+        groups.setdefault(x.get("backlash", 0.0) > 0, []).append(i)
+    out: list = [None] * len(cands)
+    for backlash, idx in sorted(groups.items()):
+        part = _simulate_group([cands[i] for i in idx], h, backlash, progress)
+        for i, tb in zip(idx, part, strict=True):
+            out[i] = tb
+    return out
+
+
+def _simulate_group(cands: list[dict], h: Horizon, backlash: bool, progress=None) -> list[dict]:
+    """:func:`simulate_tables` of candidates that share one plant structure."""
     out = [{"iv": {}, "iii": {}} for _ in cands]
     for c in CONTROLLERS:
         for d in DEFORMATIONS:
-            loop, p = _loop(c, d, h)
+            loop, p = _loop(c, d, h, backlash)
             cos = rig_reference.cosine(hold=h.hold)
             q0 = jnp.full((1,), 4 * math.pi)
             params = [_variant(p, x, load, cos, q0) for x in cands for load in LOADS]
@@ -207,16 +250,43 @@ def cost(tables: dict) -> float:
 
 
 def _to_u(x: dict) -> np.ndarray:
-    return np.array([(math.log(x[k]) - math.log(BOUNDS[k][0]))
-                     / (math.log(BOUNDS[k][1]) - math.log(BOUNDS[k][0])) for k in FREE])
+    """The unit-box coordinates of a candidate (an effect that is off: 0)."""
+    out = []
+    for k in FREE:
+        lo, hi = _BOX[k]
+        v = x.get(k, 0.0)
+        out.append(0.0 if k in EFFECT_BOUNDS and v <= 0 else
+                   (math.log(v) - math.log(lo)) / (math.log(hi) - math.log(lo)))
+    return np.array(out)
 
 
 def _from_u(u, structure) -> dict:
+    """The candidate at unit-box coordinates ``u`` of :data:`FREE` in ``structure``
+    ``(iir_order, delay[, effects on])``: an effect not on is 0 whatever its coordinate."""
     u = np.clip(np.asarray(u, float), 0.0, 1.0)
-    x = {k: float(math.exp(math.log(lo) + ui * (math.log(hi) - math.log(lo))))
-         for ui, (k, (lo, hi)) in zip(u, BOUNDS.items(), strict=True)}
+    on = set(structure[2]) if len(structure) > 2 else set()
+    x = {}
+    for ui, k in zip(u, FREE, strict=True):
+        lo, hi = _BOX[k]
+        x[k] = (0.0 if k in EFFECT_BOUNDS and k not in on else
+                float(math.exp(math.log(lo) + ui * (math.log(hi) - math.log(lo)))))
     x["iir_order"], x["delay"] = float(structure[0]), float(structure[1])
     return x
+
+
+def _active(structure) -> np.ndarray:
+    """Indices into :data:`FREE` of a structure's free coordinates (the continuous parameters
+    and its effects that are on)."""
+    on = set(structure[2]) if len(structure) > 2 else set()
+    return np.array([i for i, k in enumerate(FREE) if k in BOUNDS or k in on])
+
+
+def effect_structures(iir_order: int = 1, delay: int = 0) -> tuple[tuple, ...]:
+    """The joint search's structures: no effect, each effect alone, every effect but one,
+    every effect (``(iir_order, delay, effects on)``, 12 of the 32 subsets)."""
+    one = [(k,) for k in EFFECTS]
+    but_one = [tuple(e for e in EFFECTS if e != k) for k in EFFECTS]
+    return tuple((iir_order, delay, on) for on in [(), *one, *but_one, EFFECTS])
 
 
 def _say(msg: str) -> None:
@@ -224,18 +294,23 @@ def _say(msg: str) -> None:
 
 
 def search(h: Horizon, n_random: int, generations: int, popsize: int, top: int, seed: int = 0,
-           say=_say):
-    """Random start over the box × STRUCTURES, then CMA-ES per best structure.
+           say=_say, structures=STRUCTURES, anchors=()):
+    """Random start over the box × ``structures``, then CMA-ES per best structure.
 
-    Returns ``(best candidate, its cost, history list)``."""
+    ``anchors``: candidates (e.g. an earlier fit) added to every structure's start, their
+    effects put on at the lower quarter of the effect's box when the structure has them.
+    Returns ``(best candidate, its cost, history list, best per structure)``."""
     rng = np.random.default_rng(seed)
     history = []
-    start = nominal()
     # stratified (Latin hypercube) samples of u, the nominal point first
     U = (rng.permuted(np.tile(np.arange(n_random), (len(FREE), 1)), axis=1).T
          + rng.random((n_random, len(FREE)))) / n_random
-    U = np.concatenate([_to_u(start)[None].clip(0, 1), U])
-    cands = [_from_u(u, s) for s in STRUCTURES for u in U]
+    starts = [_to_u(a) for a in (nominal(), *anchors)]
+    for u in starts:
+        u[[FREE.index(k) for k in EFFECTS]] = np.maximum(u[[FREE.index(k) for k in EFFECTS]],
+                                                         0.25)
+    U = np.concatenate([np.stack(starts).clip(0, 1), U])
+    cands = [_from_u(u, s) for s in structures for u in U]
     t0 = time.perf_counter()
     costs = [cost(tb) for tb in simulate_tables(cands, h)]
     say(f"random start: {len(cands)} candidates in {time.perf_counter() - t0:.0f} s")
@@ -243,11 +318,11 @@ def search(h: Horizon, n_random: int, generations: int, popsize: int, top: int, 
         history.append({"stage": "random", **x, "cost": c})
     per_structure = {}
     for x, c in zip(cands, costs, strict=True):
-        s = (int(x["iir_order"]), int(x["delay"]))
+        s = structure_of(x)
         if s not in per_structure or c < per_structure[s][1]:
             per_structure[s] = (x, c)
     for s, (_x, c) in sorted(per_structure.items(), key=lambda kv: kv[1][1]):
-        say(f"  structure iir_order={s[0]} delay={s[1]}: best random cost {c:.4f}")
+        say(f"  structure {structure_label(s)}: best random cost {c:.4f}")
     best_x, best_c = min(per_structure.values(), key=lambda v: v[1])
     if generations <= 0:
         return best_x, best_c, history, per_structure
@@ -260,25 +335,33 @@ def search(h: Horizon, n_random: int, generations: int, popsize: int, top: int, 
 
 def refine(x: dict, c: float, h: Horizon, generations: int, popsize: int, seed: int = 0,
            history=None, say=_say, sigma0: float = 0.15) -> tuple[dict, float]:
-    """CMA-ES (the ``cma`` package) in the continuous parameters from ``x`` (cost ``c``), its
-    structure fixed; returns the best ``(candidate, cost)``."""
+    """CMA-ES (the ``cma`` package) in the continuous parameters and the effects that are on,
+    from ``x`` (cost ``c``), its structure fixed; returns the best ``(candidate, cost)``."""
     import cma
 
-    s = (int(x["iir_order"]), int(x["delay"]))
+    s = structure_of(x)
+    idx = _active(s)
+    u0 = _to_u(x)
     best = (dict(x), float(c))
-    es = cma.CMAEvolutionStrategy(_to_u(x), sigma0, {"popsize": popsize, "seed": seed + 1,
-                                                     "verbose": -9, "bounds": [0, 1]})
+
+    def full(v):
+        u = u0.copy()
+        u[idx] = v
+        return _from_u(u, s)
+
+    es = cma.CMAEvolutionStrategy(u0[idx], sigma0, {"popsize": popsize, "seed": seed + 1,
+                                                    "verbose": -9, "bounds": [0, 1]})
     for g in range(generations):
         X = es.ask()
-        cs = [cost(tb) for tb in simulate_tables([_from_u(u, s) for u in X], h)]
+        cs = [cost(tb) for tb in simulate_tables([full(v) for v in X], h)]
         es.tell(X, cs)
         k = int(np.argmin(cs))
         if cs[k] < best[1]:
-            best = (_from_u(X[k], s), float(cs[k]))
+            best = (full(X[k]), float(cs[k]))
         if history is not None:
-            history.append({"stage": f"cmaes {s}", "generation": g, "cost": float(min(cs))})
-        say(f"  cma-es iir_order={s[0]} delay={s[1]} gen {g + 1}/{generations}: "
-            f"best {best[1]:.4f}")
+            history.append({"stage": f"cmaes {structure_label(s)}", "generation": g,
+                            "cost": float(min(cs))})
+        say(f"  cma-es {structure_label(s)} gen {g + 1}/{generations}: best {best[1]:.4f}")
     return best
 
 
@@ -288,8 +371,9 @@ def sensitivity(x: dict, h: Horizon, rel: float = 0.05) -> dict:
 
     Returns ``{"jacobian": (m, k), "singular_values", "directions" (k, k rows = right singular
     vectors), "se_log": the 1-σ log-parameter uncertainty of a Gauss–Newton fit with the
-    residual variance, "names"}``."""
-    names = list(FREE)
+    residual variance, "names"}``: over the continuous parameters and the effects that are on
+    (an effect that is off has no log to perturb)."""
+    names = [k for k in FREE if k in BOUNDS or x.get(k, 0.0) > 0]
     cands = []
     for k in names:
         for sgn in (1, -1):
@@ -308,25 +392,57 @@ def sensitivity(x: dict, h: Horizon, rel: float = 0.05) -> dict:
             "se_log": np.sqrt(np.maximum(np.diag(cov), 0.0)), "residual_variance": s2}
 
 
-def ablations(x: dict, h: Horizon) -> list[dict]:
+def _gap(mu: dict, rot: dict) -> dict:
+    return {"PID none μ_e": mu, "load-1 / no-load": mu["1"] / mu["none"],
+            "without / with": float(np.mean([mu[k] / rot[k] for k in LOADS]))}
+
+
+def pid_gap(tables: dict) -> dict:
+    """PID without deformation: μ_e per load, Load 1 / no load (the paper: 0.225/0.066 = 3.4)
+    and the mean without / with deformation (the paper: 3–10×)."""
+    return _gap({k: tables["iv"][("pid", "none", k)]["mu_e"] for k in LOADS},
+                {k: tables["iv"][("pid", "rotation", k)]["mu_e"] for k in LOADS})
+
+
+def paper_pid_gap() -> dict:
+    """:func:`pid_gap` of the paper's Table IV."""
+    return _gap({k: paper.TABLE_IV[("pid", k)][1][1] for k in LOADS},
+                {k: paper.TABLE_IV[("pid", k)][0][1] for k in LOADS})
+
+
+def ablations(x: dict, h: Horizon, base: dict | None = None) -> list[dict]:
     """Which choice closes the gap: each of the calibrated values put back to today's model
-    alone, and each added alone to today's model; cost and WSPD + rotation μ_e (Load 1) of
-    each (search horizon)."""
+    alone, and each added alone to today's model; each effect of ``x`` removed alone, and
+    added alone (at ``x``'s magnitude) to ``base`` (the best fit without effects, default
+    ``x`` without its effects). Cost, WSPD + rotation μ_e and e_max (Load 1), PID + rotation
+    μ_e (Load 1) and PID without deformation's Load-1/no-load ratio of each (``h``)."""
     start = nominal()
     groups = {"qdd_max": ("qdd_max",), "iir_order": ("iir_order",), "f_c": ("f_c",),
               "plant (J, tau_s, omega0, tau_c)": ("J", "tau_s", "omega0", "tau_c")}
+    off = {k: 0.0 for k in EFFECTS}
+    base = {**x, **off} if base is None else {**base, **off}
     cands = [("calibrated", dict(x)), ("today's model", dict(start))]
     for label, keys in groups.items():
         cands.append((f"calibrated, {label} as today", {**x, **{k: start[k] for k in keys}}))
     for label, keys in groups.items():
         cands.append((f"today's, {label} as calibrated", {**start, **{k: x[k] for k in keys}}))
+    on = [k for k in EFFECTS if x.get(k, 0.0) > 0]
+    if on:
+        cands.append(("calibrated, every effect removed", {**x, **off}))
+        for k in on:
+            cands.append((f"calibrated, without {k}", {**x, k: 0.0}))
+        cands.append(("best fit without effects", dict(base)))
+        for k in on:
+            cands.append((f"best fit without effects, with {k} only", {**base, k: x[k]}))
     tabs = simulate_tables([c for _, c in cands], h)
     rows = []
     for (label, _c), tb in zip(cands, tabs, strict=True):
         w, p_ = tb["iv"][("wspd", "rotation", "1")], tb["iv"][("pid", "rotation", "1")]
         rows.append({"model": label, "cost": cost(tb), "WSPD+rot μ_e L1": w["mu_e"],
                      "WSPD+rot e_max L1": w["e_max"], "PID+rot μ_e L1": p_["mu_e"],
-                     "WSPD none μ_e L1": tb["iv"][("wspd", "none", "1")]["mu_e"]})
+                     "WSPD none μ_e L1": tb["iv"][("wspd", "none", "1")]["mu_e"],
+                     "PID none μ_e L1/NL": pid_gap(tb)["load-1 / no-load"],
+                     "PID none/rot": pid_gap(tb)["without / with"]})
     return rows
 
 
@@ -408,6 +524,12 @@ def main(argv=None) -> int:
     ap.add_argument("--popsize", type=int, default=8, help="CMA-ES population")
     ap.add_argument("--top", type=int, default=2, help="structures refined by CMA-ES")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--effects", action="store_true",
+                    help="joint search over the bench's effects (effect_structures: none, each "
+                         "alone, all but one, all; iir_order 1, delay 0)")
+    ap.add_argument("--anchor", action="append", default=[], metavar="FILE",
+                    help="a calibration.json whose calibrated point joins every structure's "
+                         "random start")
     ap.add_argument("--no-claims", action="store_true", help="skip the rig verdicts' rerun")
     ap.add_argument("--from-json", default=None, metavar="FILE",
                     help="skip the search: take the calibrated point of a calibration.json")
@@ -425,8 +547,9 @@ def main(argv=None) -> int:
 
         prev = json.loads(pathlib.Path(args.from_json).read_text(encoding="utf-8"))
         best, best_cost, history = prev["calibrated"], prev["cost"]["calibrated"], []
-        per_structure = {tuple(int(v) for v in (r["best"]["iir_order"], r["best"]["delay"])):
-                         (r["best"], r["cost"]) for r in prev["structures"].values()}
+        per_structure = {structure_of(r["best"]): (r["best"], r["cost"])
+                         for r in prev["structures"].values()}
+        best = {**nominal(), **best}
         for item in args.start:
             name, _, value = item.partition("=")
             if name not in best:
@@ -438,12 +561,18 @@ def main(argv=None) -> int:
         if args.refine:
             best, best_cost = refine(best, best_cost, h, args.refine, args.popsize, args.seed,
                                      history)
-            s = (int(best["iir_order"]), int(best["delay"]))
+            s = structure_of(best)
             if best_cost < per_structure.get(s, (None, math.inf))[1]:
                 per_structure[s] = (best, best_cost)
     else:
-        best, best_cost, history, per_structure = search(h, args.random, args.generations,
-                                                         args.popsize, args.top, args.seed)
+        import json
+
+        anchors = [{**nominal(), **json.loads(pathlib.Path(f).read_text(encoding="utf-8"))[
+            "calibrated"]} for f in args.anchor]
+        structures = effect_structures() if args.effects else STRUCTURES
+        best, best_cost, history, per_structure = search(
+            h, args.random, args.generations, args.popsize, args.top, args.seed,
+            structures=structures, anchors=anchors)
     _say(f"search done in {time.perf_counter() - t0:.0f} s: cost {best_cost:.4f}")
     final_h = Horizon.quick() if args.quick else Horizon.paper()
     start = nominal()
@@ -457,8 +586,10 @@ def main(argv=None) -> int:
         "nominal": start,
         "calibrated": best,
         "cost": {"nominal": cost(tabs[0]), "calibrated": cost(tabs[1])},
-        "structures": {f"iir_order={s[0]} delay={s[1]}": {"cost": c, "best": x}
+        "structures": {structure_label(s): {"cost": c, "best": x}
                        for s, (x, c) in per_structure.items()},
+        "pid_gap": {"nominal": pid_gap(tabs[0]), "calibrated": pid_gap(tabs[1]),
+                    "paper": paper_pid_gap()},
         "sensitivity": {"names": sens["names"],
                         "singular_values": sens["singular_values"],
                         "directions": sens["directions"],
@@ -469,7 +600,9 @@ def main(argv=None) -> int:
         "history": history,
     }
     _say("ablations ...")
-    result["ablations"] = ablations(best, h)
+    no_effects = [v for s, v in per_structure.items() if len(s) < 3 or not s[2]]
+    base = min(no_effects, key=lambda v: v[1])[0] if no_effects else None
+    result["ablations"] = ablations(best, h, base)
     if not args.no_claims:
         _say("the rig's verdicts on the calibrated model ...")
         result["claims"] = [dataclasses.asdict(c) for c in rig_claims(best, args.quick)]
