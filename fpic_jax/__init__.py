@@ -150,11 +150,13 @@ from ._model_file import (
     MODEL_SCHEMA_VERSION,
     load_model,
     make_model_record,
+    model_loop_overrides,
     model_overrides,
     save_model,
     spring_ratio,
     validate_model,
 )
+from ._model_presets import MODEL_PRESETS, preset_path
 from ._params import ControlParams, LoopParams, SensingParams
 from ._parts import Block, Deformation, Model, Plant, Reference, Sensing
 from ._plant import LagrangianPlant, PlantState, integrate, plant_state
@@ -256,8 +258,11 @@ __all__ = [
     "save_gains_or_print",
     "validate_gains",
     "MODEL_SCHEMA_VERSION",
+    "MODEL_PRESETS",
+    "preset_path",
     "load_model",
     "make_model_record",
+    "model_loop_overrides",
     "model_overrides",
     "save_model",
     "spring_ratio",

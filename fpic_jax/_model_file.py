@@ -34,6 +34,13 @@ field                   meaning                                          when le
                         ``converged``, ``residual_std``,
                         ``correlation_time``, ... (numbers, booleans,
                         lists of names)
+``loop``                object name -> finite number: registry           absent (none)
+                        ``sensing``/``control`` parameters the plant
+                        was calibrated with (a calibrated preset: the
+                        encoder chain's ``iir_order``, ``f_c``, the
+                        deformation limit ``qdd_max``), each inside its
+                        valid interval; applied as the plant's are
+                        (:func:`model_loop_overrides`; ``--set`` wins)
 ``load``                the rig's load the logs were taken with          absent
                         (``"none"``, ``"1"``, ``"2"``)
 ``package_version``     fpic-jax version string                          absent
@@ -53,17 +60,18 @@ from collections.abc import Mapping
 from typing import Any
 
 from ._json import read_json, to_json, write_json
+from ._model_presets import resolve_model
 from ._provenance import git_commit, package_version, utc_timestamp
 from ._records import HEX64_PATTERN, Fields
 from ._spec import LOAD_NAMES, PARAMS
 
-__all__ = ["MODEL_SCHEMA_VERSION", "load_model", "make_model_record", "model_overrides",
-           "save_model", "spring_ratio", "validate_model"]
+__all__ = ["MODEL_SCHEMA_VERSION", "load_model", "make_model_record", "model_loop_overrides",
+           "model_overrides", "save_model", "spring_ratio", "validate_model"]
 
 MODEL_SCHEMA_VERSION = "fpic-model/1"
 REQUIRED = ("schema", "plant", "params")
 OPTIONAL = ("std_errors", "fitted", "held", "correlation", "combinations", "identifiability",
-            "logs", "fit", "load", "package_version", "git_commit", "timestamp", "notes")
+            "logs", "fit", "loop", "load", "package_version", "git_commit", "timestamp", "notes")
 _F = Fields("model file: {field} {msg}")
 
 
@@ -172,6 +180,18 @@ def validate_model(record: Any) -> dict:
             if key in log:
                 _F.metrics(f"{f}.{key}", log[key])
     out["logs"] = list(logs)
+    loop = record.get("loop", {})
+    if not isinstance(loop, Mapping):
+        _F.fail("loop", "must be an object name -> number")
+    for name, value in loop.items():
+        v = _F.number(f"loop.{name}", value)
+        if name not in PARAMS or PARAMS[name].group not in ("sensing", "control"):
+            _F.fail(f"loop.{name}", "is not a registered sensing or control parameter")
+        p = PARAMS[name]
+        if not p.contains(v):
+            _F.fail(f"loop.{name}", f"({p.label}) must be in {p.interval_text()}; got {v:g}")
+    if "loop" in record:  # left out of a record that has none (an identified model's)
+        out["loop"] = dict(loop)
     if "fit" in record and not isinstance(record["fit"], Mapping):
         _F.fail("fit", "must be an object")
     if "load" in record and record["load"] not in LOAD_NAMES:
@@ -207,7 +227,11 @@ def make_model_record(*, plant: str, params: Mapping[str, float], std_errors=Non
 
 
 def load_model(path: str) -> dict:
-    """Read and validate a model file (``ValueError`` naming the file and the field)."""
+    """Read and validate a model file (``ValueError`` naming the file and the field); ``path``
+    may name a preset shipped with the package (``"paper-rig"``,
+    :data:`fpic_jax._model_presets.MODEL_PRESETS`; another bare name is a ``ValueError``
+    naming the valid presets)."""
+    path = resolve_model(path)
     record = read_json(path, "model file")
     try:
         return validate_model(record)
@@ -250,3 +274,10 @@ def model_overrides(record: Mapping, plant: str | None = None,
             raise ValueError(f"load must be one of {', '.join(LOADS)}; got {load!r}")
         out["D_s"] = LOADS[str(load)] * spring_ratio(rec)
     return out
+
+
+def model_loop_overrides(record: Mapping) -> dict[str, float]:
+    """The record's ``loop`` values (sensing/control parameters it was calibrated with) as
+    ``{name: float}`` for ``motor_scenario(**overrides)`` / ``--set``; ``{}`` when it has none
+    (an identified model's)."""
+    return {k: float(v) for k, v in validate_model(dict(record)).get("loop", {}).items()}

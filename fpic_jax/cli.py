@@ -22,6 +22,7 @@ from typing import Any
 
 from ._commands import COMMANDS, Command, available_commands, register
 from ._compile_cache import enable_command_cache
+from ._model_presets import MODEL_PRESETS
 from ._options import MAX_SEED, PROG, parse_sets, parse_window, set_keys, set_keys_help
 from ._provenance import package_version
 from ._spec import EXPERIMENTS, KERNELS, LOAD_NAMES, PARAMS, PLANTS
@@ -138,9 +139,10 @@ def _add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     a(
         "--model",
         default=None,
-        metavar="MODEL.json",
-        help="an identified plant (fpic-model/1, from fpic identify): its parameters replace "
-        "the plant's defaults (--set still wins)",
+        metavar="MODEL.json|PRESET",
+        help="an identified plant (fpic-model/1, from fpic identify) or a preset shipped with "
+        f"the package ({', '.join(MODEL_PRESETS)}): its parameters replace the plant's "
+        "defaults, a preset's encoder chain and deformation limit the loop's (--set still wins)",
     )
     a(
         "--window",
@@ -298,11 +300,12 @@ def run_simulate(args: argparse.Namespace) -> int:
             check_output_path(path, option)
     sets = parse_sets(args.sets, args.plant)
     if getattr(args, "model", None):
-        from ._model_file import load_model, model_overrides
+        from ._model_file import load_model, model_loop_overrides, model_overrides
 
-        model = model_overrides(load_model(args.model), args.plant,
+        record = load_model(args.model)
+        model = model_overrides(record, args.plant,
                                 args.load or "none" if args.plant == "dc-motor" else None)
-        sets = {**model, **sets}
+        sets = {**model_loop_overrides(record), **model, **sets}
     given = dict(sets)
     window = parse_window(args.window)
     loop, params = _build_scenario(args, sets)

@@ -144,10 +144,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--model",
         default=None,
-        metavar="MODEL.json",
-        help="an identified plant (fpic-model/1, from fpic identify): the emulated motor's "
-        "constants (--set still wins; another --load: its nominal spring times the "
-        "identified ratio)",
+        metavar="MODEL.json|PRESET",
+        help="an identified plant (fpic-model/1, from fpic identify) or a preset shipped with "
+        f"the package ({', '.join(fj.MODEL_PRESETS)}): the emulated motor's constants (--set "
+        "still wins; another --load: its nominal spring times the identified ratio); a "
+        "preset's loop values are the controller's, set over the link (fpic rig export)",
     )
     p.add_argument(
         "--log",

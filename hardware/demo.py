@@ -114,7 +114,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="--identify: encoder grid phases per tuning scenario (default: 2; more: a "
         "smoother objective, slower)",
     )
+    a(
+        "--model",
+        default=None,
+        metavar="MODEL.json|PRESET",
+        help="the rig's plant: a model file (fpic-model/1) or a preset shipped with the package "
+        f"({', '.join(fj.MODEL_PRESETS)}); it is both the model the gains are tuned on and the "
+        "emulated motor (default: today's rig model). Its plant only: a preset's encoder chain "
+        "is not the rig firmware's (docs/choices.md, 'Which model the demo and the "
+        "reproduction use')",
+    )
     a("--no-progress", action="store_true", help="no progress bars")
+
+
+def demo_plant(args: argparse.Namespace) -> dict[str, float] | None:
+    """The plant constants of ``--model`` for ``--load`` (None: today's rig model);
+    ``ValueError`` for a bad file or name, or with ``--identify`` (whose true rig is the
+    defaults × :data:`TRUE_SCALES`)."""
+    if not getattr(args, "model", None):
+        return None
+    if args.identify:
+        raise ValueError("--model does not apply with --identify (its true rig is today's model "
+                         "with J x1.3, tau_c x1.5, tau_s x0.9, D_s x1.2)")
+    return fj.model_overrides(fj.load_model(args.model), "dc-motor", args.load)
 
 
 #: --identify: the emulated rig's true constants, as factors of the defaults (of the load's D_s).
@@ -277,6 +299,7 @@ def _compare_plot(before_csv, after_csv, out, title):
 
 def run(args: argparse.Namespace) -> int:
     use_every_core(args)  # one device per core unless told otherwise
+    plant = demo_plant(args)  # a bad --model (or one with --identify) before any work
     if args.identify:
         return run_identify(args)
     from fpic_jax import format_table
@@ -303,7 +326,8 @@ def run(args: argparse.Namespace) -> int:
             + ") ..."
         )
         values, note, before_loss, after_loss = tune_gains(
-            args.load, args.steps, args.budget, args.tune_horizon, progress
+            args.load, args.steps, args.budget, args.tune_horizon, progress,
+            plant={k: v for k, v in (plant or {}).items() if k != "D_s"},  # the load's spring
         )
     if values is None:
         note += ": exporting the paper's gains (Lambda = 25, lam = 95) instead"
@@ -316,13 +340,14 @@ def run(args: argparse.Namespace) -> int:
         try:  # a fresh board (factory gains: the paper's); the client connected
             emu, port, c = stack.enter_context(emulated_rig(
                 path("rig-storage.bin"), fresh=True, timeout=2.0, load=args.load,
-                controller=args.controller))
+                controller=args.controller, plant=plant))
         except RuntimeError as exc:  # --controller firmware without g++, or no HELLO
             print(f"{PROG}: error: {exc}", file=sys.stderr)
             return 1
         _say(
             f"[2/5] emulated rig on {port} (load {args.load}, virtual time, "
-            f"{args.controller} controller)"
+            f"{args.controller} controller, "
+            f"{'model ' + args.model if plant else 'the default rig model'})"
         )
         try:
             _say(f"[3/5] trajectory experiment, {args.duration:g} s, factory gains ...")
@@ -358,6 +383,7 @@ def run(args: argparse.Namespace) -> int:
     }
     summary = {
         "note": note,
+        "model": args.model,
         "load": args.load,
         "duration": args.duration,
         "gains": {k: record["params"].get(k, record["sensing"].get(k)) for k in TUNED

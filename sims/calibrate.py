@@ -45,9 +45,13 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "J": (0.005, 0.15),
     "tau_s": (2.0, 12.0),
     "omega0": (6.0, 20.0),
-    "tau_c": (0.003, 1.0),
+    "tau_c": (0.003, 3.0),
     "f_c": (6.0, 45.0),
     "qdd_max": (200.0, 3000.0),
+    # the spring's torque scale: both loads' D_s times ``spring`` (the paper gives the springs
+    # in N/mm; the lever geometry l_e, l_t, l_r0 that turns them into a torque is ours; 1 =
+    # today's)
+    "spring": (0.5, 5.0),
 }
 #: The bench's effects (issue 24; registry plant parameters, 0 = off, today's model bit for
 #: bit) and the box of each when on (log-uniform): deadband [PWM], static friction above
@@ -64,6 +68,9 @@ EFFECTS = tuple(EFFECT_BOUNDS)
 PLANT = ("J", "tau_s", "omega0", "tau_c") + EFFECTS
 FREE = tuple(BOUNDS) + EFFECTS
 _BOX = {**BOUNDS, **EFFECT_BOUNDS}
+#: Where an anchor's effect starts when its structure turns it on (unit-box coordinate): gentle
+#: (a current limit is gentle high in its box, the others low).
+EFFECT_START = {"deadband": 0.25, "tau_st": 0.25, "sag": 0.25, "i_lim": 0.75, "backlash": 0.25}
 #: The discrete structure choices (registry sensing parameters iir_order and delay).
 STRUCTURES: tuple[tuple[int, int], ...] = tuple((o, d) for o in (2, 1) for d in (0, 1, 2))
 LOADS = ("none", "1", "2")
@@ -100,6 +107,7 @@ def nominal() -> dict[str, float]:
     out["f_c"] = float(fj.SensingParams().f_c)
     out["qdd_max"] = float(fj.MOTOR_CONTROL.qdd_max)
     out.update({k: float(getattr(plant, k)) for k in EFFECTS})
+    out["spring"] = 1.0
     out["iir_order"], out["delay"] = 2.0, 0.0
     return out
 
@@ -129,7 +137,9 @@ def _variant(p, cand: dict, load: str, reference, q0, gains=None):
     plant = {k: cand.get(k, 0.0) for k in PLANT}
     sens = {k: cand[k] for k in ("f_c", "iir_order", "delay")}
     ctrl = {"qdd_max": cand["qdd_max"], **(gains or {})}
-    base = p._replace(plant=fj.motor_params(load), reference=reference, q0=q0)
+    spring = fj.motor_params(load).D_s * cand.get("spring", 1.0)
+    base = p._replace(plant=fj.motor_params(load)._replace(D_s=spring), reference=reference,
+                      q0=q0)
     out = fj.with_overrides(base, **plant, **sens, **ctrl)
     as_arr = lambda t: t._replace(**{k: jnp.asarray(getattr(t, k), jnp.float64)  # noqa: E731
                                      for k in t._fields})
@@ -281,9 +291,14 @@ def _active(structure) -> np.ndarray:
     return np.array([i for i, k in enumerate(FREE) if k in BOUNDS or k in on])
 
 
-def effect_structures(iir_order: int = 1, delay: int = 0) -> tuple[tuple, ...]:
-    """The joint search's structures: no effect, each effect alone, every effect but one,
-    every effect (``(iir_order, delay, effects on)``, 12 of the 32 subsets)."""
+def effect_structures(which: str = "grid", iir_order: int = 1,
+                      delay: int = 0) -> tuple[tuple, ...]:
+    """The joint search's structures ``(iir_order, delay, effects on)``: ``"grid"``: no
+    effect, each effect alone, every effect but one, every effect (12 of the 32 subsets);
+    ``"all"``: no effect and every effect (each effect's box reaches down to where it is under
+    an encoder count or a PWM step, so the full structure nests the near-absence of each)."""
+    if which == "all":
+        return tuple((iir_order, delay, on) for on in [(), EFFECTS])
     one = [(k,) for k in EFFECTS]
     but_one = [tuple(e for e in EFFECTS if e != k) for k in EFFECTS]
     return tuple((iir_order, delay, on) for on in [(), *one, *but_one, EFFECTS])
@@ -298,17 +313,18 @@ def search(h: Horizon, n_random: int, generations: int, popsize: int, top: int, 
     """Random start over the box × ``structures``, then CMA-ES per best structure.
 
     ``anchors``: candidates (e.g. an earlier fit) added to every structure's start, their
-    effects put on at the lower quarter of the effect's box when the structure has them.
+    effects (those off in it) started at :data:`EFFECT_START` when the structure has them.
     Returns ``(best candidate, its cost, history list, best per structure)``."""
     rng = np.random.default_rng(seed)
     history = []
     # stratified (Latin hypercube) samples of u, the nominal point first
     U = (rng.permuted(np.tile(np.arange(n_random), (len(FREE), 1)), axis=1).T
          + rng.random((n_random, len(FREE)))) / n_random
-    starts = [_to_u(a) for a in (nominal(), *anchors)]
-    for u in starts:
-        u[[FREE.index(k) for k in EFFECTS]] = np.maximum(u[[FREE.index(k) for k in EFFECTS]],
-                                                         0.25)
+    starts = [_to_u({**nominal(), **a}) for a in (nominal(), *anchors)]
+    for u, a in zip(starts, (nominal(), *anchors), strict=True):
+        for k in EFFECTS:
+            if a.get(k, 0.0) <= 0:
+                u[FREE.index(k)] = EFFECT_START[k]
     U = np.concatenate([np.stack(starts).clip(0, 1), U])
     cands = [_from_u(u, s) for s in structures for u in U]
     t0 = time.perf_counter()
@@ -418,7 +434,8 @@ def ablations(x: dict, h: Horizon, base: dict | None = None) -> list[dict]:
     μ_e (Load 1) and PID without deformation's Load-1/no-load ratio of each (``h``)."""
     start = nominal()
     groups = {"qdd_max": ("qdd_max",), "iir_order": ("iir_order",), "f_c": ("f_c",),
-              "plant (J, tau_s, omega0, tau_c)": ("J", "tau_s", "omega0", "tau_c")}
+              "plant (J, tau_s, omega0, tau_c)": ("J", "tau_s", "omega0", "tau_c"),
+              "spring": ("spring",)}
     off = {k: 0.0 for k in EFFECTS}
     base = {**x, **off} if base is None else {**base, **off}
     cands = [("calibrated", dict(x)), ("today's model", dict(start))]
@@ -459,11 +476,15 @@ def calibrated_scenarios(x: dict, quick: bool = False):
         for v in sc.variants:
             p = v.params
             keep = {v.sweep} if v.sweep in x else set()
-            plant = {k: x[k] for k in ("J", "tau_s", "omega0", "tau_c") if k not in keep}
+            plant = {k: x.get(k, 0.0) for k in PLANT if k not in keep}
+            plant["D_s"] = float(p.plant.D_s) * x.get("spring", 1.0)
             other = {k: x[k] for k in ("f_c", "iir_order", "delay", "qdd_max") if k not in keep}
             variants.append(Variant(v.label, fj.with_overrides(p, **plant, **other), v.sweep,
                                     v.value, v.seed, v.expect_ok))
-        out.append(dataclasses.replace(sc, variants=tuple(variants)))
+        loop = sc.loop
+        if sc.plant == "dc-motor":  # the plant that runs the calibrated effects
+            loop = loop.replace(plant=fj.motor_plant(variants[0].params.plant))
+        out.append(dataclasses.replace(sc, variants=tuple(variants), loop=loop))
     return out, h
 
 
@@ -512,6 +533,48 @@ def residual_tables(tables: dict) -> tuple[list[dict], list[dict]]:
     return iv, iii
 
 
+#: The loop values a preset carries beside the plant (the encoder chain and the deformation's
+#: output limit the plant was calibrated with).
+LOOP_KEYS = ("f_c", "iir_order", "delay", "qdd_max")
+
+
+def preset_record(result: dict) -> dict:
+    """The ``fpic-model/1`` record of a calibration ``result`` (:func:`main`'s
+    ``calibration.json``): the plant's constants and the effects that are on in ``params``
+    (the spring scale as Load 1's ``D_s`` with ``load`` "1", so every load's spring scales
+    alike), the encoder chain and ``qdd_max`` in ``loop``, the Gauss–Newton standard errors of
+    the fitted ones, and what the tables leave open."""
+    x = result["calibrated"]
+    sens = result["sensitivity"]
+    se = dict(zip(sens["names"], sens["se_log"], strict=True))
+    params = {k: float(x[k]) for k in ("J", "tau_s", "omega0", "tau_c")}
+    params.update({k: float(x[k]) for k in EFFECTS if x.get(k, 0.0) > 0})
+    params["D_s"] = fj.motor_params("1").D_s * float(x.get("spring", 1.0))
+    fitted = [k for k in params if k in se or (k == "D_s" and "spring" in se)]
+    std = {k: float(params[k] * se["spring" if k == "D_s" else k]) for k in fitted}
+    off = [k for k in EFFECTS if x.get(k, 0.0) <= 0]
+    held = {k: "not fitted: the registry's default" for k in ("b", "v_s", "theta_w")}
+    if off:
+        held.update({k: "an effect the joint fit left off (0)" for k in off})
+    c = result["cost"]["calibrated"]
+    open_ = [f"{n}: ±{100 * s:.0f} % (1 σ, log)" for n, s in se.items() if s > 0.2]
+    return fj.make_model_record(
+        plant="dc-motor", params=params, std_errors=std, fitted=fitted, held=held,
+        identifiability=[
+            "fitted to the paper's Tables III and IV together with the paper's gains "
+            "(python -m sims.calibrate; docs/calibration.md), not identified from logs",
+            "D_s is Load 1's spring times the fitted torque scale; another load's spring is "
+            "its nominal constant times the same scale",
+            *(["left open by the tables: " + "; ".join(open_)] if open_ else []),
+        ],
+        fit={"cost": c, "cost_nominal": result["cost"]["nominal"],
+             "residuals": 72, "horizon": result["horizon_report"]["T"]},
+        extras={"load": "1", "loop": {k: float(x[k]) for k in LOOP_KEYS}},
+        notes="The paper's rig, calibrated jointly on Tables III and IV (issue 24): the "
+              "plant's constants and the bench's effects in params, the encoder chain and "
+              "deformation limit it was fitted with in loop.")
+
+
 def main(argv=None) -> int:
     from .tables import markdown
 
@@ -524,9 +587,13 @@ def main(argv=None) -> int:
     ap.add_argument("--popsize", type=int, default=8, help="CMA-ES population")
     ap.add_argument("--top", type=int, default=2, help="structures refined by CMA-ES")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--effects", action="store_true",
-                    help="joint search over the bench's effects (effect_structures: none, each "
-                         "alone, all but one, all; iir_order 1, delay 0)")
+    ap.add_argument("--effects", choices=("grid", "all"), default=None,
+                    help="joint search over the bench's effects (effect_structures; iir_order "
+                         "1, delay 0): grid = none, each alone, all but one, all; all = none "
+                         "and all")
+    ap.add_argument("--preset", default=None, metavar="FILE",
+                    help="also write the fit as an fpic-model/1 file (the package's preset: "
+                         "fpic_jax/presets/paper-rig.json)")
     ap.add_argument("--anchor", action="append", default=[], metavar="FILE",
                     help="a calibration.json whose calibrated point joins every structure's "
                          "random start")
@@ -540,6 +607,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out)
     check_output_path(str(out), directory=True)
+    if args.preset:
+        check_output_path(args.preset, "--preset")
     h = Horizon.quick() if args.quick else Horizon()
     t0 = time.perf_counter()
     if args.from_json:
@@ -569,7 +638,7 @@ def main(argv=None) -> int:
 
         anchors = [{**nominal(), **json.loads(pathlib.Path(f).read_text(encoding="utf-8"))[
             "calibrated"]} for f in args.anchor]
-        structures = effect_structures() if args.effects else STRUCTURES
+        structures = effect_structures(args.effects) if args.effects else STRUCTURES
         best, best_cost, history, per_structure = search(
             h, args.random, args.generations, args.popsize, args.top, args.seed,
             structures=structures, anchors=anchors)
@@ -608,6 +677,8 @@ def main(argv=None) -> int:
         result["claims"] = [dataclasses.asdict(c) for c in rig_claims(best, args.quick)]
     out.mkdir(parents=True, exist_ok=True)
     write_json(str(out / "calibration.json"), result)
+    if args.preset:
+        fj.save_model(args.preset, preset_record(result))
     (out / "ablations.md").write_text(markdown(result["ablations"]), encoding="utf-8")
     (out / "table_iv_calibrated.md").write_text(markdown(iv), encoding="utf-8")
     (out / "table_iii_calibrated.md").write_text(markdown(iii), encoding="utf-8")

@@ -102,10 +102,12 @@ def add_scenario_arguments(a, *, multi_experiment: bool):
     a("--noise-seeds", default="0", metavar="S1,S2", help="puma3: noise seeds (default: 0)")
     a("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
       help="starting/frozen parameter or loop key (dt, h_max, ...), as in 'fpic simulate'")
-    a("--model", default=None, metavar="MODEL.json",
-      help="an identified plant (fpic-model/1, from fpic identify): its parameters replace the "
-           "plant's defaults (--set still wins; each load's spring: its nominal constant times "
-           "the identified ratio)")
+    a("--model", default=None, metavar="MODEL.json|PRESET",
+      help="an identified plant (fpic-model/1, from fpic identify) or a preset shipped with the "
+           f"package ({', '.join(fj.MODEL_PRESETS)}): its parameters replace the plant's "
+           "defaults, a preset's encoder chain and deformation limit the loop's starting values "
+           "(--set still wins; each load's spring: its nominal constant times the identified "
+           "ratio)")
     a("--seed", type=int, default=0, help="seed of model-mismatch draws and random methods")
     a("--no-progress", action="store_true", help="no progress bar")
 
@@ -122,7 +124,7 @@ def scenario_sets(args, experiments):
         if args.plant == "dc-motor":  # the spring constant is the load's: scaled per load below
             model.pop("D_s", None)
             springs = 1.0 if "D_s" in sets else fj.spring_ratio(record)
-        sets = {**model, **sets}
+        sets = {**fj.model_loop_overrides(record), **model, **sets}
     window = parse_window(args.window)
     parse_seeds(str(args.seed), "--seed")
     if args.T is not None and not (math.isfinite(args.T) and args.T > 0):
