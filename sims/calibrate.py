@@ -488,7 +488,19 @@ def calibrated_scenarios(x: dict, quick: bool = False):
     return out, h
 
 
-def rig_claims(x: dict, quick: bool = False, progress: bool = False) -> list:
+def preset_point(record: dict) -> dict:
+    """The calibration's candidate (:func:`nominal`'s keys) of an ``fpic-model/1`` record made
+    by :func:`preset_record`: its plant constants and effects, the spring scale from its
+    ``D_s`` (:func:`fpic_jax.spring_ratio`), its ``loop`` values."""
+    rec = fj.validate_model(dict(record))
+    x = nominal()
+    x.update({k: float(v) for k, v in rec["params"].items() if k in x})
+    x["spring"] = fj.spring_ratio(rec)
+    x.update({k: float(v) for k, v in rec.get("loop", {}).items() if k in x})
+    return x
+
+
+def rig_claims(x: dict, quick: bool = False, progress: bool = False, workers: int = 2) -> list:
     """The reproduction's rig verdicts (claims ``rig-*`` of sims/claims.py) on the
     calibrated model."""
     from . import claims as claims_mod
@@ -496,7 +508,7 @@ def rig_claims(x: dict, quick: bool = False, progress: bool = False) -> list:
     from .runner import run_all
 
     scenarios, h = calibrated_scenarios(x, quick)
-    results = run_all(scenarios, workers=2, progress=progress)
+    results = run_all(scenarios, workers=workers, progress=progress)
     M = all_measures(results, h.puma_steady)
     out = []
     for check in claims_mod.CHECKS:

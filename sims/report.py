@@ -192,9 +192,37 @@ def _sensitivity(M) -> str:
     return "\n\n".join(out)
 
 
+def rig_models_markdown(today: list[Claim], preset: list[Claim], name: str) -> str:
+    """The rig's claims judged on today's model and on a calibrated preset, two columns (the
+    claims of ``today`` that are the rig's, in their order; the preset's evidence beside)."""
+    by = {c.id: c for c in preset}
+    rows = [{"claim": c.statement, "paper": c.source, "today's model": c.verdict,
+             name: by[c.id].verdict if c.id in by else "not judged",
+             f"evidence ({name})": by[c.id].evidence if c.id in by else ""}
+            for c in today if c.id.startswith("rig-")]
+    return tables.markdown(rows)
+
+
+def _rig_models(claims: list[Claim], preset: tuple[str, list[Claim]] | None) -> list[str]:
+    if preset is None:
+        return []
+    name, judged = preset
+    n = _counts(judged)
+    return [f"## The rig's claims on two models: today's and the calibrated preset `{name}`",
+            "",
+            f"The same rig scenarios rerun on `--model {name}` (the plant, its effects and the "
+            "encoder chain fitted to Tables III and IV together, docs/calibration.md): "
+            f"{n[HOLDS]} hold, {n[CONDITIONAL]} conditionally, {n[FAILS]} do not. Which model "
+            "the report's verdicts above use: docs/choices.md.",
+            "",
+            rig_models_markdown(claims, judged, name)]
+
+
 def render(M: dict, claims: list[Claim], scenarios: dict, settings: dict,
-           figures: list[str], tables_md: dict[str, str]) -> str:
-    """The report's Markdown text."""
+           figures: list[str], tables_md: dict[str, str],
+           preset: tuple[str, list[Claim]] | None = None) -> str:
+    """The report's Markdown text; ``preset``: ``(name, the rig's claims judged on that
+    calibrated model)`` for the two-column section."""
     n = _counts(claims)
     mode = "quick (shortened horizons: a smoke check, not the reproduction)" \
         if settings["quick"] else "full"
@@ -231,6 +259,7 @@ def render(M: dict, claims: list[Claim], scenarios: dict, settings: dict,
         "",
         _rig_differences(M),
         "",
+        *_rig_models(claims, preset),
         "## Findings beyond the paper",
         "",
         _findings(M),

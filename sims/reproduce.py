@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+import fpic_jax as fj
 from fpic_jax.command_line import enable_command_cache, report_devices, use_every_core
 from fpic_jax.files import atomic_folder, check_output_path, to_json
 
@@ -29,6 +30,9 @@ from . import claims as claims_mod
 from .measures import all_measures
 from .runner import run_all, unexpected_failures
 from .scenarios import Horizons, all_scenarios
+
+#: The calibrated model preset the rig's claims are also judged on (the report's two columns).
+DEFAULT_PRESET = "paper-rig"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,6 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=2, metavar="N",
                         help="threads overlapping the scenarios' compilations (default: 2)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-preset", action="store_true",
+                        help=f"skip the rig's claims rerun on the calibrated preset "
+                             f"{DEFAULT_PRESET!r} (the report's two-column section)")
     parser.add_argument("--cache-dir", default=None, metavar="DIR",
                         help="JAX persistent compilation cache (default: $FPIC_CACHE_DIR or "
                         "~/.cache/fpic-jax/xla, as every fpic command; FPIC_CACHE_DIR=off for "
@@ -127,8 +134,13 @@ def write_npz(results, path: pathlib.Path) -> None:
 
 
 def reproduce(out: pathlib.Path, quick: bool = False, workers: int = 2,
-              progress: bool = True) -> dict:
-    """Run everything and write the outputs; returns ``{"claims", "measures", "failures", …}``."""
+              progress: bool = True, preset: str | None = DEFAULT_PRESET) -> dict:
+    """Run everything and write the outputs; returns ``{"claims", "measures", "failures", …}``.
+
+    The verdicts are judged on today's rig model (docs/choices.md, "Which model the demo and
+    the reproduction use"); ``preset`` (a model preset's name, None: skip) reruns the rig's
+    scenarios on that calibrated model for the report's two-column section
+    (``claims_<preset>.json``; ``"preset_claims"`` in the result)."""
     check_output_path(out, "--out", directory=True)  # before any work
     start = time.perf_counter()
     h = Horizons.quick() if quick else Horizons.full()
@@ -148,6 +160,13 @@ def reproduce(out: pathlib.Path, quick: bool = False, workers: int = 2,
     M = all_measures(results, h.puma_steady)
     claims = claims_mod.evaluate(M)
     stage("metrics")
+    judged = None
+    if preset is not None:
+        from .calibrate import preset_point, rig_claims
+
+        point = preset_point(fj.load_model(preset))
+        judged = (preset, rig_claims(point, quick, progress=progress, workers=workers))
+        stage(f"rig on {preset}")
     with atomic_folder(out) as folder:  # out is replaced only when everything is written
         tables_md = write_tables(M, scenarios, folder / "tables")
         fig_names = write_figures(results, M, folder / "figures")
@@ -167,12 +186,17 @@ def reproduce(out: pathlib.Path, quick: bool = False, workers: int = 2,
         (folder / "claims.json").write_text(
             json.dumps([dataclasses.asdict(c) for c in claims], indent=1, ensure_ascii=False),
             encoding="utf-8")
-        text = report.render(M, claims, scenarios, settings, fig_names, tables_md)
+        if judged is not None:
+            (folder / f"claims_{preset}.json").write_text(
+                json.dumps([dataclasses.asdict(c) for c in judged[1]], indent=1,
+                           ensure_ascii=False), encoding="utf-8")
+        text = report.render(M, claims, scenarios, settings, fig_names, tables_md, judged)
         if failures:
             text += ("\n## Unexpected failures\n\n" + "\n".join(f"- {f}" for f in failures)
                      + "\n")
         (folder / "REPORT.md").write_text(text, encoding="utf-8")
     return {"claims": claims, "measures": M, "failures": failures, "seconds": seconds,
+            "preset_claims": judged[1] if judged else None,
             "stages": stages,
             "figures": fig_names, "results": results}
 
@@ -190,7 +214,8 @@ def run(args: argparse.Namespace) -> int:
         cache.enable(args.cache_dir)
     else:  # the commands' default (python -m sims.reproduce too)
         enable_command_cache()
-    res = reproduce(out, quick=args.quick, workers=args.workers, progress=not args.no_progress)
+    res = reproduce(out, quick=args.quick, workers=args.workers, progress=not args.no_progress,
+                    preset=None if args.no_preset else DEFAULT_PRESET)
     for c in res["claims"]:
         print(f"{c.verdict:>13}  {c.id}: {c.statement}")
     stages = ", ".join(f"{k} {v:.0f} s" for k, v in res["stages"].items())

@@ -122,3 +122,28 @@ def test_rig_emulate_and_demo_take_the_preset_plant(preset, tmp_path, monkeypatc
     assert "D_s" not in seen["tuned on"]  # the tuner's load sets the spring
     assert main(["demo", "--model", "paper-rig", "--identify", "--out",
                  str(tmp_path / "d")]) == 2
+
+
+def test_the_report_judges_the_rig_claims_on_both_models(preset):
+    """fpic reproduce's two columns: a rig claim's verdict on today's model and on the preset,
+    the preset's evidence beside; the preset's point is the calibration's candidate."""
+    from sims import calibrate, report
+    from sims.claims import FAILS, HOLDS, Claim
+
+    today = [Claim("puma-x", "arm", "Fig. 3", HOLDS, "e"),
+             Claim("rig-a", "rig claim a", "Table IV", FAILS, "today's evidence"),
+             Claim("rig-b", "rig claim b", "Table III", HOLDS, "b")]
+    on_preset = [Claim("rig-a", "rig claim a", "Table IV", HOLDS, "the preset's evidence")]
+    text = report.rig_models_markdown(today, on_preset, "paper-rig")
+    lines = text.strip().splitlines()
+    assert "today's model" in lines[0] and "paper-rig" in lines[0]
+    assert len(lines) == 2 + 2 and "arm" not in text  # the rig's claims only
+    assert FAILS in lines[2] and HOLDS in lines[2] and "the preset's evidence" in lines[2]
+    assert "not judged" in lines[3]
+    x = calibrate.preset_point(preset)
+    assert x["J"] == preset["params"]["J"] and x["qdd_max"] == preset["loop"]["qdd_max"]
+    assert x["spring"] == pytest.approx(fj.spring_ratio(preset))
+    scenarios, _ = calibrate.calibrated_scenarios(x, quick=True)
+    sc = {s.name: s for s in scenarios}["motor_wspd_rotation"]
+    assert sc.loop.plant == fj.motor_plant(sc.variants[0].params.plant)
+    assert float(sc.variants[1].params.plant.D_s) == pytest.approx(fj.LOADS["1"] * x["spring"])

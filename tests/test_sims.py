@@ -47,7 +47,7 @@ def run(tmp_path_factory, pytestconfig):
     out = tmp_path_factory.mktemp("reproduce")
     previous = cache.enable(pytestconfig.cache.mkdir("fpic-jax-xla"))
     try:
-        res = reproduce.reproduce(out, quick=True, progress=False)
+        res = reproduce.reproduce(out, quick=True, progress=False, preset=None)  # preset: below
     finally:
         cache.restore(previous)
     return out, res
