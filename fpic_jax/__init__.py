@@ -156,7 +156,7 @@ from ._model_file import (
     spring_ratio,
     validate_model,
 )
-from ._model_presets import MODEL_PRESETS, preset_path
+from ._model_presets import MODEL_PRESETS, preset_path, resolve_model
 from ._params import ControlParams, LoopParams, SensingParams
 from ._parts import Block, Deformation, Model, Plant, Reference, Sensing
 from ._plant import LagrangianPlant, PlantState, integrate, plant_state
@@ -260,6 +260,7 @@ __all__ = [
     "MODEL_SCHEMA_VERSION",
     "MODEL_PRESETS",
     "preset_path",
+    "resolve_model",
     "load_model",
     "make_model_record",
     "model_loop_overrides",

@@ -147,3 +147,12 @@ def test_the_report_judges_the_rig_claims_on_both_models(preset):
     sc = {s.name: s for s in scenarios}["motor_wspd_rotation"]
     assert sc.loop.plant == fj.motor_plant(sc.variants[0].params.plant)
     assert float(sc.variants[1].params.plant.D_s) == pytest.approx(fj.LOADS["1"] * x["spring"])
+
+
+def test_a_checkpoint_key_hashes_the_presets_file(tmp_path):
+    """fpic tune --model paper-rig --checkpoint: the key holds the preset file's hash (the name
+    is no file to open)."""
+    from tuning._checkpoint import args_key, file_hash
+
+    key = args_key(argparse.Namespace(model="paper-rig", loads="1"), "tune")
+    assert key["model"] == file_hash(fj.preset_path("paper-rig"))

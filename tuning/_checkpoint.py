@@ -322,7 +322,8 @@ RESUMABLE_CHANGES = ("steps", "time_budget", "out", "csv", "plot", "no_progress"
                      "checkpoint", "checkpoint_every", "resume", "processes", "distributed")
 
 
-#: Options naming an input file: the key holds the file's content hash, not its path.
+#: Options naming an input file: the key holds the file's content hash, not its path (a model
+#: preset's name: its package file's).
 INPUT_FILES = ("model",)
 
 
@@ -343,7 +344,7 @@ def args_key(args, command: str) -> dict[str, Any]:
     for k, v in sorted(vars(args).items()):
         if k.startswith("_") or k in RESUMABLE_CHANGES or callable(v):
             continue
-        out[k] = file_hash(v) if k in INPUT_FILES and v else v
+        out[k] = file_hash(fj.resolve_model(v)) if k in INPUT_FILES and v else v
     return out
 
 
