@@ -70,7 +70,10 @@ FREE = tuple(BOUNDS) + EFFECTS
 _BOX = {**BOUNDS, **EFFECT_BOUNDS}
 #: Where an anchor's effect starts when its structure turns it on (unit-box coordinate): gentle
 #: (a current limit is gentle high in its box, the others low).
-EFFECT_START = {"deadband": 0.25, "tau_st": 0.25, "sag": 0.25, "i_lim": 0.75, "backlash": 0.25}
+#: (The first joint search started them at 0.25 (0.75 for i_lim): a backlash of 0.005 rad
+#: and a deadband of 2.8 PWM alone already cost more than the effects could win back in 8
+#: CMA-ES generations; docs/calibration.md.)
+EFFECT_START = {"deadband": 0.05, "tau_st": 0.05, "sag": 0.05, "i_lim": 1.0, "backlash": 0.05}
 #: The discrete structure choices (registry sensing parameters iir_order and delay).
 STRUCTURES: tuple[tuple[int, int], ...] = tuple((o, d) for o in (2, 1) for d in (0, 1, 2))
 LOADS = ("none", "1", "2")
@@ -253,6 +256,50 @@ def residuals(tables: dict, iii_weight: float = 0.5) -> np.ndarray:
     return np.asarray(r)
 
 
+def residual_labels() -> list[tuple]:
+    """What each entry of :func:`residuals` is: ``("iv", controller, deformation, load, key)``
+    or ``("iii", gains label, set-point index, key)``, in the same order."""
+    out = [("iv", c, d, load, key) for (c, load) in paper.TABLE_IV
+           for d in ("rotation", "none") for key in IV_KEYS]
+    out += [("iii", label, j, key) for label, rows in paper.TABLE_III.items()
+            for j in range(len(rows)) for key in ("t_s", "sigma")]
+    return out
+
+
+def cost_parts(tables: dict) -> dict[str, float]:
+    """:func:`cost` split by table row group (its parts add up to it): Table IV by controller
+    and with/without deformation, Table III by controller and metric."""
+    r = residuals(tables)
+    out: dict[str, float] = {}
+    for ri, lab in zip(r, residual_labels(), strict=True):
+        group = (f"IV {lab[1].upper()} {'with' if lab[2] == 'rotation' else 'without'}"
+                 if lab[0] == "iv" else f"III {lab[1].split()[0]} {lab[3]}")
+        out[group] = out.get(group, 0.0) + 0.5 * float(ri * ri) / len(r)
+    return out
+
+
+def outside_band(tables: dict, tol: float = 0.35) -> list[str]:
+    """The μ_e, e_max (Table IV) and t_s (Table III) figures more than ``tol`` off the paper's,
+    of those where the paper's value is above one encoder count (the target's set)."""
+    out = []
+    for lab in residual_labels():
+        if lab[0] == "iv" and lab[4] in ("mu_e", "e_max"):
+            c, d, load, key = lab[1:]
+            pv = paper.TABLE_IV[(c, load)][0 if d == "rotation" else 1][IV_KEYS.index(key)]
+            m = tables["iv"][(c, d, load)]
+            x = m[key] if m["ok"] else math.inf
+            name = f"{c.upper()} {d} load {load} {key}"
+        elif lab[0] == "iii" and lab[3] == "t_s":
+            label, j = lab[1], lab[2]
+            pv, x = paper.TABLE_III[label][j][0], float(tables["iii"][label]["t_s"][j])
+            name = f"{label} set-point {j + 1} t_s"
+        else:
+            continue
+        if pv > paper.ENCODER_RESOLUTION and not abs(x / pv - 1.0) <= tol:
+            out.append(f"{name}: {x:.4g} vs {pv:.4g}")
+    return out
+
+
 def cost(tables: dict) -> float:
     """½‖r‖² / len(r): the mean squared log ratio (0 = every figure the paper's)."""
     r = residuals(tables)
@@ -296,9 +343,12 @@ def effect_structures(which: str = "grid", iir_order: int = 1,
     """The joint search's structures ``(iir_order, delay, effects on)``: ``"grid"``: no
     effect, each effect alone, every effect but one, every effect (12 of the 32 subsets);
     ``"all"``: no effect and every effect (each effect's box reaches down to where it is under
-    an encoder count or a PWM step, so the full structure nests the near-absence of each)."""
+    an encoder count or a PWM step, so the full structure nests the near-absence of each);
+    ``"full"``: every effect only."""
     if which == "all":
         return tuple((iir_order, delay, on) for on in [(), EFFECTS])
+    if which == "full":
+        return ((iir_order, delay, EFFECTS),)
     one = [(k,) for k in EFFECTS]
     but_one = [tuple(e for e in EFFECTS if e != k) for k in EFFECTS]
     return tuple((iir_order, delay, on) for on in [(), *one, *but_one, EFFECTS])
@@ -463,6 +513,30 @@ def ablations(x: dict, h: Horizon, base: dict | None = None) -> list[dict]:
     return rows
 
 
+def effect_scan(x: dict, h: Horizon, us=(0.1, 0.4, 0.7), springs=(1.5, 2.0, 3.0)) -> list[dict]:
+    """Each effect added alone to ``x`` at the unit-box coordinates ``us`` of its box (and the
+    spring's torque scale at ``springs``): cost, its Table IV and Table III parts, PID without
+    deformation per load and its Load-1/no-load ratio, WSPD + rotation μ_e per load."""
+    cands = [("as fitted", dict(x))]
+    for k in EFFECTS:
+        lo, hi = EFFECT_BOUNDS[k]
+        for u in us:
+            v = float(math.exp(math.log(lo) + u * (math.log(hi) - math.log(lo))))
+            cands.append((f"{k} = {v:.4g}", {**x, k: v}))
+    cands += [(f"spring x{sp:g}", {**x, "spring": sp}) for sp in springs]
+    rows = []
+    for (label, _c), tb in zip(cands, simulate_tables([c for _, c in cands], h), strict=True):
+        r, g = residuals(tb), pid_gap(tb)
+        rows.append({"added alone": label, "cost": cost(tb),
+                     "Table IV part": 0.5 * float(r[:36] @ r[:36]) / len(r),
+                     "Table III part": 0.5 * float(r[36:] @ r[36:]) / len(r),
+                     **{f"PID none μ_e {k}": v for k, v in g["PID none μ_e"].items()},
+                     "PID none L1/NL": g["load-1 / no-load"],
+                     **{f"WSPD+rot μ_e {k}": tb["iv"][("wspd", "rotation", k)]["mu_e"]
+                        for k in LOADS}})
+    return rows
+
+
 def calibrated_scenarios(x: dict, quick: bool = False):
     """The reproduction's motor-rig scenarios (Tables III-IV and our ablations) on the
     calibrated model: every variant gets the calibrated values, but a variant's own swept
@@ -599,10 +673,10 @@ def main(argv=None) -> int:
     ap.add_argument("--popsize", type=int, default=8, help="CMA-ES population")
     ap.add_argument("--top", type=int, default=2, help="structures refined by CMA-ES")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--effects", choices=("grid", "all"), default=None,
+    ap.add_argument("--effects", choices=("grid", "all", "full"), default=None,
                     help="joint search over the bench's effects (effect_structures; iir_order "
                          "1, delay 0): grid = none, each alone, all but one, all; all = none "
-                         "and all")
+                         "and all; full = all only")
     ap.add_argument("--preset", default=None, metavar="FILE",
                     help="also write the fit as an fpic-model/1 file (the package's preset: "
                          "fpic_jax/presets/paper-rig.json)")
@@ -610,6 +684,8 @@ def main(argv=None) -> int:
                     help="a calibration.json whose calibrated point joins every structure's "
                          "random start")
     ap.add_argument("--no-claims", action="store_true", help="skip the rig verdicts' rerun")
+    ap.add_argument("--scan", action="store_true",
+                    help="also scan each effect added alone to the fit (effect-scan.md)")
     ap.add_argument("--from-json", default=None, metavar="FILE",
                     help="skip the search: take the calibrated point of a calibration.json")
     ap.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
@@ -671,6 +747,8 @@ def main(argv=None) -> int:
                        for s, (x, c) in per_structure.items()},
         "pid_gap": {"nominal": pid_gap(tabs[0]), "calibrated": pid_gap(tabs[1]),
                     "paper": paper_pid_gap()},
+        "cost_parts": {"nominal": cost_parts(tabs[0]), "calibrated": cost_parts(tabs[1])},
+        "outside_35pct": {"nominal": outside_band(tabs[0]), "calibrated": outside_band(tabs[1])},
         "sensitivity": {"names": sens["names"],
                         "singular_values": sens["singular_values"],
                         "directions": sens["directions"],
@@ -684,6 +762,9 @@ def main(argv=None) -> int:
     no_effects = [v for s, v in per_structure.items() if len(s) < 3 or not s[2]]
     base = min(no_effects, key=lambda v: v[1])[0] if no_effects else None
     result["ablations"] = ablations(best, h, base)
+    if args.scan:
+        _say("each effect added alone ...")
+        result["effect_scan"] = effect_scan(best, h)
     if not args.no_claims:
         _say("the rig's verdicts on the calibrated model ...")
         result["claims"] = [dataclasses.asdict(c) for c in rig_claims(best, args.quick)]
@@ -692,6 +773,8 @@ def main(argv=None) -> int:
     if args.preset:
         fj.save_model(args.preset, preset_record(result))
     (out / "ablations.md").write_text(markdown(result["ablations"]), encoding="utf-8")
+    if "effect_scan" in result:
+        (out / "effect-scan.md").write_text(markdown(result["effect_scan"]), encoding="utf-8")
     (out / "table_iv_calibrated.md").write_text(markdown(iv), encoding="utf-8")
     (out / "table_iii_calibrated.md").write_text(markdown(iii), encoding="utf-8")
     _say(f"calibrated: {best}")

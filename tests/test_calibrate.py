@@ -91,3 +91,34 @@ def test_sensing_options_default_to_the_chain_as_before_and_act():
         _run(iir_order=3.0)
     with pytest.raises(ValueError, match="delay"):
         _run(delay=4.0)
+
+
+def test_cost_parts_add_up_and_the_band_check_names_the_figures():
+    tabs = _tables(scale_iv=2.0)
+    parts = calibrate.cost_parts(tabs)
+    assert sum(parts.values()) == pytest.approx(calibrate.cost(tabs))
+    assert set(parts) >= {"IV PID without", "IV WSPD with", "III PID t_s", "III WSPD sigma"}
+    assert parts["III PID t_s"] == 0.0 and parts["IV PID without"] > 0
+    assert len(calibrate.residual_labels()) == len(calibrate.residuals(tabs))
+    assert calibrate.outside_band(_tables()) == []
+    off = calibrate.outside_band(tabs)  # every μ_e, e_max above one count is 2× off
+    big = [v for (c, load), rows in paper.TABLE_IV.items() for row in rows
+           for v in (row[0], row[1]) if v > paper.ENCODER_RESOLUTION]
+    assert len(off) == len(big) and all("vs" in line for line in off)
+    assert calibrate.outside_band(_tables(scale_iv=1.3)) == []
+
+
+def test_pid_gap_and_effect_structures():
+    g = calibrate.paper_pid_gap()
+    assert g["load-1 / no-load"] == pytest.approx(0.2249 / 0.0661)
+    assert calibrate.pid_gap(_tables())["load-1 / no-load"] == pytest.approx(g["load-1 / no-load"])
+    grid = calibrate.effect_structures("grid")
+    assert len(grid) == 12 and grid[0][2] == () and grid[-1][2] == calibrate.EFFECTS
+    assert calibrate.effect_structures("full") == ((1, 0, calibrate.EFFECTS),)
+    x = calibrate._from_u(np.full(len(calibrate.FREE), 0.5), (1, 0, ("deadband",)))
+    assert x["deadband"] > 0 and x["backlash"] == 0.0  # an effect not on is 0
+    assert calibrate.structure_of(x) == (1, 0, ("deadband",))
+    u = calibrate._to_u(x)
+    assert u[calibrate.FREE.index("backlash")] == 0.0
+    assert list(calibrate._active((1, 0, ("deadband",)))) == [
+        i for i, k in enumerate(calibrate.FREE) if k in calibrate.BOUNDS or k == "deadband"]
