@@ -17,6 +17,14 @@ so a search is a few compiles. Search: a stratified random start over the box ×
 then CMA-ES (``tuning.cmaes``' engine, the ``cma`` package) in the continuous parameters of the
 best structures. Only the public fpic_jax API is used.
 
+Issue 24 (``--effects grid|all|full``): the bench's effects (deadband, τ_st, sag, i_lim,
+backlash; :data:`EFFECT_BOUNDS`) are structure choices too, each on or off with its magnitude
+a traced value (0 = off, bit for bit), and ``spring`` scales both loads' springs. The fit, its
+cost by table part (:func:`cost_parts`), the ±35 % check (:func:`outside_band`), PID's
+without-deformation gap (:func:`pid_gap`), each effect added alone (:func:`effect_scan`,
+``--scan``) and removed alone (:func:`ablations`), and the preset (``--preset``:
+:func:`preset_record`, the package's ``paper-rig``) are written with the rest.
+
 ``python -m sims.calibrate --out DIR`` writes ``calibration.json`` (the fit, the residual table,
 the sensitivities) and ``table_iv_calibrated.md``/``table_iii_calibrated.md``; ``--quick`` is
 a smoke run (short horizons, a few candidates) for the tests.
