@@ -19,6 +19,10 @@ from .params_table import CONTROLLERS, DEFORMATIONS, ParamError, RigKernel, chec
 RIG_PLANT = "dc-motor"
 #: Sensing fields a gains record may set on the rig: the sensing parameters in its table.
 RIG_SENSING = tuple(p.name for p in fj.PARAMS.group("sensing") if p.rig_index is not None)
+#: The encoder chain's structure, fixed in the firmware (not in its table): the rig runs each at
+#: its registry default (the 2nd-order Butterworth, no delay). A record tuned on another chain
+#: (``fpic tune --model paper-rig``: a 1st-order IIR) is refused, not exported onto this one.
+RIG_CHAIN = {name: float(fj.PARAMS[name].default) for name in ("iir_order", "delay")}
 
 
 def load_record(path: str) -> dict:
@@ -113,6 +117,12 @@ def plan(record: dict, current: dict[str, float], schema) -> tuple[dict[str, flo
         if name in record.get("sensing", {}) and name in by_name:
             target[name] = float(record["sensing"][name])
     problems = []
+    for name, fixed in RIG_CHAIN.items():
+        value = record.get("sensing", {}).get(name)
+        if value is not None and name not in by_name and float(value) != fixed:
+            problems.append(f"{name} is {float(value):g} in the record, but the rig's firmware "
+                            f"runs {name} {fixed:g} (not in its table): tune with --set "
+                            f"{name}={fixed:g}")
     for name, p in by_name.items():
         reason = p.check(target[name])
         if reason:

@@ -213,3 +213,21 @@ def test_commit_refuses_an_overflowing_normaliser(tmp_path):
         emu.close()
     with pytest.raises(ParamError, match="overflow"):
         check_all(SCHEMA, DEFAULTS, k)
+
+
+def test_plan_refuses_gains_tuned_on_another_encoder_chain():
+    """A gains record tuned with a 1st-order IIR (fpic tune --model paper-rig applies the
+    preset's iir_order 1) was exported silently onto the firmware's 2nd-order chain; plan now
+    refuses it, naming iir_order and the fix."""
+    def record(**sensing):
+        return rig_gains.fj.make_gains_record(
+            controller="wspd", deformation="rotation", plant="dc-motor", dt=0.004,
+            params=rig_gains.fj.MOTOR_CONTROL, git_commit_sha=None,
+            sensing=rig_gains.fj.SensingParams(**sensing))
+
+    current = dict(zip((p.name for p in SCHEMA), DEFAULTS, strict=True))
+    with pytest.raises(ValueError, match=r"iir_order is 1 in the record.*--set iir_order=2"):
+        rig_gains.plan(record(iir_order=1.0), current, SCHEMA)
+    with pytest.raises(ValueError, match="delay is 2"):
+        rig_gains.plan(record(delay=2.0), current, SCHEMA)
+    rig_gains.plan(record(f_c=30.0), current, SCHEMA)  # the rig's own chain: accepted
