@@ -210,8 +210,9 @@ def _rig_models(claims: list[Claim], preset: tuple[str, list[Claim]] | None) -> 
     n = _counts(judged)
     return [f"## The rig's claims on two models: today's and the calibrated preset `{name}`",
             "",
-            f"The same rig scenarios rerun on `--model {name}` (the plant, its effects and the "
-            "encoder chain fitted to Tables III and IV together, docs/calibration.md): "
+            f"The same rig scenarios rerun on `--model {name}` (the plant, any effects, the "
+            "encoder chain and the deformation limit fitted to Tables III and IV together, "
+            "docs/calibration.md): "
             f"{n[HOLDS]} hold, {n[CONDITIONAL]} conditionally, {n[FAILS]} do not. Which model "
             "the report's verdicts above use: docs/choices.md.",
             "",
