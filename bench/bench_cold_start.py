@@ -41,7 +41,10 @@ def timed_identify(log: str, out: str, cache: str) -> dict:
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
     env["FPIC_CACHE_DIR"] = cache
     env["PYTHONPATH"] = os.pathsep.join([os.path.dirname(HERE), env.get("PYTHONPATH", "")])
-    cmd = [sys.executable, "-m", "fpic_jax.cli", "identify", log, "--out", out, "--no-progress"]
+    from bench_identify import LOAD
+
+    cmd = [sys.executable, "-m", "fpic_jax.cli", "identify", log, "--load", LOAD, "--out", out,
+           "--no-progress"]
     t0 = time.perf_counter()
     r0 = os.times()
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
