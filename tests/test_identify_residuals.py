@@ -61,3 +61,29 @@ def test_jacobian_matches_finite_differences(case):
     np.testing.assert_allclose(fd / scale, J / scale, atol=1e-6)
     # each segment's state moves only its own rows (the block-diagonal structure)
     assert np.all(J[:250, k + 2:] == 0) and np.all(J[250:, k:k + 2] == 0)
+
+
+def test_a_fit_compiles_its_residuals_and_jacobian_once_and_no_update_graph(case):
+    # Cold starts (issue 22): the Levenberg-Marquardt updates and the standard errors share one
+    # compiled residual graph and one Jacobian graph; an update is two small graphs of linear
+    # algebra (no third copy of the simulation), and no host array is converted by a compiled
+    # copy. Three segments: shapes no other test compiles, so the fit compiles afresh.
+    from jax import monitoring
+
+    spec, log = case
+    compiled = []
+
+    def listen(event, seconds, **kw):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiled.append(kw.get("fun_name"))
+
+    monitoring.register_event_duration_secs_listener(listen)
+    try:
+        tuning.identify([log], spec, segment=4 / 3, max_steps=3)
+    finally:
+        monitoring.unregister_event_duration_listener(listen)
+    assert {"jit(residuals)", "jit(jacobian)"} <= set(compiled), compiled  # compiled afresh
+    allowed = {"jit(residuals)", "jit(jacobian)", "jit(start)", "jit(propose)", "jit(accept)",
+               "jit(both)", "jit(<lambda>)"}
+    assert set(compiled) <= allowed, compiled
+    assert len(compiled) == len(set(compiled)), compiled  # each at most once

@@ -108,3 +108,27 @@ def test_multistart_runs_the_solver_from_the_best_finite_start():
     assert np.array_equal(r.u, np.zeros(2)) and r.stats["failed"] == 6 + 2  # kept the start
     with pytest.raises(ValueError, match=r"runs must be an integer in \[1, starts=6\]"):
         tuning.MultiStart(tuning.CMAES(), starts=6, runs=7)
+
+
+def test_composed_updates_are_the_kernels_update_bit_for_bit():
+    # composed_lm (the residuals and Jacobian compiled once, the step's algebra in two small
+    # graphs) takes the kernel's steps exactly: same points, losses, damping, refusals.
+    import jax
+
+    from tuning.solvers._lsq_problem import composed_lm
+
+    res = jax.jit(rosenbrock)
+    jac = jax.jit(jax.jacfwd(rosenbrock))
+    options = dict(mu0=1e-3, max_step=2.0, min_step=1e-10)
+    kernel = tuning.LMKernel(res, jac=jac, **options)
+    init, update = composed_lm(res, jac, tuple(sorted(options.items())))
+    whole = jax.jit(kernel.update)
+    a = b = init(np.array([-1.2, 1.0]))
+    refused = 0
+    for _ in range(30):
+        a, ia = whole(a)
+        b, ib = update(b)
+        for x, y in zip((*a, *ia), (*b, *ib), strict=True):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        refused += not bool(ib.accepted)
+    assert float(b.loss) < 1e-20 and refused > 0  # both kinds of step were compared

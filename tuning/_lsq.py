@@ -62,6 +62,19 @@ class LMInfo(NamedTuple):
     stalled: Any
 
 
+class LMProposal(NamedTuple):
+    """A step's candidate (:meth:`LMKernel.propose`): ``u`` (k,) the candidate point, ``delta``
+    (k,) the step, ``g`` (k,) Jᵀr, ``mu`` the damping used, ``pred`` the least-squares model's
+    decrease of ½‖r‖², ``clipped`` whether the trust region shortened the step."""
+
+    u: Any
+    delta: Any
+    g: Any
+    mu: Any
+    pred: Any
+    clipped: Any
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class LMKernel:
     """Levenberg–Marquardt with true-loss acceptance (see the module docstring).
@@ -114,8 +127,22 @@ class LMKernel:
                        jnp.asarray(self.max_step), jnp.asarray(0, jnp.int32),
                        jnp.asarray(0, jnp.int32))
 
+    def start(self, u0, r) -> LMState:
+        """The state at ``u0`` (k,) with its residuals ``r`` (m,) computed by the caller; every
+        leaf strongly typed (float64, int32), so that a compiled :meth:`propose` and
+        :meth:`accept` see one signature from the first step on. The loss is ``½‖r‖²`` (a
+        kernel with its own ``loss`` uses :meth:`init`)."""
+        f64, i32 = jnp.float64, jnp.int32
+        return LMState(jnp.asarray(u0, f64), jnp.asarray(r, f64), 0.5 * jnp.sum(r * r),
+                       jnp.asarray(-1.0, f64), jnp.asarray(2.0, f64),
+                       jnp.asarray(self.max_step, f64), jnp.asarray(0, i32),
+                       jnp.asarray(0, i32))
+
     def _dense(self, state):
         J = self.jac(state.u) if self.jac is not None else jax.jacfwd(self.residuals)(state.u)
+        return self._dense_from(J, state)
+
+    def _dense_from(self, J, state):
         A = J.T @ J
         g = J.T @ state.r
         d = jnp.maximum(jnp.diag(A), 1e-12 * jnp.max(jnp.diag(A)) + 1e-300)
@@ -139,15 +166,31 @@ class LMKernel:
                 or (self.jacobian == "auto" and k <= DENSE_MAX_PARAMS))
 
     def update(self, state: LMState) -> tuple[LMState, LMInfo]:
-        """One damped Gauss–Newton step, accepted only if the true loss falls."""
-        solve = self._dense if self._use_dense(state.u.shape[0]) else self._matrix_free
+        """One damped Gauss–Newton step, accepted only if the true loss falls
+        (:meth:`propose`, the residuals at its candidate, :meth:`accept`)."""
+        proposal = self.propose(state)
+        r_new = self.residuals(proposal.u)
+        return self.accept(state, proposal, r_new)
+
+    def propose(self, state: LMState, J=None) -> LMProposal:
+        """The step's candidate: the damped Gauss–Newton step from ``state``, clipped to the
+        trust region. ``J`` (m, k): the Jacobian at ``state.u`` when the caller computed it
+        (then the dense solve, whatever ``jacobian`` says); default the kernel's own."""
+        if J is not None:
+            solve = lambda s: self._dense_from(J, s)
+        else:
+            solve = self._dense if self._use_dense(state.u.shape[0]) else self._matrix_free
         delta, g, mu, JtJ = solve(state)
         norm = jnp.linalg.norm(delta)
         clipped = norm > state.radius
         delta = delta * jnp.minimum(1.0, state.radius / jnp.maximum(norm, 1e-300))
         pred = -(g @ delta + 0.5 * delta @ JtJ(delta))  # the model's decrease of ½‖r‖²
-        u_new = state.u + delta
-        r_new = self.residuals(u_new)
+        return LMProposal(state.u + delta, delta, g, mu, pred, clipped)
+
+    def accept(self, state: LMState, proposal: LMProposal, r_new) -> tuple[LMState, LMInfo]:
+        """The state after ``proposal`` given the residuals ``r_new`` (m,) at its ``u``:
+        accepted only if the true loss is finite and lower."""
+        u_new, delta, g, mu, pred, clipped = proposal
         loss_new = self._loss(u_new, r_new)
         ok = (jnp.isfinite(loss_new) & jnp.all(jnp.isfinite(r_new)) & (loss_new < state.loss)
               & jnp.all(jnp.isfinite(delta)))

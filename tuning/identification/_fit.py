@@ -10,7 +10,6 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 import fpic_jax as fj
@@ -34,7 +33,7 @@ from ._report import (
     _statements,
 )
 from ._result import Identification
-from ._shooting import _prepare, _Problem
+from ._shooting import _prepare, _Problem, device_array
 from ._specs import PlantSpec, _get, _replace, check_plausible, motor_spec
 
 #: Default bound factor around the start value of a fitted parameter (the box [p/F, F·p]).
@@ -83,8 +82,8 @@ def _check_jacobian_size(data, k: int, segment: float) -> None:
 
 def _analyse(prob: _Problem, u, J=None):
     """Host-side: residuals, the log-parameter Jacobian with the states profiled out."""
-    r = np.asarray(prob.residuals_jit(jnp.asarray(u)))
-    J = np.asarray(prob.jacobian_jit(jnp.asarray(u))) if J is None else J
+    r = np.asarray(prob.residuals_jit(u))
+    J = np.asarray(prob.jacobian_jit(u)) if J is None else J
     th = np.asarray(u[: prob.k])
     Jp = J[:, : prob.k] / prob.dlogp_np(th)[None, :]
     Jperp = profile_out(Jp, J[:, prob.k:])
@@ -108,19 +107,16 @@ class _Shooting(LeastSquaresProblem):
         self.prob = prob
 
     def lm_functions(self, options, u0):
-        kernel = self.kernel(options)
+        init, update = super().lm_functions(options, u0)
 
-        def init(u):
-            state = kernel.init(u)
-            # strongly typed leaves: the update is traced once
-            state = jax.tree_util.tree_map(lambda x: jnp.array(x, dtype=jnp.asarray(x).dtype),
-                                           state)
+        def checked_init(u):
+            state = init(u)
             if not np.all(np.isfinite(np.asarray(state.r))):
                 raise ValueError("identify: the simulation is not finite at the start values; "
                                  "check the start parameters and the logs' units")
             return state
 
-        return init, lambda state: self.prob.update(state, options)
+        return checked_init, update
 
 
 def _run_lm(prob: _Problem, u0, max_steps: int, tol: float, progress):
@@ -243,8 +239,7 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
             raise ValueError("identify: no parameter is determined by these logs: "
                              + "; ".join(d.text for d in directions))
         values = {n: float(fitted_vals[i]) for i, n in enumerate(prob.fit) if n in fit}
-        Xs = prob.split(jnp.asarray(u))[1]
-        Xs = [np.asarray(x) for x in Xs]
+        Xs = [np.asarray(x) for x in prob.split(u)[1]]
         box = {n: box[n] for n in fit}
     # covariance of log p (segment states profiled out), scaled by s²·τ
     F = Jperp.T @ Jperp
@@ -350,9 +345,9 @@ def residual_problem(logs: Sequence[ExperimentLog], spec: PlantSpec | None = Non
     lo, hi = np.concatenate([prob.lo, -inf]), np.concatenate([prob.hi, inf])
 
     def residuals(z):
-        return prob.residuals_jit(jnp.asarray(z))
+        return prob.residuals_jit(device_array(z))
 
     def jacobian(z):
-        return prob.jacobian_jit(jnp.asarray(z))
+        return prob.jacobian_jit(device_array(z))
 
     return ResidualProblem(residuals, z0, (lo, hi), jacobian)

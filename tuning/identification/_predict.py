@@ -15,7 +15,7 @@ import fpic_jax as fj
 from fpic_jax import ExperimentLog, make_log
 
 from ._result import Identification
-from ._shooting import _local_state, _segment_sim, _substeps
+from ._shooting import _local_state, _segment_sim, _substeps, device_array
 from ._specs import PlantSpec, check_plausible
 
 
@@ -63,7 +63,8 @@ def predict_params(spec: PlantSpec, params, log: ExperimentLog, *, x0=None) -> P
     if x0 is None:
         x0 = _local_state(log.t, log.q, max(5, int(round(0.05 / log.dt))))
     sub = _substeps(log.dt, spec.plant_dt)
-    q, qd = _free_run(spec.plant, params, jnp.asarray(x0), jnp.asarray(log.u), log.dt, sub)
+    q, qd = _free_run(spec.plant, params, device_array(x0), device_array(log.u), log.dt,
+                      sub)
     q, qd = np.asarray(q), np.asarray(qd)
     return Prediction(q, qd, fit_metrics(log, q))
 
@@ -102,7 +103,7 @@ def simulate_log(spec: PlantSpec, u, dt: float, *, params=None, q0=None, qd0=Non
     x0 = np.concatenate([np.zeros(n) if q0 is None else np.ravel(q0),
                          np.zeros(n) if qd0 is None else np.ravel(qd0)])
     check_plausible(spec, P, [x0[:n]])
-    q, _ = _free_run(spec.plant, P, jnp.asarray(x0), jnp.asarray(u), float(dt),
+    q, _ = _free_run(spec.plant, P, device_array(x0), device_array(u), float(dt),
                      _substeps(dt, spec.plant_dt))
     q = np.asarray(q)
     res = spec.resolution if resolution is None else resolution

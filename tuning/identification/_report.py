@@ -11,7 +11,7 @@ import numpy as np
 
 from ._identifiability import profile_out
 from ._predict import fit_metrics, predict_params
-from ._shooting import _Problem
+from ._shooting import _Problem, device_array
 from ._specs import PlantSpec, _get, _replace
 
 
@@ -26,8 +26,7 @@ def _combinations(spec: PlantSpec, prob: _Problem, th, cov_log) -> list:
         P = _replace(prob.start, {n: jnp.exp(lp[i]) for i, n in enumerate(prob.fit)})
         return jnp.stack([jnp.asarray(c.fn(P), jnp.float64) for c in spec.combinations])
 
-    vals = np.asarray(jax.jit(values)(logp))
-    grads = np.asarray(jax.jit(jax.jacfwd(values))(logp))
+    vals, grads = (np.asarray(a) for a in _values_and_jacobian(values, logp))
     out = []
     for c, value, g in zip(spec.combinations, vals, grads, strict=True):
         if value == 0.0 or not np.any(g != 0):
@@ -35,6 +34,15 @@ def _combinations(spec: PlantSpec, prob: _Problem, th, cov_log) -> list:
         out.append({"name": c.name, "text": c.text, "value": float(value),
                     "std_error": float(math.sqrt(max(float(g @ cov_log @ g), 0.0)))})
     return out
+
+
+def _values_and_jacobian(f, x):
+    """``(f(x), ∂f/∂x)`` in one compiled graph (forward mode; the values are the primal of the
+    same pass)."""
+    def both(x):
+        return f(x), jax.jacfwd(f)(x)
+
+    return jax.jit(both)(device_array(x))
 
 
 def _log_report(prob: _Problem, P, Xs, blocks, i: int) -> tuple[dict, dict]:
@@ -61,7 +69,7 @@ def _held_sensitivity(prob: _Problem, u, Jperp, Jx) -> dict:
     ``−(J⊥ᵀJ⊥)⁻¹ J⊥ᵀ J_h⊥``). Held parameters that are 0 or have no effect are left out."""
     names = prob.spec.names
     cols, held = [], []
-    u = jnp.asarray(u)
+    u = device_array(u)
     for j, name in enumerate(names):
         v = prob.base0[j]
         if name in prob.fit or not (math.isfinite(v) and v != 0.0):

@@ -1,6 +1,6 @@
 """Multiple shooting: the logs cut into segments, the segment simulation, and the compiled
-residuals, structured Jacobian and Levenberg–Marquardt update of one problem (:class:`_Problem`;
-the loop is :func:`tuning.minimise` with :class:`tuning.LevenbergMarquardt`, see ``_fit``).
+residuals and structured Jacobian of one problem (:class:`_Problem`; the Levenberg–Marquardt
+loop on them is :func:`tuning.minimise` with :class:`tuning.LevenbergMarquardt`, see ``_fit``).
 
 Each log is cut into segments of ``segment`` seconds; every segment's initial state ``(q, q̇)``
 is an unknown, started from a local quadratic fit of the encoder, and the plant is simulated
@@ -27,7 +27,6 @@ import fpic_jax as fj
 from fpic_jax import ExperimentLog
 
 from .._bijection import logit_np, logsigmoid, sigmoid_grad_np, sigmoid_np
-from .._lsq import LMKernel
 from ._specs import PlantSpec, _get, _replace
 
 
@@ -44,6 +43,14 @@ class _LogData(NamedTuple):
     starts: np.ndarray
     lengths: np.ndarray
     substeps: int
+
+
+def device_array(x):
+    """``x`` as a float64 JAX array: a traced or JAX array as it is, a host one by
+    ``jax.device_put`` (``jnp.asarray`` would compile a copy for every new shape)."""
+    if isinstance(x, jax.Array | jax.core.Tracer):
+        return x
+    return jax.device_put(np.asarray(x, np.float64))
 
 
 def _local_state(t: np.ndarray, q: np.ndarray, window: int) -> np.ndarray:
@@ -109,17 +116,19 @@ def _build_params(kind, names: tuple, values):
 
 @functools.lru_cache(maxsize=16)
 def _kernels(plant, kind, names: tuple, fit_idx: tuple, statics: tuple, bounded: bool):
-    """The compiled residuals, Jacobian and Levenberg–Marquardt update of one problem
-    structure (plant, parameter names, fitted indices, each log's ``(dt, substeps)``, whether
-    ``θ`` is bounded); the data, bounds and held values are arguments, so identifications of
-    the same structure and shapes share the compiles.
+    """The compiled residuals and Jacobian of one problem structure (plant, parameter names,
+    fitted indices, each log's ``(dt, substeps)``, whether ``θ`` is bounded); the data, bounds
+    and held values are arguments, so identifications of the same structure and shapes share
+    the compiles.
 
     Arguments of each: ``u`` (k + Σ 2n·S) the unknowns, ``base`` (all names) every parameter's
     value (the fitted ones replaced), ``lo``, ``hi`` (k,) the log bounds, ``data`` per log
-    ``(u (S, L, n), y (S, L, n), mask (S, L, 1), sigma)``.
+    ``(u (S, L, n), y (S, L, n), mask (S, L, 1), sigma)``. The Levenberg–Marquardt updates
+    call these two (:func:`tuning.solvers._lsq_problem.composed_lm`), as do the standard
+    errors: each is traced and compiled once per structure.
     """
     k = len(fit_idx)
-    idx = jnp.asarray(fit_idx, jnp.int32) if k else None
+    idx = np.asarray(fit_idx, np.int32) if k else None  # a constant: no eager conversion
 
     def params(th, base, lo, hi):
         p = logsigmoid(th, lo, hi) if bounded else jnp.exp(th)
@@ -164,12 +173,7 @@ def _kernels(plant, kind, names: tuple, fit_idx: tuple, statics: tuple, bounded:
         return jnp.concatenate([jnp.concatenate(Jth, axis=0),
                                 jax.scipy.linalg.block_diag(*blocks)], axis=1)
 
-    def update(state, base, lo, hi, data, options):
-        lm = LMKernel(lambda v: residuals(v, base, lo, hi, data),
-                      jac=lambda v: jacobian(v, base, lo, hi, data), **dict(options))
-        return lm.update(state)
-
-    return jax.jit(residuals), jax.jit(jacobian), jax.jit(update, static_argnums=5)
+    return jax.jit(residuals), jax.jit(jacobian)
 
 
 class _Problem:
@@ -197,25 +201,30 @@ class _Problem:
         fit_idx = tuple(names.index(n) for n in self.fit)
         statics = tuple((float(log.dt), int(d.substeps)) for log, d in zip(logs, data,
                                                                             strict=True))
-        self._res, self._jac, self._update = _kernels(spec.plant, kind, names, fit_idx,
-                                                      statics, self.bounded)
-        self.args = (jnp.asarray(self.lo), jnp.asarray(self.hi),
-                     tuple((jnp.asarray(d.u), jnp.asarray(d.y), jnp.asarray(d.mask),
-                            jnp.asarray(d.sigma)) for d in data))
+        self._res, self._jac = _kernels(spec.plant, kind, names, fit_idx, statics,
+                                        self.bounded)
+        self._last_jacobian = (None, None)  # (u's bytes, J): a refused step keeps its point
+        # on the device once (device_put: jnp.asarray would compile a copy per shape)
+        self._base0 = jax.device_put(self.base0)
+        self.args = jax.device_put((self.lo, self.hi,
+                                    tuple((d.u, d.y, d.mask, d.sigma) for d in data)))
 
     def residuals_jit(self, u, base=None):
         """The compiled residuals at ``u``, the held parameters at ``base`` (all names, in
         ``spec.names`` order; default: the start values)."""
-        return self._res(u, jnp.asarray(self.base0 if base is None else base), *self.args)
+        base = self._base0 if base is None else jax.device_put(np.asarray(base, np.float64))
+        return self._res(device_array(u), base, *self.args)
 
     def jacobian_jit(self, u):
-        return self._jac(u, jnp.asarray(self.base0), *self.args)
-
-    def update(self, state, options: Mapping):
-        """One Levenberg–Marquardt update of the kernel of ``options`` (:class:`tuning.
-        LMKernel`'s), compiled once per structure and options."""
-        return self._update(state, jnp.asarray(self.base0), *self.args,
-                            tuple(sorted(options.items())))
+        """The compiled Jacobian at ``u`` (held parameters at their start values); the last one
+        is kept, so the update after a refused step, and the standard errors at the fit's
+        last point, do not compute it again (the same values: one graph, one point)."""
+        if isinstance(u, jax.core.Tracer):  # traced by a caller: nothing to keep
+            return self._jac(u, self._base0, *self.args)
+        key = np.asarray(u, np.float64).tobytes()
+        if self._last_jacobian[0] != key:
+            self._last_jacobian = (key, self._jac(device_array(u), self._base0, *self.args))
+        return self._last_jacobian[1]
 
     # parameter maps -------------------------------------------------------------------
     def logp_np(self, th) -> np.ndarray:

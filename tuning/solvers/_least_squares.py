@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, NamedTuple
 
-import jax.numpy as jnp
+import jax
 import numpy as np
 
 from .._lsq import JACOBIANS, LMKernel, check_start
@@ -87,7 +87,7 @@ class LevenbergMarquardt(AbstractSolver):
         return problem.compile(("lm", self, which, at), getattr(kernel, which), example)
 
     def init(self, problem, u0, seed, budget):
-        u = jnp.asarray(u0, jnp.float64)
+        u = jax.device_put(np.asarray(u0, np.float64))  # no per-shape copy compiled
         state = self._compiled(problem, u0, "init", u)(u)
         check_start(state)
         self._compiled(problem, u0, "update", state)
@@ -114,7 +114,7 @@ class LevenbergMarquardt(AbstractSolver):
         return state._replace(lm=lm, small=small, refused=refused), s
 
     def terminate(self, state):
-        return bool(state.lm.radius < self.min_step or state.small >= 2
+        return bool(float(state.lm.radius) < self.min_step or state.small >= 2
                     or (self.max_refused is not None and state.refused >= self.max_refused))
 
     def stats(self, state):

@@ -5,8 +5,10 @@ multiple-shooting fit is one).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -61,9 +63,12 @@ class LeastSquaresProblem(Problem):
 
     def lm_functions(self, options: Mapping, u0) -> tuple[Callable, Callable]:
         """``(init(u) -> LMState, update(state) -> (LMState, LMInfo))`` of the kernel of
-        ``options``, compiled once per options (timed as compilation). A subclass may give
-        functions it compiled itself (e.g. shared by problems of one structure)."""
+        ``options``. With a ``jacobian``: composed on the host from the given residuals and
+        Jacobian (:func:`composed_lm`: no graph holds them twice); without: the kernel's
+        update compiled whole once per options (timed as compilation)."""
         key = tuple(sorted(options.items()))
+        if self.jacobian is not None:
+            return composed_lm(self.residuals, self.jacobian, key)
         kernel = self.memo(("lsq-kernel", key), lambda: self.kernel(options))
         u = jnp.asarray(u0, jnp.float64)
         init = self.compile(("lsq-init", key), kernel.init, u)
@@ -75,3 +80,38 @@ class LeastSquaresProblem(Problem):
 
     def derive(self, objective):
         raise ValueError("a LeastSquaresProblem has no objective to derive from")
+
+
+@functools.lru_cache(maxsize=8)
+def _lm_graphs(options: tuple) -> tuple[Callable, Callable, Callable]:
+    """The compiled ``start``, ``propose`` and ``accept`` of the kernel of ``options`` (sorted
+    ``(name, value)`` pairs); they hold only the step's linear algebra, so every problem (any
+    residuals, any shape) shares them."""
+    kernel = LMKernel(_no_residuals, **dict(options))
+    return jax.jit(kernel.start), jax.jit(kernel.propose), jax.jit(kernel.accept)
+
+
+def _no_residuals(u):
+    raise AssertionError("composed_lm's kernel never evaluates residuals itself")
+
+
+def composed_lm(residuals: Callable, jacobian: Callable, options: tuple
+                ) -> tuple[Callable, Callable]:
+    """``(init, update)`` of :class:`tuning.LMKernel` of ``options`` (sorted ``(name, value)``
+    pairs) on ``residuals(u) -> (m,)`` and ``jacobian(u) -> (m, K)``, both already compiled:
+    each update calls ``jacobian`` at the state's point, :meth:`LMKernel.propose`, the
+    ``residuals`` at the candidate and :meth:`LMKernel.accept`, so the residuals and Jacobian
+    are compiled once (shared with whatever else calls them: identification's standard
+    errors) and not again inside an update graph. The same steps as the kernel's ``update``
+    with ``jac``; the loss is ``½‖r‖²``."""
+    start, propose, accept = _lm_graphs(options)
+
+    def init(u):
+        u = jax.device_put(np.asarray(u, np.float64))  # no per-shape copy compiled
+        return start(u, residuals(u))
+
+    def update(state):
+        proposal = propose(state, jacobian(state.u))
+        return accept(state, proposal, residuals(proposal.u))
+
+    return init, update
