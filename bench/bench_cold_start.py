@@ -1,12 +1,15 @@
 #!/usr/bin/env python
-"""Cold starts of ``fpic identify`` (issue 22): a fresh process on a 45-s log, with the
-persistent compilation cache off, cold (an empty folder) and warm (the folder the cold run
-filled), each timed from the process's start to its exit.
+"""Cold starts of ``fpic identify`` and ``fpic tune`` (issue 22): a fresh process each, with
+the persistent compilation cache off, cold (an empty folder) and warm (the folder the cold run
+filled), each timed from the process's start to its exit (wall and CPU).
 
-The log is ``bench_identify``'s 45-s closed-loop trajectory of the emulated rig (true J ×1.3,
-τ_c ×1.5, τ_s ×0.9, D_s ×1.2, Load 1). Targets: ≤ 10 s cold cache, ≤ 5 s warm. Usage::
+``identify``: ``bench_identify``'s 45-s closed-loop trajectory log of the emulated rig (true J
+×1.3, τ_c ×1.5, τ_s ×0.9, D_s ×1.2, Load 1), ``fpic identify LOG --load 1``. Targets: ≤ 10 s
+cold cache, ≤ 5 s warm. ``tune``: the README's first ``fpic tune`` command with one population
+(``--steps 1 --no-plots``): its start, compilation and one population, no target. Usage::
 
-    python bench/bench_cold_start.py [--repeat 2] [--json out.json] [--keep DIR]
+    python bench/bench_cold_start.py [--command identify|tune] [--repeat 2] [--json out.json]
+                                     [--keep DIR] [--source CHECKOUT]
 """
 
 from __future__ import annotations
@@ -36,49 +39,69 @@ def make_log(folder: str) -> str:
                         "trajectory", 45.0, truth, rig_values())
 
 
-def timed_identify(log: str, out: str, cache: str) -> dict:
-    """``fpic identify LOG`` in a fresh process with FPIC_CACHE_DIR=cache; wall and CPU s."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
-    env["FPIC_CACHE_DIR"] = cache
-    env["PYTHONPATH"] = os.pathsep.join([os.path.dirname(HERE), env.get("PYTHONPATH", "")])
+#: ``fpic tune``'s case: the README's first tuning command, one population.
+TUNE = ("tune --plant dc-motor --controller wspd --deformation rotation --loads none,1,2 "
+        "--steps 1 --no-plots --no-progress --out {out}")
+
+
+def command(which: str, folder: str) -> list[str]:
+    """The ``fpic`` arguments of case ``which`` ("identify", "tune"), its files in ``folder``."""
+    if which == "tune":
+        return TUNE.format(out=os.path.join(folder, "gains.json")).split()
     from bench_identify import LOAD
 
-    cmd = [sys.executable, "-m", "fpic_jax.cli", "identify", log, "--load", LOAD, "--out", out,
-           "--no-progress"]
+    log = os.path.join(folder, "trajectory.csv")
+    if not os.path.exists(log):
+        make_log(folder)
+    return ["identify", log, "--load", LOAD, "--out", os.path.join(folder, "model.json"),
+            "--no-progress"]
+
+
+def timed(args: list[str], cache: str, source: str) -> dict:
+    """``fpic ARGS`` in a fresh process running the checkout ``source``, with
+    FPIC_CACHE_DIR=cache; wall and CPU s."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    env["FPIC_CACHE_DIR"] = cache
+    env["PYTHONPATH"] = os.pathsep.join([source, env.get("PYTHONPATH", "")])
+    cmd = [sys.executable, "-m", "fpic_jax.cli", *args]
     t0 = time.perf_counter()
     r0 = os.times()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600, cwd=source)
     r1 = os.times()
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
-        raise RuntimeError(f"fpic identify failed ({proc.returncode}): {proc.stderr[-2000:]}")
+        raise RuntimeError(f"fpic {args[0]} failed ({proc.returncode}): {proc.stderr[-2000:]}")
     cpu = (r1.children_user - r0.children_user) + (r1.children_system - r0.children_system)
     return {"wall_s": wall, "cpu_s": cpu}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--command", choices=("identify", "tune"), default="identify")
     ap.add_argument("--repeat", type=int, default=2, help="runs of each case (default 2)")
+    ap.add_argument("--source", default=os.path.dirname(HERE), metavar="CHECKOUT",
+                    help="the checkout whose fpic runs (default this one; e.g. another branch's "
+                         "worktree for a before/after on the same log)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--keep", default=None, metavar="DIR", help="keep the log and caches here")
     a = ap.parse_args(argv)
     folder = a.keep or tempfile.mkdtemp(prefix="fpic-cold-")
     os.makedirs(folder, exist_ok=True)
-    log = os.path.join(folder, "trajectory.csv")
-    if not os.path.exists(log):
-        make_log(folder)
-    out = os.path.join(folder, "model.json")
+    args = command(a.command, folder)
     load0 = [round(x, 2) for x in os.getloadavg()]
     rows = {"off": [], "cold": [], "warm": []}
     for k in range(a.repeat):
-        cache = os.path.join(folder, f"cache{k}")
-        rows["off"].append(timed_identify(log, out, "off"))
-        rows["cold"].append(timed_identify(log, out, cache))  # an empty folder: fills it
-        rows["warm"].append(timed_identify(log, out, cache))
+        cache = os.path.join(folder, f"cache-{a.command}{k}")
+        rows["off"].append(timed(args, "off", a.source))
+        rows["cold"].append(timed(args, cache, a.source))  # an empty folder: fills it
+        rows["warm"].append(timed(args, cache, a.source))
     load1 = [round(x, 2) for x in os.getloadavg()]
-    print(f"fpic identify, 45-s log, fresh process each, {os.cpu_count()} CPUs, load avg {load0} "
+    what = "fpic identify, 45-s log" if a.command == "identify" else "fpic tune --steps 1"
+    print(f"{what} ({a.source}), fresh process each, {os.cpu_count()} CPUs, load avg {load0} "
           f"-> {load1}")
-    for case, target in (("off", None), ("cold", 10.0), ("warm", 5.0)):
+    targets = {"off": None, "cold": 10.0, "warm": 5.0} if a.command == "identify" else {}
+    for case in ("off", "cold", "warm"):
+        target = targets.get(case)
         walls = [r["wall_s"] for r in rows[case]]
         cpus = [r["cpu_s"] for r in rows[case]]
         bar = f"(target ≤ {target:g} s: {'met' if min(walls) <= target else 'missed'})" \
@@ -87,7 +110,8 @@ def main(argv=None) -> int:
               f"{' '.join(f'{c:5.1f}' for c in cpus)} s {bar}")
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"load_start": load0, "load_end": load1, "runs": rows}, f, indent=1)
+            json.dump({"command": args, "source": a.source, "load_start": load0,
+                       "load_end": load1, "runs": rows}, f, indent=1)
     return 0
 
 
