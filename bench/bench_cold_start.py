@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -92,6 +93,7 @@ def main(argv=None) -> int:
     rows = {"off": [], "cold": [], "warm": []}
     for k in range(a.repeat):
         cache = os.path.join(folder, f"cache-{a.command}{k}")
+        shutil.rmtree(cache, ignore_errors=True)  # cold: an empty folder, whatever ran before
         rows["off"].append(timed(args, "off", a.source))
         rows["cold"].append(timed(args, cache, a.source))  # an empty folder: fills it
         rows["warm"].append(timed(args, cache, a.source))
