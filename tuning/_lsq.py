@@ -14,8 +14,11 @@ refused: μ grows ×ν and ν doubles. The Jacobian comes from forward mode (``j
 tangents in one vmapped pass) for a few parameters, or matrix-free (``jax.linearize`` and its
 transpose, conjugate gradients on the damped normal equations) for many.
 
-Pure ``init``/``update`` functions on an :class:`LMState` (optax style); the host loop, budgets
-and progress bars live in :mod:`tuning._tune`.
+Pure ``init``/``update`` functions on an :class:`LMState` (optax style); ``update`` is
+``propose`` (the step, from a Jacobian the caller may give), the residuals at the candidate, and
+``accept``, so a caller holding compiled residuals and Jacobian can compose an update without
+compiling them into it again (:func:`tuning.solvers._lsq_problem.composed_lm`). The host loop,
+budgets and progress bars live in :mod:`tuning._tune`.
 """
 
 from __future__ import annotations
