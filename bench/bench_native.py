@@ -231,9 +231,13 @@ def ratios(res) -> dict:
             for a, b in (("jax", "anchor"), ("numba", "anchor"), ("jax", "numba")):
                 if a in t and b in t:
                     d[f"{part}_{a}/{b}"] = t[a][field] / t[b][field]
+                    d[f"{part}_{a}/{b}_cpu"] = t[a]["cpu_min_s"] / t[b]["cpu_min_s"]
         if "batch" in r and "timing" in r["batch"] and "jax" in r["batch"]["timing"]:
             d["jax_lone/jax_batch_per_set"] = (r["single"]["jax"]["ns_per_step"]
                                                / r["batch"]["timing"]["jax"]["ns_per_set_step"])
+            d["jax_lone/jax_batch_per_set_cpu"] = (
+                r["single"]["jax"]["cpu_min_s"] * r["batch"]["B"]
+                / r["batch"]["timing"]["jax"]["cpu_min_s"])
         out[name] = d
     return out
 
@@ -294,10 +298,15 @@ def markdown(res) -> str:
             lines[-1] += (f" {fl:.0f} |" if fl else " – |")
             lines[-1] += (f" {s1:.1%}; {s2:.1%} |" if s1 and s2 else
                           f" {s1:.1%} |" if s1 else " – |")
-    lines += ["", "| run | ratio | value |", "|---|---|---|"]
+    lines += ["", "Ratios of times (a/b > 1: a is slower), wall clock; CPU time (the "
+              "process's, which other work inflates less) beside it.", "",
+              "| run | ratio | wall | CPU |", "|---|---|---|---|"]
     for name, d in res.get("ratios", {}).items():
         for k, v in d.items():
-            lines.append(f"| {name} | {k} | {v:.2f}× |")
+            if not k.endswith("_cpu"):
+                cpu = d.get(f"{k}_cpu")
+                lines.append(f"| {name} | {k} | {v:.2f}× | "
+                             + (f"{cpu:.2f}× |" if cpu is not None else "– |"))
     return "\n".join(lines) + "\n"
 
 
@@ -365,6 +374,7 @@ def main(argv=None):
     log("== ratios (time / time) ==")
     for name, d in res["ratios"].items():
         log(f"  {name}: " + ", ".join(f"{k} {v:.2f}x" for k, v in d.items()))
+    log(f"(peak: {res.get('peak')})")
     md = markdown(res)
     log(md)
     if cfg.json:
