@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from . import _trig as trig
 from ._effects import deadzone_and_contact, drive_current, stribeck
 from ._params import params_tuple
 from ._spec import LOAD_NAMES
@@ -52,8 +53,8 @@ def motor_params(load: str = "none", **overrides) -> MotorParams:
 
 def spring_torque(P: MotorParams, q):
     """Static spring torque ``K(q)`` of Eq. 37 [N m]."""
-    L = jnp.sqrt(P.l_e**2 + P.l_t**2 - 2.0 * P.l_e * P.l_t * jnp.cos(q))
-    return P.D_s * P.l_e * P.l_t * jnp.sin(q) * (1.0 - P.l_r0 / L)
+    L = jnp.sqrt(P.l_e**2 + P.l_t**2 - 2.0 * P.l_e * P.l_t * trig.cos(q))
+    return P.D_s * P.l_e * P.l_t * trig.sin(q) * (1.0 - P.l_r0 / L)
 
 
 def friction(P: MotorParams, qd):

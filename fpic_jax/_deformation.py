@@ -13,6 +13,7 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
+from . import _trig as trig
 from ._math import safe_norm, safe_sqrt
 
 
@@ -67,7 +68,7 @@ def rotate(A, B, C, R, lambda_a, eps_rot):
 
     GC = G(Ca)
     # 1 − cos θ written as 2 sin²(θ/2): the same number without cancellation at small θ.
-    OC = Ca + jnp.sin(theta) * GC + 2.0 * jnp.sin(0.5 * theta) ** 2 * G(GC)
+    OC = Ca + trig.sin(theta) * GC + 2.0 * trig.sin(0.5 * theta) ** 2 * G(GC)
     n = A.shape[0]
     return OC[:n], theta, xa | xb | xc
 

@@ -22,6 +22,8 @@ from ._plant import PlantState, integrate, plant_state
 from ._reference import sample
 from ._sensing import measure, prepare_sensing
 from ._status import ERROR_MASK, Status
+from ._trig import TRIG
+from ._trig import using as trig_using
 from ._weights import Ring, ring_weights
 
 
@@ -55,6 +57,10 @@ class ClosedLoop:
             FFT correlation (``fpic_jax._adjoint``) instead of plain autodiff: the reverse pass
             no longer stores the history per step. Reverse mode only (``jax.grad``, ``vjp``;
             ``jacfwd`` raises), a whole run from step 0. Values unchanged.
+        trig: the parts' sin and cos inside :func:`rollout`: ``"libm"`` (the C library's,
+            bit for bit as before) or ``"poly"`` (``fpic_jax._trig.sincos``: range reduction
+            and polynomials compiled inline, within 2 ulp of libm; a lone PUMA rollout 1.35×
+            faster, a batch not). Opt-in: results change in the last bits.
     """
 
     plant: Plant
@@ -72,8 +78,11 @@ class ClosedLoop:
     truncate: int = 0
     dtype: str = "float64"
     weights_adjoint: bool = False
+    trig: str = "libm"
 
     def __post_init__(self):
+        if self.trig not in TRIG:
+            raise ValueError(f"trig must be one of {', '.join(TRIG)}; got {self.trig!r}")
         for role in CONTRACTS:
             check_part(role, getattr(self, role))
         kernel = block_kernel(self.block)
@@ -351,6 +360,11 @@ def rollout(loop: ClosedLoop, params: LoopParams, key=None, *, state=None, start
     """
     if loop.weights_adjoint and (state is not None or not (isinstance(start, int) and start == 0)):
         raise ValueError("weights_adjoint needs a whole run from step 0 (no state=, start=)")
+    with trig_using(loop.trig):
+        return _rollout(loop, params, key, state, start)
+
+
+def _rollout(loop, params, key, state, start) -> Rollout:
     dtype = jnp.dtype(loop.dtype)
     params = as_dtype(params, dtype)
     aux = prepare_block(loop.block, params, loop.dt, loop.h_max)

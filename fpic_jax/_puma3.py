@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from . import _trig as trig
 from ._params import params_tuple
 from ._plant import LagrangianPlant
 from ._spec import PARAMS
@@ -22,9 +23,9 @@ PUMA_EXACT = PumaParams(**PARAMS.defaults("plant", "puma3", part="puma3"))
 def mass_matrix(P: PumaParams, q):
     """Inertia matrix ``M(q)`` ``(3, 3)`` of Eq. 33, symmetric positive definite."""
     _, q2, q3 = q
-    C2 = jnp.cos(q2)
-    C3 = jnp.cos(q3)
-    C23 = jnp.cos(q2 + q3)
+    C2 = trig.cos(q2)
+    C3 = trig.cos(q3)
+    C23 = trig.cos(q2 + q3)
     m2, m3, L2, L3 = P.m2, P.m3, P.L2, P.L3
     M11 = (
         P.Theta1
@@ -44,9 +45,9 @@ def bias(P: PumaParams, q, qd):
     """Coriolis, centrifugal and gravity terms ``h(q, q̇)`` ``(3,)`` of Eq. 33 [N m]."""
     _, q2, q3 = q
     d1, d2, d3 = qd
-    C2, S2 = jnp.cos(q2), jnp.sin(q2)
-    S3 = jnp.sin(q3)
-    C23, S23 = jnp.cos(q2 + q3), jnp.sin(q2 + q3)
+    C2, S2 = trig.cos(q2), trig.sin(q2)
+    S3 = trig.sin(q3)
+    C23, S23 = trig.cos(q2 + q3), trig.sin(q2 + q3)
     m2, m3, L2, L3, g = P.m2, P.m3, P.L2, P.L3, P.g
     h1 = (
         -0.5 * m2 * L2**2 * C2 * S2 * d2
@@ -83,9 +84,9 @@ def potential_energy(P: PumaParams, q):
     """Gravity potential ``V(q)`` [J] whose gradient is the gravity part of :func:`bias`."""
     _, q2, q3 = q
     return P.g * (
-        0.5 * P.m2 * P.L2 * jnp.sin(q2)
-        + P.m3 * P.L2 * jnp.sin(q2)
-        + 0.5 * P.m3 * P.L3 * jnp.sin(q2 + q3)
+        0.5 * P.m2 * P.L2 * trig.sin(q2)
+        + P.m3 * P.L2 * trig.sin(q2)
+        + 0.5 * P.m3 * P.L3 * trig.sin(q2 + q3)
     )
 
 

@@ -14,6 +14,8 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from . import _trig as trig
+
 
 class SinusoidParams(NamedTuple):
     """``q^N_j = c_j + a_j·(1 + t/t_grow)·sin(ω_j t)``; c, a [rad], ω [rad/s], t_grow [s]."""
@@ -37,7 +39,7 @@ class GrowingSinusoid:
 
     def position(self, P: SinusoidParams, t):
         c, a, w = (jnp.asarray(x) for x in (P.c, P.a, P.omega))
-        return c + a * (1.0 + t / P.t_grow) * jnp.sin(w * t)
+        return c + a * (1.0 + t / P.t_grow) * trig.sin(w * t)
 
 
 class CosineParams(NamedTuple):
@@ -59,7 +61,7 @@ class Cosine:
 
     def position(self, P: CosineParams, t):
         a, w, o = (jnp.asarray(x) for x in (P.amplitude, P.omega, P.offset))
-        return o + a * jnp.cos(w * t)
+        return o + a * trig.cos(w * t)
 
 
 class SetpointParams(NamedTuple):
