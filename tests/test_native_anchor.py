@@ -1,8 +1,8 @@
 """The speed bench's native C++ anchor (bench/native/anchor.cpp) compiles and runs fpic_jax's loops.
 
 Not a timing test: the anchor must build with the bench's flags (-O3 -march=native, -Werror)
-and follow JAX on the same scenario, e to ≤ 1e-12 rad on the PUMA loop (measured 5.6e-17 exact,
-1.1e-16 soe at 10 s) and ≤ 1e-10 rad on the motor rig loop (measured 4e-13 at 20 s: libm and
+and follow JAX on the same scenario, e to ≤ 1e-12 rad on the PUMA loop (measured 2.2e-16, exact
+and soe, at 10 s) and ≤ 1e-10 rad on the motor rig loop (measured 3.5e-13 at 20 s: libm and
 FMA contraction in the plant, through the encoder's quantisation), one set and a batch. Skipped
 without a host g++. The end-to-end cases (soe, the motor, a threaded batch) are slow.
 """

@@ -32,7 +32,7 @@ def test_the_loop_option_changes_only_the_last_bits_and_is_validated():
     roll = jax.jit(fj.rollout, static_argnums=0)
     e = np.asarray(roll(loop, params).trajectory.e)
     e_poly = np.asarray(roll(loop.replace(trig="poly"), params).trajectory.e)
-    assert np.max(np.abs(e_poly - e)) <= 1e-12  # measured 1.1e-16 rad over 10 s
+    assert np.max(np.abs(e_poly - e)) <= 1e-12  # measured 4.4e-16 rad over 10 s
     with pytest.raises(ValueError, match="trig must be one of libm, poly"):
         loop.replace(trig="fast")
 
