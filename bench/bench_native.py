@@ -23,7 +23,8 @@ numba/anchor, JAX/numba), and the load average before and after.
 
 Usage::
 
-    python bench/bench_native.py [--quick] [--batch 1024] [--json out.json] [--md out.md]
+    python bench/bench_native.py [--quick] [--batch 1024] [--trig libm|poly]
+                                 [--json out.json] [--md out.md]
 """
 
 from __future__ import annotations
@@ -123,14 +124,15 @@ def scenarios(cfg):
 
     out = {}
     for k in cfg.kernels:
-        out[f"puma_{k}"] = (*fj.puma_scenario("wspd", "rotation", kernel=k, T=cfg.T), "puma")
+        loop, params = fj.puma_scenario("wspd", "rotation", kernel=k, T=cfg.T)
+        out[f"puma_{k}"] = (loop.replace(trig=cfg.trig), params, "puma")
     if not cfg.skip_motor:
         sset = tuning.default_scenarios(loads=("1",), experiments=("trajectory",),
                                         T=cfg.motor_T)["trajectory"]
         loop, params = fj.motor_scenario("wspd", "rotation", load="1", T=cfg.motor_T)
         if loop.replace(n_steps=sset.loop.n_steps) != sset.loop.replace(h_max=loop.h_max):
             log(f"  note: the tuner's loop is {sset.loop}")
-        out["motor_exact"] = (loop, params, "motor")
+        out["motor_exact"] = (loop.replace(trig=cfg.trig), params, "motor")
     return out
 
 
@@ -276,7 +278,8 @@ def flops_and_peak(cfg, res):
 def markdown(res) -> str:
     """The results as a Markdown table (what README's benchmark table is refreshed from)."""
     env = res["env"]
-    lines = [f"bench_native on {env['cpu']} ({env['cores']} cores), jax {env['jax']}, "
+    lines = [f"bench_native on {env['cpu']} ({env['cores']} cores), jax {env['jax']} "
+             f"(trig {env.get('trig', 'libm')}), "
              f"load average {env['load_before']} before, {env['load_after']} after; "
              f"{env['when']}, commit {env['commit']}.", "",
              "| run | peer | single ns/step | batch ns/set-step | flops/step | share of peak "
@@ -321,6 +324,8 @@ def parse(argv=None):
     p.add_argument("--repeat", type=int, default=7)
     p.add_argument("--repeat-batch", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--trig", default="libm", choices=("libm", "poly"),
+                   help="JAX's sin/cos (ClosedLoop.trig; the anchor and numba keep libm)")
     p.add_argument("--skip", default="", help="comma list of: batch, motor, numba")
     p.add_argument("--flops-per-cycle", type=float, default=16.0,
                    help="float64 flops per cycle per core (16: two 256-bit FMA pipes)")
@@ -348,6 +353,7 @@ def main(argv=None):
                    "devices": len(jax.devices()), "load_before": loadavg(),
                    "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                    "commit": git_commit(HERE), "flags": list(native_anchor.FLAGS[:3]),
+                   "trig": cfg.trig,
                    "argv": sys.argv[1:] if argv is None else list(argv)}}
     try:
         lib = native_anchor.load()
