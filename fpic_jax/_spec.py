@@ -46,7 +46,7 @@ PLANT_JOINTS = {"puma3": 3, "dc-motor": 1}
 #: The motor rig's experiments (Table IV's trajectory, Table III's set-points).
 EXPERIMENTS = ("trajectory", "setpoints")
 #: The rig's open-loop identification experiments (PWM from the excitation generator).
-EXCITATIONS = ("chirp", "prbs", "steps")
+EXCITATIONS = ("chirp", "prbs", "steps", "ramp", "reversals")
 #: Every experiment the rig runs, in wire order (START's experiment byte = position).
 RIG_EXPERIMENTS = EXPERIMENTS + EXCITATIONS
 #: The motor rig's spring loads (Eq. 37; ``fpic_jax.LOADS`` holds their spring constants).
@@ -378,14 +378,17 @@ PARAMS = Registry(
         Param("watchdog_ms", "rig", "", "ms", "heartbeat timeout", 20.0, True, 60000.0, True,
               kind="integer", default=500.0, rig_index=20),
         # -- issue 15: identification experiments (rig) and the sensing path's structure ----
-        # Open-loop excitation of the rig (experiments chirp, prbs, steps: EXCITATIONS, the
+        # Open-loop excitation of the rig (experiments chirp, prbs, steps, ramp, reversals:
+        # EXCITATIONS, the
         # generator of hardware/excitation.py and core/excitation.hpp); the duty goes through
         # the rig's limits as the controller's does: clamped to ±pwm_limit, drive outward cut
         # beyond vel_limit or pos_limit, and |q| > pos_limit ends the run (END | POS_LIMIT:
         # the envelope of an open-loop run; set pos_limit to the rig's travel before one).
         # The schema travels in HELLO (≤ 1024 bytes: 993 with these 3 entries). The band
         # [exc_f0, exc_f1]: the chirp's sweep; PRBS bits of round(0.44/(exc_f1·δt)) steps
-        # (its −3 dB band up to exc_f1); steps +A, 0, −A, 0 each held 1/(4·exc_f0).
+        # (its −3 dB band up to exc_f1); steps +A, 0, −A, 0 each held 1/(4·exc_f0); ramp a
+        # triangle 0 → A → −A → 0 of period 1/exc_f0 (deadband, breakaway); reversals ±A
+        # each held 1/(2·exc_f0) (backlash).
         Param("exc_amp", "rig", "", "PWM", "excitation amplitude (open loop)", 0.0, True,
               255.0, True, default=60.0, rig_index=21),
         Param("exc_f0", "rig", "", "Hz", "excitation band: lowest frequency", 0.0, False,

@@ -225,7 +225,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=fj.RIG_EXPERIMENTS,
         required=True,
         help="trajectory: 4π·cos(0.2πt); setpoints: 45°, 90°, -90°, 5 s each (closed loop, "
-        "the rig's gains); chirp, prbs, steps: open-loop PWM for identification (fpic "
+        "the rig's gains); chirp, prbs, steps, ramp, reversals: open-loop PWM for "
+        "identification (fpic "
         "identify), amplitude exc_amp and band exc_f0..exc_f1 of the rig's table (or "
         "--amplitude, --band), within its limits: |q| > pos_limit stops the run",
     )
@@ -242,7 +243,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="F0:F1",
         help="open-loop experiments: set exc_f0, exc_f1 [Hz] first (chirp sweep F0 to F1; "
-        "PRBS bits up to F1; steps held 1/(4·F0))",
+        "PRBS bits up to F1; steps held 1/(4·F0); ramp: a triangle of period 1/F0; reversals "
+        "held 1/(2·F0))",
     )
     p.add_argument(
         "--duration",

@@ -535,8 +535,9 @@ class RigEmulator:
             return self._error(frame, ErrorCode.ESTOPPED, ESTOPPED_MESSAGE)
         kind, duration, decimation = messages.START.unpack(frame.payload)
         if kind >= len(messages.EXPERIMENTS):
-            raise ParamError("experiment", f"must be 0 (trajectory), 1 (setpoints), 2 (chirp), "
-                                           f"3 (prbs) or 4 (steps), got {kind}")
+            names = [f"{i} ({n})" for i, n in enumerate(messages.EXPERIMENTS)]
+            raise ParamError("experiment", f"must be {', '.join(names[:-1])} or {names[-1]}, "
+                                           f"got {kind}")
         if not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):
             raise ParamError("duration", f"must be in (0, {MAX_DURATION:g}] s, got {duration:g}")
         if decimation < 1:

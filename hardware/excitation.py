@@ -1,4 +1,5 @@
-"""The rig's open-loop excitation: a deterministic chirp, PRBS or PWM steps (identification).
+"""The rig's open-loop excitation: a deterministic chirp, PRBS, PWM steps, slow ramps or direction
+reversals (identification).
 
 The same samples as ``core/excitation.hpp`` (the board's generator), computed in double in both,
 in the same order of operations (tests/test_experiments.py compiles the C++ one and compares):
@@ -8,7 +9,14 @@ in the same order of operations (tests/test_experiments.py compiles the C++ one 
 * ``prbs``: ±A from a 16-bit Galois LFSR (taps 0xB400, maximal length 65535, seed
   :data:`PRBS_SEED`), one bit every ``round(0.44/(f1·δt))`` steps (at least 1): a PRBS's
   spectrum is flat to −3 dB up to about 0.44/T_bit, so the band reaches f1;
-* ``steps``: ``+A, 0, −A, 0, …``, each level held ``1/(4·f0)`` seconds (a period of 1/f0).
+* ``steps``: ``+A, 0, −A, 0, …``, each level held ``1/(4·f0)`` seconds (a period of 1/f0);
+* ``ramp``: a triangle ``0 → A → −A → 0`` of period ``1/f0`` (``x = f0·t``, ``p = x − ⌊x⌋``;
+  ``4p``, ``2 − 4p``, ``4p − 4`` on ``[0, ¼)``, ``[¼, ¾)``, ``[¾, 1)``, times A): the duty
+  crosses the deadband and the breakaway slowly, both ways, at ``4·A·f0`` PWM/s;
+* ``reversals``: ``+A, −A, …``, each held ``1/(2·f0)`` seconds: the drive reverses with the
+  shaft moving, so the gear mesh changes flank (the backlash) at speed.
+
+Which effect each excites, measured: docs/identify.md ("Which experiment sees which effect").
 
 ``A`` = ``exc_amp`` [PWM], ``f0``/``f1`` = ``exc_f0``/``exc_f1`` [Hz] (registry rig parameters);
 the rig then applies its limits (``pwm_limit``, ``vel_limit``, ``pos_limit``) to every sample.
@@ -76,9 +84,16 @@ class Excitation:
                     self.lfsr ^= PRBS_TAPS
                 self.level = A if lsb else -A
             u = self.level
-        else:
+        elif self.kind == "steps":
             k = int(math.floor(float(i) * self.dt * 4.0 * self.f0)) % 4
             u = (A, 0.0, -A, 0.0)[k]
+        elif self.kind == "ramp":
+            x = float(i) * self.dt * self.f0
+            p = x - math.floor(x)
+            u = A * (4.0 * p if p < 0.25 else 2.0 - 4.0 * p if p < 0.75 else 4.0 * p - 4.0)
+        else:
+            k = int(math.floor(float(i) * self.dt * 2.0 * self.f0)) % 2
+            u = A if k == 0 else -A
         self.i += 1
         return u
 

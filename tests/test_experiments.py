@@ -46,6 +46,10 @@ CASES = [
     ("prbs", 90.0, 0.2, 300.0, 0.001, 3000),
     ("steps", 60.0, 0.3, 8.0, 0.004, 3000),
     ("steps", 10.0, 7.0, 8.0, 0.0015, 3000),
+    ("ramp", 60.0, 0.05, 8.0, 0.004, 6000),
+    ("ramp", 37.5, 3.3, 8.0, 0.0015, 3000),
+    ("reversals", 40.0, 0.5, 8.0, 0.004, 3000),
+    ("reversals", 25.0, 7.0, 8.0, 0.0015, 3000),
 ]
 
 _HARNESS = r"""
@@ -102,6 +106,13 @@ def test_generators_have_their_band():
     assert f_seen[0] < 1.2 and f_seen[-1] > 9.0
     s = Excitation("steps", 5.0, 0.25, 1.0, 0.004, 2000).next(2000)
     assert list(s[[0, 250, 500, 750, 1000]]) == [5.0, 0.0, -5.0, 0.0, 5.0]  # 1 s levels
+    # ramp: a triangle 0 → A → −A → 0 of period 1/f0 (here 4 s), slope 4·A·f0
+    r = Excitation("ramp", 8.0, 0.25, 1.0, 0.004, 2000).next(2000)
+    assert np.allclose(r[[0, 125, 250, 500, 750, 875, 1000]], [0, 4, 8, 0, -8, -4, 0])
+    assert np.allclose(np.abs(np.diff(r)), 4 * 8.0 * 0.25 * 0.004)
+    # reversals: ±A each held 1/(2·f0)
+    v = Excitation("reversals", 3.0, 0.5, 1.0, 0.004, 2000).next(2000)
+    assert list(v[[0, 249, 250, 499, 500]]) == [3.0, 3.0, -3.0, -3.0, 3.0]  # 1 s levels
     assert prbs_bit_steps(8.0, 0.004) == 14 and prbs_bit_steps(1e3, 0.004) == 1
     # the LFSR is maximal: period 65535
     s, k = PRBS_SEED, 0
@@ -112,7 +123,8 @@ def test_generators_have_their_band():
         if s == PRBS_SEED:
             break
     assert k == 65535
-    with pytest.raises(ValueError, match="excitation must be one of chirp, prbs, steps"):
+    with pytest.raises(ValueError, match="excitation must be one of chirp, prbs, steps, ramp, "
+                       "reversals"):
         Excitation("sine", 1.0, 1.0, 2.0, 0.004, 10)
     with pytest.raises(ValueError, match="exc_f1 must be > 0"):
         Excitation("chirp", 1.0, 1.0, 0.0, 0.004, 10)
@@ -140,6 +152,8 @@ REPLAYS = {
                      Flag.PWM_LIMITED),
     "steps-envelope": ("steps", 6.0, "none", {"exc_amp": 120.0, "exc_f0": 0.2,
                                               "pos_limit": 1.5}, Flag.POS_LIMIT),
+    "reversals-load1": ("reversals", 2.0, "1", {"exc_amp": 40.0, "exc_f0": 1.0}, 0),
+    "ramp-load1": ("ramp", 3.0, "1", {"exc_amp": 80.0, "exc_f0": 0.5}, 0),
 }
 
 
@@ -237,7 +251,7 @@ def test_fpic_rig_run_chirp_end_to_end(tmp_path, capsys):
 @pytest.mark.slow
 def test_start_refuses_an_unknown_experiment(lib):
     with App(lib) as app:
-        (r,) = app.request(1, 0x08, struct.pack("<BfH", 5, 1.0, 1))
+        (r,) = app.request(1, 0x08, struct.pack("<BfH", 7, 1.0, 1))
     assert r.type == 0x21
-    assert b"must be 0 (trajectory), 1 (setpoints), 2 (chirp), 3 (prbs) or 4 (steps), got 5" \
-        in r.payload
+    assert (b"must be 0 (trajectory), 1 (setpoints), 2 (chirp), 3 (prbs), 4 (steps), 5 (ramp) "
+            b"or 6 (reversals), got 7") in r.payload

@@ -44,12 +44,12 @@ constexpr std::size_t kRxPerPoll = 512;         // bytes read per poll() at most
 static_assert(kBuffer <= kMaxHistory, "the table's largest H must fit the controller's history");
 
 // The wire's experiments (fpic_jax.RIG_EXPERIMENTS): closed loop, then the open-loop
-// excitations chirp, prbs, steps (kFirstExcitation + ExcitationKind).
+// excitations chirp, prbs, steps, ramp, reversals (kFirstExcitation + ExcitationKind).
 enum Experiment : std::uint8_t {
     kTrajectory = 0,
     kSetpoints = 1,
     kFirstExcitation = 2,
-    kExperiments = 5
+    kExperiments = 7
 };
 
 // The nominal trajectory at t [s]: position, velocity, acceleration (fpic_jax._reference).
@@ -450,8 +450,8 @@ private:
         err.code = kErrBadParam;
         err.index = kNoParam;
         if (kind >= kExperiments) {
-            err.msg.add("experiment must be 0 (trajectory), 1 (setpoints), 2 (chirp), 3 (prbs) ");
-            err.msg.add("or 4 (steps), got ").add_int(kind);
+            err.msg.add("experiment must be 0 (trajectory), 1 (setpoints), 2 (chirp), 3 (prbs), ");
+            err.msg.add("4 (steps), 5 (ramp) or 6 (reversals), got ").add_int(kind);
             return false;
         }
         if (!(is_finite(duration) && duration > 0 && duration <= kMaxDuration)) {

@@ -1,10 +1,13 @@
-// The rig's open-loop excitation (identification experiments chirp, prbs, steps): the samples of
-// hardware/excitation.py, in double and in the same order of operations (a test compiles this
-// header and compares them):
+// The rig's open-loop excitation (identification experiments chirp, prbs, steps, ramp,
+// reversals): the samples of hardware/excitation.py, in double and in the same order of
+// operations (a test compiles this header and compares them):
 //   chirp: u_i = A·sin(2π·(f0·t + (f1 − f0)·t²/(2·T))), t = i·δt, T = N·δt;
 //   prbs:  ±A from a 16-bit Galois LFSR (taps 0xB400, seed 0xACE1), one bit every
 //          max(1, ⌊0.44/(f1·δt) + ½⌋) steps (flat to −3 dB up to ≈ f1);
-//   steps: +A, 0, −A, 0, … each held 1/(4·f0) s.
+//   steps: +A, 0, −A, 0, … each held 1/(4·f0) s;
+//   ramp:  A·(4p | 2 − 4p | 4p − 4) on p = x − ⌊x⌋ ∈ [0, ¼) | [¼, ¾) | [¾, 1), x = f0·t (a
+//          triangle 0 → A → −A → 0 of period 1/f0: deadband and breakaway);
+//   reversals: +A, −A, … each held 1/(2·f0) s (backlash).
 // No heap, no state but the step, the LFSR and the current level.
 #pragma once
 #include <cmath>
@@ -12,7 +15,7 @@
 
 namespace fpic {
 
-enum ExcitationKind : std::uint8_t { kChirp = 0, kPrbs = 1, kSteps = 2 };
+enum ExcitationKind : std::uint8_t { kChirp = 0, kPrbs = 1, kSteps = 2, kRamp = 3, kReversals = 4 };
 
 constexpr std::uint16_t kPrbsSeed = 0xACE1;
 constexpr std::uint16_t kPrbsTaps = 0xB400;
@@ -60,9 +63,16 @@ struct Excitation {
                 level = lsb ? A : -A;
             }
             u = level;
-        } else {
+        } else if (kind == kSteps) {
             const long k = long(std::floor(double(i) * dt * 4.0 * f0)) % 4;
             u = k == 0 ? A : k == 2 ? -A : 0.0;
+        } else if (kind == kRamp) {
+            const double x = double(i) * dt * f0;
+            const double p = x - std::floor(x);
+            u = A * (p < 0.25 ? 4.0 * p : p < 0.75 ? 2.0 - 4.0 * p : 4.0 * p - 4.0);
+        } else {
+            const long k = long(std::floor(double(i) * dt * 2.0 * f0)) % 2;
+            u = k == 0 ? A : -A;
         }
         ++i;
         return u;
