@@ -129,10 +129,24 @@ class DCMotor:
 
     # -- the backlash plant (backlash = True) ---------------------------------------------
 
-    def init_internal(self, P: MotorParams, q, qd):
-        """The motor side at the output's angle and speed (the mesh centred in its play), or
-        ``()`` for the rigid drive train."""
-        return MotorSide(q, qd) if self.backlash else ()
+    @property
+    def n_hidden(self) -> int:
+        """Hidden-state coordinates an estimator may set (``init_internal``'s ``hidden``): the
+        backlash plant's place in its play (one joint), none for the rigid drive train."""
+        return 1 if self.backlash else 0
+
+    def init_internal(self, P: MotorParams, q, qd, hidden=None):
+        """The motor side at the output's speed and at ``q + (β/2)·hidden`` (``hidden`` (1,):
+        the place in the play, ±1 on a flank, beyond it the mesh's deflection; default 0: the
+        mesh centred), or ``()`` for the rigid drive train."""
+        if not self.backlash:
+            return ()
+        return MotorSide(q if hidden is None else q + 0.5 * P.backlash * hidden, qd)
+
+    def hidden_of(self, P: MotorParams, q, internal):
+        """The ``hidden`` coordinates (1,) of :meth:`init_internal` of the state ``internal`` at
+        the output angle ``q``: ``(q_m − q)/(β/2)``."""
+        return (internal.q - q) / (0.5 * P.backlash)
 
     def substep(self, P: MotorParams, q, qd, side, u, h):
         """One semi-implicit Euler step ``h`` [s] of the two-mass plant: ``(q, q̇, side)``.

@@ -40,6 +40,9 @@ class Plant(Protocol):
     ``substep(params, q, qd, internal, Q, h) -> (q, qd, internal)``, one integration step
     ``h`` [s]; :func:`fpic_jax.integrate` then steps it instead of calling ``accel``, and the
     state travels in ``PlantState.internal`` (:func:`fpic_jax.plant_state` starts it).
+    For identification to estimate that state per segment: ``n_hidden`` (its number of
+    coordinates), ``init_internal(params, q, qd, hidden)`` and ``hidden_of(params, q,
+    internal) -> hidden`` (the inverse, for start values carried from segment to segment).
     """
 
     n: int  #: number of joints (static)

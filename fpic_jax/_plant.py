@@ -25,11 +25,17 @@ class PlantState(NamedTuple):
     internal: Any = ()
 
 
-def plant_state(plant, params, q, qd) -> PlantState:
+def plant_state(plant, params, q, qd, hidden=None) -> PlantState:
     """The plant's state at ``(q, q̇)`` ``(n,)`` at rest in its hidden state: ``internal`` from
-    the plant's ``init_internal(params, q, qd)`` when it has one, else ``()``."""
+    the plant's ``init_internal(params, q, qd)`` when it has one, else ``()``. ``hidden``
+    (``plant.n_hidden``,): the hidden state's coordinates for ``init_internal(params, q, qd,
+    hidden)`` (the backlash plant's place in its play; identification estimates them per
+    segment), None for the plant's default."""
     init = getattr(plant, "init_internal", None)
-    internal = () if init is None else init(params, q, qd)
+    if init is None:
+        internal = ()
+    else:
+        internal = init(params, q, qd) if hidden is None else init(params, q, qd, hidden)
     return PlantState(q, qd, jnp.zeros_like(q), internal)
 
 

@@ -170,7 +170,7 @@ def _setup(logs, spec, fit, start, bounds, segment, noise, max_steps=1):
     params0 = _replace(spec.params, {k: float(v) for k, v in (start or {}).items()})
     check_plausible(spec, params0, [log.q[0] for log in logs])
     box = _bounds(spec, fit, params0, bounds)
-    data = [_prepare(log, segment, spec.plant_dt, noise) for log in logs]
+    data = [_prepare(log, segment, spec.plant_dt, noise, spec.plant, params0) for log in logs]
     _check_jacobian_size(data, len(fit), segment)
     return spec, logs, fit, params0, box, data
 

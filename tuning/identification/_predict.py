@@ -59,7 +59,8 @@ def fit_metrics(log: ExperimentLog, q_sim: np.ndarray) -> dict:
 
 def predict_params(spec: PlantSpec, params, log: ExperimentLog, *, x0=None) -> Prediction:
     """One free run of ``spec.plant`` with ``params`` through the whole ``log``, driven by its
-    input, from ``x0`` (2n,) (default: estimated from the encoder's first 50 ms)."""
+    input, from ``x0`` (2n,) (default: estimated from the encoder's first 50 ms; a plant's
+    hidden state at its default) or (2n + h,) (with the plant's ``h`` hidden coordinates)."""
     if x0 is None:
         x0 = _local_state(log.t, log.q, max(5, int(round(0.05 / log.dt))))
     sub = _substeps(log.dt, spec.plant_dt)

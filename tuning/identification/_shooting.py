@@ -57,11 +57,20 @@ def _local_state(t: np.ndarray, q: np.ndarray, window: int) -> np.ndarray:
     return np.concatenate([coef[0], coef[1] if len(coef) > 1 else np.zeros(q.shape[1])])
 
 
+def _n_hidden(plant) -> int:
+    """The plant's hidden-state coordinates identification estimates per segment."""
+    return int(getattr(plant, "n_hidden", 0) or 0)
+
+
 def _substeps(dt: float, plant_dt: float | None) -> int:
     return 1 if not plant_dt else max(1, int(round(dt / plant_dt)))
 
 
-def _prepare(log: ExperimentLog, segment: float, plant_dt, noise) -> _LogData:
+def _prepare(log: ExperimentLog, segment: float, plant_dt, noise, plant=None,
+             params=None) -> _LogData:
+    """``log`` cut into segments of about ``segment`` [s]; each segment's start state from the
+    encoder's local fit, and, for a plant with hidden state (``plant.n_hidden`` > 0), its
+    hidden coordinates from :func:`_carried_hidden` at ``params``."""
     N, n = log.q.shape
     L_target = max(10, int(round(segment / log.dt)))
     S = max(1, int(round(N / L_target)))
@@ -77,25 +86,68 @@ def _prepare(log: ExperimentLog, segment: float, plant_dt, noise) -> _LogData:
         u[s, :m], y[s, :m], mask[s, :m] = log.u[a:a + m], log.q[a:a + m], 1.0
         u[s, m:] = log.u[a + m - 1]
         x0[s] = _local_state(log.t[a:a + m], log.q[a:a + m], window)
+    substeps = _substeps(log.dt, plant_dt)
+    if plant is not None and _n_hidden(plant):
+        x0 = np.concatenate([x0, _carried_hidden(plant, params, x0, u, lengths, log.dt,
+                                                 substeps)], axis=1)
     if noise is not None:
         sigma = float(noise)
     elif log.quantum:
         sigma = float(log.quantum) / math.sqrt(12.0)
     else:
         sigma = 1e-3
-    return _LogData(u, y, mask, x0, sigma, starts, lengths, _substeps(log.dt, plant_dt))
+    return _LogData(u, y, mask, x0, sigma, starts, lengths, substeps)
+
+
+def _carried_hidden(plant, P, x0, u, lengths, dt: float, substeps: int) -> np.ndarray:
+    """Start values of each segment's hidden coordinates ``(S, plant.n_hidden)``: the first
+    segment's the plant's default (``init_internal`` without ``hidden``: the backlash plant's
+    mesh centred), each later one's where the simulation of the segment before it, from its
+    own start state, left them (``plant.hidden_of``). So a segment that starts at rest, or at
+    a change of the input, starts on the flank its history pressed (the encoder alone cannot
+    say which), and the fit refines it from there."""
+    run = _hidden_run_fn(plant, float(dt), int(substeps))
+    n = u.shape[-1]
+    first = fj.plant_state(plant, P, jnp.asarray(x0[0, :n]), jnp.asarray(x0[0, n:]))
+    out = np.zeros((x0.shape[0], _n_hidden(plant)))
+    out[0] = np.asarray(plant.hidden_of(P, first.q, first.internal))
+    for s in range(x0.shape[0] - 1):
+        trail = run(P, jnp.asarray(np.concatenate([x0[s], out[s]])), jnp.asarray(u[s]))
+        out[s + 1] = np.asarray(trail[int(lengths[s]) - 1])
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _hidden_run_fn(plant, dt: float, substeps: int):
+    """Compiled: the hidden coordinates ``(L, h)`` after each row of a segment from ``x0``
+    ((2n,) or (2n + h,)) under ``u`` (L, n)."""
+
+    def run(P, x0, u):
+        n = u.shape[-1]
+        hidden = x0[2 * n:] if x0.shape[0] > 2 * n else None
+        s0 = fj.plant_state(plant, P, x0[:n], x0[n:2 * n], hidden)
+
+        def body(state, ui):
+            new = fj.integrate(plant, P, state, ui, dt, substeps)
+            return new, plant.hidden_of(P, new.q, new.internal)
+
+        return jax.lax.scan(body, s0, u)[1]
+
+    return jax.jit(run)
 
 
 def _segment_sim(plant, P, x0, u, dt: float, substeps: int):
     """Positions and velocities ``(L, n)`` at the rows of one segment from ``x0`` (2n,) under
-    the inputs ``u`` (L, n) (row ``i``: the state before ``u[i]`` is applied)."""
+    the inputs ``u`` (L, n) (row ``i``: the state before ``u[i]`` is applied); ``x0`` (2n + h,)
+    also sets the plant's ``h`` hidden coordinates (:func:`fpic_jax.plant_state`)."""
     n = u.shape[-1]
+    hidden = x0[2 * n:] if x0.shape[0] > 2 * n else None
 
     def body(state, ui):
         new = fj.integrate(plant, P, state, ui, dt, substeps)
         return new, (state.q, state.qd)
 
-    s0 = fj.plant_state(plant, P, x0[:n], x0[n:])
+    s0 = fj.plant_state(plant, P, x0[:n], x0[n:2 * n], hidden)
     _, (q, qd) = jax.lax.scan(body, s0, u)
     return q, qd
 
@@ -125,12 +177,15 @@ def _kernels(plant, kind, names: tuple, fit_idx: tuple, statics: tuple, bounded:
         p = logsigmoid(th, lo, hi) if bounded else jnp.exp(th)
         return _build_params(kind, names, base.at[idx].set(p))
 
+    hidden = _n_hidden(plant)
+
     def split(u, data):
         th, out, o = u[:k], [], k
         for d in data:
             S, _, n = d[0].shape
-            out.append(u[o:o + S * 2 * n].reshape(S, 2 * n))
-            o += S * 2 * n
+            r = 2 * n + hidden
+            out.append(u[o:o + S * r].reshape(S, r))
+            o += S * r
         return th, out
 
     def sim(P, x0, us, i):
