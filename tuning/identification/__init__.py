@@ -66,7 +66,7 @@ A user's plant (any :class:`fpic_jax.Plant`, e.g. a :class:`fpic_jax.LagrangianP
 (a runnable example: docs/identify.md, tests/test_identify_lagrangian.py).
 """
 
-from ._fit import ResidualProblem, identify, residual_problem
+from ._fit import SCAN, ResidualProblem, Scan, identify, residual_problem
 from ._identifiability import (
     Direction,
     choose_to_fix,
@@ -82,12 +82,14 @@ from ._specs import Combination, PlantSpec, motor_spec, puma_spec
 
 __all__ = [
     "MAX_RESIDUAL_RATIO",
+    "SCAN",
     "Combination",
     "Direction",
     "Identification",
     "PlantSpec",
     "Prediction",
     "ResidualProblem",
+    "Scan",
     "choose_to_fix",
     "correlation_time",
     "describe_direction",

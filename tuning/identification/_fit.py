@@ -34,11 +34,25 @@ from ._report import (
     _statements,
 )
 from ._result import Identification
-from ._shooting import _prepare, _Problem
+from ._shooting import _n_hidden, _prepare, _Problem, _recarried
 from ._specs import PlantSpec, _get, _replace, check_plausible, motor_spec
 
 #: Default bound factor around the start value of a fitted parameter (the box [p/F, F·p]).
 BOUND_FACTOR = 10.0
+
+
+class Scan(NamedTuple):
+    """The start grid of a :attr:`PlantSpec.scan` parameter: ``points`` values from
+    ``start/factor`` to ``start·factor`` (geometric, inside the box), each tried with ``steps``
+    Levenberg–Marquardt steps of the whole fit (one compile: the fit's own update)."""
+
+    points: int = 13
+    factor: float = 3.0
+    steps: int = 4
+
+
+#: The scan of identify (13 starts 20 % apart over [p₀/3, 3·p₀], 4 steps each).
+SCAN = Scan()
 
 
 def _bounds(spec: PlantSpec, fit, start, bounds):
@@ -214,11 +228,17 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
     fit, prob = _drop_invisible(spec, logs, data, fit, params0, box, values, held, directions,
                                 max_rel_std, structural_only=False)
     Xs = None
+    scan_info = {}
+    if any(n in fit for n in spec.scan):
+        values, Xs, scan_info = _scan(prob, values, [n for n in spec.scan if n in fit], tol)
     total_steps = 0
     for _attempt in range(len(spec.names) + 1):
         if prob is None or prob.fit != fit:
             prob = _Problem(spec, logs, data, fit, params0, box)
         run, steps, converged = _run_lm(prob, prob.u0(values, Xs), max_steps, tol, progress)
+        if _n_hidden(spec.plant):
+            run, steps, converged = _refit_recarried(prob, run, steps, converged, max_steps,
+                                                     tol, progress)
         total_steps += steps
         u = np.asarray(run.u)
         r, Jperp, Jx = _analyse(prob, u)
@@ -272,12 +292,61 @@ def identify(logs: Sequence[ExperimentLog], spec: PlantSpec | None = None, *,
                 "converged": bool(converged), "residual_std": float(math.sqrt(s2)),
                 "correlation_time": float(tau), "at_bounds": at_bounds,
                 "segment": float(segment), "max_rel_std": float(max_rel_std),
-                "held_sensitivity": sensitivity}
+                "held_sensitivity": sensitivity, "scan": scan_info}
     statements = problems + _statements(spec, fit, held, directions, combos, at_bounds, tau)
     statements += _relative_statements(spec, sensitivity)
     return Identification(spec, jax.tree_util.tree_map(float, P), tuple(fit), values, std, rel,
                           corr, held, combos, directions, statements, log_info, fit_info,
                           [r[1] for r in reports], Xs)
+
+
+#: Refits from the re-carried hidden states at most (each kept only when it lowers the cost).
+RECARRY_PASSES = 3
+
+
+def _refit_recarried(prob: _Problem, run, steps: int, converged: bool, max_steps: int,
+                     tol: float, progress):
+    """For a plant with hidden state: refit from the fitted values with each segment's hidden
+    coordinates re-carried from the fitted segment before it (:func:`_recarried`; the first
+    pass carried them at the start values, which may leave a segment on the wrong flank, a
+    local minimum), while that lowers the cost by more than 0.1 %: ``(run, steps,
+    converged)`` of the best fit, ``steps`` summed."""
+    for _ in range(RECARRY_PASSES):
+        u = np.asarray(run.u)
+        P = prob.params_np(u[: prob.k])
+        Xs = _recarried(prob.spec.plant, P, prob.split(u)[1], prob.data,
+                        [log.dt for log in prob.logs])
+        values = {n: float(v) for n, v in zip(prob.fit, np.exp(prob.logp_np(u[: prob.k])),
+                                               strict=True)}
+        again, more, conv = _run_lm(prob, prob.u0(values, Xs), max_steps, tol, progress)
+        steps += more
+        if not float(again.loss) < (1.0 - 1e-3) * float(run.loss):
+            if float(again.loss) < float(run.loss):
+                run, converged = again, conv
+            break
+        run, converged = again, conv
+    return run, steps, converged
+
+
+def _scan(prob: _Problem, values: dict, names, tol: float):
+    """The start of the fit after :data:`SCAN` of each of ``names`` in turn (the others at
+    ``values``, then at the best run's): ``(values, segment states, info)``, ``info[name]``
+    the grid and each run's cost."""
+    Xs, info = None, {}
+    for name in names:
+        i = prob.fit.index(name)
+        grid = values[name] * np.geomspace(1 / SCAN.factor, SCAN.factor, SCAN.points)
+        grid = np.unique(np.clip(grid, math.exp(prob.lo[i]) * (1 + 1e-6),
+                                 math.exp(prob.hi[i]) * (1 - 1e-6)))
+        runs = [_run_lm(prob, prob.u0({**values, name: float(g)}, Xs), SCAN.steps, tol,
+                        False)[0] for g in grid]
+        costs = [float(r.loss) for r in runs]
+        u = np.asarray(runs[int(np.argmin(costs))].u)
+        fitted = np.exp(prob.logp_np(u[: prob.k]))
+        values = {n: float(fitted[j]) for j, n in enumerate(prob.fit)}
+        Xs = [np.asarray(x) for x in prob.split(jnp.asarray(u))[1]]
+        info[name] = {"grid": grid.tolist(), "cost": costs, "best": values[name]}
+    return values, Xs, info
 
 
 def _drop_invisible(spec, logs, data, fit, params0, box, values, held, directions,

@@ -117,6 +117,22 @@ def _carried_hidden(plant, P, x0, u, lengths, dt: float, substeps: int) -> np.nd
     return out
 
 
+def _recarried(plant, P, Xs, data, dts) -> list[np.ndarray]:
+    """The segment states ``Xs`` (per log ``(S, 2n + h)``) with each later segment's hidden
+    coordinates replaced by where the simulation of the segment before it, from its own
+    (fitted) state, leaves them: the hidden states consistent with the fitted trajectory."""
+    out = []
+    for X, d, dt in zip(Xs, data, dts, strict=True):
+        run = _hidden_run_fn(plant, float(dt), int(d.substeps))
+        X = np.array(X, float)
+        n = d.u.shape[-1]
+        for s in range(X.shape[0] - 1):
+            trail = run(P, jnp.asarray(X[s]), jnp.asarray(d.u[s]))
+            X[s + 1, 2 * n:] = np.asarray(trail[int(d.lengths[s]) - 1])
+        out.append(X)
+    return out
+
+
 @functools.lru_cache(maxsize=16)
 def _hidden_run_fn(plant, dt: float, substeps: int):
     """Compiled: the hidden coordinates ``(L, h)`` after each row of a segment from ``x0``

@@ -49,6 +49,11 @@ class PlantSpec:
         known: held parameters known exactly (the PWM full scale, gravity): left out of the
             "relative to a held parameter" statements (their sensitivities are still in
             ``fit["held_sensitivity"]``).
+        scan: parameters whose cost has a narrow valley and plateaus beside it (the
+            backlash: an error of its size shifts every reversal's impact, and beyond ±15 %
+            the fit's gradient no longer points back); when fitted, :func:`identify` first
+            tries each on a grid around its start (:data:`tuning.identification.SCAN`) with
+            a few steps of the whole fit, and starts from the best.
     """
 
     plant: Any
@@ -63,6 +68,7 @@ class PlantSpec:
     resolution: float | None = None
     extras: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     known: tuple[str, ...] = ()
+    scan: tuple[str, ...] = ()
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -152,7 +158,7 @@ def motor_spec(load: str = "none", **overrides) -> PlantSpec:
                       "deadband", "backlash", "omega0", "D_s", "tau_c", "J"),
         held=held, combinations=combos, plant_dt=float(fj.PARAMS["plant_dt"].default),
         u_limit=float(params.u_max), resolution=float(fj.SensingParams().resolution),
-        extras={"load": str(load)}, known=("u_max",),
+        extras={"load": str(load)}, known=("u_max",), scan=("backlash",),
     )
 
 
