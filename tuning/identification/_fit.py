@@ -335,7 +335,9 @@ def _scan(prob: _Problem, values: dict, names, tol: float):
     Xs, info = None, {}
     for name in names:
         i = prob.fit.index(name)
-        grid = values[name] * np.geomspace(1 / SCAN.factor, SCAN.factor, SCAN.points)
+        ratios = (np.geomspace(1 / SCAN.factor, SCAN.factor, SCAN.points) if SCAN.points > 1
+                  else np.ones(1))  # one point: the start alone (no scan)
+        grid = values[name] * ratios
         grid = np.unique(np.clip(grid, math.exp(prob.lo[i]) * (1 + 1e-6),
                                  math.exp(prob.hi[i]) * (1 - 1e-6)))
         runs = [_run_lm(prob, prob.u0({**values, name: float(g)}, Xs), SCAN.steps, tol,
