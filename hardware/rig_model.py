@@ -11,7 +11,8 @@ past ``vel_limit`` or ``pos_limit``, whatever the gains.
 (firmware in the loop): the plant is :class:`MotorPlant`, a plain-float mirror of the core's
 motor and integrator, and the output stage :func:`rig_output_stage`, RigActuator's mirror; both
 are checked against fpic_jax, and the telemetry against :class:`Experiment`'s, in the tests.
-:class:`OpenLoopExperiment` drives the JAX plant with an excitation (chirp, prbs, steps). All
+:class:`OpenLoopExperiment` drives the JAX plant with an excitation (chirp, prbs, steps, ramp,
+reversals). All
 three are :class:`ChunkedExperiment`: the emulator's ``done``/``advance``/``close`` protocol,
 the chunk loop, and the rig's limit flags (:func:`limit_flags`) written once.
 """
@@ -451,7 +452,7 @@ class FirmwareExperiment(ChunkedExperiment):
         self.controller.close()
 
 
-# -- open-loop identification experiments (chirp, prbs, steps) --------------------------------
+# -- open-loop identification experiments (chirp, prbs, steps, ramp, reversals) ---------------
 
 
 class _OpenLoopRecord(NamedTuple):
