@@ -249,6 +249,25 @@ def test_fpic_rig_run_chirp_end_to_end(tmp_path, capsys):
 
 
 @pytest.mark.slow
+def test_fpic_rig_run_ramp_and_reversals_on_a_rig_with_the_effects(tmp_path, capsys):
+    """The excitations the effects need (issue 24), end to end on an emulated rig with a
+    deadband and backlash: the triangle and the square wave of the generator, as logged."""
+    plant = {"deadband": 12.0, "backlash": 0.02}
+    with emulated_rig(str(tmp_path / "e.bin"), load="1", plant=plant) as (emu, port, _):
+        for kind, band in (("ramp", "0.5:4"), ("reversals", "1:4")):
+            csv = tmp_path / f"{kind}.csv"
+            argv = ["rig", "run", "--port", port, "--experiment", kind, "--duration", "2",
+                    "--amplitude", "60", "--band", band, "--csv", str(csv), "--no-progress"]
+            assert core_cli.main(argv) == 0
+            assert f"open-loop {kind}: amplitude 60 PWM" in capsys.readouterr().out
+            d = read_csv(str(csv))
+            want = Excitation(kind, 60.0, float(band.split(":")[0]), 4.0, 0.004, 500).next(500)
+            assert np.allclose(d["qdd_des"], want, atol=1e-4)  # float32 on the wire
+            assert np.max(np.abs(d["q"])) > 0.1
+    assert emu.error is None, emu.error
+
+
+@pytest.mark.slow
 def test_start_refuses_an_unknown_experiment(lib):
     with App(lib) as app:
         (r,) = app.request(1, 0x08, struct.pack("<BfH", 7, 1.0, 1))
