@@ -26,6 +26,7 @@ SOLVERS = {
     "cmaes": tuning.CMAES(popsize=4),
     "sep-cmaes": tuning.CMAES(popsize=4, diagonal=True),
     "cmaes-pycma": tuning.CMAES(popsize=4, engine="pycma"),
+    "cmaes-model": tuning.CMAES(popsize=4, model_step=True),
     "cmaes-u-halve": tuning.CMAES(popsize=4, sigma0=1.0, coordinates="u", restarts="halve"),
     "random": tuning.RandomSearch(popsize=4),
     "hybrid": tuning.Staged(tuning.CMAES(popsize=4), tuning.LevenbergMarquardt(), share=0.3),
@@ -36,7 +37,7 @@ SOLVERS = {
         tuning.RandomSearch(popsize=4), tuning.MultiStart(tuning.CMAES(popsize=4), starts=3,
                                                           runs=2), share=0.3),
 }
-BLACK_BOX = ("cmaes", "sep-cmaes", "cmaes-pycma", "cmaes-u-halve", "random", "multistart-cmaes",
+BLACK_BOX = ("cmaes", "sep-cmaes", "cmaes-pycma", "cmaes-model", "cmaes-u-halve", "random", "multistart-cmaes",
              "random-then-multistart")
 STEPS, STOP = 6, 3
 

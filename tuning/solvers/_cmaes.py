@@ -13,6 +13,7 @@ import numpy as np
 
 from .._blackbox import finite_losses, sample_uniform
 from ._populations import evaluate_in_chunks, evaluate_start, population_step
+from ._quadratic_model import model_candidate
 from ._solver import AbstractSolver
 
 #: The legacy restart rule's patience: generations without a new best.
@@ -28,6 +29,8 @@ ENGINES = ("cmaes", "pycma")
 BOX_SIGMA0 = 1.0 / 3.0
 #: Search-coordinate fractions kept off a bound (u = logit(s) must stay finite).
 _EDGE = 1e-9
+#: The evaluated points a model step keeps (the latest; the model fits those nearest the mean).
+ARCHIVE = 1000
 
 
 class _CmaesEngine:
@@ -54,6 +57,11 @@ class _CmaesEngine:
 
     def stop(self) -> dict:
         return {"tolfun": bool(self.opt.should_stop())}
+
+    def distribution(self):
+        """``(mean (k,), σ, B (k, k), D (k,))`` of the sampling distribution N(m, σ² B D² Bᵀ)."""
+        B, D = self.opt._eigen_decomposition()
+        return np.array(self.opt._mean), float(self.opt._sigma), np.array(B), np.array(D)
 
     # the package leaves its RandomState out of a pickle (and draws a fresh one) and stores the
     # covariance as a symmetrised triangle (not bit for bit): keep both as they are, so that a
@@ -83,6 +91,8 @@ class CMAState:
     since: int = 0
     best: float = math.inf
     best_u: np.ndarray | None = None
+    archive_x: list = dataclasses.field(default_factory=list)
+    archive_f: list = dataclasses.field(default_factory=list)
 
 
 def _bounded(space) -> np.ndarray:
@@ -131,6 +141,10 @@ class CMAES(AbstractSolver):
         patience: generations without a new best before a restart (≥ 1); default
             ``10 + ⌈30 k / popsize⌉`` for "ipop" (k parameters), 12 for "halve".
         max_popsize_factor: IPOP's population grows to at most this multiple of ``popsize``.
+        model_step: replace one candidate of each generation by the minimiser of a quadratic
+            model of log-loss fitted to the evaluated points nearest the mean, inside a trust
+            region of the distribution (:mod:`tuning.solvers._quadratic_model`; lq-CMA-ES's
+            surrogate used to propose, not to rank); needs ``engine="cmaes"``, not diagonal.
         engine: "cmaes" (default): the ``cmaes`` package (optuna's backend; its box handling
             resamples a candidate outside the box and clips it at last); "pycma": the ``cma``
             package (a smooth transformation onto the box). Measured on ``fpic tune``'s default
@@ -146,6 +160,7 @@ class CMAES(AbstractSolver):
     patience: int | None = None
     max_popsize_factor: int = 16
     engine: str = "cmaes"
+    model_step: bool = False
 
     def __post_init__(self):
         if not (isinstance(self.popsize, int) and self.popsize >= 2):
@@ -165,6 +180,11 @@ class CMAES(AbstractSolver):
             raise ValueError(f"patience must be an integer ≥ 1 or None; got {self.patience!r}")
         if self.engine not in ENGINES:
             raise ValueError(f"engine must be one of {', '.join(ENGINES)}; got {self.engine!r}")
+        if not isinstance(self.model_step, bool):
+            raise ValueError(f"model_step must be True or False; got {self.model_step!r}")
+        if self.model_step and (self.engine != "cmaes" or self.diagonal):
+            raise ValueError("model_step needs engine='cmaes' with a full covariance "
+                             "(diagonal=False)")
         if not (isinstance(self.max_popsize_factor, int) and self.max_popsize_factor >= 1):
             raise ValueError(f"max_popsize_factor must be an integer ≥ 1; got "
                              f"{self.max_popsize_factor!r}")
@@ -210,9 +230,14 @@ class CMAES(AbstractSolver):
     def step(self, problem, state, clock):
         X = np.asarray(state.es.ask())
         k = state.u0.size
+        if self.model_step:
+            X[-1] = self._model_candidate(problem, state, X)
         U = from_search(problem.space, self.coordinates, X[:, :k])
         f = evaluate_in_chunks(problem.batch(self.popsize), U, self.popsize)
         state.es.tell(list(X), list(finite_losses(f)))
+        if self.model_step:
+            state.archive_x = (state.archive_x + list(X))[-ARCHIVE:]
+            state.archive_f = (state.archive_f + list(np.asarray(f, np.float64)))[-ARCHIVE:]
         s = population_step(U, f)
         if np.isfinite(s.loss) and s.loss < state.best:
             state.best, state.best_u, state.since = s.loss, s.u, 0
@@ -224,6 +249,19 @@ class CMAES(AbstractSolver):
                                                     "tolflatfitness", "tolupsigma")):
             self._restart(problem, state)
         return state, s._replace(info={"restarts": state.restarts, "popsize": state.popsize})
+
+    def _model_candidate(self, problem, state, X) -> np.ndarray:
+        """The model's proposal in the search coordinates (the width of the generation ``X``,
+        a padded dummy coordinate included), clipped into the box; ``X``'s last sample while
+        the archive is too small for a model."""
+        mean, sigma, B, D = state.es.distribution()
+        x = model_candidate(state.archive_x, state.archive_f, mean, sigma, B, D)
+        if x is None:
+            return X[-1]
+        k = state.u0.size
+        if self.coordinates == "box":
+            x[:k] = np.where(_bounded(problem.space), np.clip(x[:k], 0.0, 1.0), x[:k])
+        return x
 
     def _restart(self, problem, state):
         state.restarts, state.since = state.restarts + 1, 0
