@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 import tuning
-from tuning.solvers._quadratic_model import (Quadratic, fit_quadratic, model_candidate,
-                                             n_coefficients, trust_region_minimum)
+from tuning.solvers._quadratic_model import (
+    Quadratic,
+    fit_quadratic,
+    model_candidate,
+    n_coefficients,
+    trust_region_minimum,
+)
 
 RNG = np.random.default_rng(7)
 
