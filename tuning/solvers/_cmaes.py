@@ -145,6 +145,10 @@ class CMAES(AbstractSolver):
             model of log-loss fitted to the evaluated points nearest the mean, inside a trust
             region of the distribution (:mod:`tuning.solvers._quadratic_model`; lq-CMA-ES's
             surrogate used to propose, not to rank); needs ``engine="cmaes"``, not diagonal.
+            Off by default: it reaches the floor of a smooth ellipsoid many times sooner, but on
+            ``fpic tune``'s default objective it measured worse after 200 evaluations (median
+            0.237 over ten seeds, against 0.19–0.23 without) and level after 400
+            (docs/tuning.md, issue 21's round C).
         engine: "cmaes" (default): the ``cmaes`` package (optuna's backend; its box handling
             resamples a candidate outside the box and clips it at last); "pycma": the ``cma``
             package (a smooth transformation onto the box). Measured on ``fpic tune``'s default
