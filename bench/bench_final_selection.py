@@ -46,18 +46,7 @@ def main(argv=None) -> int:
         return lambda v: max(max(m["mu_e"] / ref[s]["mu_e"], m["e_max"] / ref[s]["e_max"])
                              for s, m in evaluate(v).items())
 
-    space = tuning.param_space(names)
-    tr = bench_tuning._scenarios("dc-motor", 45.0, (10.0, 45.0), {}, (0.0, (1000,)),
-                                 mismatch_draws=3, seed=2)
-    opts = tuning.TermOptions(overshoot_limit=0.5)
-    val_obj = tuning.make_objective(space, [tuning.Task(tr, {"mu_e": 1.0}, options=opts)],
-                                    normalize=False)
-    val_f = jax.jit(val_obj.evaluate_values)
-
-    def validation(values):
-        _, e = val_f(np.array([values[n] for n in names]))
-        return {lab: {k: float(np.asarray(v)[b]) for k, v in e.metrics[0].items()}
-                for b, lab in enumerate(tr.labels)}
+    validation = bench_tuning._heldout(names, 0.5, 3, seed=2)  # the same, other draws
 
     score_val, score_held = scorer(validation), scorer(held)
     seen = []

@@ -215,15 +215,15 @@ def _method_spec(item: str, popsize: int) -> tuple[str, str, int]:
 
 
 def _heldout(names, limit: float, draws: int, plant: str = "dc-motor", kernel=None,
-             T_arm: float = 10.0, noise=(0.0, (0,))):
+             T_arm: float = 10.0, noise=(0.0, (0,)), seed: int = 1):
     """One compiled evaluator of held-out scenarios (the rig: 45 s, window 10-45 s, every load;
     the arm: its trajectory over T_arm, with unseen noise seeds when ``noise`` has σ > 0; and
-    ``draws`` unseen mismatch draws each, seed 1): ``values -> {scenario: metrics}``."""
+    ``draws`` unseen mismatch draws each, of ``seed``): ``values -> {scenario: metrics}``."""
     space = tuning.param_space(names)
     opts = tuning.TermOptions(overshoot_limit=limit)
     T = T_arm if plant == "puma3" else 45.0
     unseen = (noise[0], tuple(1000 + int(s) for s in noise[1]))
-    tr = _scenarios(plant, T, (10.0, 45.0), kernel or {}, unseen, mismatch_draws=draws, seed=1)
+    tr = _scenarios(plant, T, (10.0, 45.0), kernel or {}, unseen, mismatch_draws=draws, seed=seed)
     obj = tuning.make_objective(space, [tuning.Task(tr, {"mu_e": 1.0}, options=opts)],
                                 normalize=False)
     f = jax.jit(obj.evaluate_values)
