@@ -142,7 +142,7 @@ class CMAES(AbstractSolver):
             ``10 + ⌈30 k / popsize⌉`` for "ipop" (k parameters), 12 for "halve".
         max_popsize_factor: IPOP's population grows to at most this multiple of ``popsize``.
         model_step: replace one candidate of each generation by the minimiser of a quadratic
-            model of log-loss fitted to the evaluated points nearest the mean, inside a trust
+            model of the loss fitted to the evaluated points nearest the mean, inside a trust
             region of the distribution (:mod:`tuning.solvers._quadratic_model`; lq-CMA-ES's
             surrogate used to propose, not to rank); needs ``engine="cmaes"``, not diagonal.
             Off by default: it reaches the floor of a smooth ellipsoid many times sooner, but on
