@@ -311,8 +311,7 @@ def _refit_recarried(prob: _Problem, run, steps: int, converged: bool, max_steps
         P = prob.params_np(u[: prob.k])
         Xs = _recarried(prob.spec.plant, P, prob.split(u)[1], prob.data,
                         [log.dt for log in prob.logs])
-        values = {n: float(v) for n, v in zip(prob.fit, np.exp(prob.logp_np(u[: prob.k])),
-                                               strict=True)}
+        values = prob.fitted_values(u)
         again, more, conv = _run_lm(prob, prob.u0(values, Xs), max_steps, tol, progress)
         steps += more
         if not float(again.loss) < (1.0 - 1e-3) * float(run.loss):
@@ -339,8 +338,7 @@ def _scan(prob: _Problem, values: dict, names, tol: float):
                         False)[0] for g in grid]
         costs = [float(r.loss) for r in runs]
         u = np.asarray(runs[int(np.argmin(costs))].u)
-        fitted = np.exp(prob.logp_np(u[: prob.k]))
-        values = {n: float(fitted[j]) for j, n in enumerate(prob.fit)}
+        values = prob.fitted_values(u)
         Xs = [np.asarray(x) for x in prob.split(u)[1]]
         info[name] = {"grid": grid.tolist(), "cost": costs, "best": values[name]}
     return values, Xs, info

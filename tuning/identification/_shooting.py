@@ -113,31 +113,30 @@ def _carried_hidden(plant, P, x0, u, lengths, dt: float, substeps: int) -> np.nd
     own start state, left them (``plant.hidden_of``). So a segment that starts at rest, or at
     a change of the input, starts on the flank its history pressed (the encoder alone cannot
     say which), and the fit refines it from there."""
-    run = _hidden_run_fn(plant, float(dt), int(substeps))
     n = u.shape[-1]
     first = fj.plant_state(plant, P, device_array(x0[0, :n]), device_array(x0[0, n:]))
-    out = np.zeros((x0.shape[0], _n_hidden(plant)))
-    out[0] = np.asarray(plant.hidden_of(P, first.q, first.internal))
-    for s in range(x0.shape[0] - 1):
-        trail = run(P, device_array(np.concatenate([x0[s], out[s]])), device_array(u[s]))
-        out[s + 1] = np.asarray(trail[int(lengths[s]) - 1])
-    return out
+    X = np.concatenate([x0, np.zeros((x0.shape[0], _n_hidden(plant)))], axis=1)
+    X[0, 2 * n:] = np.asarray(plant.hidden_of(P, first.q, first.internal))
+    return _carry(plant, P, X, u, lengths, dt, substeps)[:, 2 * n:]
 
 
 def _recarried(plant, P, Xs, data, dts) -> list[np.ndarray]:
     """The segment states ``Xs`` (per log ``(S, 2n + h)``) with each later segment's hidden
     coordinates replaced by where the simulation of the segment before it, from its own
     (fitted) state, leaves them: the hidden states consistent with the fitted trajectory."""
-    out = []
-    for X, d, dt in zip(Xs, data, dts, strict=True):
-        run = _hidden_run_fn(plant, float(dt), int(d.substeps))
-        X = np.array(X, float)
-        n = d.u.shape[-1]
-        for s in range(X.shape[0] - 1):
-            trail = run(P, device_array(X[s]), device_array(d.u[s]))
-            X[s + 1, 2 * n:] = np.asarray(trail[int(d.lengths[s]) - 1])
-        out.append(X)
-    return out
+    return [_carry(plant, P, np.array(X, float), d.u, d.lengths, dt, d.substeps)
+            for X, d, dt in zip(Xs, data, dts, strict=True)]
+
+
+def _carry(plant, P, X, u, lengths, dt: float, substeps: int) -> np.ndarray:
+    """``X`` (S, 2n + h) with rows 1.. of its hidden columns set, in order, to where segment
+    ``s`` (from its row, under ``u[s]``, ``lengths[s]`` rows) leaves them (in place)."""
+    run = _hidden_run_fn(plant, float(dt), int(substeps))
+    n = u.shape[-1]
+    for s in range(X.shape[0] - 1):
+        trail = run(P, device_array(X[s]), device_array(u[s]))
+        X[s + 1, 2 * n:] = np.asarray(trail[int(lengths[s]) - 1])
+    return X
 
 
 @functools.lru_cache(maxsize=16)
@@ -146,9 +145,7 @@ def _hidden_run_fn(plant, dt: float, substeps: int):
     ((2n,) or (2n + h,)) under ``u`` (L, n)."""
 
     def run(P, x0, u):
-        n = u.shape[-1]
-        hidden = x0[2 * n:] if x0.shape[0] > 2 * n else None
-        s0 = fj.plant_state(plant, P, x0[:n], x0[n:2 * n], hidden)
+        s0 = _segment_start(plant, P, x0, u.shape[-1])
 
         def body(state, ui):
             new = fj.integrate(plant, P, state, ui, dt, substeps)
@@ -159,18 +156,22 @@ def _hidden_run_fn(plant, dt: float, substeps: int):
     return jax.jit(run)
 
 
+def _segment_start(plant, P, x0, n: int):
+    """The plant's state at a segment's start ``x0``: (2n,) ``(q, q̇)``, the hidden state at
+    its default, or (2n + h,) with the plant's ``h`` hidden coordinates."""
+    hidden = x0[2 * n:] if x0.shape[0] > 2 * n else None
+    return fj.plant_state(plant, P, x0[:n], x0[n:2 * n], hidden)
+
+
 def _segment_sim(plant, P, x0, u, dt: float, substeps: int):
     """Positions and velocities ``(L, n)`` at the rows of one segment from ``x0`` (2n,) under
     the inputs ``u`` (L, n) (row ``i``: the state before ``u[i]`` is applied); ``x0`` (2n + h,)
     also sets the plant's ``h`` hidden coordinates (:func:`fpic_jax.plant_state`)."""
-    n = u.shape[-1]
-    hidden = x0[2 * n:] if x0.shape[0] > 2 * n else None
-
     def body(state, ui):
         new = fj.integrate(plant, P, state, ui, dt, substeps)
         return new, (state.q, state.qd)
 
-    s0 = fj.plant_state(plant, P, x0[:n], x0[n:2 * n], hidden)
+    s0 = _segment_start(plant, P, x0, u.shape[-1])
     _, (q, qd) = jax.lax.scan(body, s0, u)
     return q, qd
 
@@ -309,8 +310,12 @@ class _Problem:
         return sigmoid_grad_np(th, self.lo, self.hi)
 
     def params_np(self, th):
-        vals = np.exp(self.logp_np(th))
-        return _replace(self.start, {n: float(vals[i]) for i, n in enumerate(self.fit)})
+        return _replace(self.start, self.fitted_values(th))
+
+    def fitted_values(self, th) -> dict[str, float]:
+        """The fitted parameters' values ``{name: value}`` at ``θ`` (the first k unknowns)."""
+        vals = np.exp(self.logp_np(th[: self.k]))
+        return {n: float(vals[i]) for i, n in enumerate(self.fit)}
 
     def split_residuals(self, r: np.ndarray) -> list[np.ndarray]:
         """The residual vector as per-log blocks ``(S, L, n)``."""
