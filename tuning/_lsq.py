@@ -125,19 +125,20 @@ class LMKernel:
         """The state at ``u0``; ``ValueError`` if the residuals or the loss are not finite."""
         u0 = jnp.asarray(u0, jnp.float64)
         r = self.residuals(u0)
-        loss = self._loss(u0, r)
-        return LMState(u0, r, loss, jnp.asarray(-1.0), jnp.asarray(2.0),
-                       jnp.asarray(self.max_step), jnp.asarray(0, jnp.int32),
-                       jnp.asarray(0, jnp.int32))
+        return self._state(u0, r, self._loss(u0, r))
 
     def start(self, u0, r) -> LMState:
-        """The state at ``u0`` (k,) with its residuals ``r`` (m,) computed by the caller; every
-        leaf strongly typed (float64, int32), so that a compiled :meth:`propose` and
-        :meth:`accept` see one signature from the first step on. The loss is ``½‖r‖²`` (a
-        kernel with its own ``loss`` uses :meth:`init`)."""
+        """The state at ``u0`` (k,) with its residuals ``r`` (m,) computed by the caller, so
+        that a compiled :meth:`propose` and :meth:`accept` see one signature from the first
+        step on. The loss is ``½‖r‖²`` (a kernel with its own ``loss`` uses :meth:`init`)."""
+        r = jnp.asarray(r, jnp.float64)
+        return self._state(jnp.asarray(u0, jnp.float64), r, 0.5 * jnp.sum(r * r))
+
+    def _state(self, u, r, loss) -> LMState:
+        """A first step's state at ``u`` with residuals ``r`` and ``loss``: every leaf strongly
+        typed (float64, int32)."""
         f64, i32 = jnp.float64, jnp.int32
-        return LMState(jnp.asarray(u0, f64), jnp.asarray(r, f64), 0.5 * jnp.sum(r * r),
-                       jnp.asarray(-1.0, f64), jnp.asarray(2.0, f64),
+        return LMState(u, r, loss, jnp.asarray(-1.0, f64), jnp.asarray(2.0, f64),
                        jnp.asarray(self.max_step, f64), jnp.asarray(0, i32),
                        jnp.asarray(0, i32))
 
