@@ -79,6 +79,14 @@ def _registered(plant: str) -> tuple[str, ...]:
     return PARAMS.names("plant", plant)
 
 
+def _check_range(field: str, name: str, value: float) -> None:
+    """``value`` of the registered parameter ``name`` inside its valid interval, or the
+    model-file error naming ``field`` and the interval."""
+    p = PARAMS[name]
+    if not p.contains(value):
+        _F.fail(field, f"({p.label}) must be in {p.interval_text()}; got {value:g}")
+
+
 def validate_model(record: Any) -> dict:
     """``record`` checked (``ValueError`` naming the field), with defaults filled in."""
     if not isinstance(record, Mapping):
@@ -104,9 +112,7 @@ def validate_model(record: Any) -> dict:
             if name not in known:
                 _F.fail(f"params.{name}", f"is not a parameter of {plant} (its parameters: "
                                           f"{', '.join(known)})")
-            p = PARAMS[name]
-            if not p.contains(v):
-                _F.fail(f"params.{name}", f"({p.label}) must be in {p.interval_text()}; got {v:g}")
+            _check_range(f"params.{name}", name, v)
     out["params"] = dict(params)
     fitted = _F.names("fitted", record.get("fitted", []))
     for n in fitted:
@@ -187,9 +193,7 @@ def validate_model(record: Any) -> dict:
         v = _F.number(f"loop.{name}", value)
         if name not in PARAMS or PARAMS[name].group not in ("sensing", "control"):
             _F.fail(f"loop.{name}", "is not a registered sensing or control parameter")
-        p = PARAMS[name]
-        if not p.contains(v):
-            _F.fail(f"loop.{name}", f"({p.label}) must be in {p.interval_text()}; got {v:g}")
+        _check_range(f"loop.{name}", name, v)
     if "loop" in record:  # left out of a record that has none (an identified model's)
         out["loop"] = dict(loop)
     if "fit" in record and not isinstance(record["fit"], Mapping):
