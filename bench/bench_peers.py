@@ -367,7 +367,7 @@ class Record:
             self.curve[k].append(v)
 
 
-def _run_optuna(kind, ev, box, seed, budget):
+def _run_optuna(kind, ev, box, seed, budget, max_evals=None):
     import optuna
     from optuna.distributions import FloatDistribution
 
@@ -381,14 +381,15 @@ def _run_optuna(kind, ev, box, seed, budget):
     study = optuna.create_study(sampler=sampler)
     study.enqueue_trial(start)
     return _ask_tell(lambda: study.ask(dists), study.tell, lambda t: t.params, ev, box, budget,
-                     BATCH)
+                     BATCH, max_evals)
 
 
-def _ask_tell(ask, tell, point, ev, box, budget, batch) -> Record:
-    """The start alone (the peer's first point), then batches of ``batch`` until ``budget`` s:
-    ask each point, evaluate them in one compiled call, tell each its loss."""
+def _ask_tell(ask, tell, point, ev, box, budget, batch, max_evals=None) -> Record:
+    """The start alone (the peer's first point), then batches of ``batch`` until ``budget`` s
+    (or ``max_evals`` evaluations, when given): ask each point, evaluate them in one compiled
+    call, tell each its loss."""
     rec, size = Record(ev.start_loss), 1
-    while rec.clock() < budget:
+    while rec.clock() < budget and (max_evals is None or rec.evals < max_evals):
         asked = [ask() for _ in range(size)]
         U = box.to_u([[point(a)[n] for n in box.space.names] for a in asked])
         f = ev(U)

@@ -21,7 +21,6 @@ import math
 import os
 import sys
 import time
-import warnings
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("FPIC_JAX_HOST_DEVICES", "1")
@@ -57,31 +56,13 @@ def run_ours(objective, options, seed, n):
     return [int(e) for e in h["evals"]], [min(r.initial_loss, float(b)) for b in h["best_loss"]]
 
 
-def run_optuna(ev, box, seed, n, popsize=8):
-    import numpy as np
-    import optuna
-    from optuna.distributions import FloatDistribution
+def run_optuna(ev, box, seed, n):
+    """optuna's CmaEsSampler as the board runs it (``bench_peers._run_optuna``: the start
+    alone, then batches of 8), stopped after ``n`` evaluations instead of a time budget."""
+    import bench_peers
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    start = dict(zip(box.space.names, map(float, box.space.to_values(ev.u0)), strict=True))
-    dists = {k: FloatDistribution(lo, hi, log=log) for k, lo, hi, log in box.rows}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FutureWarning)  # x0: deprecated, still honoured
-        sampler = optuna.samplers.CmaEsSampler(x0=start, popsize=popsize, seed=seed)
-    study = optuna.create_study(sampler=sampler)
-    study.enqueue_trial(start)
-    evals, best, b, done, size = [], [], ev.start_loss, 0, 1
-    while done < n:
-        asked = [study.ask(dists) for _ in range(size)]
-        f = ev(box.to_u([[a.params[k] for k in box.space.names] for a in asked]))
-        for a, y in zip(asked, f, strict=True):
-            study.tell(a, float(y) if math.isfinite(y) else 1e30)
-        done += len(f)
-        b = min(b, float(np.min(np.where(np.isfinite(f), f, np.inf))))
-        evals.append(done)
-        best.append(b)
-        size = popsize
-    return evals, best
+    rec = bench_peers._run_optuna("cmaes", ev, box, seed, math.inf, max_evals=n)
+    return rec.curve["evals"][1:], rec.curve["best_loss"][1:]
 
 
 def main(argv=None) -> int:
