@@ -37,8 +37,8 @@ SOLVERS = {
         tuning.RandomSearch(popsize=4), tuning.MultiStart(tuning.CMAES(popsize=4), starts=3,
                                                           runs=2), share=0.3),
 }
-BLACK_BOX = ("cmaes", "sep-cmaes", "cmaes-pycma", "cmaes-model", "cmaes-u-halve", "random", "multistart-cmaes",
-             "random-then-multistart")
+BLACK_BOX = ("cmaes", "sep-cmaes", "cmaes-pycma", "cmaes-model", "cmaes-u-halve", "random",
+             "multistart-cmaes", "random-then-multistart")
 STEPS, STOP = 6, 3
 
 
