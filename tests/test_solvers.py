@@ -31,6 +31,9 @@ SOLVERS = {
     "random": tuning.RandomSearch(popsize=4),
     "hybrid": tuning.Staged(tuning.CMAES(popsize=4), tuning.LevenbergMarquardt(), share=0.3),
     "cmaes-then-adam": tuning.Staged(tuning.CMAES(popsize=4), tuning.Adam(0.1), share=0.5),
+    "mf-cmaes": tuning.Staged(tuning.CMAES(popsize=4), tuning.CMAES(popsize=4, sigma0=0.05),
+                              share=0.5, first_evals_per_param=4,
+                              coarse=tuning.ScenarioSubset()),
     "multistart-lm": tuning.MultiStart(tuning.LevenbergMarquardt(), starts=3),
     "multistart-cmaes": tuning.MultiStart(tuning.CMAES(popsize=4), starts=4, runs=2),
     "random-then-multistart": tuning.Staged(

@@ -17,11 +17,19 @@ DEFAULT_METHOD = "cmaes"
 DEFAULT_METHOD_FREE_KERNEL = "staged"
 #: The names of ``tune(method=…)`` (:data:`tuning.METHODS` builds their solvers; a test ties
 #: the two), here so that the CLI lists them without importing JAX.
-METHOD_NAMES = ("adam", "sgd", "adabelief", "lbfgs", "lm", "hybrid", "cmaes", "sep-cmaes",
-                "random")
+METHOD_NAMES = ("adam", "sgd", "adabelief", "lbfgs", "lm", "hybrid", "cmaes", "mf-cmaes",
+                "sep-cmaes", "random")
 #: Wall seconds after compilation: on 2 cores CMA-ES meets the bar here on 3 of 3 seeds, better
 #: than the former 90-s default on each (docs/tuning_results/tune_default_30s_seed*.json).
 DEFAULT_BUDGET = 30.0
+#: ``method="mf-cmaes"``: its first phase (CMA-ES on one scenario per task,
+#: :class:`tuning.ScenarioSubset`) ends after this many evaluations per tuned parameter or at
+#: this share of the budget, whichever comes first; its second (CMA-ES on the whole objective
+#: from the first phase's best) starts with this step (box fractions). Measured on the default
+#: objective at 10 s (docs/tuning.md, "Round D").
+MF_FIRST_EVALS_PER_PARAM = 30
+MF_SHARE = 0.5
+MF_FINE_SIGMA0 = 0.05
 #: Share of the budget the global phase (CMA-ES) of ``method="hybrid"`` and of
 #: :func:`tuning.tune_staged` takes.
 HYBRID_GLOBAL_SHARE = 0.3

@@ -222,6 +222,29 @@ class Objective:
                 parts.append(np.sqrt(2.0 * w) * jnp.ravel(REGULARIZERS[name](knobs)))
         return jnp.concatenate(parts)
 
+    def take(self, keep) -> Objective:
+        """This objective on a subset of its scenarios: ``keep[i]``, the indices of task i's
+        scenarios to keep (:meth:`ScenarioSet.take`). Each kept scenario keeps its own
+        normalisation (its start values), so a kept scenario's cost is the same here; only the
+        aggregation runs over fewer. A cheaper stand-in for a search's first phase
+        (:class:`tuning.ScenarioSubset`)."""
+        keep = tuple(keep)
+        if len(keep) != len(self.tasks):
+            raise ValueError(f"keep needs one index list per task ({len(self.tasks)}); "
+                             f"got {len(keep)}")
+        tasks, contexts = [], []
+        for task, ctx, idx in zip(self.tasks, self.contexts, keep, strict=True):
+            tasks.append(dataclasses.replace(task, scenarios=task.scenarios.take(idx)))
+            idx = np.asarray(idx, np.int64)
+            contexts.append(ctx if ctx.ideal is None
+                            else dataclasses.replace(ctx, ideal=np.asarray(ctx.ideal)[idx]))
+        pick = lambda per_task: None if per_task is None else tuple(  # noqa: E731
+            {name: np.asarray(v)[np.asarray(idx, np.int64)] for name, v in sc.items()}
+            for sc, idx in zip(per_task, keep, strict=True))
+        return dataclasses.replace(self, tasks=tuple(tasks), contexts=tuple(contexts),
+                                   scales=pick(self.scales),
+                                   residual_scales=pick(self.residual_scales), shared={})
+
     def jit_evaluate_values(self, values):
         """Jitted :meth:`evaluate_values`; one compilation shared by the objectives that
         :func:`make_objective` derives from one another (scales are an argument)."""

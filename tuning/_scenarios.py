@@ -8,6 +8,7 @@ set-point and trajectory experiments have different references and horizons: sep
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from collections.abc import Sequence
 from typing import Any
 
@@ -65,6 +66,15 @@ class ScenarioSet:
         p = self.params
         return Knobs(*jax.tree_util.tree_map(first, (p.control, p.sensing, p.kernel)))
 
+    def take(self, indices) -> ScenarioSet:
+        """The scenarios at ``indices`` (a sequence of distinct ints in [0, B)), in that order:
+        the same loop, each element's plant, controller and key as they are here."""
+        idx = _scenario_indices(indices, self.size)
+        params = jax.tree_util.tree_map(lambda a: np.asarray(a)[idx], self.params)
+        keys = None if self.keys is None else jnp.asarray(self.keys)[idx]
+        return dataclasses.replace(self, params=params, labels=tuple(self.labels[i] for i in idx),
+                                   keys=keys)
+
     def with_loop(self, **changes) -> ScenarioSet:
         return dataclasses.replace(self, loop=self.loop.replace(**changes))
 
@@ -88,6 +98,16 @@ class ScenarioSet:
         return jax.vmap(one, in_axes=(0, None if self.keys is None else 0))(
             self.params, self.keys
         )
+
+
+def _scenario_indices(indices, size: int) -> np.ndarray:
+    """``indices`` checked: a non-empty sequence of distinct integers in [0, size)."""
+    idx = list(indices)
+    if not idx or not all(isinstance(i, numbers.Integral) and 0 <= i < size for i in idx) \
+            or len(set(idx)) != len(idx):
+        raise ValueError(f"scenario indices must be distinct integers in [0, {size}); "
+                         f"got {idx!r}")
+    return np.asarray(idx, dtype=np.int64)
 
 
 def _mismatch(plant_params, plant: str, spread: float, key):

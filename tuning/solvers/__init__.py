@@ -18,6 +18,7 @@ from ._adabelief import AdaBelief
 from ._budget import Budget, Clock
 from ._cmaes import CMAES
 from ._driver import TuneResult, minimise
+from ._fidelity import ScenarioSubset
 from ._gradient_descent import LBFGS, SGD, Adam, GradientDescent
 from ._gradients import AutoGradients, Forward, Reverse
 from ._least_squares import LevenbergMarquardt
@@ -51,6 +52,7 @@ __all__ = [
     "RandomSearch",
     "Reverse",
     "SGD",
+    "ScenarioSubset",
     "Staged",
     "Step",
     "TqdmProgress",

@@ -10,6 +10,7 @@ gradient then moves the many parameters that sampling cannot (docs/tuning.md).
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 from collections.abc import Callable
 from typing import Any
@@ -48,16 +49,25 @@ class Staged(AbstractSolver):
     Attributes:
         first, then: solvers.
         share: the first phase's share of the budget, in (0, 1).
+        first_evals_per_param: the first phase also ends once it has spent this many
+            evaluations per tuned parameter (> 0; None: only its share). The switch then does
+            not depend on the budget, so a run's loss after t seconds is the same for every
+            budget it fits in (an anytime curve: the peers bench reads several budgets from one
+            run).
         coarse: an objective for the first phase (its loss units may differ: its steps are in
-            the history, not in the best so far), or None (the same objective).
+            the history, not in the best so far); or a rule ``(objective, u0) -> objective``
+            on the same space (e.g. :class:`tuning.ScenarioSubset`: a few scenarios, built at
+            the start, the first phase's best the second's start as it is); or None (the same
+            objective).
         lift: ``(values, objective) -> values (k,)``, the coarse best values as a start of the
-            objective (default :func:`tuning.lift_values`); only with ``coarse``.
+            objective (default :func:`tuning.lift_values`); only with a coarse objective.
         label: the solver's name.
     """
 
     first: AbstractSolver
     then: AbstractSolver
     share: float = 0.3
+    first_evals_per_param: float | None = None
     coarse: Any = None
     lift: Callable | None = None
     label: str = "staged"
@@ -69,16 +79,25 @@ class Staged(AbstractSolver):
                                  f"{getattr(self, name)!r}")
         if not (isinstance(self.share, numbers.Real) and 0 < self.share < 1):
             raise ValueError(f"share must be in (0, 1); got {self.share!r}")
+        n = self.first_evals_per_param
+        if n is not None and not (isinstance(n, numbers.Real) and math.isfinite(n) and n > 0):
+            raise ValueError(f"first_evals_per_param must be a finite number > 0 or None; "
+                             f"got {n!r}")
 
     @property
     def name(self) -> str:
         return self.label
 
-    def _first_problem(self, problem):
+    @property
+    def _rule(self) -> bool:
+        return callable(self.coarse)
+
+    def _first_problem(self, problem, u0):
         if self.coarse is None:
             return problem
-        return problem.memo(("staged-coarse", id(self.coarse)),
-                            lambda: problem.derive(self.coarse))
+        build = ((lambda: problem.derive(self.coarse(problem.objective, u0))) if self._rule
+                 else (lambda: problem.derive(self.coarse)))
+        return problem.memo(("staged-coarse", id(self.coarse)), build)
 
     def _tag(self, out, phase: int) -> list[Step]:
         comparable = phase == 1 or self.coarse is None  # a coarse phase's loss is another's
@@ -86,15 +105,21 @@ class Staged(AbstractSolver):
                 for s in tagged(out, stage=phase)]
 
     def init(self, problem, u0, seed, budget):
-        p1 = self._first_problem(problem)
-        if self.coarse is not None:
+        p1 = self._first_problem(problem, u0)
+        if self.coarse is not None and not self._rule:
             from ._driver import start_point
 
             u0 = start_point(self.coarse, None)[0]
         inner, s = self.first.init(p1, u0, seed, budget.share(self.share))
         state = StagedState(0, inner, seed, budget, np.asarray(u0))
         self._track(state, s)
-        return state, self._tag(s, 0)
+        if not self._rule:
+            return state, self._tag(s, 0)
+        # the start on the objective itself: the run's initial loss (the subset's is another)
+        from ._populations import evaluate_start
+
+        popsize = getattr(self.then, "popsize", None) or getattr(self.first, "popsize", 1)
+        return state, [*tagged(evaluate_start(problem, u0, popsize), stage=0), *self._tag(s, 0)]
 
     def _track(self, state, out):
         for s in as_steps(out):
@@ -103,10 +128,10 @@ class Staged(AbstractSolver):
                 state.best_u, state.best_loss = np.array(s.u), float(s.loss)
 
     def _start_of_then(self, problem, state):
-        space = (self.coarse or problem).space
+        space = problem.space if self.coarse is None or self._rule else self.coarse.space
         values = space.as_dict(space.to_values(state.best_u))
         state.first_values = values
-        if self.coarse is None:
+        if self.coarse is None or self._rule:
             return state.best_u
         from .._staged import lift_values
 
@@ -117,9 +142,9 @@ class Staged(AbstractSolver):
         if state.phase == 0:
             phase_budget = state.budget.share(self.share)
             if phase_budget.allows(clock.steps, clock.seconds) \
-                    and not self.first.terminate(state.inner):
-                state.inner, s = self.first.step(self._first_problem(problem), state.inner,
-                                                 clock)
+                    and not self.first.terminate(state.inner) and not self._first_spent(state):
+                state.inner, s = self.first.step(self._first_problem(problem, state.u0),
+                                                 state.inner, clock)
                 self._track(state, s)
                 return state, self._tag(s, 0)
             # switch: the second solver from the first phase's best point
@@ -134,6 +159,10 @@ class Staged(AbstractSolver):
                 return state, self._tag_then(state, s)
         state.inner, s = self.then.step(problem, state.inner, clock)
         return state, self._tag_then(state, s)
+
+    def _first_spent(self, state) -> bool:
+        n = self.first_evals_per_param
+        return n is not None and state.first_evals >= n * state.u0.size
 
     def _tag_then(self, state, out):
         steps = self._tag(out, 1)

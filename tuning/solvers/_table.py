@@ -8,9 +8,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from .._defaults import HYBRID_GLOBAL_SHARE
+from .._defaults import HYBRID_GLOBAL_SHARE, MF_FINE_SIGMA0, MF_FIRST_EVALS_PER_PARAM, MF_SHARE
 from ._adabelief import AdaBelief
 from ._cmaes import CMAES
+from ._fidelity import ScenarioSubset
 from ._gradient_descent import LBFGS, SGD, Adam, GradientDescent, check_rate
 from ._gradients import gradients_from
 from ._least_squares import LevenbergMarquardt
@@ -54,6 +55,10 @@ METHODS: dict[str, Callable[[dict], AbstractSolver]] = {
                                LevenbergMarquardt(jacobian=o["jacobian"]),
                                share=HYBRID_GLOBAL_SHARE, label="hybrid"),
     "cmaes": lambda o: CMAES(o["popsize"], o["sigma0"]),
+    "mf-cmaes": lambda o: Staged(CMAES(o["popsize"], o["sigma0"]),
+                                 CMAES(o["popsize"], MF_FINE_SIGMA0),
+                                 share=MF_SHARE, first_evals_per_param=MF_FIRST_EVALS_PER_PARAM,
+                                 coarse=ScenarioSubset(), label="mf-cmaes"),
     "sep-cmaes": lambda o: CMAES(o["popsize"], o["sigma0"], diagonal=True),
     "random": lambda o: RandomSearch(o["popsize"]),
 }
