@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import tuning
+from tests.test_solvers import _check_resumed, _runs
 from tuning.solvers import Problem
 from tuning.solvers._table import solver_for
 
@@ -114,7 +115,30 @@ def test_the_first_phase_runs_on_the_subset_and_switches_after_its_evaluations(o
     assert runs[1].history["loss"][:n] == runs[0].history["loss"]
 
 
+def test_a_run_stopped_across_the_switch_resumes_where_it_would_have_gone(objective, tmp_path):
+    solver = tuning.Staged(tuning.CMAES(popsize=4), tuning.CMAES(popsize=4, sigma0=0.05),
+                           share=0.9, first_evals_per_param=2, coarse=tuning.ScenarioSubset())
+    ref, part, again = _runs(Problem(objective), solver, tmp_path, tuning.Budget(6))
+    assert ref.history["stage"][:1] == [0] and ref.history["stage"][-1] == 1
+    _check_resumed(ref, part, again)  # stopped after step 3: past the switch at step 1
+
+
 def test_mf_cmaes_is_a_method_of_tune():
     s = solver_for("mf-cmaes", popsize=6)
     assert s.name == "mf-cmaes" and isinstance(s.coarse, tuning.ScenarioSubset)
     assert s.first.popsize == s.then.popsize == 6 and s.first_evals_per_param > 0
+
+
+def test_a_rule_that_keeps_every_scenario_leaves_the_first_solver_alone():
+    """One scenario per task: nothing is cheaper, so mf-cmaes is its first CMA-ES, step for
+    step (no switch, no restart with the small step)."""
+    space = tuning.param_space(("Lambda", "lam"))
+    s = tuning.motor_scenarios(loads=("1",), T=0.1)
+    objective = tuning.make_objective(space, [tuning.Task(s, {"mu_e": 1.0, "e_max": 1.0})])
+    problem = Problem(objective)
+    staged = tuning.Staged(tuning.CMAES(popsize=4), tuning.CMAES(popsize=4, sigma0=0.05),
+                           share=0.5, first_evals_per_param=2, coarse=tuning.ScenarioSubset())
+    a, b = (tuning.minimise(problem, solver, budget=tuning.Budget(6), seed=2, progress=False)
+            for solver in (staged, tuning.CMAES(popsize=4)))
+    assert a.history["loss"] == b.history["loss"] and a.loss == b.loss
+    assert set(a.history["stage"]) == {0} and a.stats["stages"][0]["alone"]

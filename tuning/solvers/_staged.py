@@ -39,6 +39,7 @@ class StagedState:
     first_evals: int = 0
     first_values: dict | None = None
     lifted_loss: float | None = None
+    alone: bool = False  #: a rule kept every scenario: the first solver runs the whole budget
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,8 +58,9 @@ class Staged(AbstractSolver):
         coarse: an objective for the first phase (its loss units may differ: its steps are in
             the history, not in the best so far); or a rule ``(objective, u0) -> objective``
             on the same space (e.g. :class:`tuning.ScenarioSubset`: a few scenarios, built at
-            the start, the first phase's best the second's start as it is); or None (the same
-            objective).
+            the start, the first phase's best the second's start as it is; a rule that keeps
+            every scenario, ``rule.covers(objective)``, leaves nothing cheaper: then ``first``
+            runs alone for the whole budget); or None (the same objective).
         lift: ``(values, objective) -> values (k,)``, the coarse best values as a start of the
             objective (default :func:`tuning.lift_values`); only with a coarse objective.
         label: the solver's name.
@@ -104,7 +106,15 @@ class Staged(AbstractSolver):
         return [s._replace(comparable=s.comparable and comparable)
                 for s in tagged(out, stage=phase)]
 
+    def _alone(self, problem) -> bool:
+        covers = getattr(self.coarse, "covers", None)
+        return self._rule and covers is not None and covers(problem.objective)
+
     def init(self, problem, u0, seed, budget):
+        if self._alone(problem):
+            inner, s = self.first.init(problem, u0, seed, budget)
+            return StagedState(0, inner, seed, budget, np.asarray(u0), alone=True), \
+                tagged(s, stage=0)
         p1 = self._first_problem(problem, u0)
         if self.coarse is not None and not self._rule:
             from ._driver import start_point
@@ -139,6 +149,9 @@ class Staged(AbstractSolver):
         return problem.space.initial_u(np.asarray(lifted, np.float64))[0]
 
     def step(self, problem, state, clock):
+        if state.alone:
+            state.inner, s = self.first.step(problem, state.inner, clock)
+            return state, tagged(s, stage=0)
         if state.phase == 0:
             phase_budget = state.budget.share(self.share)
             if phase_budget.allows(clock.steps, clock.seconds) \
@@ -171,9 +184,13 @@ class Staged(AbstractSolver):
         return steps
 
     def terminate(self, state):
+        if state.alone:
+            return self.first.terminate(state.inner)
         return state.phase == 1 and self.then.terminate(state.inner)
 
     def final(self, problem, state):
+        if state.alone:
+            return self.first.final(problem, state.inner)
         if state.phase == 1:
             return self.then.final(problem, state.inner)
         if self.coarse is None:
@@ -186,6 +203,9 @@ class Staged(AbstractSolver):
         return Step(u, loss, 1, int(not np.isfinite(loss)))
 
     def stats(self, state):
+        if state.alone:
+            first = self.first.stats(state.inner)
+            return {"stages": [{"solver": self.first.name, **first, "alone": True}], **first}
         first = state.first_stats if state.phase == 1 else self.first.stats(state.inner)
         then = self.then.stats(state.inner) if state.phase == 1 else {}
         return {"stages": [
