@@ -27,7 +27,7 @@ DEFAULT_BUDGET = 30.0
 #: this share of the budget, whichever comes first; its second (CMA-ES on the whole objective
 #: from the first phase's best) starts with this step (box fractions). Measured on the default
 #: objective at 10 s (docs/tuning.md, "Round D").
-MF_FIRST_EVALS_PER_PARAM = 30
+MF_FIRST_EVALS_PER_PARAM = 50
 MF_SHARE = 0.5
 MF_FINE_SIGMA0 = 0.05
 #: Share of the budget the global phase (CMA-ES) of ``method="hybrid"`` and of
