@@ -212,10 +212,11 @@ def markdown(report: dict) -> str:
 
 
 def build_report(runs: list[dict], settings: dict, loadavg: dict, extra=None) -> dict:
-    ours = next((m for m in settings["methods"] if m not in PEERS), "cmaes")
+    ours = [m for m in settings["methods"] if m not in PEERS] or ["cmaes"]
     summary = summarize(runs, settings["budgets"])
     return {"settings": settings, "loadavg": loadavg, "summary": summary,
-            "targets": targets(summary, ours), "runs": runs, **(extra or {})}
+            "targets": {k: v for m in ours for k, v in targets(summary, m).items()},
+            "runs": runs, **(extra or {})}
 
 
 def merge_reports(reports: list[dict]) -> dict:

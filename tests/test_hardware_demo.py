@@ -5,6 +5,7 @@ import json
 import pytest
 
 import fpic_jax as fj
+import tuning
 from fpic_jax import cli as core_cli
 from hardware import demo
 from hardware.telemetry import read_csv
@@ -46,10 +47,11 @@ def test_demo_tunes_exports_and_runs(tmp_path, capsys):
     for name in FILES:
         assert (out / name).stat().st_size > 0, name
     tuned = ", ".join(demo.TUNED)
-    assert f"tuned {tuned} with cmaes" in text and "read back and verified" in text
+    assert f"tuned {tuned} with {tuning.DEFAULT_METHOD}" in text
+    assert "read back and verified" in text
     assert "before (paper)" in text and "after (tuned)" in text
     gains = json.loads((out / "gains.json").read_text())
-    assert gains["method"] == "cmaes" and gains["tuned"] == list(demo.TUNED)
+    assert gains["method"] == tuning.DEFAULT_METHOD and gains["tuned"] == list(demo.TUNED)
     assert "f_c" in gains["sensing"]
     assert len(read_csv(str(out / "after.csv"))["t"]) == 500
     summary = json.loads((out / "summary.json").read_text())

@@ -66,7 +66,8 @@ def test_fpic_tune_staged_lifts_the_parametric_search_into_a_free_kernel(tmp_pat
 
 
 def test_default_method_is_the_measured_winner_for_the_family():
-    assert default_method(("Lambda", "lam", "p", "lambda_a", "f_c", "eps", "qdd_max")) == "cmaes"
-    assert default_method(("Lambda@*", "lam@0")) == "cmaes"
+    names = ("Lambda", "lam", "p", "lambda_a", "f_c", "eps", "qdd_max")
+    assert default_method(names) == "mf-cmaes"
+    assert default_method(("Lambda@*", "lam@0")) == "mf-cmaes"
     assert default_method(("Lambda", "taps@*")) == "staged"
     assert default_method(("taps@3",)) == "staged"

@@ -9,9 +9,12 @@ demo`` tunes with the same method and objective (one load's 10-s runs, 40 s).
 
 from __future__ import annotations
 
-#: The fastest to the best cost on the parametric problems measured (docs/tuning.md; for a
-#: free kernel, tune_staged: CMA-ES on the parametric family, then adam).
-DEFAULT_METHOD = "cmaes"
+#: The fastest to the best cost on the parametric problems measured: CMA-ES on one scenario per
+#: task first, then on the whole objective (docs/tuning.md, round D: at 10 s 0.97× optuna's
+#: CMA-ES and 0.91× our plain CMA-ES over 10 seeds, level at 40 s; for a free kernel,
+#: tune_staged: CMA-ES on the parametric family, then adam). On an objective with one scenario
+#: per task (the demo's) it is the plain CMA-ES.
+DEFAULT_METHOD = "mf-cmaes"
 #: ``fpic tune``'s method when ``--params`` names a free kernel's taps (``taps@j``): the fastest
 #: there, and the lowest cost and held-out ratio (docs/tuning.md, fourth round).
 DEFAULT_METHOD_FREE_KERNEL = "staged"
@@ -19,8 +22,9 @@ DEFAULT_METHOD_FREE_KERNEL = "staged"
 #: the two), here so that the CLI lists them without importing JAX.
 METHOD_NAMES = ("adam", "sgd", "adabelief", "lbfgs", "lm", "hybrid", "cmaes", "mf-cmaes",
                 "sep-cmaes", "random")
-#: Wall seconds after compilation: on 2 cores CMA-ES meets the bar here on 3 of 3 seeds, better
-#: than the former 90-s default on each (docs/tuning_results/tune_default_30s_seed*.json).
+#: Wall seconds after compilation: on 2 cores mf-cmaes (and CMA-ES before it) meets the bar here
+#: on 3 of 3 seeds, better than the former 90-s default on each
+#: (docs/tuning_results/tune_default_mf_seed*.json, tune_default_30s_seed*.json).
 DEFAULT_BUDGET = 30.0
 #: ``method="mf-cmaes"``: its first phase (CMA-ES on one scenario per task,
 #: :class:`tuning.ScenarioSubset`) ends after this many evaluations per tuned parameter or at

@@ -47,7 +47,9 @@ def tune(
             ``optimizer`` overrides the transformation), "lbfgs" (``optax.lbfgs`` with its zoom
             line search), "lm" (Levenberg–Marquardt on the residuals, steps accepted only when
             the true loss falls), "hybrid" (CMA-ES for :data:`HYBRID_GLOBAL_SHARE` of the
-            budget, then "lm" from its best point), "cmaes", "sep-cmaes" (diagonal covariance),
+            budget, then "lm" from its best point), "cmaes", "mf-cmaes" (CMA-ES on one
+            scenario per task first, then on the whole objective; docs/tuning.md, round D),
+            "sep-cmaes" (diagonal covariance),
             "random".
         steps: solver steps (≥ 1); time_budget: wall seconds after compilation (either stops).
         learning_rate: of adam/sgd/adabelief in the unconstrained coordinates.

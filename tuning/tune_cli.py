@@ -215,11 +215,11 @@ def _coarse_objective(args, experiments, weights, regularization, names):
 
 def _check_tune_memory(args, sets, k: int) -> None:
     """Refuse (``ValueError``) a tuning whose evaluation cannot fit: every scenario of every
-    experiment at once, times the population (cmaes, random) or the copies a gradient carries
-    (forward mode: the value and k tangents; reverse mode, checkpointed: about 2)."""
+    experiment at once, times the population (cmaes, mf-cmaes, random) or the copies a gradient
+    carries (forward mode: the value and k tangents; reverse mode, checkpointed: about 2)."""
     from ._gradient import resolve_mode
 
-    if args.method in ("cmaes", "sep-cmaes", "random"):
+    if args.method in ("cmaes", "mf-cmaes", "sep-cmaes", "random"):
         copies, why = args.popsize, f"a population of {args.popsize}"
     elif args.method == "hybrid":
         copies, why = max(args.popsize, k + 1), f"a population of {args.popsize} or {k} tangents"
