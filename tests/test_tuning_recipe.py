@@ -90,8 +90,13 @@ def test_default_solver_is_fpic_tunes_and_takes_tunes_options():
 
     solver = tuning.default_solver()
     assert solver.name == tuning.DEFAULT_METHOD
-    assert solver == tuning.CMAES(popsize=DEFAULT_OPTIONS["popsize"])
-    assert tuning.default_solver(popsize=12).popsize == 12
+    size = DEFAULT_OPTIONS["popsize"]
+    assert solver == tuning.Staged(
+        tuning.CMAES(popsize=size), tuning.CMAES(popsize=size, sigma0=tuning.MF_FINE_SIGMA0),
+        share=tuning.MF_SHARE, first_evals_per_param=tuning.MF_FIRST_EVALS_PER_PARAM,
+        coarse=tuning.ScenarioSubset(), label="mf-cmaes")
+    wide = tuning.default_solver(popsize=12)
+    assert wide.first.popsize == wide.then.popsize == 12
     assert tuning.default_solver("sep-cmaes").diagonal
     with pytest.raises(ValueError, match="unknown option"):
         tuning.default_solver(popsise=12)
