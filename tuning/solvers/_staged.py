@@ -108,7 +108,8 @@ class Staged(AbstractSolver):
 
     def _alone(self, problem) -> bool:
         covers = getattr(self.coarse, "covers", None)
-        return self._rule and covers is not None and covers(problem.objective)
+        objective = getattr(problem, "objective", None)  # a HostProblem has none: derive refuses
+        return self._rule and covers is not None and objective is not None and covers(objective)
 
     def init(self, problem, u0, seed, budget):
         if self._alone(problem):
