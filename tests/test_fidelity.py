@@ -102,6 +102,7 @@ def test_the_first_phase_runs_on_the_subset_and_switches_after_its_evaluations(o
         assert stage[:2] == [0, 0] and set(stage[2:]) == {1}  # two generations, then the rest
         first = r.stats["stages"][0]
         assert first["evals"] == 8 and first["steps"] == 2
+        assert first["scenarios"] == [[t.scenarios.labels[0]] for t in objective.tasks]
         # the first phase's best, re-evaluated on the subset, is its reported loss
         u = objective.space.initial_u(np.array([first["values"][n] for n in
                                                 objective.space.names]))[0]

@@ -40,6 +40,7 @@ class StagedState:
     first_values: dict | None = None
     lifted_loss: float | None = None
     alone: bool = False  #: a rule kept every scenario: the first solver runs the whole budget
+    kept: list | None = None  #: with a rule: per task, the labels of the first phase's scenarios
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,6 +127,7 @@ class Staged(AbstractSolver):
         self._track(state, s)
         if not self._rule:
             return state, self._tag(s, 0)
+        state.kept = [list(t.scenarios.labels) for t in p1.objective.tasks]
         # the start on the objective itself: the run's initial loss (the subset's is another)
         from ._populations import evaluate_start
 
@@ -211,6 +213,7 @@ class Staged(AbstractSolver):
         then = self.then.stats(state.inner) if state.phase == 1 else {}
         return {"stages": [
             {"solver": self.first.name, **first, "loss": state.best_loss,
+             **({"scenarios": state.kept} if state.kept is not None else {}),
              "values": state.first_values, "evals": state.first_evals,
              "steps": None if state.switched is None else state.switched.steps,
              "time": None if state.switched is None else state.switched.seconds},
