@@ -89,8 +89,10 @@ def test_two_process_sweep_equals_one_process_bit_for_bit(tmp_path):
 
 @pytest.mark.slow
 def test_two_process_population_equals_one_process(tmp_path):
-    args = ["tune", "--method", "cmaes", "--steps", "3", "--popsize", "5", "--params",
-            "Lambda,lam", "--T", "0.1", "--loads", "1", "--experiments", "trajectory",
+    """The default method (mf-cmaes: its first phase on one of the two loads, then both) over
+    two processes gives what one process gives."""
+    args = ["tune", "--method", "mf-cmaes", "--steps", "4", "--popsize", "5", "--params",
+            "Lambda,lam", "--T", "0.1", "--loads", "none,1", "--experiments", "trajectory",
             "--no-plots", "--no-progress", "--seed", "2"]
     r = _fpic(*args, "--out", str(tmp_path / "g2.json"), "--processes", "2")
     assert r.returncode == 0, r.stderr
