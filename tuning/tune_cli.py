@@ -72,9 +72,11 @@ def _add_tune_arguments(parser: argparse.ArgumentParser) -> None:
     a("--bounds", action="append", default=[], metavar="NAME=LO:HI",
       help="tuning interval of a parameter (repeatable; defaults in tuning.DEFAULT_BOUNDS)")
     a("--method", choices=(*_defaults.METHOD_NAMES, "staged"), default=None,
-      help="optimiser: cmaes (the default: the fastest to the best cost on the parametric "
-      "problems measured, docs/tuning.md; staged is the default when --params names taps@), "
-      "sep-cmaes (diagonal, many parameters), adam, sgd (gradient "
+      help="optimiser: mf-cmaes (the default: CMA-ES on one scenario per experiment for 50 "
+      "evaluations per parameter or half the budget, then on every scenario from its best; "
+      "the fastest to the best cost on the parametric problems measured, docs/tuning.md; "
+      "staged is the default when --params names taps@), cmaes (CMA-ES on every scenario "
+      "throughout), sep-cmaes (diagonal, many parameters), adam, sgd (gradient "
       "steps), lbfgs (optax, line search), lm (Levenberg-Marquardt on the objective's "
       "residuals, a step taken only when the true loss falls), hybrid (CMA-ES for 30%% of the "
       "budget, then lm), staged (for a free kernel: CMA-ES on the parametric family, p and eps "
