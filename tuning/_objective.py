@@ -232,16 +232,18 @@ class Objective:
         if len(keep) != len(self.tasks):
             raise ValueError(f"keep needs one index list per task ({len(self.tasks)}); "
                              f"got {len(keep)}")
-        tasks, contexts = [], []
-        for task, ctx, idx in zip(self.tasks, self.contexts, keep, strict=True):
-            tasks.append(dataclasses.replace(task, scenarios=task.scenarios.take(idx)))
-            idx = np.asarray(idx, np.int64)
-            contexts.append(ctx if ctx.ideal is None
-                            else dataclasses.replace(ctx, ideal=np.asarray(ctx.ideal)[idx]))
-        pick = lambda per_task: None if per_task is None else tuple(  # noqa: E731
-            {name: np.asarray(v)[np.asarray(idx, np.int64)] for name, v in sc.items()}
-            for sc, idx in zip(per_task, keep, strict=True))
-        return dataclasses.replace(self, tasks=tuple(tasks), contexts=tuple(contexts),
+        tasks = tuple(dataclasses.replace(t, scenarios=t.scenarios.take(idx))
+                      for t, idx in zip(self.tasks, keep, strict=True))  # checks each list
+        rows = [np.asarray(idx, np.int64) for idx in keep]
+        contexts = tuple(c if c.ideal is None else dataclasses.replace(c, ideal=c.ideal[r])
+                         for c, r in zip(self.contexts, rows, strict=True))
+
+        def pick(per_task):  # per task {term: (B,)} -> the kept rows
+            return None if per_task is None else tuple(
+                {name: np.asarray(v)[r] for name, v in sc.items()}
+                for sc, r in zip(per_task, rows, strict=True))
+
+        return dataclasses.replace(self, tasks=tasks, contexts=contexts,
                                    scales=pick(self.scales),
                                    residual_scales=pick(self.residual_scales), shared={})
 
