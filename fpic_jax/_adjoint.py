@@ -22,40 +22,62 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+#: The name the ring's weighted sum is saved under (``jax.ad_checkpoint.checkpoint_name``): the
+#: one value per step, besides the small carry, that the rematerialised step keeps.
+RING_SUM = "fpic_ring_sum"
+
 
 class ProbedWeights(NamedTuple):
-    """:class:`~fpic_jax._weights.RingWeights` plus a probe ``(width,)`` added to the sum."""
+    """:class:`~fpic_jax._weights.RingWeights` plus a probe ``(width,)`` added to the sum and the
+    weights in forward order, twice (``forward[m] = c_{m mod h}``, ``(2h,)``), which the
+    reverse pass reads."""
 
     doubled: Any
     tail: Any
     probe: Any
+    forward: Any
 
 
 def _slide(doubled, k, h):
     return jax.lax.dynamic_slice(doubled, (h - 1 - k,), (h,))
 
 
+def _push(buf, x, k):
+    return jax.lax.dynamic_update_slice(buf, x[:, None].astype(buf.dtype), (jnp.zeros_like(k), k))
+
+
 @jax.custom_vjp
-def constant_window_sum(doubled, buf, k):
-    """``buf @ window_k`` (``buf`` ``(w, h)``, the window of ``doubled`` ``(2h,)`` at ``k``) with
-    the weights held constant: the reverse pass recomputes the window from ``k`` instead of
-    saving its h values every step (``doubled``, loop-invariant, is saved once); ``doubled``
-    gets a zero cotangent (its gradient comes from :func:`correlate_history`)."""
-    return buf @ _slide(doubled, k, buf.shape[1])
+def push_window_sum(doubled, forward, buf, x, k):
+    """Write ``x`` ``(w,)`` as column ``k`` of the ring ``buf`` ``(w, h)`` and return the new ring
+    and ``buf' @ window_k`` (``window_k`` of ``doubled`` ``(2h,)``), the weights held constant.
+
+    The reverse pass keeps the ring's cotangent as a ring of the sums' cotangents: column
+    ``j`` holds ``ḡ_t = ∂L/∂s_t`` of the latest step ``t ≡ j (mod h)`` seen so far. The true
+    cotangent of the ring, ``Σ_t ḡ_t ⊗ window_t``, is never formed; a step reads what it needs
+    from that ring: the pushed sample's cotangent ``x̄_k = Σ_{ℓ<h} c_ℓ ḡ_{t+ℓ}``, one dot product
+    with the forward weights (O(w·h), as the forward sum), where plain autodiff adds an outer
+    product into the whole ring every step. This is exact as long as the ring's only uses are
+    this function's (the rollout cuts the final ring's derivative), and it saves nothing per
+    step but ``k``. ``doubled`` and ``forward`` get zero cotangents (the weights' gradient comes
+    from :func:`correlate_history`)."""
+    buf = _push(buf, x, k)
+    return buf, buf @ _slide(doubled, k, buf.shape[1])
 
 
-def _cws_fwd(doubled, buf, k):
-    return constant_window_sum(doubled, buf, k), (doubled, k)
+def _pws_fwd(doubled, forward, buf, x, k):
+    return push_window_sum(doubled, forward, buf, x, k), (doubled, forward, k)
 
 
-def _cws_bwd(res, g):
-    doubled, k = res
-    h = doubled.shape[0] // 2
-    buf_bar = g[:, None] * _slide(doubled, k, h)[None, :]
-    return jnp.zeros_like(doubled), buf_bar, None
+def _pws_bwd(res, cotangents):
+    doubled, forward, k = res
+    ring_bar, g = cotangents  # ring_bar: the later steps' sum cotangents, one per column
+    h = ring_bar.shape[1]
+    ring_bar = _push(ring_bar, g, k)
+    x_bar = ring_bar @ jax.lax.dynamic_slice(forward, (h - k,), (h,))  # Σ_ℓ c_ℓ ḡ_{t+ℓ}
+    return jnp.zeros_like(doubled), jnp.zeros_like(forward), ring_bar, x_bar, None
 
 
-constant_window_sum.defvjp(_cws_fwd, _cws_bwd)
+push_window_sum.defvjp(_pws_fwd, _pws_bwd)
 
 
 def correlate_history(g, x, h: int):

@@ -16,7 +16,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._weights import Ring, ring_init, ring_push, ring_weighted_sum, ring_weights
+from ._weights import Ring, ring_init, ring_push_sum, ring_weights
 
 
 class TapsParams(NamedTuple):
@@ -111,5 +111,4 @@ class Taps:
         return self.M * (width + 1)
 
     def push_sum(self, aux, state: Ring, x, i, first):
-        ring = ring_push(state, x, i, first)
-        return ring, ring_weighted_sum(ring, aux, i)
+        return ring_push_sum(state, aux, x, i, first)

@@ -34,8 +34,7 @@ from ._weights import (
     forgetting_weights,
     fractional_weights,
     ring_init,
-    ring_push,
-    ring_weighted_sum,
+    ring_push_sum,
     ring_weights,
 )
 
@@ -106,8 +105,7 @@ class Exact:
         return ring_weights(self.weights(law, h_max, kernel_params))
 
     def push_sum(self, aux, state: Ring, x, i, first):
-        ring = ring_push(state, x, i, first)
-        return ring, ring_weighted_sum(ring, aux, i)
+        return ring_push_sum(state, aux, x, i, first)
 
     def residual_values(self, h_max: int, width: int) -> int:
         """Values the reverse pass saves per step: the window and its weights."""

@@ -14,7 +14,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._adjoint import ProbedWeights, weights_adjoint
+from ._adjoint import RING_SUM, ProbedWeights, weights_adjoint
 from ._kinematic import BlockInput, block_kernel, block_weights, prepare_block, ramp_gains
 from ._params import LoopParams, as_dtype
 from ._parts import CONTRACTS, Block, Deformation, Model, Plant, Reference, Sensing, check_part
@@ -318,26 +318,42 @@ def _ring_of(block_state) -> Ring:
 
 
 def _adjoint_scan(loop, params, sens, xs, carry0):
-    """The scan with :func:`fpic_jax._adjoint.weights_adjoint` for the block's ring weights."""
+    """The scan with :func:`fpic_jax._adjoint.weights_adjoint` for the block's ring weights.
+
+    Each step is rematerialised in the reverse pass (``jax.checkpoint``) from the carry and its
+    weighted sum (:data:`~fpic_jax._adjoint.RING_SUM`), so that what a step saves does not grow
+    with the history; the ring's cotangent is a ring of the sums' cotangents
+    (:func:`~fpic_jax._adjoint.push_window_sum`), so the final ring's derivative is cut."""
     c = block_weights(loop.block, params, loop.dt, loop.h_max)
     h = c.shape[0]
     width = _ring_of(carry0.block).buf.shape[0]
+    saved = jax.checkpoint_policies.save_only_these_names(RING_SUM)
 
     def run(c, args, probes):
         params, sens, xs, carry0 = args
-        w = ring_weights(c)
+        w, forward = ring_weights(c), jnp.concatenate([c, c])
 
         def f(cy, xp):
             x, probe = xp
-            cy, rec = _body(loop, params, ProbedWeights(w.doubled, w.tail, probe), sens)(cy, x)
+            cy, rec = _body(loop, params, ProbedWeights(w.doubled, w.tail, probe, forward),
+                            sens)(cy, x)
             pushed = jax.lax.dynamic_slice_in_dim(_ring_of(cy.block).buf, x.i % h, 1, 1)[:, 0]
             return cy, (rec, pushed)
 
+        f = jax.checkpoint(f, prevent_cse=False, policy=saved)
         carry, (records, pushed) = _scan(f, carry0, (xs, probes), loop.n_steps, loop.checkpoint)
+        carry = carry._replace(block=_cut_ring(carry.block))
         return (carry, records), pushed
 
     g = weights_adjoint(run, (loop.n_steps, width), jnp.dtype(loop.dtype), h)
     return g(c, (params, sens, xs, carry0))
+
+
+def _cut_ring(block_state):
+    """``block_state`` with its ring buffer's derivative cut (values unchanged)."""
+    is_ring = lambda z: isinstance(z, Ring)
+    cut = lambda z: z._replace(buf=jax.lax.stop_gradient(z.buf)) if is_ring(z) else z
+    return jax.tree_util.tree_map(cut, block_state, is_leaf=is_ring)
 
 
 def rollout(loop: ClosedLoop, params: LoopParams, key=None, *, state=None, start=0) -> Rollout:

@@ -6,9 +6,10 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.ad_checkpoint import checkpoint_name
 from jax.scipy.special import gammaln
 
-from ._adjoint import constant_window_sum
+from ._adjoint import RING_SUM, push_window_sum
 
 
 def history_mask(H, h_max: int, dtype=None):
@@ -98,10 +99,24 @@ def ring_weighted_sum(ring: Ring, w: RingWeights, i):
     """``Σ_{ℓ<h_max} c_ℓ·x_{i−ℓ}`` with ``x_k = x_0`` for ``k < 0`` (history filled with the first
     sample), in O(h_max) without moving the buffer: the weights window slides instead."""
     h_max = ring.buf.shape[1]
-    k = i % h_max
+    window = jax.lax.dynamic_slice(w.doubled, (h_max - 1 - i % h_max,), (h_max,))
+    return ring.buf @ window + w.tail[jnp.minimum(i, h_max - 1)] * ring.first
+
+
+def ring_push_sum(ring: Ring, w, x, i, first):
+    """:func:`ring_push` then :func:`ring_weighted_sum`: ``(ring', Σ_ℓ c_ℓ x_{i−ℓ})``.
+
+    With :class:`~fpic_jax._adjoint.ProbedWeights` (``ClosedLoop.weights_adjoint``) the push
+    and the sum are one :func:`~fpic_jax._adjoint.push_window_sum` (weights constant, the
+    ring's cotangent kept as a ring of the sums' cotangents), the sum is saved for the
+    rematerialised step (:data:`~fpic_jax._adjoint.RING_SUM`) and the probe is added; the
+    value is the same.
+    """
+    if not hasattr(w, "probe"):
+        ring = ring_push(ring, x, i, first)
+        return ring, ring_weighted_sum(ring, w, i)
+    h_max = ring.buf.shape[1]
+    buf, s = push_window_sum(w.doubled, w.forward, ring.buf, x, i % h_max)
+    ring = Ring(buf, jnp.where(first, x, ring.first))
     pad = w.tail[jnp.minimum(i, h_max - 1)] * ring.first
-    probe = getattr(w, "probe", None)
-    if probe is not None:  # the weights' adjoint (fpic_jax._adjoint): weights held constant
-        return constant_window_sum(w.doubled, ring.buf, k) + pad + probe
-    window = jax.lax.dynamic_slice(w.doubled, (h_max - 1 - k,), (h_max,))
-    return ring.buf @ window + pad
+    return ring, checkpoint_name(s, RING_SUM) + pad + w.probe

@@ -70,6 +70,34 @@ def test_adjoint_gradient_equals_autodiff_and_finite_differences(kernel):
                                atol=1e-12 * np.abs(g_plain).max())
 
 
+@pytest.mark.slow
+def test_adjoint_keeps_truncation_and_cuts_only_the_final_ring():
+    """With the gradient cut every 7 steps the adjoint still equals autodiff: cutting the ring
+    of the sums' cotangents drops exactly the later steps' reads. A loss on the final state
+    sees its plant part but not its ring (the adjoint's documented cut)."""
+    loop, params = _rig("exact")
+    loop = loop.replace(truncate=7)
+    loss, g0 = _loss(loop, params, "exact")
+    adj, _ = _loss(loop.replace(weights_adjoint=True), params, "exact")
+    g_plain, g_adj = jax.jit(jax.grad(loss))(g0), jax.jit(jax.grad(adj))(g0)
+    np.testing.assert_allclose(g_adj, g_plain, rtol=1e-10, atol=1e-12 * np.abs(g_plain).max())
+
+    def on_state(loop):
+        def f(g):
+            c = params.control._replace(Lambda=g[0], p=g[1], lambda_a=g[2])
+            s = fj.rollout(loop, params._replace(control=c)).state
+            return jnp.sum(s.plant.q) + jnp.sum(s.block.hist.buf), jnp.sum(s.plant.q)
+        return f
+
+    adj_loop = loop.replace(truncate=0, weights_adjoint=True)
+    (v_with, _), g_with = jax.value_and_grad(on_state(adj_loop), has_aux=True)(g0)
+    g_plant = jax.grad(lambda g: on_state(adj_loop)(g)[1])(g0)
+    g_true = jax.grad(lambda g: on_state(loop.replace(truncate=0))(g)[1])(g0)
+    assert np.isfinite(v_with)
+    np.testing.assert_array_equal(g_with, g_plant)
+    np.testing.assert_allclose(g_plant, g_true, rtol=1e-10, atol=1e-12 * np.abs(g_true).max())
+
+
 def _residual_bytes_per_step(H, adjoint):
     loop, params = _rig("exact", h_max=H)
     loss, g0 = _loss(loop.replace(weights_adjoint=adjoint), params, "exact")
