@@ -21,10 +21,14 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.custom_derivatives import CustomVJPPrimal, SymbolicZero
 
 #: The name the ring's weighted sum is saved under (``jax.ad_checkpoint.checkpoint_name``): the
 #: one value per step, besides the small carry, that the rematerialised step keeps.
 RING_SUM = "fpic_ring_sum"
+#: The step's status flags (int32), saved likewise: the reverse pass does not recompute the
+#: checks (finite record, divergence, saturation) to know which records were masked.
+STEP_FLAGS = "fpic_step_flags"
 
 
 class ProbedWeights(NamedTuple):
@@ -82,14 +86,29 @@ push_window_sum.defvjp(_pws_fwd, _pws_bwd)
 
 def correlate_history(g, x, h: int):
     """``c̄`` ``(h,)``: ``c̄_ℓ = Σ_t Σ_j g[t, j]·x[max(t−ℓ, 0), j]`` for ``g``, ``x`` ``(N, w)``
-    (samples before step 0 are ``x[0]``, as the ring pads them), by FFT."""
+    (samples before step 0 are ``x[0]``, as the ring pads them), by FFT: the channels summed in
+    the frequency domain (one inverse transform), a 5-smooth length ≥ N + h − 1 (no
+    wrap-around)."""
     N, w = x.shape
     xpad = jnp.concatenate([jnp.broadcast_to(x[:1], (h - 1, w)), x])  # xpad[t+h−1] = x[t]
-    L = 1 << int(N + h - 1 - 1).bit_length()  # ≥ N + h − 1: no wrap-around
+    L = _smooth_length(N + h - 1)
     G = jnp.fft.rfft(g, L, axis=0)
     X = jnp.fft.rfft(xpad, L, axis=0)
-    r = jnp.fft.irfft(jnp.conj(G) * X, L, axis=0)[:h].sum(axis=1)  # r[k] = Σ_t g[t]·xpad[t+k]
+    r = jnp.fft.irfft(jnp.sum(jnp.conj(G) * X, axis=1), L)[:h]  # r[k] = Σ_t g[t]·xpad[t+k]
     return r[::-1]  # ℓ = h − 1 − k
+
+
+def _smooth_length(n: int) -> int:
+    """The smallest m ≥ n whose only prime factors are 2, 3 and 5 (a fast FFT length)."""
+    m = n
+    while True:
+        k = m
+        for prime in (2, 3, 5):
+            while k % prime == 0:
+                k //= prime
+        if k == 1:
+            return m
+        m += 1
 
 
 def weights_adjoint(run, probe_shape, dtype, h: int):
@@ -97,7 +116,9 @@ def weights_adjoint(run, probe_shape, dtype, h: int):
 
     ``run(c, args, probes) -> (out, xs)``: the scan with weights ``c`` ``(h,)`` and probes
     ``(N, width)`` added to its sums, returning its outputs and the ``(N, width)`` samples it
-    pushed. ``args``' cotangents come from ``jax.vjp`` of ``run`` with ``c`` held constant.
+    pushed. ``args``' cotangents come from ``jax.vjp`` of ``run`` with ``c`` held constant, taken
+    in the leaves of ``args`` that the caller differentiates and in no other (symbolic zeros:
+    the constants of a loop, its plant's masses say, get no reverse-pass accumulators).
     """
 
     def zeros():
@@ -108,15 +129,44 @@ def weights_adjoint(run, probe_shape, dtype, h: int):
         return run(c, args, zeros())[0]
 
     def fwd(c, args):
-        (out, xs), vjp = jax.vjp(lambda a, p: run(c, a, p), args, zeros())
-        return out, (vjp, xs)
+        is_primal = lambda z: isinstance(z, CustomVJPPrimal)
+        flat, tree = jax.tree_util.tree_flatten(args, is_leaf=is_primal)
+        values = [z.value for z in flat]
+        moved = tuple(i for i, z in enumerate(flat) if z.perturbed)
+
+        def run_moved(moving, probes):
+            leaves = list(values)
+            for i, v in zip(moved, moving, strict=True):
+                leaves[i] = v
+            return run(c.value, tree.unflatten(leaves), probes)
+
+        (out, xs), vjp = jax.vjp(run_moved, [values[i] for i in moved], zeros())
+
+        def cotangents(moving_bar, probes_bar, xs):
+            leaves = [None] * len(values)
+            for i, v in zip(moved, moving_bar, strict=True):
+                leaves[i] = v
+            if not c.perturbed:
+                return None, tree.unflatten(leaves)
+            # a step after a failure has a zero cotangent but may hold NaN: keep it out of the FFT
+            xs = jnp.where(jnp.isfinite(xs), xs, 0.0)
+            return correlate_history(probes_bar, xs, h).astype(dtype), tree.unflatten(leaves)
+
+        return out, (vjp, xs, jax.tree_util.Partial(cotangents))
 
     def bwd(res, out_bar):
-        vjp, xs = res
-        args_bar, probes_bar = vjp((out_bar, jnp.zeros_like(xs)))
-        # a step after a failure has a zero cotangent but may hold NaN: keep it out of the FFT
-        xs = jnp.where(jnp.isfinite(xs), xs, 0.0)
-        return correlate_history(probes_bar, xs, h).astype(dtype), args_bar
+        vjp, xs, cotangents = res
+        out_bar = jax.tree_util.tree_map(_instantiate, out_bar,
+                                         is_leaf=lambda z: isinstance(z, SymbolicZero))
+        moving_bar, probes_bar = vjp((out_bar, jnp.zeros_like(xs)))
+        return cotangents(moving_bar, probes_bar, xs)
 
-    f.defvjp(fwd, bwd)
+    f.defvjp(fwd, bwd, symbolic_zeros=True)
     return f
+
+
+def _instantiate(z):
+    """A symbolic zero cotangent as an array of zeros (others unchanged)."""
+    if isinstance(z, SymbolicZero):
+        return jnp.zeros(z.shape, z.dtype)
+    return z

@@ -13,8 +13,10 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.ad_checkpoint import checkpoint_name
+from jax.flatten_util import ravel_pytree
 
-from ._adjoint import RING_SUM, ProbedWeights, weights_adjoint
+from ._adjoint import RING_SUM, STEP_FLAGS, ProbedWeights, weights_adjoint
 from ._kinematic import BlockInput, block_kernel, block_weights, prepare_block, ramp_gains
 from ._params import LoopParams, as_dtype
 from ._parts import CONTRACTS, Block, Deformation, Model, Plant, Reference, Sensing, check_part
@@ -255,6 +257,7 @@ def step(
         | jnp.where(r_exceeded, int(Status.R_EXCEEDED), 0)
         | jnp.where(loop.plant.saturated(params.plant, Q), int(Status.SATURATED), 0)
     ).astype(jnp.int32)
+    flags = checkpoint_name(flags, STEP_FLAGS)  # saved, not recomputed, by weights_adjoint
     was_stopped = (carry.status & ERROR_MASK) != 0
     stop = was_stopped | ((flags & ERROR_MASK) != 0)
     status = carry.status | jnp.where(was_stopped, 0, flags)
@@ -322,31 +325,54 @@ def _adjoint_scan(loop, params, sens, xs, carry0):
 
     Each step is rematerialised in the reverse pass (``jax.checkpoint``) from the carry and its
     weighted sum (:data:`~fpic_jax._adjoint.RING_SUM`), so that what a step saves does not grow
-    with the history; the ring's cotangent is a ring of the sums' cotangents
+    with the history: the carry without its ring, packed as one vector (one saved row a step,
+    not one per leaf). The ring's cotangent is a ring of the sums' cotangents
     (:func:`~fpic_jax._adjoint.push_window_sum`), so the final ring's derivative is cut."""
     c = block_weights(loop.block, params, loop.dt, loop.h_max)
     h = c.shape[0]
     width = _ring_of(carry0.block).buf.shape[0]
-    saved = jax.checkpoint_policies.save_only_these_names(RING_SUM)
+    saved = jax.checkpoint_policies.save_only_these_names(RING_SUM, STEP_FLAGS)
+    _, unpack = _pack(carry0)
 
     def run(c, args, probes):
         params, sens, xs, carry0 = args
         w, forward = ring_weights(c), jnp.concatenate([c, c])
 
-        def f(cy, xp):
+        def f(packed, xp):
             x, probe = xp
+            cy = unpack(*packed)
             cy, rec = _body(loop, params, ProbedWeights(w.doubled, w.tail, probe, forward),
                             sens)(cy, x)
             pushed = jax.lax.dynamic_slice_in_dim(_ring_of(cy.block).buf, x.i % h, 1, 1)[:, 0]
-            return cy, (rec, pushed)
+            return _pack(cy)[0], (rec, jax.lax.stop_gradient(pushed))  # read by the correlation
 
         f = jax.checkpoint(f, prevent_cse=False, policy=saved)
-        carry, (records, pushed) = _scan(f, carry0, (xs, probes), loop.n_steps, loop.checkpoint)
+        packed, (records, pushed) = _scan(f, _pack(carry0)[0], (xs, probes), loop.n_steps,
+                                          loop.checkpoint)
+        carry = unpack(*packed)
         carry = carry._replace(block=_cut_ring(carry.block))
         return (carry, records), pushed
 
     g = weights_adjoint(run, (loop.n_steps, width), jnp.dtype(loop.dtype), h)
     return g(c, (params, sens, xs, carry0))
+
+
+def _pack(carry: LoopState):
+    """``((vector, ring buffer), unpack)``: the carry but its ring buffer raveled into one
+    vector (its integers as exact floats), and the inverse ``unpack(vector, buffer)``."""
+    is_ring = lambda z: isinstance(z, Ring)
+    buf = _ring_of(carry.block).buf
+    hollow = lambda z: z._replace(buf=jnp.zeros((z.buf.shape[0], 0), z.buf.dtype))
+    rest = carry._replace(block=jax.tree_util.tree_map(
+        lambda z: hollow(z) if is_ring(z) else z, carry.block, is_leaf=is_ring))
+    vector, unravel = ravel_pytree(rest)
+
+    def unpack(vector, buf):
+        cy = unravel(vector)
+        fill = lambda z: z._replace(buf=buf) if is_ring(z) else z
+        return cy._replace(block=jax.tree_util.tree_map(fill, cy.block, is_leaf=is_ring))
+
+    return (vector, buf), unpack
 
 
 def _cut_ring(block_state):
