@@ -84,6 +84,37 @@ def _pws_bwd(res, cotangents):
 push_window_sum.defvjp(_pws_fwd, _pws_bwd)
 
 
+@jax.custom_vjp
+def push_read(buf, x, k_write, k_read, read):
+    """Write ``x`` ``(w,)`` as column ``k_write`` of the ring ``buf`` ``(w, slots)``, then read
+    column ``k_read`` (≠ ``k_write``; ``read``: whether the column is used): ``(buf',
+    column)``, a delay line of ``d < slots`` steps, sample ``x_j`` read once, at step ``j + d``.
+
+    The reverse pass keeps the ring's cotangent as one pending cotangent per column: the read
+    at step ``j + d`` sets ``x_j``'s column, the push at step ``j`` takes it. That is the plain
+    transpose, one column at a time and in place, where autodiff's transpose of a dynamic
+    slice and update touches the whole ring every step. Exact as long as the ring's only uses
+    are this function's (the rollout cuts the final ring's derivative)."""
+    buf = _push(buf, x, k_write)
+    return buf, jax.lax.dynamic_slice_in_dim(buf, k_read, 1, 1)[:, 0]
+
+
+def _pr_fwd(buf, x, k_write, k_read, read):
+    return push_read(buf, x, k_write, k_read, read), (k_write, k_read, read)
+
+
+def _pr_bwd(res, cotangents):
+    k_write, k_read, read = res
+    ring_bar, col_bar = cotangents
+    kept = jax.lax.dynamic_slice_in_dim(ring_bar, k_read, 1, 1)[:, 0]
+    ring_bar = _push(ring_bar, jnp.where(read, col_bar, kept), k_read)
+    x_bar = jax.lax.dynamic_slice_in_dim(ring_bar, k_write, 1, 1)[:, 0]
+    return ring_bar, x_bar, None, None, None
+
+
+push_read.defvjp(_pr_fwd, _pr_bwd)
+
+
 def correlate_history(g, x, h: int):
     """``c̄`` ``(h,)``: ``c̄_ℓ = Σ_t Σ_j g[t, j]·x[max(t−ℓ, 0), j]`` for ``g``, ``x`` ``(N, w)``
     (samples before step 0 are ``x[0]``, as the ring pads them), by FFT: the channels summed in

@@ -40,8 +40,10 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.ad_checkpoint import checkpoint_name
 from jax.scipy.special import gammaln
 
+from ._adjoint import RING_SUM, push_read
 from ._weights import Ring, ring_init, ring_push
 
 #: Upper end of the grid: nodes with (1+ε)e^u > U_TOP have r^ℓ < e^−U_TOP for ℓ ≥ 1.
@@ -139,6 +141,23 @@ class SoeAux(NamedTuple):
     H: Any  #: int32 memory length
 
 
+class ProbedSoe(NamedTuple):
+    """:class:`SoeAux` held constant (``stop_gradient``) plus a probe ``(n,)`` added to the sum
+    (``ClosedLoop.weights_adjoint``; the weights' gradient comes from :meth:`Soe.weights`)."""
+
+    rates: Any
+    rates_H: Any
+    geo: Any
+    weights: Any
+    H: Any
+    probe: Any
+
+
+def probed_soe(aux: SoeAux, probe) -> ProbedSoe:
+    """:class:`ProbedSoe` of ``aux`` (its derivatives cut) and ``probe``."""
+    return ProbedSoe(*jax.lax.stop_gradient(tuple(aux)), probe)
+
+
 @dataclasses.dataclass(frozen=True)
 class Soe:
     """``soe(K)``: K exactly windowed exponential sums (see :mod:`fpic_jax._kernel_soe`); the
@@ -172,6 +191,15 @@ class Soe:
         return SoeAux(r, jnp.exp(-lam_used * H), geometric_sum(lam_used, H),
                       law.total() * w / Z, jnp.round(H).astype(jnp.int32))
 
+    def weights(self, law, h_max, kernel_params=()):
+        """The kernel soe(K) computes, ``C_ℓ = S·Σ_k w_k r_k^ℓ / Z`` for ``ℓ < H`` (0 beyond),
+        ``(h_max,)``: the sum's exact weights, through which ``ClosedLoop.weights_adjoint``
+        differentiates (the states' recursion is this kernel's convolution, exactly)."""
+        aux = self.prepare(law, h_max)
+        ell = jnp.arange(h_max, dtype=aux.rates.dtype)
+        powers = jnp.exp(jnp.log(aux.rates)[:, None] * ell[None, :])  # (K, h_max) r_k^ℓ
+        return jnp.where(ell < law.H, aux.weights @ powers, 0.0)
+
     def residual_values(self, h_max: int, width: int) -> int:
         """Values the reverse pass saves per step: the K states and their products, O(K·n)
         (independent of H: the ring's read and write are linear, nothing of it is saved)."""
@@ -181,10 +209,14 @@ class Soe:
         """``(state, Σ_ℓ C_ℓ x_{i−ℓ})`` after step ``i``'s sample ``x`` ``(n,)``."""
         # Write x_i, then read x_{i−H} from the updated ring (a true dependency: XLA updates
         # the ring in place, no copy of it per step); before the start the history is x_0.
-        ring = ring_push(state.ring, x, i, first)
-        slots = ring.buf.shape[1]
+        slots = state.ring.buf.shape[1]
         d = i - aux.H
-        col = jax.lax.dynamic_slice_in_dim(ring.buf, jnp.maximum(d, 0) % slots, 1, 1)[:, 0]
+        if isinstance(aux, ProbedSoe):  # reverse mode only: the delay line's own reverse pass
+            buf, col = push_read(state.ring.buf, x, i % slots, jnp.maximum(d, 0) % slots, d >= 0)
+            ring = Ring(buf, jnp.where(first, x, state.ring.first))
+        else:
+            ring = ring_push(state.ring, x, i, first)
+            col = jax.lax.dynamic_slice_in_dim(ring.buf, jnp.maximum(d, 0) % slots, 1, 1)[:, 0]
         delayed = jnp.where(d < 0, ring.first, col)
         x = x.astype(state.s.dtype)
         s = jnp.where(
@@ -192,4 +224,6 @@ class Soe:
             x[:, None] * aux.geo[None, :],
             state.s * aux.rates[None, :] + x[:, None] - delayed[:, None] * aux.rates_H[None, :],
         )
+        if isinstance(aux, ProbedSoe):  # weights_adjoint: constants, the sum saved, a probe
+            return SoeState(ring, s), checkpoint_name(s @ aux.weights, RING_SUM) + aux.probe
         return SoeState(ring, s), s @ aux.weights

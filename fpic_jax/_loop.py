@@ -17,6 +17,7 @@ from jax.ad_checkpoint import checkpoint_name
 from jax.flatten_util import ravel_pytree
 
 from ._adjoint import RING_SUM, STEP_FLAGS, ProbedWeights, weights_adjoint
+from ._kernel_soe import Soe, SoeState, probed_soe
 from ._kinematic import BlockInput, block_kernel, block_weights, prepare_block, ramp_gains
 from ._params import LoopParams, as_dtype
 from ._parts import CONTRACTS, Block, Deformation, Model, Plant, Reference, Sensing, check_part
@@ -55,10 +56,13 @@ class ClosedLoop:
             backpropagation through time; biased, lower variance). Values are unchanged.
             0 = the exact gradient.
         dtype: "float64" (default) or "float32".
-        weights_adjoint: the ring kernels' (exact, taps) weight gradient by a probe and one
-            FFT correlation (``fpic_jax._adjoint``) instead of plain autodiff: the reverse pass
-            no longer stores the history per step. Reverse mode only (``jax.grad``, ``vjp``;
-            ``jacfwd`` raises), a whole run from step 0. Values unchanged.
+        weights_adjoint: reverse mode through the block's weighted sum (exact, taps, soe) and
+            its weights without storing the history per step (``fpic_jax._adjoint``): the
+            weights' gradient by a probe and one FFT correlation, the history's by a ring of
+            pending cotangents, each step rematerialised from its packed carry. Reverse mode
+            only (``jax.grad``, ``vjp``; ``jacfwd`` raises), a whole run from step 0, the final
+            state's history without a derivative. Values unchanged; gradients equal plain
+            autodiff's to rounding.
         trig: the parts' sin and cos inside :func:`rollout`: ``"libm"`` (the C library's,
             bit for bit as before) or ``"poly"`` (``fpic_jax._trig.sincos``: range reduction
             and polynomials compiled inline, within 2 ulp of libm; a lone PUMA rollout 1.35×
@@ -87,11 +91,9 @@ class ClosedLoop:
             raise ValueError(f"trig must be one of {', '.join(TRIG)}; got {self.trig!r}")
         for role in CONTRACTS:
             check_part(role, getattr(self, role))
-        kernel = block_kernel(self.block)
-        if self.weights_adjoint and not hasattr(kernel, "weights"):
-            raise ValueError(f"weights_adjoint applies to the ring kernels (exact, taps); the "
-                             f"block {self.block.name} has kernel "
-                             f"{getattr(kernel, 'name', kernel)!r}")
+        if self.weights_adjoint and not hasattr(self.block, "kernel"):
+            raise ValueError(f"weights_adjoint applies to a block with a weighted sum (ws, wspd, "
+                             f"foctc); the block {self.block.name} has none")
 
     @property
     def n(self) -> int:
@@ -321,65 +323,83 @@ def _ring_of(block_state) -> Ring:
 
 
 def _adjoint_scan(loop, params, sens, xs, carry0):
-    """The scan with :func:`fpic_jax._adjoint.weights_adjoint` for the block's ring weights.
+    """The scan with :func:`fpic_jax._adjoint.weights_adjoint` for the block kernel's weights.
 
     Each step is rematerialised in the reverse pass (``jax.checkpoint``) from the carry and its
     weighted sum (:data:`~fpic_jax._adjoint.RING_SUM`), so that what a step saves does not grow
-    with the history: the carry without its ring, packed as one vector (one saved row a step,
-    not one per leaf). The ring's cotangent is a ring of the sums' cotangents
-    (:func:`~fpic_jax._adjoint.push_window_sum`), so the final ring's derivative is cut."""
+    with the history: the carry without its history (the ring buffer; soe's exponential sums
+    too), packed as one vector (one saved row a step, not one per leaf). The history's primal
+    values are never needed again: a ring's cotangent is a ring of the sums' cotangents
+    (:func:`~fpic_jax._adjoint.push_window_sum`) and soe's recursion is linear with constant
+    rates; the final history's derivative is cut."""
+    kernel = block_kernel(loop.block)
     c = block_weights(loop.block, params, loop.dt, loop.h_max)
     h = c.shape[0]
-    width = _ring_of(carry0.block).buf.shape[0]
+    ring0 = _ring_of(carry0.block)
+    width, slots = ring0.buf.shape
     saved = jax.checkpoint_policies.save_only_these_names(RING_SUM, STEP_FLAGS)
     _, unpack = _pack(carry0)
 
     def run(c, args, probes):
         params, sens, xs, carry0 = args
-        w, forward = ring_weights(c), jnp.concatenate([c, c])
+        if isinstance(kernel, Soe):
+            aux = prepare_block(loop.block, params, loop.dt, loop.h_max)
+            probed = lambda probe: probed_soe(aux, probe)
+        else:
+            w, forward = ring_weights(c), jnp.concatenate([c, c])
+            probed = lambda probe: ProbedWeights(w.doubled, w.tail, probe, forward)
 
         def f(packed, xp):
             x, probe = xp
-            cy = unpack(*packed)
-            cy, rec = _body(loop, params, ProbedWeights(w.doubled, w.tail, probe, forward),
-                            sens)(cy, x)
-            pushed = jax.lax.dynamic_slice_in_dim(_ring_of(cy.block).buf, x.i % h, 1, 1)[:, 0]
-            return _pack(cy)[0], (rec, jax.lax.stop_gradient(pushed))  # read by the correlation
+            cy, rec = _body(loop, params, probed(probe), sens)(unpack(*packed), x)
+            pushed = jax.lax.dynamic_slice_in_dim(_ring_of(cy.block).buf, x.i % slots, 1, 1)
+            return _pack(cy)[0], (rec, jax.lax.stop_gradient(pushed[:, 0]))  # for the FFT
 
         f = jax.checkpoint(f, prevent_cse=False, policy=saved)
         packed, (records, pushed) = _scan(f, _pack(carry0)[0], (xs, probes), loop.n_steps,
                                           loop.checkpoint)
-        carry = unpack(*packed)
-        carry = carry._replace(block=_cut_ring(carry.block))
-        return (carry, records), pushed
+        history = jax.tree_util.tree_map(jax.lax.stop_gradient, packed[1])
+        return (unpack(packed[0], history), records), pushed
 
     g = weights_adjoint(run, (loop.n_steps, width), jnp.dtype(loop.dtype), h)
     return g(c, (params, sens, xs, carry0))
 
 
+def _is_history(z) -> bool:
+    return isinstance(z, (Ring, SoeState))
+
+
 def _pack(carry: LoopState):
-    """``((vector, ring buffer), unpack)``: the carry but its ring buffer raveled into one
-    vector (its integers as exact floats), and the inverse ``unpack(vector, buffer)``."""
-    is_ring = lambda z: isinstance(z, Ring)
-    buf = _ring_of(carry.block).buf
-    hollow = lambda z: z._replace(buf=jnp.zeros((z.buf.shape[0], 0), z.buf.dtype))
+    """``((vector, history), unpack)``: the carry but its kernel's history (a :class:`Ring`'s
+    buffer, a :class:`SoeState`'s sums) raveled into one vector (integers as exact floats),
+    the history apart, and the inverse ``unpack(vector, history)``."""
+    def hollow(z):
+        empty = lambda a: jnp.zeros(a.shape[:1] + (0,), a.dtype)
+        if isinstance(z, SoeState):
+            return SoeState(hollow(z.ring), empty(z.s))
+        return z._replace(buf=empty(z.buf))
+
+    def history_of(z):
+        return (z.ring.buf, z.s) if isinstance(z, SoeState) else (z.buf,)
+
+    def fill(z, history):
+        if isinstance(z, SoeState):
+            return SoeState(z.ring._replace(buf=history[0]), history[1])
+        return z._replace(buf=history[0])
+
+    found = [z for z in jax.tree_util.tree_leaves(carry.block, is_leaf=_is_history)
+             if _is_history(z)]
+    history = history_of(found[0])
     rest = carry._replace(block=jax.tree_util.tree_map(
-        lambda z: hollow(z) if is_ring(z) else z, carry.block, is_leaf=is_ring))
+        lambda z: hollow(z) if _is_history(z) else z, carry.block, is_leaf=_is_history))
     vector, unravel = ravel_pytree(rest)
 
-    def unpack(vector, buf):
+    def unpack(vector, history):
         cy = unravel(vector)
-        fill = lambda z: z._replace(buf=buf) if is_ring(z) else z
-        return cy._replace(block=jax.tree_util.tree_map(fill, cy.block, is_leaf=is_ring))
+        return cy._replace(block=jax.tree_util.tree_map(
+            lambda z: fill(z, history) if _is_history(z) else z, cy.block, is_leaf=_is_history))
 
-    return (vector, buf), unpack
-
-
-def _cut_ring(block_state):
-    """``block_state`` with its ring buffer's derivative cut (values unchanged)."""
-    is_ring = lambda z: isinstance(z, Ring)
-    cut = lambda z: z._replace(buf=jax.lax.stop_gradient(z.buf)) if is_ring(z) else z
-    return jax.tree_util.tree_map(cut, block_state, is_leaf=is_ring)
+    return (vector, history), unpack
 
 
 def rollout(loop: ClosedLoop, params: LoopParams, key=None, *, state=None, start=0) -> Rollout:

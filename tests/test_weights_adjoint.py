@@ -1,6 +1,6 @@
 """The kernel weights' adjoint (issue 22): ``ClosedLoop.weights_adjoint`` gives plain autodiff's
-gradient (exact and taps kernels) by a probe and one FFT correlation, without storing the history
-per step."""
+gradient (exact, taps and soe kernels) by a probe and one FFT correlation, without storing the
+history per step."""
 
 import contextlib
 import io
@@ -49,7 +49,7 @@ def _rig(kernel, **kw):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kernel", ["exact", "taps"])
+@pytest.mark.parametrize("kernel", ["exact", "taps", "soe"])
 def test_adjoint_gradient_equals_autodiff_and_finite_differences(kernel):
     loop, params = _rig(kernel, checkpoint=25)
     loss, g0 = _loss(loop, params, kernel)
@@ -98,8 +98,8 @@ def test_adjoint_keeps_truncation_and_cuts_only_the_final_ring():
     np.testing.assert_allclose(g_plant, g_true, rtol=1e-10, atol=1e-12 * np.abs(g_true).max())
 
 
-def _residual_bytes_per_step(H, adjoint):
-    loop, params = _rig("exact", h_max=H)
+def _residual_bytes_per_step(H, adjoint, kernel="exact"):
+    loop, params = _rig(kernel, h_max=H)
     loss, g0 = _loss(loop.replace(weights_adjoint=adjoint), params, "exact")
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
@@ -119,11 +119,15 @@ def test_adjoint_reverse_pass_stores_per_step_memory_independent_of_H():
     plain = [_residual_bytes_per_step(H, False) for H in (40, 400)]
     assert plain[1] - plain[0] >= (400 - 40) * 8  # plain autodiff saves the history per step
     assert with_adjoint[1] < plain[1] / 5
+    # soe: plain autodiff saves the K sums per step; the adjoint saves neither them nor the ring
+    soe = [_residual_bytes_per_step(H, True, "soe") for H in (40, 400)]
+    assert soe[0] == soe[1] == with_adjoint[0]
+    assert _residual_bytes_per_step(40, False, "soe") > 3 * soe[0]
 
 
 def test_adjoint_refuses_what_it_cannot_do():
-    loop, params = fj.motor_scenario("wspd", T=0.02, kernel="soe")
-    with pytest.raises(ValueError, match="ring kernels"):
+    loop, params = fj.motor_scenario("pid", T=0.02)
+    with pytest.raises(ValueError, match="weighted sum"):
         loop.replace(weights_adjoint=True)
     loop, params = fj.motor_scenario("wspd", T=0.02)
     state = fj.initial_state(loop, params)
