@@ -219,11 +219,47 @@ class Soe:
             col = jax.lax.dynamic_slice_in_dim(ring.buf, jnp.maximum(d, 0) % slots, 1, 1)[:, 0]
         delayed = jnp.where(d < 0, ring.first, col)
         x = x.astype(state.s.dtype)
-        s = jnp.where(
-            first,
-            x[:, None] * aux.geo[None, :],
-            state.s * aux.rates[None, :] + x[:, None] - delayed[:, None] * aux.rates_H[None, :],
-        )
         if isinstance(aux, ProbedSoe):  # weights_adjoint: constants, the sum saved, a probe
-            return SoeState(ring, s), checkpoint_name(s @ aux.weights, RING_SUM) + aux.probe
+            s, total = soe_update(state.s, x, delayed, first, aux)
+            return SoeState(ring, s), checkpoint_name(total, RING_SUM) + aux.probe
+        s = _update(state.s, x, delayed, first, aux)
         return SoeState(ring, s), s @ aux.weights
+
+
+def _update(s, x, delayed, first, aux):
+    """The states' recursion ``s ← r·s + x − r^H·x_{t−H}`` (``x ⊗ Σr^ℓ`` at the first step)."""
+    return jnp.where(
+        first,
+        x[:, None] * aux.geo[None, :],
+        s * aux.rates[None, :] + x[:, None] - delayed[:, None] * aux.rates_H[None, :],
+    )
+
+
+@jax.custom_vjp
+def soe_update(s, x, delayed, first, aux):
+    """``(s', s' @ weights)`` of :func:`_update` with ``aux`` (:class:`ProbedSoe`) constant.
+
+    The same values; the reverse pass is two small products: ``s̄ = r·s̄'`` and ``(x̄,
+    x̄_{t−H}) = s̄' @ [a, b]`` with ``a = 1``, ``b = −r^H`` (``a = Σr^ℓ``, ``b = 0`` at the first
+    step), where autodiff reduces each broadcast over K on its own."""
+    s = _update(s, x, delayed, first, aux)
+    return s, s @ aux.weights
+
+
+def _soe_update_fwd(s, x, delayed, first, aux):
+    return soe_update(s, x, delayed, first, aux), (first, aux)
+
+
+def _soe_update_bwd(res, cotangents):
+    first, aux = res
+    s_bar, total_bar = cotangents
+    s_bar = s_bar + total_bar[:, None] * aux.weights[None, :]
+    a = jnp.where(first, aux.geo, jnp.ones_like(aux.geo))
+    x_bar = s_bar @ a
+    delayed_bar = jnp.where(first, 0.0, -(s_bar @ aux.rates_H))
+    s_prev_bar = jnp.where(first, 0.0, s_bar * aux.rates[None, :])
+    zero = jax.tree_util.tree_map(jnp.zeros_like, aux)
+    return s_prev_bar, x_bar, delayed_bar, None, zero._replace(H=None)
+
+
+soe_update.defvjp(_soe_update_fwd, _soe_update_bwd)
