@@ -390,17 +390,18 @@ def heldout_metrics(args):
 def gradcost(args):
     """The cost of a gradient against the free kernel's size M: on the rig's trajectory
     objective (3 loads, ``--T-train`` s), the wall time of one value and of one reverse-mode
-    value-and-gradient (checkpointed), after compilation, best of ``--repeats``."""
+    value-and-gradient, checkpointed (⌈√N⌉) and with ``weights_adjoint``, after compilation,
+    best of ``--repeats``."""
     rows = {}
     for M in (int(m) for m in args.M.split(",")):
         names = tuning.expand_joints(["Lambda", "lam", "lambda_a", "taps@*"], 1, M)
         obj = _objective(names, args.T_train, False, 0.5, kernel={"kernel": "taps",
                                                                   "taps_M": M})
-        obj = tuning.with_checkpoint(obj)
         u, _ = obj.space.initial_u(obj.space.initial(obj.base_knobs[0]))
         u = jax.numpy.asarray(u)
         f = jax.jit(obj.value).lower(u).compile()
-        g = jax.jit(jax.value_and_grad(obj.value)).lower(u).compile()
+        g = jax.jit(jax.value_and_grad(tuning.with_checkpoint(obj).value)).lower(u).compile()
+        a = jax.jit(jax.value_and_grad(tuning.with_weights_adjoint(obj).value)).lower(u).compile()
 
         def best(fn, u=u):
             times = []
@@ -410,11 +411,13 @@ def gradcost(args):
                 times.append(time.perf_counter() - t0)
             return min(times)
 
-        tf, tg = best(f), best(g)
+        tf, tg, ta = best(f), best(g), best(a)
         rows[f"M = {M}"] = {"parameters": len(names), "value [s]": tf,
-                            "value_and_grad [s]": tg, "ratio": tg / tf}
-        print(f"M = {M}: {len(names)} parameters, value {tf:.3f} s, value_and_grad {tg:.3f} s, "
-              f"ratio {tg / tf:.2f}", flush=True)
+                            "value_and_grad [s]": tg, "ratio": tg / tf,
+                            "with weights_adjoint [s]": ta, "adjoint ratio": ta / tf}
+        print(f"M = {M}: {len(names)} parameters, value {tf:.3f} s, value_and_grad {tg:.3f} s "
+              f"(checkpointed), ratio {tg / tf:.2f}; weights_adjoint {ta:.3f} s, ratio "
+              f"{ta / tf:.2f}", flush=True)
     print(fj.format_table(rows))
     _save(args.out, {"rows": rows, "settings": vars(args)})
 

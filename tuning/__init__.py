@@ -58,6 +58,7 @@ from ._gradient import (
     resolve_mode,
     value_and_grad,
     with_checkpoint,
+    with_weights_adjoint,
 )
 from ._lsq import LMInfo, LMKernel, LMState, least_squares
 from ._objective import Evaluation, Objective, Task, make_objective
@@ -262,4 +263,5 @@ __all__ = [
     "value_and_grad",
     "loss_and_grad",
     "with_checkpoint",
+    "with_weights_adjoint",
 ]

@@ -93,6 +93,24 @@ def with_checkpoint(objective: Objective, chunk: int | None = None) -> Objective
     return dataclasses.replace(objective, tasks=tuple(tasks), shared={})
 
 
+def adjoint_applies(objective: Objective) -> bool:
+    """Whether every task's loop has a block with a weighted sum (ws, wspd, foctc), which
+    ``ClosedLoop.weights_adjoint`` differentiates."""
+    return all(hasattr(t.scenarios.loop.block, "kernel") for t in objective.tasks)
+
+
+def with_weights_adjoint(objective: Objective) -> Objective:
+    """The objective with every loop on ``ClosedLoop.weights_adjoint`` (reverse mode through
+    the weighted sum without storing its history per step, each step rematerialised: memory
+    per step independent of H, no chunk checkpointing needed). Reverse mode only."""
+    if not adjoint_applies(objective):
+        raise ValueError("weights_adjoint needs every loop's block to have a weighted sum "
+                         "(ws, wspd, foctc); use checkpointing instead")
+    tasks = tuple(dataclasses.replace(t, scenarios=t.scenarios.with_loop(
+        weights_adjoint=True, checkpoint=0)) for t in objective.tasks)
+    return dataclasses.replace(objective, tasks=tasks, shared={})
+
+
 def _worst(ev) -> tuple[dict[str, Any], ...]:
     return tuple({k: jnp.max(v) for k, v in m.items()} for m in ev.metrics)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from .._gradient import FORWARD_MAX_PARAMS, with_checkpoint
+from .._gradient import FORWARD_MAX_PARAMS, adjoint_applies, with_checkpoint, with_weights_adjoint
 from .._objective import Objective
 
 #: Reverse mode checkpoints loops longer than this many steps (``checkpoint="auto"``).
@@ -37,18 +37,32 @@ class Forward:
         return "forward", objective
 
 
+def _check_adjoint(adjoint) -> None:
+    if adjoint not in ("auto", True, False):
+        raise ValueError(f"adjoint must be 'auto', True or False; got {adjoint!r}")
+
+
 @dataclasses.dataclass(frozen=True)
 class Reverse:
-    """Reverse mode (``jax.value_and_grad``). ``checkpoint``: steps per rematerialised chunk
-    of every loop (memory O(√N) for one more forward pass), "auto" (⌈√N⌉ for loops over
+    """Reverse mode (``jax.value_and_grad``).
+
+    ``adjoint``: differentiate through the weighted sum with ``ClosedLoop.weights_adjoint``
+    (the history never stored, each step rematerialised: about 2.5–3 forward passes a gradient,
+    memory per step independent of H): True, False, or "auto" (when every loop's block has a
+    weighted sum). Where it is not used, ``checkpoint``: steps per rematerialised chunk of every
+    loop (memory O(√N) for one more forward pass), "auto" (⌈√N⌉ for loops over
     :data:`CHECKPOINT_MIN_STEPS` steps) or None/0 (store every step)."""
 
     checkpoint: int | str | None = "auto"
+    adjoint: bool | str = "auto"
 
     def __post_init__(self):
         _check_checkpoint(self.checkpoint)
+        _check_adjoint(self.adjoint)
 
     def resolve(self, objective: Objective) -> tuple[str, Objective]:
+        if self.adjoint is True or (self.adjoint == "auto" and adjoint_applies(objective)):
+            return "reverse", with_weights_adjoint(objective)
         return "reverse", _checkpointed(objective, self.checkpoint)
 
 
@@ -59,16 +73,18 @@ class AutoGradients:
 
     forward_max: int = FORWARD_MAX_PARAMS
     checkpoint: int | str | None = "auto"
+    adjoint: bool | str = "auto"
 
     def __post_init__(self):
         if not (isinstance(self.forward_max, int) and self.forward_max >= 0):
             raise ValueError(f"forward_max must be an integer ≥ 0; got {self.forward_max!r}")
         _check_checkpoint(self.checkpoint)
+        _check_adjoint(self.adjoint)
 
     def resolve(self, objective: Objective) -> tuple[str, Objective]:
         if objective.space.size <= self.forward_max:
             return Forward().resolve(objective)
-        return Reverse(self.checkpoint).resolve(objective)
+        return Reverse(self.checkpoint, self.adjoint).resolve(objective)
 
 
 def gradients_from(mode: str, checkpoint="auto"):
