@@ -1,17 +1,21 @@
 #!/usr/bin/env python
-"""The kernel weights' adjoint (issue 22): ``value_and_grad`` with ``ClosedLoop.weights_adjoint``
-(probe + one FFT correlation, ``fpic_jax._adjoint``) against plain autodiff, in one process.
+"""The weighted sum's adjoint (issue 22): ``value_and_grad`` with ``ClosedLoop.weights_adjoint``
+(``fpic_jax._adjoint``: the weights' gradient by a probe and one FFT correlation, the history's
+by a ring of pending cotangents, each step rematerialised from its packed carry) against plain
+autodiff, in one process.
 
 Scenario: ``bench_rollout``'s (PUMA WSPD + abstract rotation, δt = 1 ms, T = 10 s, float64): the
-exact kernel at H = 200 (and ``--H``), in (Λ, λ, p, λ_a), and taps(H) (the paper's logits), in
-(Λ, λ, λ_a) and the H logits. Reports the warm forward pass, value_and_grad plain and with the
-adjoint (timed interleaved), grad/forward for each, the compiled temporary memory of each
-gradient per step, and the largest difference of the two gradients relative to the largest
-component, with the load.
+exact and soe kernels at H = 200 (and ``--H``), in (Λ, λ, p, λ_a), and taps(H) (the paper's
+logits), in (Λ, λ, λ_a) and the H logits. Reports the warm forward pass, value_and_grad with the
+adjoint and plain, grad/forward for each, the compiled temporary memory of each gradient per
+step, and the largest difference of the two gradients relative to the largest component, with
+the load. Each gradient is timed interleaved with the forward pass in its own rounds (the plain
+one's GB of temporaries would otherwise slow the next call of the other).
 
 Usage::
 
-    python bench/bench_adjoint.py [--T 10] [--H 200,2000] [--repeat 5] [--json out.json]
+    python bench/bench_adjoint.py [--T 10] [--H 200,2000] [--kernels exact,soe,taps]
+                                  [--repeat 5] [--json out.json]
 """
 
 from __future__ import annotations
@@ -54,11 +58,16 @@ def bench_case(kernel, H, T, repeat):
     fwd = jax.jit(make(loop, params)).lower(g0).compile()
     vg = {tag: jax.jit(jax.value_and_grad(make(loop.replace(weights_adjoint=on), params)))
           .lower(g0).compile() for tag, on in (("plain", False), ("adjoint", True))}
-    calls = {"forward": lambda: jax.block_until_ready(fwd(g0))}
-    calls.update({t: (lambda c=c: jax.block_until_ready(c(g0))) for t, c in vg.items()})
-    for c in calls.values():
-        c()
-    t = timed_interleaved(calls, repeat)
+    forward = lambda: jax.block_until_ready(fwd(g0))
+    forward()
+    t, forwards = {}, []
+    for tag in ("adjoint", "plain"):  # each gradient in rounds of its own, beside the forward
+        call = lambda c=vg[tag]: jax.block_until_ready(c(g0))
+        call()
+        both = timed_interleaved({"forward": forward, tag: call}, repeat)
+        t[tag] = both[tag]
+        forwards.append(both["forward"])
+    t["forward"] = min(forwards, key=lambda v: v["min"])
     (l_p, g_p), (l_a, g_a) = vg["plain"](g0), vg["adjoint"](g0)
     N = loop.n_steps
     mem = {k: memory_stats(c)["temp_size_in_bytes"] / N for k, c in vg.items()}
@@ -76,7 +85,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--T", type=float, default=10.0, help="horizon [s] (default 10)")
     ap.add_argument("--H", default="200", help="comma list of memory lengths (default 200)")
-    ap.add_argument("--kernels", default="exact,taps")
+    ap.add_argument("--kernels", default="exact,soe,taps")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)

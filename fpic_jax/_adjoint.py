@@ -1,18 +1,28 @@
-"""The kernel weights' gradient without storing the history per step (issue 22): a probe and
-one FFT correlation.
+"""Reverse mode through a weighted sum without storing its history per step (issue 22):
+``ClosedLoop.weights_adjoint``.
 
-A ring-buffer weighted sum ``s_t = Σ_{ℓ<h} c_ℓ x_{max(t−ℓ, 0)}`` (:func:`ring_weighted_sum`)
-differentiated by plain autodiff saves the whole ring (and the weight window) every step, and
-its reverse pass adds an outer product into ``c̄`` every step: O(h·width) memory and work a step.
-Instead, :func:`weights_adjoint` runs the scan with the weights held constant and a zero probe
-``δ_t`` ``(width,)`` added to each sum; after the reverse pass ``∂L/∂δ_t = ∂L/∂s_t`` and
+A weighted sum ``s_t = Σ_{ℓ<h} c_ℓ x_{max(t−ℓ, 0)}`` differentiated by plain autodiff saves its
+whole history (the ring, or soe's K sums) every step, and its reverse pass adds an outer
+product into the ring's cotangent every step: O(h·width) memory and work a step. Three pieces
+replace that, each exact (the same values, other rounding):
 
-    c̄_ℓ = Σ_t ∂L/∂s_t · x_{max(t−ℓ, 0)}
+* **The weights.** :func:`weights_adjoint` runs the scan with the weights held constant and a
+  zero probe ``δ_t`` ``(width,)`` added to each sum; after the reverse pass
+  ``∂L/∂δ_t = ∂L/∂s_t = ḡ_t`` and ``c̄_ℓ = Σ_t ḡ_t · x_{max(t−ℓ, 0)}`` is one correlation of the
+  ``(N, width)`` probe cotangents with the pushed samples, by FFT (:func:`correlate_history`).
+  soe's weights are those of the kernel it computes (``Soe.weights``), so the same ``c̄`` serves.
+* **The history.** :func:`push_window_sum` keeps a ring's cotangent as a ring of the sums'
+  cotangents, from which each step's sample cotangent is one dot product; :func:`push_read`
+  runs soe's delay line backwards one column at a time.
+* **The step.** The rollout rematerialises each step in the reverse pass from its carry
+  without the history, packed as one row (``fpic_jax._loop``), the sum (:data:`RING_SUM`) and
+  the status flags (:data:`STEP_FLAGS`); only the leaves being differentiated get cotangents
+  (symbolic zeros).
 
-is one correlation of the ``(N, width)`` probe cotangents with the ``(N, width)`` pushed
-samples, by FFT in O((N + h) log(N + h)·width). Exact (the same sum, other rounding). Reverse
-mode only: a ``jax.custom_vjp`` cannot be differentiated in forward mode (``jax.jvp``,
-``jacfwd``), so it is opt-in (``ClosedLoop.weights_adjoint``).
+A gradient costs about 2.5–3 forward passes, and what a step saves does not depend on H
+(``bench/bench_adjoint.py``). Reverse mode only: a ``jax.custom_vjp`` cannot be differentiated
+in forward mode (``jax.jvp``, ``jacfwd``), so it is opt-in (``ClosedLoop.weights_adjoint``;
+``tuning.Reverse(adjoint="auto")`` turns it on for the tuners).
 """
 
 from __future__ import annotations
