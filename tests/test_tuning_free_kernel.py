@@ -79,6 +79,31 @@ def test_reverse_mode_with_checkpointing_equals_forward_mode_on_16_taps(problem)
     assert np.all(taps > 0) and taps.sum() == pytest.approx(1.0, abs=1e-12)
 
 
+@pytest.mark.slow
+def test_the_tuners_reverse_mode_goes_through_the_weights_adjoint(problem):
+    """``tuning.Reverse()`` (adjoint "auto") differentiates through ``weights_adjoint``, with
+    forward mode's gradient; ``adjoint=True`` on a loop without a weighted sum is refused."""
+    s, obj = problem
+    mode, adjoint = tuning.Reverse().resolve(obj)
+    assert mode == "reverse"
+    assert all(t.scenarios.loop.weights_adjoint for t in adjoint.tasks)
+    assert not tuning.Reverse(adjoint=False).resolve(obj)[1].tasks[0].scenarios.loop.weights_adjoint
+    u0, _ = obj.space.initial_u(obj.space.initial(obj.base_knobs[0]))
+    u = jnp.asarray(u0) + 0.05 * jnp.cos(jnp.arange(M + 1.0))
+    v_adj, g_adj = jax.jit(jax.value_and_grad(adjoint.value))(u)
+    g_fwd = np.asarray(jax.jit(jax.jacfwd(obj.value))(u))
+    assert float(v_adj) == float(jax.jit(obj.value)(u))
+    np.testing.assert_allclose(g_adj, g_fwd, rtol=1e-8, atol=1e-12 * np.abs(g_fwd).max())
+    pid = tuning.motor_scenarios("pid", "none", T=0.12, window=(0.04, 0.12), loads=("1",))
+    pid_obj = tuning.make_objective(tuning.param_space(["Lambda"]),
+                                    [tuning.Task(pid, {"mu_e": 1.0})])
+    assert not tuning.Reverse().resolve(pid_obj)[1].tasks[0].scenarios.loop.weights_adjoint
+    with pytest.raises(ValueError, match="weighted sum"):
+        tuning.Reverse(adjoint=True).resolve(pid_obj)
+    with pytest.raises(ValueError, match="adjoint must be"):
+        tuning.Reverse(adjoint="yes")
+
+
 def test_a_tuned_free_kernel_goes_in_the_gains_record(problem):
 
     s, obj = problem
