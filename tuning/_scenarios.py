@@ -89,15 +89,25 @@ class ScenarioSet:
         """vmapped rollout of every element; ``knobs`` (unbatched, may be traced) replaces every
         element's controller and sensing parameters (the batch keeps its plants and keys)."""
 
+        params = self.params
+        if knobs is not None:
+            # batched like the rest (broadcast, the same values): a vmapped loop that mixes
+            # unbatched gains with batched plants compiles to a step twice as slow on CPU
+            batch = lambda a: jnp.broadcast_to(jnp.asarray(a), (self.size,) + jnp.shape(a))
+            params = params._replace(
+                control=jax.tree_util.tree_map(batch, knobs.control),
+                sensing=jax.tree_util.tree_map(batch, knobs.sensing),
+                kernel=params.kernel if knobs.kernel is None else jax.tree_util.tree_map(
+                    batch, knobs.kernel))
+
         def one(p, k):
-            if knobs is not None:
-                p = p._replace(control=knobs.control, sensing=knobs.sensing,
-                               kernel=p.kernel if knobs.kernel is None else knobs.kernel)
             return fj.rollout(self.loop, p, k)
 
-        return jax.vmap(one, in_axes=(0, None if self.keys is None else 0))(
-            self.params, self.keys
-        )
+        if self.size == 1:  # no batch of one (XLA drops its axis, and the mix with it)
+            first = lambda tree: jax.tree_util.tree_map(lambda a: a[0], tree)
+            r = one(first(params), None if self.keys is None else self.keys[0])
+            return jax.tree_util.tree_map(lambda a: a[None], r)
+        return jax.vmap(one, in_axes=(0, None if self.keys is None else 0))(params, self.keys)
 
 
 def _scenario_indices(indices, size: int) -> np.ndarray:
