@@ -142,7 +142,7 @@ class SoeAux(NamedTuple):
 
 
 class ProbedSoe(NamedTuple):
-    """:class:`SoeAux` held constant (``stop_gradient``) plus a probe ``(n,)`` added to the sum
+    """:class:`SoeAux` held constant (``stop_gradient``) plus a probe ``(width,)`` added to the sum
     (``ClosedLoop.weights_adjoint``; the weights' gradient comes from :meth:`Soe.weights`)."""
 
     rates: Any
