@@ -328,10 +328,10 @@ def _adjoint_scan(loop, params, sens, xs, carry0):
     Each step is rematerialised in the reverse pass (``jax.checkpoint``) from the carry and its
     weighted sum (:data:`~fpic_jax._adjoint.RING_SUM`), so that what a step saves does not grow
     with the history: the carry without its history (the ring buffer; soe's exponential sums
-    too), packed as one vector (one saved row a step, not one per leaf). The history's primal
-    values are never needed again: a ring's cotangent is a ring of the sums' cotangents
-    (:func:`~fpic_jax._adjoint.push_window_sum`) and soe's recursion is linear with constant
-    rates; the final history's derivative is cut."""
+    too), its floats packed as one vector (one saved row a step, not one per leaf). The
+    history's primal values are never needed again: a ring's cotangent is a ring of the sums'
+    cotangents (:func:`~fpic_jax._adjoint.push_window_sum`) and soe's recursion is linear with
+    constant rates; the final history's derivative is cut."""
     kernel = block_kernel(loop.block)
     c = block_weights(loop.block, params, loop.dt, loop.h_max)
     h = c.shape[0]
@@ -358,8 +358,8 @@ def _adjoint_scan(loop, params, sens, xs, carry0):
         f = jax.checkpoint(f, prevent_cse=False, policy=saved)
         packed, (records, pushed) = _scan(f, _pack(carry0)[0], (xs, probes), loop.n_steps,
                                           loop.checkpoint)
-        history = jax.tree_util.tree_map(jax.lax.stop_gradient, packed[1])
-        return (unpack(packed[0], history), records), pushed
+        history = jax.tree_util.tree_map(jax.lax.stop_gradient, packed[2])
+        return (unpack(packed[0], packed[1], history), records), pushed
 
     g = weights_adjoint(run, (loop.n_steps, width), jnp.dtype(loop.dtype), h)
     return g(c, (params, sens, xs, carry0))
@@ -370,9 +370,10 @@ def _is_history(z) -> bool:
 
 
 def _pack(carry: LoopState):
-    """``((vector, history), unpack)``: the carry but its kernel's history (a :class:`Ring`'s
-    buffer, a :class:`SoeState`'s sums) raveled into one vector (integers as exact floats),
-    the history apart, and the inverse ``unpack(vector, history)``."""
+    """``((vector, integers, history), unpack)``: the carry's floating-point leaves but its
+    kernel's history (a :class:`Ring`'s buffer, a :class:`SoeState`'s sums) raveled into one
+    vector, its integer leaves (status, status step) as they are, the history apart, and the
+    inverse ``unpack(vector, integers, history)``."""
     def hollow(z):
         empty = lambda a: jnp.zeros(a.shape[:1] + (0,), a.dtype)
         if isinstance(z, SoeState):
@@ -392,14 +393,18 @@ def _pack(carry: LoopState):
     history = history_of(found[0])
     rest = carry._replace(block=jax.tree_util.tree_map(
         lambda z: hollow(z) if _is_history(z) else z, carry.block, is_leaf=_is_history))
-    vector, unravel = ravel_pytree(rest)
+    leaves, tree = jax.tree_util.tree_flatten(rest)
+    floating = [jnp.issubdtype(jnp.result_type(a), jnp.inexact) for a in leaves]
+    vector, unravel = ravel_pytree([a for a, f in zip(leaves, floating, strict=True) if f])
+    integers = tuple(a for a, f in zip(leaves, floating, strict=True) if not f)
 
-    def unpack(vector, history):
-        cy = unravel(vector)
+    def unpack(vector, integers, history):
+        floats, ints = iter(unravel(vector)), iter(integers)
+        cy = tree.unflatten([next(floats) if f else next(ints) for f in floating])
         return cy._replace(block=jax.tree_util.tree_map(
             lambda z: fill(z, history) if _is_history(z) else z, cy.block, is_leaf=_is_history))
 
-    return (vector, history), unpack
+    return (vector, integers, history), unpack
 
 
 def rollout(loop: ClosedLoop, params: LoopParams, key=None, *, state=None, start=0) -> Rollout:

@@ -125,6 +125,27 @@ def test_adjoint_reverse_pass_stores_per_step_memory_independent_of_H():
     assert _residual_bytes_per_step(40, False, "soe") > 3 * soe[0]
 
 
+def test_the_packed_carry_keeps_integers_exact_in_float32():
+    """The rematerialised step's carry is one float row, its integers apart: a status step
+    beyond float32's 2**24 survives the round trip, and the gradient is plain autodiff's."""
+    from fpic_jax._loop import _pack
+
+    loop, params = _rig("exact", dtype="float32")
+    state = fj.initial_state(loop, params)._replace(status_step=jnp.int32(2**24 + 1))
+    packed, unpack = _pack(state)
+    assert packed[0].dtype == jnp.float32 and packed[1][-1].dtype == jnp.int32
+    back = unpack(*packed)
+    assert int(back.status_step) == 2**24 + 1
+    for a, b in zip(jax.tree_util.tree_leaves(back), jax.tree_util.tree_leaves(state),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
+    loss, g0 = _loss(loop, params, "exact")
+    adj, _ = _loss(loop.replace(weights_adjoint=True), params, "exact")
+    g0 = g0.astype(jnp.float32)
+    np.testing.assert_allclose(jax.jit(jax.grad(adj))(g0), jax.jit(jax.grad(loss))(g0),
+                               rtol=2e-3, atol=1e-4 * float(jnp.abs(jax.grad(loss)(g0)).max()))
+
+
 def test_adjoint_refuses_what_it_cannot_do():
     loop, params = fj.motor_scenario("pid", T=0.02)
     with pytest.raises(ValueError, match="weighted sum"):
