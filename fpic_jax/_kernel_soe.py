@@ -258,8 +258,7 @@ def _soe_update_bwd(res, cotangents):
     x_bar = s_bar @ a
     delayed_bar = jnp.where(first, 0.0, -(s_bar @ aux.rates_H))
     s_prev_bar = jnp.where(first, 0.0, s_bar * aux.rates[None, :])
-    zero = jax.tree_util.tree_map(jnp.zeros_like, aux)
-    return s_prev_bar, x_bar, delayed_bar, None, zero._replace(H=None)
+    return s_prev_bar, x_bar, delayed_bar, None, None  # aux: constants
 
 
 soe_update.defvjp(_soe_update_fwd, _soe_update_bwd)

@@ -316,12 +316,6 @@ def _body(loop, params, aux, sens):
     return lambda c, x: step(loop, params, aux, c, x, sens)
 
 
-def _ring_of(block_state) -> Ring:
-    """The one :class:`Ring` of a block's state (the exact or taps kernel's)."""
-    is_ring = lambda z: isinstance(z, Ring)
-    return next(z for z in jax.tree_util.tree_leaves(block_state, is_leaf=is_ring) if is_ring(z))
-
-
 def _adjoint_scan(loop, params, sens, xs, carry0):
     """The scan with :func:`fpic_jax._adjoint.weights_adjoint` for the block kernel's weights.
 
@@ -335,13 +329,12 @@ def _adjoint_scan(loop, params, sens, xs, carry0):
     kernel = block_kernel(loop.block)
     c = block_weights(loop.block, params, loop.dt, loop.h_max)
     h = c.shape[0]
-    ring0 = _ring_of(carry0.block)
-    width, slots = ring0.buf.shape
+    width, slots = _pack(carry0)[0][2][0].shape  # the (pushed) ring buffer's
     saved = jax.checkpoint_policies.save_only_these_names(RING_SUM, STEP_FLAGS)
-    _, unpack = _pack(carry0)
 
     def run(c, args, probes):
         params, sens, xs, carry0 = args
+        start, unpack = _pack(carry0)
         if isinstance(kernel, Soe):
             aux = prepare_block(loop.block, params, loop.dt, loop.h_max)
             probed = lambda probe: probed_soe(aux, probe)
@@ -352,12 +345,12 @@ def _adjoint_scan(loop, params, sens, xs, carry0):
         def f(packed, xp):
             x, probe = xp
             cy, rec = _body(loop, params, probed(probe), sens)(unpack(*packed), x)
-            pushed = jax.lax.dynamic_slice_in_dim(_ring_of(cy.block).buf, x.i % slots, 1, 1)
-            return _pack(cy)[0], (rec, jax.lax.stop_gradient(pushed[:, 0]))  # for the FFT
+            packed = _pack(cy)[0]
+            pushed = jax.lax.dynamic_slice_in_dim(packed[2][0], x.i % slots, 1, 1)[:, 0]
+            return packed, (rec, jax.lax.stop_gradient(pushed))  # read by the correlation only
 
         f = jax.checkpoint(f, prevent_cse=False, policy=saved)
-        packed, (records, pushed) = _scan(f, _pack(carry0)[0], (xs, probes), loop.n_steps,
-                                          loop.checkpoint)
+        packed, (records, pushed) = _scan(f, start, (xs, probes), loop.n_steps, loop.checkpoint)
         history = jax.tree_util.tree_map(jax.lax.stop_gradient, packed[2])
         return (unpack(packed[0], packed[1], history), records), pushed
 
@@ -371,9 +364,9 @@ def _is_history(z) -> bool:
 
 def _pack(carry: LoopState):
     """``((vector, integers, history), unpack)``: the carry's floating-point leaves but its
-    kernel's history (a :class:`Ring`'s buffer, a :class:`SoeState`'s sums) raveled into one
-    vector, its integer leaves (status, status step) as they are, the history apart, and the
-    inverse ``unpack(vector, integers, history)``."""
+    kernel's history raveled into one vector, its integer leaves (status, status step) as they
+    are, the history apart (``(ring buffer,)``, soe's ``(ring buffer, sums)``: the buffer of
+    pushed samples first), and the inverse ``unpack(vector, integers, history)``."""
     def hollow(z):
         empty = lambda a: jnp.zeros(a.shape[:1] + (0,), a.dtype)
         if isinstance(z, SoeState):
