@@ -79,16 +79,16 @@ def push_window_sum(doubled, forward, buf, x, k):
 
 
 def _pws_fwd(doubled, forward, buf, x, k):
-    return push_window_sum(doubled, forward, buf, x, k), (doubled, forward, k)
+    return push_window_sum(doubled, forward, buf, x, k), (forward, k)
 
 
 def _pws_bwd(res, cotangents):
-    doubled, forward, k = res
+    forward, k = res
     ring_bar, g = cotangents  # ring_bar: the later steps' sum cotangents, one per column
     h = ring_bar.shape[1]
     ring_bar = _push(ring_bar, g, k)
     x_bar = ring_bar @ jax.lax.dynamic_slice(forward, (h - k,), (h,))  # Σ_ℓ c_ℓ ḡ_{t+ℓ}
-    return jnp.zeros_like(doubled), jnp.zeros_like(forward), ring_bar, x_bar, None
+    return None, None, ring_bar, x_bar, None  # the weights: constants here
 
 
 push_window_sum.defvjp(_pws_fwd, _pws_bwd)

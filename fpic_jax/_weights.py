@@ -100,7 +100,12 @@ def ring_weighted_sum(ring: Ring, w: RingWeights, i):
     sample), in O(h_max) without moving the buffer: the weights window slides instead."""
     h_max = ring.buf.shape[1]
     window = jax.lax.dynamic_slice(w.doubled, (h_max - 1 - i % h_max,), (h_max,))
-    return ring.buf @ window + w.tail[jnp.minimum(i, h_max - 1)] * ring.first
+    return ring.buf @ window + _padding(ring, w, i)
+
+
+def _padding(ring: Ring, w, i):
+    """The weight of the samples before step 0 (the tail past step ``i``) times the first."""
+    return w.tail[jnp.minimum(i, ring.buf.shape[1] - 1)] * ring.first
 
 
 def ring_push_sum(ring: Ring, w, x, i, first):
@@ -115,8 +120,6 @@ def ring_push_sum(ring: Ring, w, x, i, first):
     if not hasattr(w, "probe"):
         ring = ring_push(ring, x, i, first)
         return ring, ring_weighted_sum(ring, w, i)
-    h_max = ring.buf.shape[1]
-    buf, s = push_window_sum(w.doubled, w.forward, ring.buf, x, i % h_max)
+    buf, s = push_window_sum(w.doubled, w.forward, ring.buf, x, i % ring.buf.shape[1])
     ring = Ring(buf, jnp.where(first, x, ring.first))
-    pad = w.tail[jnp.minimum(i, h_max - 1)] * ring.first
-    return ring, checkpoint_name(s, RING_SUM) + pad + w.probe
+    return ring, checkpoint_name(s, RING_SUM) + _padding(ring, w, i) + w.probe
